@@ -1,0 +1,41 @@
+# OCR safety filter. `make help` lists the targets; each one installs the venv first if needed.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+ARTIFACTS ?= artifacts
+
+.DEFAULT_GOAL := help
+.PHONY: help install data test test-full bench lint clean
+
+help: ## list the targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# the CPU build of torch first, so nothing below pulls a CUDA build
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP) ## create .venv with torch (CPU) and the project with its dev extras
+
+data: $(STAMP) ## generate the default grid store under $(ARTIFACTS)/grids (resumable)
+	$(PY) -m data.generate paths.artifacts=$(ARTIFACTS)
+
+test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
+	$(PY) -m pytest -m "not slow" -q
+
+test-full: $(STAMP) ## every test, the slow ones included
+	$(PY) -m pytest -q
+
+bench: $(STAMP) ## run every benchmark under bench/ and print its figures
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+lint: $(STAMP) ## ruff check and format check
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+clean: ## remove outputs/ (Hydra run directories); artifacts/ is kept
+	rm -rf outputs .pytest_cache

@@ -1,0 +1,1 @@
+"""Robot-side runtime (numpy and onnxruntime only): value-network wrapper, estimator, filter."""
