@@ -63,6 +63,10 @@ class GridSpec:
                 raise ValueError(f"grid axis {axis} is empty or reversed: lo {lo} >= hi {hi}")
         if any(d not in (0, 1, 2) for d in self.periodic_dims):
             raise ValueError(f"grid.periodic_dims must be axes in (0, 1, 2), got {list(self.periodic_dims)}")
+        if 2 in self.periodic_dims and not math.isclose(self.hi[2] - self.lo[2], 2 * math.pi, rel_tol=1e-9):
+            raise ValueError(
+                f"grid axis 2 (theta) is periodic and must span 2 pi, got [{self.lo[2]}, {self.hi[2]})"
+            )
 
     def coordinate_vectors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Node coordinates per axis, in hj_reachability's convention, float64."""

@@ -1,0 +1,20 @@
+# python -m data.generate: random environments and their HJ value grids (SPEC sections 3-4).
+# Sharded: python -m data.generate -m hydra/launcher=joblib shard=0,1 num_shards=2
+defaults:
+  - paths: default
+  - grid: default
+  - dynamics: default
+  - environments: default
+  - solver: default
+  - hydra: default
+  - _self_
+  - experiment: null
+
+task_name: generate
+seed: 0
+# environments per split; the default set takes about 4 minutes on 2 CPU cores
+num_train: 200
+num_val: 40
+# this process solves indices shard, shard + num_shards, ... of each split
+shard: 0
+num_shards: 1

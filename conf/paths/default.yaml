@@ -1,0 +1,4 @@
+# Where every stage reads and writes its artifacts (SPEC section 1); relative paths are taken
+# from the directory the command runs in.
+artifacts: artifacts
+grids: ${paths.artifacts}/grids

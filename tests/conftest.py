@@ -1,0 +1,23 @@
+"""Shared fixtures: Hydra configs composed from the repository's conf/."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+@pytest.fixture(scope="session")
+def compose_config() -> Callable[..., DictConfig]:
+    """compose_config(name, overrides) -> the stage's config, as Hydra would build it."""
+
+    def _compose(name: str, overrides: list[str] | tuple[str, ...] = ()) -> DictConfig:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(config_name=name, overrides=list(overrides))
+
+    return _compose

@@ -1,0 +1,105 @@
+"""Invariants of the backward reachable tube solve (SPEC section 4) on a small grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from data.environments import Environment
+from data.failure import signed_distance
+from data.settings import ControlBounds, GridSpec, SolverSpec
+from data.solve import BRTSolver
+
+GRID = GridSpec(lo=(-5.0, -5.0, -np.pi), hi=(5.0, 5.0, np.pi), shape=(21, 21, 12))
+SOLVER = SolverSpec(accuracy="very_high")
+ROBOT_RADIUS = 0.3
+OBSTACLES = np.array([[1.0, 0.5, 0.8], [-2.0, -2.5, 0.5], [-1.5, 3.0, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def solver() -> BRTSolver:
+    return BRTSolver(GRID, ControlBounds(), SOLVER, ROBOT_RADIUS)
+
+
+def solve(solver: BRTSolver, dbar: tuple[float, float], obstacles: np.ndarray = OBSTACLES) -> np.ndarray:
+    return solver.solve(Environment(obstacles, np.array(dbar))).value
+
+
+def test_failure_values_are_the_signed_distance(solver: BRTSolver) -> None:
+    failure = solver.failure_values(Environment(OBSTACLES, np.zeros(2)))
+    states = GRID.states()
+    expected = signed_distance(states[..., :2], OBSTACLES, ROBOT_RADIUS)
+    np.testing.assert_allclose(failure, expected, atol=1e-6)
+    # a node at the first obstacle's centre is inside it by r + robot radius
+    assert signed_distance(np.array([1.0, 0.5]), OBSTACLES, ROBOT_RADIUS) == pytest.approx(-1.1)
+
+
+@pytest.mark.parametrize("dbar", [(0.0, 0.0), (0.5, 1.0), (1.0, 2.0)])
+def test_value_never_exceeds_failure(solver: BRTSolver, dbar: tuple[float, float]) -> None:
+    failure = solver.failure_values(Environment(OBSTACLES, np.zeros(2)))
+    assert np.all(solve(solver, dbar) <= failure + 1e-5)
+
+
+@pytest.mark.parametrize("dbar_theta", [0.0, 1.0, 2.0])
+def test_without_position_disturbance_the_robot_can_stop(solver: BRTSolver, dbar_theta: float) -> None:
+    failure = solver.failure_values(Environment(OBSTACLES, np.zeros(2)))
+    error = np.abs(solve(solver, (0.0, dbar_theta)) - failure)
+    # v_min = 0: standing still keeps l, so V = l up to the scheme's dissipation, which is largest
+    # on the ridges of l (kinks between obstacles) and stays below one node spacing there
+    assert error.mean() < 0.015
+    assert error.max() < GRID.spacings()[0]
+    # a small position disturbance already moves V far more than that
+    assert np.abs(solve(solver, (0.2, dbar_theta)) - failure).mean() > 3 * error.mean()
+
+
+def test_position_disturbance_erodes_the_safe_set(solver: BRTSolver) -> None:
+    single = np.array([[0.0, 0.0, 1.0]])
+    failure = solver.failure_values(Environment(single, np.zeros(2)))
+    value = solve(solver, (1.0, 0.0), single)
+    x, y, theta = GRID.coordinate_vectors()
+    i, j = int(np.argmin(np.abs(x - 2.5))), int(np.argmin(np.abs(y)))
+    facing_away, facing_obstacle = (
+        int(np.argmin(np.abs(theta))),
+        int(np.argmin(np.abs(np.abs(theta) - np.pi))),
+    )
+    # driving away at 2 m/s outruns a 1 m/s push: nothing is lost
+    assert value[i, j, facing_away] == pytest.approx(failure[i, j, facing_away], abs=0.1)
+    # facing the obstacle, the robot is pushed while it turns round (pi at 2 rad/s)
+    assert value[i, j, facing_obstacle] < failure[i, j, facing_obstacle] - 0.5
+
+
+def test_pure_drift_has_the_analytic_value() -> None:
+    # with no control at all, the disturbance pushes straight at the obstacle for T s:
+    # V = l - dbar_xy * T wherever that straight push does not reach the centre
+    frozen = ControlBounds(v=(0.0, 0.0), w=(0.0, 0.0))
+    drift_solver = BRTSolver(GRID, frozen, SOLVER, ROBOT_RADIUS)
+    single = np.array([[0.0, 0.0, 0.5]])
+    value = drift_solver.solve(Environment(single, np.array([0.5, 0.0]))).value
+    failure = drift_solver.failure_values(Environment(single, np.zeros(2)))
+    distance = np.hypot(*np.meshgrid(*GRID.coordinate_vectors()[:2], indexing="ij"))
+    far = (distance > 1.5) & (distance < 4.0)
+    error = value[far] - (failure[far] - 0.5 * SOLVER.horizon)
+    assert np.max(np.abs(error)) < 0.1
+
+
+def test_value_is_non_increasing_in_each_disturbance_bound(solver: BRTSolver) -> None:
+    base = solve(solver, (0.3, 0.5))
+    more_xy = solve(solver, (0.8, 0.5))
+    more_theta = solve(solver, (0.3, 1.8))
+    assert np.all(more_xy <= base + 1e-4)
+    assert np.all(more_theta <= base + 1e-4)
+    assert np.mean(more_xy < base - 1e-3) > 0.1  # and the extra disturbance matters
+
+
+def test_value_is_unsafe_inside_obstacles(solver: BRTSolver) -> None:
+    failure = solver.failure_values(Environment(OBSTACLES, np.zeros(2)))
+    value = solve(solver, (1.0, 2.0))
+    assert np.any(failure < 0)
+    assert np.all(value[failure < 0] <= 0)
+
+
+def test_residual_is_recorded(solver: BRTSolver) -> None:
+    solution = solver.solve(Environment(OBSTACLES, np.array([1.0, 2.0])))
+    assert solution.value.dtype == np.float32 and solution.value.shape == GRID.shape
+    assert solution.residual_max_abs_change > 0
+    assert 0 <= solution.residual_sign_change_fraction <= 1
