@@ -12,9 +12,9 @@ defaults:
 
 task_name: generate
 seed: 0
-# environments per split; the default set takes about 4 minutes on 2 CPU cores
-num_train: 200
-num_val: 40
+# environments per split; the default set takes about 3 minutes on 2 CPU cores (about 0.55 s/env)
+num_train: 300
+num_val: 50
 # this process solves indices shard, shard + num_shards, ... of each split
 shard: 0
 num_shards: 1

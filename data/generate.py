@@ -45,7 +45,8 @@ class GenerationSummary:
         written: environments solved and written (missing ones plus ``regenerated``).
         skipped: valid files left as they were.
         regenerated: partial or corrupt files that were solved again.
-        solve_seconds: wall time of the solve-and-write loop (s), the first JIT compile included.
+        environment_seconds: wall time (s) to sample, solve and write each environment written;
+            the first includes the solve's one JIT compile.
         residual_max_abs_change: per environment of this shard, max |dV| over the window (m).
         residual_sign_change_fraction: per environment, fraction of grid signs that changed.
     """
@@ -53,19 +54,26 @@ class GenerationSummary:
     written: int = 0
     skipped: int = 0
     regenerated: int = 0
-    solve_seconds: float = 0.0
+    environment_seconds: list[float] = field(default_factory=list)
     residual_max_abs_change: list[float] = field(default_factory=list)
     residual_sign_change_fraction: list[float] = field(default_factory=list)
 
     @property
     def seconds_per_environment(self) -> float:
-        return self.solve_seconds / self.written if self.written else float("nan")
+        """Mean s/env over the environments written, the compile excluded when there are several."""
+        steady = self.environment_seconds[1:] or self.environment_seconds
+        return float(np.mean(steady)) if steady else float("nan")
 
     def describe(self) -> str:
         """A few lines for the log."""
         lines = [
             f"written {self.written} (of which {self.regenerated} replaced corrupt files), "
             f"skipped {self.skipped} valid, {self.seconds_per_environment:.2f} s/env"
+            + (
+                f" (the first, with the JIT compile, {self.environment_seconds[0]:.2f} s)"
+                if self.written
+                else ""
+            )
         ]
         if self.residual_max_abs_change:
             dv = np.asarray(self.residual_max_abs_change)
@@ -146,9 +154,9 @@ def generate(cfg: DictConfig) -> GenerationSummary:
 
     if todo:
         solver = BRTSolver(spec.grid, spec.controls, spec.solver, spec.environments.robot_radius)
-        start = time.perf_counter()
         bar = tqdm(todo, desc=f"solving (shard {cfg.shard}/{cfg.num_shards})", unit="env", dynamic_ncols=True)
         for split, index, path in bar:
+            start = time.perf_counter()
             environment = sample_environment(spec.environments, spec.seed, split, index)
             solution = solver.solve(environment)
             grid = EnvironmentGrid(
@@ -160,11 +168,13 @@ def generate(cfg: DictConfig) -> GenerationSummary:
                 residual_sign_change_fraction=solution.residual_sign_change_fraction,
             )
             write_environment(path, grid)
+            summary.environment_seconds.append(time.perf_counter() - start)
             summary.written += 1
             summary.residual_max_abs_change.append(solution.residual_max_abs_change)
             summary.residual_sign_change_fraction.append(solution.residual_sign_change_fraction)
-            bar.set_postfix(split=split, sign_change=f"{solution.residual_sign_change_fraction:.2%}")
-        summary.solve_seconds = time.perf_counter() - start
+            bar.set_postfix(
+                split=split, sign_change=f"{solution.residual_sign_change_fraction:.2%}", refresh=False
+            )
     log.info("%s", summary.describe())
     return summary
 

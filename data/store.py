@@ -43,6 +43,8 @@ _KEYS = (
 )
 # keys of the manifest that describe the writer rather than the data
 _INFORMATIONAL = ("versions",)
+# environments are pure functions of (seed, split, index), so a store may grow or shrink safely
+_RESIZABLE = ("num_environments",)
 
 
 class CorruptFileError(ValueError):
@@ -170,8 +172,9 @@ def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def manifest_differences(stored: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
     """Human-readable differences between two manifests, ignoring informational keys."""
-    a = {k: v for k, v in _flatten(stored).items() if k.split(".")[0] not in _INFORMATIONAL}
-    b = {k: v for k, v in _flatten(wanted).items() if k.split(".")[0] not in _INFORMATIONAL}
+    ignored = _INFORMATIONAL + _RESIZABLE
+    a = {k: v for k, v in _flatten(stored).items() if k.split(".")[0] not in ignored}
+    b = {k: v for k, v in _flatten(wanted).items() if k.split(".")[0] not in ignored}
     # JSON turns tuples into lists; compare through the same round trip
     a, b = json.loads(json.dumps(a)), json.loads(json.dumps(b))
     return [
@@ -183,6 +186,9 @@ def manifest_differences(stored: Mapping[str, Any], wanted: Mapping[str, Any]) -
 
 def ensure_manifest(split_dir: Path, manifest: Mapping[str, Any]) -> None:
     """Creates ``split_dir`` with ``manifest``, or checks that the existing one agrees.
+
+    A store that differs only in its environment count is resized: the manifest takes the new
+    count, and files beyond it are no longer listed by ``GridStore``.
 
     Raises:
         ManifestMismatchError: naming every differing key; the store is never mixed.
@@ -198,7 +204,8 @@ def ensure_manifest(split_dir: Path, manifest: Mapping[str, Any]) -> None:
                 f"{path} was written by a different configuration; use another paths.artifacts or delete "
                 f"the store. Differences:\n  " + "\n  ".join(differences)
             )
-        return
+        if stored.get("num_environments") == manifest["num_environments"]:
+            return
     _atomic_write_bytes(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
 
 
@@ -216,8 +223,11 @@ class GridStore:
             raise FileNotFoundError(f"no grid store at {self.root}: {MANIFEST} is missing (run `make data`)")
         self.manifest: dict[str, Any] = json.loads(path.read_text())
         self.spec = GenerationSpec.from_manifest(self.manifest)
+        count = self.manifest["num_environments"]
         self.indices: list[int] = sorted(
-            int(m.group(1)) for p in self.root.iterdir() if (m := _ENV_FILE.match(p.name))
+            index
+            for p in self.root.iterdir()
+            if (m := _ENV_FILE.match(p.name)) and (index := int(m.group(1))) < count
         )
 
     @classmethod

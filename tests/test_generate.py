@@ -71,6 +71,18 @@ def test_resume_replaces_missing_and_truncated_files(reference, compose_config, 
     assert (again.written, again.skipped) == (0, 6)
 
 
+def test_store_grows_and_shrinks_with_the_counts(reference, compose_config, tmp_path: Path) -> None:
+    _, files = reference
+    generate(smoke(compose_config, tmp_path))
+    grown = generate(smoke(compose_config, tmp_path, "num_train=6"))
+    assert (grown.written, grown.skipped) == (2, 6)
+    assert len(GridStore.open(tmp_path, "train")) == 6
+    generate(smoke(compose_config, tmp_path, "num_train=3"))
+    shrunk = GridStore.open(tmp_path, "train")
+    assert shrunk.indices == [0, 1, 2] and shrunk.complete
+    assert {k: v for k, v in store_bytes(tmp_path).items() if k in files} == files
+
+
 def test_shards_fill_one_store_without_overlap(reference, compose_config, tmp_path: Path) -> None:
     _, files = reference
     assert sorted([*shard_indices(7, 0, 3), *shard_indices(7, 1, 3), *shard_indices(7, 2, 3)]) == list(
