@@ -73,9 +73,11 @@ def measure(preset: str, num_environments: int, rounds: int) -> dict:
         for i, (dynamics, failure) in enumerate(bare_problems):
             for j, times in enumerate((plain_times, residual_times)):
                 if r == 0:  # hj.solve compiles once per dynamics object and time array shape
+                    start = time.perf_counter()
                     jax.block_until_ready(
                         hj.solve(settings, dynamics, grid, times, failure, progress_bar=False)
                     )
+                    naive[j, i] = time.perf_counter() - start
                 start = time.perf_counter()
                 jax.block_until_ready(hj.solve(settings, dynamics, grid, times, failure, progress_bar=False))
                 bare[j, r, i] = time.perf_counter() - start

@@ -21,3 +21,17 @@ def compose_config() -> Callable[..., DictConfig]:
             return compose(config_name=name, overrides=list(overrides))
 
     return _compose
+
+
+@pytest.fixture(scope="session")
+def pair_grids(tmp_path_factory, compose_config) -> Path:
+    """A smoke grid store with 8 train and 3 val environments; returns its ``grids`` root."""
+    from data.generate import generate
+
+    artifacts = tmp_path_factory.mktemp("pair_store")
+    generate(
+        compose_config(
+            "generate", ["experiment=smoke", f"paths.artifacts={artifacts}", "num_train=8", "num_val=3"]
+        )
+    )
+    return artifacts / "grids"

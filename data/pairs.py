@@ -1,0 +1,187 @@
+"""Training pairs ((x_r, dbar, scan), V, grad V) from one solved environment (SPEC section 5).
+
+For an environment the sampler draws origins ("egos") in free space, renders the scan at each,
+and labels states near each origin that the scan sees, with V and grad V from the grid expressed
+in the origin's frame. Everything is a pure function of the environment and the random generator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from data.failure import signed_distance
+from data.fields import in_bounds, interpolate, value_and_gradient
+from data.geometry import LidarSpec, gradient_to_origin_frame, render_scan, to_origin_frame, visible
+from data.settings import GridSpec
+from data.store import EnvironmentGrid
+
+
+@dataclass(frozen=True)
+class SamplingSpec:
+    """How pairs are drawn around origins (paper section V-A2).
+
+    Attributes:
+        origins_per_environment: O origins per environment and batch.
+        states_per_origin: S labelled states per origin.
+        ego_radius: origins have |px|, |py| < ego_radius (m).
+        rel_radius: states lie within rel_radius (m) of their origin.
+        lidar: the sensor whose scan the network reads.
+        max_tries: rejection rounds before an origin or its states count as impossible to draw.
+    """
+
+    origins_per_environment: int = 10
+    states_per_origin: int = 500
+    ego_radius: float = 4.0
+    rel_radius: float = 1.0
+    lidar: LidarSpec = field(default_factory=LidarSpec)
+    max_tries: int = 50
+
+    def __post_init__(self) -> None:
+        for name in ("origins_per_environment", "states_per_origin", "max_tries"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"sampling.{name} must be a positive integer, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        for name in ("ego_radius", "rel_radius"):
+            value = float(getattr(self, name))
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"sampling.{name} must be a positive length in m, got {value}")
+            object.__setattr__(self, name, value)
+
+    @property
+    def pairs_per_environment(self) -> int:
+        return self.origins_per_environment * self.states_per_origin
+
+
+@dataclass(frozen=True)
+class PreparedEnvironment:
+    """An environment ready for sampling: its (Nx, Ny, Ntheta, 4) value-and-gradient field."""
+
+    index: int
+    obstacles: np.ndarray
+    disturbance_bound: np.ndarray
+    field: np.ndarray
+
+    @classmethod
+    def from_grid(cls, grid: EnvironmentGrid, spec: GridSpec) -> PreparedEnvironment:
+        return cls(grid.index, grid.obstacles, grid.disturbance_bound, value_and_gradient(grid.value, spec))
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """P = O * S training pairs, float32, in the origin frames (SPEC section 5).
+
+    Attributes:
+        state: (P, 3) x_r = (px, py, theta) relative to the origin (m, m, rad).
+        disturbance_bound: (P, 2) (dbar_xy m/s, dbar_theta rad/s).
+        lidar: (P, num_rays) the origin's scan (m).
+        value: (P,) V (m).
+        grad: (P, 3) dV/dx_r.
+        origin: (O, 3) world poses of the origins; pair p belongs to origin p // S.
+    """
+
+    state: np.ndarray
+    disturbance_bound: np.ndarray
+    lidar: np.ndarray
+    value: np.ndarray
+    grad: np.ndarray
+    origin: np.ndarray
+
+
+class PairSampler:
+    """Draws pairs from environments on one grid.
+
+    Args:
+        grid: the grid the environments were solved on.
+        robot_radius: the robot's radius (m); origins keep l > 0.
+        spec: the sampling settings.
+    """
+
+    def __init__(self, grid: GridSpec, robot_radius: float, spec: SamplingSpec):
+        self.grid = grid
+        self.robot_radius = robot_radius
+        self.spec = spec
+
+    def sample_origins(self, environment: PreparedEnvironment, rng: np.random.Generator) -> np.ndarray:
+        """(O, 3) origin poses with |px|, |py| < ego_radius and l > 0, theta uniform.
+
+        Raises:
+            ValueError: when max_tries rounds find too few free origins, naming the environment.
+        """
+        count, radius = self.spec.origins_per_environment, self.spec.ego_radius
+        found = np.empty((0, 2))
+        for _ in range(self.spec.max_tries):
+            candidates = rng.uniform(-radius, radius, size=(4 * count, 2))
+            free = signed_distance(candidates, environment.obstacles, self.robot_radius) > 0
+            found = np.concatenate([found, candidates[free]])[:count]
+            if len(found) == count:
+                theta = rng.uniform(-np.pi, np.pi, size=(count, 1))
+                return np.hstack([found, theta])
+        raise ValueError(
+            f"environment {environment.index}: found only {len(found)} of {count} free origins within "
+            f"|px|, |py| < sampling.ego_radius={radius} m in {self.spec.max_tries} tries; the obstacles "
+            f"cover almost all of that square"
+        )
+
+    def sample_states(
+        self,
+        environment: PreparedEnvironment,
+        origins: np.ndarray,
+        scans: np.ndarray,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """(O, S, 3) world states within rel_radius of each origin that its scan sees.
+
+        Positions are uniform over the visible part of the disc, theta uniform; states outside the
+        grid are never returned.
+        """
+        count, per_origin = len(origins), self.spec.states_per_origin
+        states = np.empty((count, per_origin, 3))
+        filled = np.zeros(count, dtype=np.int64)
+        for _ in range(self.spec.max_tries):
+            pending = np.flatnonzero(filled < per_origin)
+            if len(pending) == 0:
+                return states
+            shape = (len(pending), 2 * per_origin)
+            radius = self.spec.rel_radius * np.sqrt(rng.random(shape))
+            angle = rng.uniform(-np.pi, np.pi, shape)
+            xy = origins[pending, None, :2] + np.stack([radius * np.cos(angle), radius * np.sin(angle)], -1)
+            candidates = np.concatenate([xy, rng.uniform(-np.pi, np.pi, shape)[..., None]], axis=-1)
+            ok = in_bounds(self.grid, candidates)
+            ok &= visible(origins[pending], scans[pending], xy, environment.obstacles, self.spec.lidar)
+            for row, o in enumerate(pending):
+                take = candidates[row][ok[row]][: per_origin - filled[o]]
+                states[o, filled[o] : filled[o] + len(take)] = take
+                filled[o] += len(take)
+        short = int(np.flatnonzero(filled < per_origin)[0])
+        raise ValueError(
+            f"environment {environment.index}: origin {origins[short].tolist()} sees only {filled[short]} of "
+            f"{per_origin} states within sampling.rel_radius={self.spec.rel_radius} m in "
+            f"{self.spec.max_tries} tries"
+        )
+
+    def sample(self, environment: PreparedEnvironment, rng: np.random.Generator) -> Pairs:
+        """O * S pairs of one environment."""
+        origins = self.sample_origins(environment, rng)
+        scans = render_scan(origins, environment.obstacles, self.spec.lidar)
+        return self.label(environment, origins, scans, self.sample_states(environment, origins, scans, rng))
+
+    def label(
+        self, environment: PreparedEnvironment, origins: np.ndarray, scans: np.ndarray, states: np.ndarray
+    ) -> Pairs:
+        """Pairs of world states (O, S, 3) seen from origins (O, 3) with their scans (O, R)."""
+        count, per_origin = states.shape[:2]
+        labels = interpolate(environment.field, self.grid, states.reshape(-1, 3))
+        origin_of_pair = np.repeat(origins, per_origin, axis=0)
+        return Pairs(
+            state=to_origin_frame(states.reshape(-1, 3), origin_of_pair).astype(np.float32),
+            disturbance_bound=np.broadcast_to(
+                environment.disturbance_bound.astype(np.float32), (count * per_origin, 2)
+            ),
+            lidar=np.repeat(scans.astype(np.float32), per_origin, axis=0),
+            value=labels[:, 0],
+            grad=gradient_to_origin_frame(labels[:, 1:], origin_of_pair[:, 2]).astype(np.float32),
+            origin=origins,
+        )

@@ -1,0 +1,64 @@
+"""Interpolation of values and central-difference gradients off a grid (SPEC section 5)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from data.failure import signed_distance
+from data.fields import in_bounds, interpolate, value_and_gradient
+from data.settings import GridSpec
+
+GRID = GridSpec(lo=(-5.0, -5.0, -np.pi), hi=(5.0, 5.0, np.pi), shape=(51, 41, 24))
+
+
+def random_states(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(-5, 5, n), rng.uniform(-5, 5, n), rng.uniform(-np.pi, np.pi, n)])
+
+
+def test_interpolation_is_exact_on_a_linear_field() -> None:
+    x, y, theta = np.meshgrid(*GRID.coordinate_vectors(), indexing="ij")
+    field = (0.3 * x - 1.2 * y + 0.7 * theta + 2.0)[..., None]
+    states = random_states(2000)
+    # theta stays away from the periodic seam, where a linear field in theta jumps
+    states[:, 2] = np.clip(states[:, 2], -np.pi, np.pi - GRID.spacings()[2])
+    expected = 0.3 * states[:, 0] - 1.2 * states[:, 1] + 0.7 * states[:, 2] + 2.0
+    np.testing.assert_allclose(interpolate(field, GRID, states)[:, 0], expected, atol=1e-5)
+    # at the grid nodes, interpolation returns the node values
+    nodes = GRID.states()[::7, ::5, ::3].reshape(-1, 3)
+    np.testing.assert_allclose(interpolate(field, GRID, nodes)[:, 0], field[::7, ::5, ::3].ravel(), atol=1e-5)
+
+
+def test_gradient_of_the_failure_function() -> None:
+    obstacle = np.array([[0.5, -0.5, 1.0]])
+    value = np.broadcast_to(signed_distance(GRID.states()[..., :2], obstacle, 0.3), GRID.shape)
+    field = value_and_gradient(value.astype(np.float32), GRID)
+    states = random_states(2000, seed=1)
+    distance = np.hypot(states[:, 0] - 0.5, states[:, 1] + 0.5)
+    states = states[(distance > 1.0) & (np.abs(states[:, :2]).max(axis=1) < 4.8)]  # away from the kink
+    out = interpolate(field, GRID, states)
+    unit = (states[:, :2] - obstacle[0, :2]) / np.hypot(*(states[:, :2] - obstacle[0, :2]).T)[:, None]
+    np.testing.assert_allclose(out[:, 0], signed_distance(states[:, :2], obstacle, 0.3), atol=0.01)
+    np.testing.assert_allclose(out[:, 1:3], unit, atol=0.05)
+    np.testing.assert_allclose(out[:, 3], 0.0, atol=1e-6)
+
+
+def test_theta_gradient_wraps_around() -> None:
+    theta = GRID.coordinate_vectors()[2]
+    value = np.broadcast_to(np.sin(theta), GRID.shape).astype(np.float32)
+    field = value_and_gradient(value, GRID)
+    states = np.array([[0.0, 0.0, -np.pi], [0.0, 0.0, np.pi - 1e-3], [1.0, 2.0, 3.1], [1.0, 2.0, -3.1]])
+    out = interpolate(field, GRID, states)
+    spacing = GRID.spacings()[2]
+    # central differences of sin shrink the derivative by sin(h) / h, interpolation adds O(h^2)
+    np.testing.assert_allclose(out[:, 3], np.cos(states[:, 2]), atol=spacing**2)
+    np.testing.assert_allclose(out[:, 0], np.sin(states[:, 2]), atol=spacing**2)
+
+
+def test_out_of_bounds_states_are_refused() -> None:
+    states = np.array([[0.0, 0.0, 10.0], [5.2, 0.0, 0.0]])
+    np.testing.assert_array_equal(in_bounds(GRID, states), [True, False])
+    field = np.zeros(GRID.shape + (1,), dtype=np.float32)
+    with pytest.raises(ValueError, match="outside the grid"):
+        interpolate(field, GRID, states)
