@@ -50,13 +50,14 @@ def interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.nda
         (..., C) float32.
     """
     states = np.asarray(states, dtype=np.float64)
-    if not np.all(in_bounds(grid, states)):
-        bad = states[~in_bounds(grid, states)][0]
+    inside = in_bounds(grid, states)
+    if not np.all(inside):
+        bad = states[~inside][0]
         raise ValueError(f"state {bad.tolist()} lies outside the grid [{grid.lo}, {grid.hi}]")
-    shape = np.array(grid.shape)
+    shape, spacings = grid.shape, grid.spacings()
     corners_index, corners_weight = [], []
     for axis in range(3):
-        position = (states[..., axis] - grid.lo[axis]) / grid.spacings()[axis]
+        position = (states[..., axis] - grid.lo[axis]) / spacings[axis]
         if axis in grid.periodic_dims:
             lower = np.floor(position)
             i0 = lower.astype(np.int64) % shape[axis]
@@ -65,11 +66,11 @@ def interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.nda
             lower = np.clip(np.floor(position), 0, shape[axis] - 2)
             i0 = lower.astype(np.int64)
             i1 = i0 + 1
-        weight = position - lower
+        weight = (position - lower).astype(np.float32)
         corners_index.append((i0, i1))
         corners_weight.append((1 - weight, weight))
     flat = field.reshape(-1, field.shape[-1])
-    out = np.zeros(states.shape[:-1] + (field.shape[-1],), dtype=np.float64)
+    out = np.zeros(states.shape[:-1] + (field.shape[-1],), dtype=np.float32)
     for a in (0, 1):
         for b in (0, 1):
             base = (corners_index[0][a] * shape[1] + corners_index[1][b]) * shape[2]
@@ -77,4 +78,4 @@ def interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.nda
             for c in (0, 1):
                 w = wab * corners_weight[2][c]
                 out += w[..., None] * flat[base + corners_index[2][c]]
-    return out.astype(np.float32)
+    return out

@@ -135,32 +135,47 @@ class PairSampler:
         """(O, S, 3) world states within rel_radius of each origin that its scan sees.
 
         Positions are uniform over the visible part of the disc, theta uniform; states outside the
-        grid are never returned.
+        grid are never returned. Only obstacles that reach into an origin's disc can hide a state,
+        so each origin's visibility test looks at those alone.
+
+        Raises:
+            ValueError: when an origin sees too few states in max_tries rounds, naming it.
         """
-        count, per_origin = len(origins), self.spec.states_per_origin
-        states = np.empty((count, per_origin, 3))
-        filled = np.zeros(count, dtype=np.int64)
-        for _ in range(self.spec.max_tries):
-            pending = np.flatnonzero(filled < per_origin)
-            if len(pending) == 0:
-                return states
-            shape = (len(pending), 2 * per_origin)
-            radius = self.spec.rel_radius * np.sqrt(rng.random(shape))
-            angle = rng.uniform(-np.pi, np.pi, shape)
-            xy = origins[pending, None, :2] + np.stack([radius * np.cos(angle), radius * np.sin(angle)], -1)
-            candidates = np.concatenate([xy, rng.uniform(-np.pi, np.pi, shape)[..., None]], axis=-1)
-            ok = in_bounds(self.grid, candidates)
-            ok &= visible(origins[pending], scans[pending], xy, environment.obstacles, self.spec.lidar)
-            for row, o in enumerate(pending):
-                take = candidates[row][ok[row]][: per_origin - filled[o]]
-                states[o, filled[o] : filled[o] + len(take)] = take
-                filled[o] += len(take)
-        short = int(np.flatnonzero(filled < per_origin)[0])
-        raise ValueError(
-            f"environment {environment.index}: origin {origins[short].tolist()} sees only {filled[short]} of "
-            f"{per_origin} states within sampling.rel_radius={self.spec.rel_radius} m in "
-            f"{self.spec.max_tries} tries"
-        )
+        per_origin, rel_radius = self.spec.states_per_origin, self.spec.rel_radius
+        reach = rel_radius + float(np.hypot(*self.spec.lidar.mounting_offset))
+        states = np.empty((len(origins), per_origin, 3))
+        for o, origin in enumerate(origins):
+            gap = np.hypot(*(environment.obstacles[:, :2] - origin[:2]).T) - environment.obstacles[:, 2]
+            nearby = environment.obstacles[gap < reach]
+            filled = 0
+            for _ in range(self.spec.max_tries):
+                # a few more candidates than needed: most of the disc is usually in view
+                count = int(1.25 * (per_origin - filled)) + 16
+                radius = rel_radius * np.sqrt(rng.random(count))
+                angle = rng.uniform(-np.pi, np.pi, count)
+                candidates = np.column_stack(
+                    [
+                        origin[0] + radius * np.cos(angle),
+                        origin[1] + radius * np.sin(angle),
+                        rng.uniform(-np.pi, np.pi, count),
+                    ]
+                )
+                ok = in_bounds(self.grid, candidates)
+                ok &= visible(
+                    origin[None], scans[o : o + 1], candidates[None, :, :2], nearby, self.spec.lidar
+                )[0]
+                take = candidates[ok][: per_origin - filled]
+                states[o, filled : filled + len(take)] = take
+                filled += len(take)
+                if filled == per_origin:
+                    break
+            else:
+                raise ValueError(
+                    f"environment {environment.index}: origin {origin.tolist()} sees only {filled} of "
+                    f"{per_origin} states within sampling.rel_radius={rel_radius} m in "
+                    f"{self.spec.max_tries} tries"
+                )
+        return states
 
     def sample(self, environment: PreparedEnvironment, rng: np.random.Generator) -> Pairs:
         """O * S pairs of one environment."""
