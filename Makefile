@@ -30,7 +30,7 @@ test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 test-full: $(STAMP) ## every test, the slow ones included
 	$(PY) -m pytest -q
 
-bench: $(STAMP) ## run every benchmark under bench/ and print its figures
+bench: data ## run every benchmark under bench/ (after `make data`) and print its figures
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 lint: $(STAMP) ## ruff check and format check
