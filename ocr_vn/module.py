@@ -1,0 +1,125 @@
+"""The LightningModule that trains the OCR value network (SPEC section 6).
+
+Loss = mean (V_psi - V)^2 + grad_weight * mean ||dV_psi/dx_r - dV/dx_r||^2 over the batch.
+Validation supervises the gradient too; the explicit chain rule needs no autograd, and the
+autograd method runs under ``torch.enable_grad()`` (the trainer must not use inference mode).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import lightning as L
+import torch
+
+from ocr_vn.siren import OCRValueNetwork
+
+GRAD_METHODS = ("explicit", "autograd")
+Batch = dict[str, torch.Tensor]
+
+
+class OCRVNModule(L.LightningModule):
+    """Trains ``net`` on (x_r, dbar, scan) -> (V, grad V) pairs.
+
+    Args:
+        net: the value network (saved in checkpoints through its ``config``).
+        optimizer: a partial that takes the parameters (``_partial_: true`` in the config).
+        grad_weight: weight of the gradient term (paper 1).
+        grad_method: "explicit" (chain rule through the sine layers) or "autograd" (double backward).
+    """
+
+    def __init__(
+        self,
+        net: OCRValueNetwork,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        grad_weight: float = 1.0,
+        grad_method: str = "explicit",
+    ):
+        super().__init__()
+        if grad_method not in GRAD_METHODS:
+            raise ValueError(f"model.grad_method must be one of {GRAD_METHODS}, got {grad_method!r}")
+        if not grad_weight >= 0:
+            raise ValueError(f"model.grad_weight must be >= 0, got {grad_weight}")
+        self.save_hyperparameters(ignore=["net"])
+        self.net = net
+        self.optimizer_factory = optimizer
+        self.grad_weight = grad_weight
+        self.grad_method = grad_method
+
+    def value_and_grad(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        inputs = (batch["state"], batch["disturbance_bound"], batch["lidar"])
+        if self.grad_method == "explicit":
+            return self.net.value_and_grad(*inputs)
+        return self.net.value_and_grad_autograd(*inputs, create_graph=self.training)
+
+    def _shared_step(self, batch: Batch, stage: str) -> torch.Tensor:
+        value, grad = self.value_and_grad(batch)
+        value_error = value - batch["value"]
+        grad_error = grad - batch["grad"]
+        value_mse = value_error.pow(2).mean()
+        grad_mse = grad_error.pow(2).sum(-1).mean()
+        loss = value_mse + self.grad_weight * grad_mse
+        unsafe = batch["value"] <= 0
+        predicted_safe = value.detach() > 0
+        metrics = {
+            f"{stage}/loss": loss.detach(),
+            f"{stage}/value_mse": value_mse.detach(),
+            f"{stage}/grad_mse": grad_mse.detach(),
+            f"{stage}/value_mae": value_error.detach().abs().mean(),
+            f"{stage}/grad_mae": grad_error.detach().abs().mean(),
+            # rates among the truly unsafe and the truly safe states of the batch
+            f"{stage}/unsafe_predicted_safe": _rate(predicted_safe, unsafe),
+            f"{stage}/safe_predicted_unsafe": _rate(~predicted_safe, ~unsafe),
+        }
+        self.log_dict(metrics, prog_bar=False, batch_size=len(value), sync_dist=stage != "train")
+        self.log(f"{stage}/loss", loss.detach(), prog_bar=True, batch_size=len(value), sync_dist=stage != "train")
+        return loss
+
+    def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
+        loss = self._shared_step(batch, "train")
+        if not torch.isfinite(loss):
+            finite = {k: bool(torch.isfinite(v).all()) for k, v in batch.items()}
+            raise FloatingPointError(
+                f"non-finite training loss {loss.item()} at epoch {self.current_epoch}, batch {batch_idx} "
+                f"(global step {self.global_step}); inputs finite: {finite}"
+            )
+        return loss
+
+    def setup(self, stage: str) -> None:
+        # Lightning validates inside fit without inference mode, but trainer.validate and
+        # trainer.test honour trainer.inference_mode, which enable_grad cannot lift
+        loop = {"validate": self.trainer.validate_loop, "test": self.trainer.test_loop}.get(stage)
+        if self.grad_method == "autograd" and loop is not None and loop.inference_mode:
+            raise ValueError(
+                "model.grad_method=autograd needs autograd in validation: set trainer.inference_mode=false"
+            )
+
+    def validation_step(self, batch: Batch, batch_idx: int) -> None:
+        self._shared_step(batch, "val")
+
+    def test_step(self, batch: Batch, batch_idx: int) -> None:
+        self._shared_step(batch, "test")
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return self.optimizer_factory(params=self.parameters())
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["net_config"] = dict(self.net.config)
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        stored = checkpoint.get("net_config")
+        if stored is None:
+            raise ValueError("the checkpoint has no net_config: it was not written by OCRVNModule")
+        differences = {
+            k: (stored.get(k), v) for k, v in self.net.config.items() if stored.get(k) != v
+        }
+        if differences:
+            detail = ", ".join(f"{k}: checkpoint {a!r}, this model {b!r}" for k, (a, b) in differences.items())
+            raise ValueError(f"the checkpoint is for a different network or input spec: {detail}")
+
+
+def _rate(event: torch.Tensor, among: torch.Tensor) -> torch.Tensor:
+    """Fraction of ``among`` where ``event`` holds (0 when ``among`` is empty)."""
+    count = among.sum()
+    return (event & among).sum() / count.clamp(min=1)

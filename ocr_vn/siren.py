@@ -1,0 +1,182 @@
+"""The OCR value network: a SIREN over (x_r, dbar, scan) with its exact input gradient (SPEC section 6).
+
+Inputs are in physical units: x_r = (px m, py m, theta rad) in the frame of the scan's origin,
+dbar = (dbar_xy m/s, dbar_theta rad/s), and the scan (num_rays ranges in m). The affine
+normalisation of every input and of the output lives in the module as buffers, so training,
+calibration, export and the filter all feed physical units and read V in metres.
+
+``value_and_grad`` returns V and dV/dx_r by the chain rule written out through the sine layers
+(reverse accumulation: one cotangent per layer, the layers' cosines reused from the forward
+pass). It is plain tensor algebra, so it exports to ONNX and trains with ordinary backprop;
+``value_and_grad_autograd`` gives the same through ``torch.autograd.grad`` for checks.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import nn
+
+STATE_DIM, DISTURBANCE_DIM = 3, 2
+
+
+class SineLayer(nn.Module):
+    """sin(omega_0 * (W x + b)) with the SIREN initialisation (Sitzmann et al., 2020).
+
+    The first layer's weights are uniform in +-1/fan_in; later layers' in +-sqrt(6/fan_in)/omega_0,
+    which keeps the pre-activations' distribution the same through depth.
+    """
+
+    def __init__(self, fan_in: int, fan_out: int, omega_0: float, first: bool):
+        super().__init__()
+        self.omega_0 = omega_0
+        self.linear = nn.Linear(fan_in, fan_out)
+        bound = 1 / fan_in if first else math.sqrt(6 / fan_in) / omega_0
+        with torch.no_grad():
+            self.linear.weight.uniform_(-bound, bound)
+
+    def preactivation(self, x: torch.Tensor) -> torch.Tensor:
+        """omega_0 * (W x + b), (B, fan_out)."""
+        return self.omega_0 * self.linear(x)
+
+
+class OCRValueNetwork(nn.Module):
+    """V_psi(x_r, dbar, scan) in metres.
+
+    Args:
+        width: units per hidden layer (paper 512).
+        depth: hidden sine layers (paper 4).
+        omega_0: SIREN frequency (paper 30).
+        num_rays: scan length.
+        state_scale: half-ranges (m, m, rad) of x_r used to normalise it to about [-1, 1].
+        disturbance_bound_lo, disturbance_bound_hi: (dbar_xy, dbar_theta) range seen in training.
+        lidar_range: (min, max) of a reading in m.
+        value_scale: V = value_scale * (network output) + value_offset, in m.
+        value_offset: m.
+    """
+
+    def __init__(
+        self,
+        width: int = 512,
+        depth: int = 4,
+        omega_0: float = 30.0,
+        num_rays: int = 100,
+        state_scale: Sequence[float] = (1.0, 1.0, math.pi),
+        disturbance_bound_lo: Sequence[float] = (0.0, 0.0),
+        disturbance_bound_hi: Sequence[float] = (1.0, 2.0),
+        lidar_range: Sequence[float] = (0.2, 10.0),
+        value_scale: float = 1.0,
+        value_offset: float = 0.0,
+    ):
+        super().__init__()
+        if width < 1 or depth < 1:
+            raise ValueError(f"model width and depth must be positive, got width={width}, depth={depth}")
+        lo, hi = torch.tensor(disturbance_bound_lo, dtype=torch.float32), torch.tensor(disturbance_bound_hi)
+        lidar_lo, lidar_hi = float(lidar_range[0]), float(lidar_range[1])
+        if not (torch.all(hi >= lo) and lidar_hi > lidar_lo and min(state_scale) > 0 and value_scale > 0):
+            raise ValueError(
+                f"bad normalisation: disturbance_bound [{lo.tolist()}, {hi.tolist()}], lidar_range "
+                f"{list(lidar_range)}, state_scale {list(state_scale)}, value_scale {value_scale}"
+            )
+        self.config: dict[str, Any] = {
+            "width": int(width),
+            "depth": int(depth),
+            "omega_0": float(omega_0),
+            "num_rays": int(num_rays),
+            "state_scale": [float(v) for v in state_scale],
+            "disturbance_bound_lo": lo.tolist(),
+            "disturbance_bound_hi": hi.tolist(),
+            "lidar_range": [lidar_lo, lidar_hi],
+            "value_scale": float(value_scale),
+            "value_offset": float(value_offset),
+        }
+        center = torch.cat([torch.zeros(STATE_DIM), (lo + hi) / 2, torch.full((num_rays,), (lidar_lo + lidar_hi) / 2)])
+        # a disturbance range of zero width (a fixed bound) still needs a finite scale
+        half = torch.cat(
+            [
+                torch.tensor(state_scale, dtype=torch.float32),
+                torch.clamp((hi - lo) / 2, min=1e-3),
+                torch.full((num_rays,), (lidar_hi - lidar_lo) / 2),
+            ]
+        )
+        self.register_buffer("input_center", center.float())
+        self.register_buffer("input_scale", half.float())
+        self.register_buffer("value_scale", torch.tensor(float(value_scale)))
+        self.register_buffer("value_offset", torch.tensor(float(value_offset)))
+        in_features = STATE_DIM + DISTURBANCE_DIM + num_rays
+        self.layers = nn.ModuleList(
+            SineLayer(in_features if i == 0 else width, width, omega_0, first=i == 0) for i in range(depth)
+        )
+        self.head = nn.Linear(width, 1)
+        with torch.no_grad():
+            bound = math.sqrt(6 / width) / omega_0
+            self.head.weight.uniform_(-bound, bound)
+
+    @property
+    def num_rays(self) -> int:
+        return self.config["num_rays"]
+
+    def _inputs(self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:
+        if state.shape[-1] != STATE_DIM or disturbance_bound.shape[-1] != DISTURBANCE_DIM:
+            raise ValueError(
+                f"expected state (B, 3) and disturbance_bound (B, 2), got {tuple(state.shape)} and "
+                f"{tuple(disturbance_bound.shape)}"
+            )
+        if lidar.shape[-1] != self.num_rays:
+            raise ValueError(f"expected lidar (B, {self.num_rays}), got {tuple(lidar.shape)}")
+        x = torch.cat([state, disturbance_bound, lidar], dim=-1)
+        return (x - self.input_center) / self.input_scale
+
+    def forward(self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:
+        """V (B,) in m for state (B, 3), disturbance_bound (B, 2), lidar (B, num_rays)."""
+        h = self._inputs(state, disturbance_bound, lidar)
+        for layer in self.layers:
+            h = torch.sin(layer.preactivation(h))
+        return self.head(h).squeeze(-1) * self.value_scale + self.value_offset
+
+    def value_and_grad(
+        self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """V (B,) in m and dV/dx_r (B, 3), by the explicit chain rule.
+
+        With h_l = sin(z_l), z_l = omega_0 (W_l h_{l-1} + b_l), the cotangent runs back as
+        g_{l-1} = omega_0 W_l^T (cos(z_l) * g_l), starting from the head's weights; the first
+        layer maps it onto the normalised inputs, and the state's scale maps it onto x_r.
+        """
+        h = self._inputs(state, disturbance_bound, lidar)
+        cosines = []
+        for layer in self.layers:
+            z = layer.preactivation(h)
+            h = torch.sin(z)
+            cosines.append(torch.cos(z))
+        value = self.head(h).squeeze(-1) * self.value_scale + self.value_offset
+        g = self.head.weight.expand(h.shape[0], -1)  # dV/dh_L up to value_scale, (B, width)
+        for layer, cosine in zip(reversed(self.layers[1:]), reversed(cosines[1:]), strict=True):
+            g = (g * cosine) @ (layer.omega_0 * layer.linear.weight)
+        first = self.layers[0]
+        g = (g * cosines[0]) @ (first.omega_0 * first.linear.weight[:, :STATE_DIM])
+        return value, g * (self.value_scale / self.input_scale[:STATE_DIM])
+
+    def value_and_grad_autograd(
+        self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor, create_graph: bool = True
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """V and dV/dx_r through ``torch.autograd.grad`` (double backward when trained on)."""
+        with torch.enable_grad():
+            state = state.detach().requires_grad_(True)
+            value = self(state, disturbance_bound, lidar)
+            (grad,) = torch.autograd.grad(value.sum(), state, create_graph=create_graph)
+        return value, grad
+
+
+def network_kwargs(input_spec: Any) -> dict[str, Any]:
+    """The normalisation arguments of ``OCRValueNetwork`` for a ``data.datamodule.InputSpec``."""
+    return {
+        "num_rays": input_spec.lidar.num_rays,
+        "state_scale": (input_spec.rel_radius, input_spec.rel_radius, math.pi),
+        "disturbance_bound_lo": tuple(input_spec.disturbance_bound_lo),
+        "disturbance_bound_hi": tuple(input_spec.disturbance_bound_hi),
+        "lidar_range": (input_spec.lidar.min_range, input_spec.lidar.max_range),
+    }
