@@ -33,11 +33,16 @@ def collate(pairs: list[Pairs]) -> Batch:
     return {key: torch.from_numpy(np.concatenate([getattr(p, key) for p in pairs])) for key in BATCH_KEYS}
 
 
+def _rank() -> tuple[int, int]:
+    """(rank, world size) of this DDP process; (0, 1) without DDP."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
 def _shard() -> tuple[int, int]:
     """(index, count) of this process's share: DDP rank and DataLoader worker together."""
-    rank, world = 0, 1
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
-        rank, world = torch.distributed.get_rank(), torch.distributed.get_world_size()
+    rank, world = _rank()
     info = get_worker_info()
     worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
     return rank * workers + worker, world * workers
@@ -84,6 +89,7 @@ class PairStream(IterableDataset):
         train: training stream (random environments) or validation stream (fixed pairs).
         cache_size: prepared environments kept per worker.
         limit: use only the first ``limit`` environments of the split (None: all).
+        workers: the DataLoader's worker count (for ``len``; 0 counts as 1).
     """
 
     def __init__(
@@ -97,9 +103,11 @@ class PairStream(IterableDataset):
         train: bool = True,
         cache_size: int = 32,
         limit: int | None = None,
+        workers: int = 0,
     ):
         super().__init__()
         self.limit = limit
+        self.workers = max(workers, 1)
         self.store_dir = Path(store_dir)
         self.sampling = sampling
         self.environments_per_batch = environments_per_batch
@@ -112,6 +120,16 @@ class PairStream(IterableDataset):
     def shard_environments(self, store: GridStore, shard: int, shards: int) -> list[int]:
         """The environment indices of one shard (disjoint between shards)."""
         return store.indices[: self.limit][shard::shards]
+
+    def __len__(self) -> int:
+        """Batches this process's DataLoader yields (all its workers together)."""
+        rank, world = _rank()
+        shards = world * self.workers
+        if self.train:
+            return self.batches // shards * self.workers
+        indices = GridStore(self.store_dir).indices[: self.limit]
+        shares = (len(indices[rank * self.workers + w :: shards]) for w in range(self.workers))
+        return sum(-(-n // self.environments_per_batch) for n in shares)
 
     def __iter__(self) -> Iterator[Batch]:
         store = GridStore(self.store_dir)
@@ -296,6 +314,7 @@ class GridPairDataModule(L.LightningDataModule):
             seed=self.seed,
             epoch=epoch,
             cache_size=self.cache_size,
+            workers=self.num_workers,
         )
         return self._loader(stream)
 
@@ -309,5 +328,6 @@ class GridPairDataModule(L.LightningDataModule):
             train=False,
             cache_size=self.cache_size,
             limit=self.val_environments,
+            workers=self.num_workers,
         )
         return self._loader(stream)

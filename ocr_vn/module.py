@@ -41,7 +41,8 @@ class OCRVNModule(L.LightningModule):
             raise ValueError(f"model.grad_method must be one of {GRAD_METHODS}, got {grad_method!r}")
         if not grad_weight >= 0:
             raise ValueError(f"model.grad_weight must be >= 0, got {grad_weight}")
-        self.save_hyperparameters(ignore=["net"])
+        # the optimizer partial is config, not data: checkpoints stay loadable with weights_only=True
+        self.save_hyperparameters(ignore=["net", "optimizer"])
         self.net = net
         self.optimizer_factory = optimizer
         self.grad_weight = grad_weight
@@ -63,7 +64,6 @@ class OCRVNModule(L.LightningModule):
         unsafe = batch["value"] <= 0
         predicted_safe = value.detach() > 0
         metrics = {
-            f"{stage}/loss": loss.detach(),
             f"{stage}/value_mse": value_mse.detach(),
             f"{stage}/grad_mse": grad_mse.detach(),
             f"{stage}/value_mae": value_error.detach().abs().mean(),
@@ -73,7 +73,9 @@ class OCRVNModule(L.LightningModule):
             f"{stage}/safe_predicted_unsafe": _rate(~predicted_safe, ~unsafe),
         }
         self.log_dict(metrics, prog_bar=False, batch_size=len(value), sync_dist=stage != "train")
-        self.log(f"{stage}/loss", loss.detach(), prog_bar=True, batch_size=len(value), sync_dist=stage != "train")
+        self.log(
+            f"{stage}/loss", loss.detach(), prog_bar=True, batch_size=len(value), sync_dist=stage != "train"
+        )
         return loss
 
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
@@ -111,11 +113,11 @@ class OCRVNModule(L.LightningModule):
         stored = checkpoint.get("net_config")
         if stored is None:
             raise ValueError("the checkpoint has no net_config: it was not written by OCRVNModule")
-        differences = {
-            k: (stored.get(k), v) for k, v in self.net.config.items() if stored.get(k) != v
-        }
+        differences = {k: (stored.get(k), v) for k, v in self.net.config.items() if stored.get(k) != v}
         if differences:
-            detail = ", ".join(f"{k}: checkpoint {a!r}, this model {b!r}" for k, (a, b) in differences.items())
+            detail = ", ".join(
+                f"{k}: checkpoint {a!r}, this model {b!r}" for k, (a, b) in differences.items()
+            )
             raise ValueError(f"the checkpoint is for a different network or input spec: {detail}")
 
 

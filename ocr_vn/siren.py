@@ -93,7 +93,9 @@ class OCRValueNetwork(nn.Module):
             "value_scale": float(value_scale),
             "value_offset": float(value_offset),
         }
-        center = torch.cat([torch.zeros(STATE_DIM), (lo + hi) / 2, torch.full((num_rays,), (lidar_lo + lidar_hi) / 2)])
+        center = torch.cat(
+            [torch.zeros(STATE_DIM), (lo + hi) / 2, torch.full((num_rays,), (lidar_lo + lidar_hi) / 2)]
+        )
         # a disturbance range of zero width (a fixed bound) still needs a finite scale
         half = torch.cat(
             [
@@ -119,7 +121,9 @@ class OCRValueNetwork(nn.Module):
     def num_rays(self) -> int:
         return self.config["num_rays"]
 
-    def _inputs(self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:
+    def _inputs(
+        self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor
+    ) -> torch.Tensor:
         if state.shape[-1] != STATE_DIM or disturbance_bound.shape[-1] != DISTURBANCE_DIM:
             raise ValueError(
                 f"expected state (B, 3) and disturbance_bound (B, 2), got {tuple(state.shape)} and "
@@ -130,7 +134,9 @@ class OCRValueNetwork(nn.Module):
         x = torch.cat([state, disturbance_bound, lidar], dim=-1)
         return (x - self.input_center) / self.input_scale
 
-    def forward(self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor
+    ) -> torch.Tensor:
         """V (B,) in m for state (B, 3), disturbance_bound (B, 2), lidar (B, num_rays)."""
         h = self._inputs(state, disturbance_bound, lidar)
         for layer in self.layers:
@@ -161,7 +167,11 @@ class OCRValueNetwork(nn.Module):
         return value, g * (self.value_scale / self.input_scale[:STATE_DIM])
 
     def value_and_grad_autograd(
-        self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor, create_graph: bool = True
+        self,
+        state: torch.Tensor,
+        disturbance_bound: torch.Tensor,
+        lidar: torch.Tensor,
+        create_graph: bool = True,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """V and dV/dx_r through ``torch.autograd.grad`` (double backward when trained on)."""
         with torch.enable_grad():

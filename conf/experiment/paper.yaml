@@ -1,8 +1,21 @@
 # @package _global_
 # The paper's sizes (meant for a GPU): 1,000 + 100 environments on (100, 100, 60) at very_high.
+# One file sets the sizes of every stage; each stage reads only its own keys.
 grid:
   shape: [100, 100, 60]
 solver:
   accuracy: very_high
 num_train: 1000
 num_val: 100
+data:
+  states_per_origin: 500   # 10 x 10 x 500 = 50,000 pairs per batch
+  train_batches_per_epoch: 500
+  num_workers: 4
+model:
+  net:
+    width: 512
+    depth: 4
+  optimizer:
+    lr: 1.0e-5
+trainer:
+  max_epochs: 200

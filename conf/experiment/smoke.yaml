@@ -1,8 +1,22 @@
 # @package _global_
 # Tiny sizes for tests and quick checks: every stage finishes in well under a minute.
+# One file sets the sizes of every stage; each stage reads only its own keys.
 grid:
   shape: [21, 21, 12]
 solver:
   accuracy: low
 num_train: 4
 num_val: 2
+data:
+  environments_per_batch: 2
+  origins_per_environment: 3
+  states_per_origin: 20
+  train_batches_per_epoch: 2
+  num_workers: 0
+model:
+  net:
+    width: 32
+    depth: 2
+trainer:
+  max_epochs: 1
+validate_untrained: false

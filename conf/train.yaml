@@ -1,0 +1,19 @@
+# python train.py: fit the OCR value network on the grid store (SPEC sections 5-6).
+# Sweeps: python train.py -m model.net.width=128,256 (each run in its own directory).
+defaults:
+  - paths: default
+  - data: default
+  - model: siren
+  - trainer: default
+  - logger: wandb
+  - callbacks: default
+  - hydra: default
+  - _self_
+  - experiment: null
+
+task_name: train
+seed: 0
+# a checkpoint to resume an interrupted run from (its last.ckpt, say)
+ckpt_path: null
+# score the untrained network on the validation set first, to show what training bought
+validate_untrained: true

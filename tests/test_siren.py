@@ -1,0 +1,89 @@
+"""The SIREN value network: its explicit gradient, normalisation and initialisation (SPEC section 6)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from ocr_vn.siren import OCRValueNetwork
+
+
+def inputs(batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    state = torch.cat(
+        [torch.rand(batch, 2, generator=g) * 2 - 1, (torch.rand(batch, 1, generator=g) * 2 - 1) * math.pi], 1
+    )
+    dbar = torch.rand(batch, 2, generator=g) * torch.tensor([1.0, 2.0])
+    lidar = 0.2 + 9.8 * torch.rand(batch, 100, generator=g)
+    return state, dbar, lidar
+
+
+@pytest.mark.parametrize(("width", "depth", "value_scale"), [(32, 1, 1.0), (64, 3, 2.5), (128, 4, 0.5)])
+def test_explicit_gradient_equals_autograd(width: int, depth: int, value_scale: float) -> None:
+    torch.manual_seed(width)
+    net = OCRValueNetwork(
+        width=width, depth=depth, value_scale=value_scale, state_scale=(0.8, 1.2, math.pi)
+    ).double()
+    state, dbar, lidar = (x.double() for x in inputs(64))
+    value, grad = net.value_and_grad(state, dbar, lidar)
+    reference_value, reference_grad = net.value_and_grad_autograd(state, dbar, lidar)
+    torch.testing.assert_close(value, reference_value, rtol=0, atol=1e-12)
+    torch.testing.assert_close(grad, reference_grad, rtol=1e-9, atol=1e-12)
+    assert grad.abs().max() > 1e-4  # a real gradient, not zeros
+
+
+def test_explicit_gradient_trains_like_double_backward() -> None:
+    torch.manual_seed(0)
+    net = OCRValueNetwork(width=48, depth=3).double()
+    state, dbar, lidar = (x.double() for x in inputs(32, seed=1))
+    target = torch.randn(32, 3, dtype=torch.float64)
+
+    def parameter_grads(method: str) -> list[torch.Tensor]:
+        net.zero_grad()
+        _, grad = (
+            net.value_and_grad(state, dbar, lidar)
+            if method == "explicit"
+            else net.value_and_grad_autograd(state, dbar, lidar)
+        )
+        (grad - target).pow(2).sum().backward()
+        return [torch.zeros_like(p) if p.grad is None else p.grad.clone() for p in net.parameters()]
+
+    for a, b in zip(parameter_grads("explicit"), parameter_grads("autograd"), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-12)
+
+
+def test_inputs_are_physical_units_and_the_normalisation_is_in_the_state_dict() -> None:
+    net = OCRValueNetwork(width=16, depth=2, disturbance_bound_lo=(0.0, 0.0), disturbance_bound_hi=(1.0, 2.0))
+    keys = set(net.state_dict())
+    assert {"input_center", "input_scale", "value_scale", "value_offset"} <= keys
+    # a scan at mid-range, a mid-range disturbance and a zero state normalise to zeros
+    x = net._inputs(torch.zeros(1, 3), torch.tensor([[0.5, 1.0]]), torch.full((1, 100), 5.1))
+    torch.testing.assert_close(x, torch.zeros(1, 105))
+    doubled = OCRValueNetwork(width=16, depth=2, value_scale=2.0, value_offset=0.5)
+    doubled.load_state_dict(
+        {**net.state_dict(), "value_scale": torch.tensor(2.0), "value_offset": torch.tensor(0.5)}
+    )
+    state, dbar, lidar = inputs(8)
+    torch.testing.assert_close(doubled(state, dbar, lidar), 2 * net(state, dbar, lidar) + 0.5)
+
+
+def test_siren_initialisation_bounds() -> None:
+    net = OCRValueNetwork(width=256, depth=3, omega_0=30.0)
+    assert net.layers[0].linear.weight.abs().max() <= 1 / 105
+    assert net.layers[0].linear.weight.abs().max() > 0.9 / 105
+    bound = math.sqrt(6 / 256) / 30
+    assert net.layers[1].linear.weight.abs().max() <= bound
+    assert net.layers[1].linear.weight.abs().max() > 0.9 * bound
+
+
+def test_bad_shapes_are_refused() -> None:
+    net = OCRValueNetwork(width=16, depth=1)
+    state, dbar, lidar = inputs(4)
+    with pytest.raises(ValueError, match=r"lidar \(B, 100\)"):
+        net(state, dbar, lidar[:, :50])
+    with pytest.raises(ValueError, match="state"):
+        net(state[:, :2], dbar, lidar)
+    with pytest.raises(ValueError, match="width"):
+        OCRValueNetwork(width=0)

@@ -1,0 +1,205 @@
+"""train.py and the LightningModule on experiment=smoke: configs, fitting, validation, resume."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from hydra.utils import instantiate
+from torch.utils.data import DataLoader
+
+from data.datamodule import collate
+from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
+from data.store import GridStore
+from ocr_vn.module import OCRVNModule
+from ocr_vn.siren import OCRValueNetwork, network_kwargs
+from train import train
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+
+
+def smoke_train(compose_config, grids: Path, run: Path, *overrides: str):
+    return compose_config(
+        "train",
+        [
+            "experiment=smoke",
+            f"paths.grids={grids}",
+            f"paths.model={run}/model",
+            f"paths.output_dir={run}/run",
+            "logger=csv",
+            *overrides,
+        ],
+    )
+
+
+def real_batch(grids: Path, states: int = 50) -> dict[str, torch.Tensor]:
+    store = GridStore(grids / "train")
+    sampler = PairSampler(
+        store.spec.grid, 0.3, SamplingSpec(origins_per_environment=4, states_per_origin=states)
+    )
+    environment = PreparedEnvironment.from_grid(store.load(0), store.spec.grid)
+    return collate([sampler.sample(environment, np.random.default_rng(0))])
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        "logger=wandb",
+        "logger=csv",
+        "logger=tensorboard",
+        "trainer=default",
+        "trainer=cpu",
+        "trainer=ddp",
+        "model=siren",
+    ],
+)
+def test_every_config_group_instantiates(
+    compose_config, pair_grids: Path, tmp_path: Path, override: str
+) -> None:
+    cfg = smoke_train(compose_config, pair_grids, tmp_path, override)
+    datamodule = instantiate(cfg.data)
+    datamodule.setup("fit")
+    net = instantiate(cfg.model.net, **network_kwargs(datamodule.input_spec))
+    assert isinstance(instantiate(cfg.model, net=net), OCRVNModule)
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    logger = instantiate(cfg.logger)
+    assert isinstance(instantiate(cfg.trainer, callbacks=callbacks, logger=logger), L.Trainer)
+
+
+def test_smoke_training_writes_the_best_checkpoint(compose_config, pair_grids: Path, tmp_path: Path) -> None:
+    metrics, objects = train(smoke_train(compose_config, pair_grids, tmp_path, "validate_untrained=true"))
+    assert set(metrics) >= {"loss", "value_mae", "grad_mae", "unsafe_predicted_safe", "safe_predicted_unsafe"}
+    assert all(np.isfinite(v) for v in metrics.values())
+    assert set(objects["untrained"]) == set(metrics)
+    best = tmp_path / "model" / "best.ckpt"
+    assert objects["best_checkpoint"] == best and best.is_file()
+    checkpoint = torch.load(best, weights_only=True)
+    assert checkpoint["net_config"]["width"] == 32
+    net = OCRValueNetwork(**checkpoint["net_config"])
+    net.load_state_dict({k.removeprefix("net."): v for k, v in checkpoint["state_dict"].items()})
+
+
+def test_fast_dev_run(compose_config, pair_grids: Path, tmp_path: Path) -> None:
+    metrics, objects = train(smoke_train(compose_config, pair_grids, tmp_path, "+trainer.fast_dev_run=true"))
+    assert objects["trainer"].global_step == 1
+
+
+def test_resume_continues_the_step_count(compose_config, pair_grids: Path, tmp_path: Path) -> None:
+    _, first = train(smoke_train(compose_config, pair_grids, tmp_path))
+    assert first["trainer"].global_step == 2
+    last = tmp_path / "run" / "checkpoints" / "last.ckpt"
+    resumed_cfg = smoke_train(
+        compose_config, pair_grids, tmp_path / "again", f"ckpt_path={last}", "trainer.max_epochs=2"
+    )
+    _, resumed = train(resumed_cfg)
+    assert resumed["trainer"].global_step == 4 and resumed["trainer"].current_epoch == 2
+    other = smoke_train(
+        compose_config, pair_grids, tmp_path / "other", f"ckpt_path={last}", "model.net.width=16"
+    )
+    with pytest.raises(ValueError, match="width: checkpoint 32, this model 16"):
+        train(other)
+
+
+def test_the_model_overfits_one_batch(pair_grids: Path) -> None:
+    torch.manual_seed(0)
+    batch = real_batch(pair_grids)
+    net = OCRValueNetwork(width=64, depth=2, **network_kwargs(_input_spec(pair_grids)))
+    module = OCRVNModule(net, optimizer=lambda params: torch.optim.Adam(params, lr=1e-3))
+    optimizer = module.configure_optimizers()
+    losses = []
+    for _ in range(300):
+        optimizer.zero_grad()
+        value, grad = module.value_and_grad(batch)
+        loss = (value - batch["value"]).pow(2).mean() + (grad - batch["grad"]).pow(2).sum(-1).mean()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < losses[0] / 10
+
+
+@pytest.mark.parametrize("method", ["explicit", "autograd"])
+def test_validation_supervises_the_gradient(pair_grids: Path, method: str) -> None:
+    torch.manual_seed(0)
+    batch = real_batch(pair_grids)
+    net = OCRValueNetwork(width=32, depth=2, **network_kwargs(_input_spec(pair_grids)))
+    module = OCRVNModule(net, optimizer=lambda params: torch.optim.Adam(params), grad_method=method)
+    trainer = L.Trainer(
+        logger=False, enable_checkpointing=False, enable_progress_bar=False, inference_mode=False
+    )
+    metrics = trainer.validate(module, DataLoader([batch], batch_size=None), verbose=False)[0]
+    _, expected_grad = net.value_and_grad_autograd(batch["state"], batch["disturbance_bound"], batch["lidar"])
+    expected = (expected_grad - batch["grad"]).pow(2).sum(-1).mean().item()
+    assert metrics["val/grad_mse"] > 0
+    assert metrics["val/grad_mse"] == pytest.approx(expected, rel=1e-5)
+    if method == "autograd":  # inference mode would silently cut the graph: refused up front
+        strict = L.Trainer(
+            logger=False, enable_checkpointing=False, enable_progress_bar=False, inference_mode=True
+        )
+        with pytest.raises(ValueError, match="inference_mode=false"):
+            strict.validate(module, DataLoader([batch], batch_size=None), verbose=False)
+
+
+def test_non_finite_loss_names_the_batch(pair_grids: Path) -> None:
+    batch = real_batch(pair_grids)
+    batch["value"][3] = float("nan")
+    net = OCRValueNetwork(width=16, depth=1, **network_kwargs(_input_spec(pair_grids)))
+    module = OCRVNModule(net, optimizer=lambda params: torch.optim.Adam(params))
+    with pytest.raises(FloatingPointError, match=r"batch 7 .*'value': False"):
+        module.training_step(batch, 7)
+
+
+def test_bad_module_settings(pair_grids: Path) -> None:
+    net = OCRValueNetwork(width=16, depth=1)
+    with pytest.raises(ValueError, match="grad_method must be one of"):
+        OCRVNModule(net, optimizer=torch.optim.Adam, grad_method="finite_differences")
+
+
+def _input_spec(grids: Path):
+    from data.datamodule import GridPairDataModule
+
+    datamodule = GridPairDataModule(grids, environments_per_batch=2)
+    datamodule.setup("fit")
+    return datamodule.input_spec
+
+
+def _run(command: list[str], cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:
+    result = subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=timeout)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-4000:]
+    return result
+
+
+@pytest.mark.slow
+def test_ddp_with_two_cpu_processes(pair_grids: Path, tmp_path: Path) -> None:
+    _run(
+        [
+            sys.executable, str(REPO / "train.py"), "experiment=smoke", "trainer=ddp",
+            "trainer.accelerator=cpu", "logger=csv", f"paths.grids={pair_grids}",
+            f"paths.model={tmp_path}/model", f"hydra.run.dir={tmp_path}/run",
+        ],
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert (tmp_path / "model" / "best.ckpt").is_file()
+    metrics = (tmp_path / "run" / "csv" / "version_0" / "metrics.csv").read_text()
+    assert "val/loss" in metrics
+
+
+@pytest.mark.slow
+def test_multirun_sweep_runs_each_in_its_own_directory(pair_grids: Path, tmp_path: Path) -> None:
+    _run(
+        [
+            sys.executable, str(REPO / "train.py"), "-m", "experiment=smoke", "model.net.width=16,24",
+            "logger=csv", f"paths.grids={pair_grids}", f"paths.model={tmp_path}/model",
+            f"hydra.sweep.dir={tmp_path}/sweep",
+        ],
+        cwd=tmp_path,
+    )  # fmt: skip
+    runs = sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.is_dir() and p.name.isdigit())
+    assert runs == ["0", "1"]
+    for run in runs:
+        assert list((tmp_path / "sweep" / run / "checkpoints").glob("*.ckpt"))

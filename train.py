@@ -1,0 +1,87 @@
+"""``python train.py``: fit the OCR value network on the grid store (SPEC sections 5-6).
+
+``train(cfg)`` composes the datamodule, the network, the LightningModule, the callbacks, the
+logger and the trainer from the config, fits, and copies the best checkpoint to
+``${paths.model}/best.ckpt``; ``main`` is the Hydra entry point around it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+import torch
+from hydra.utils import instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
+from omegaconf import DictConfig, OmegaConf
+
+from ocr_vn.siren import network_kwargs
+
+log = logging.getLogger(__name__)
+REPORTED = ("loss", "value_mae", "grad_mae", "unsafe_predicted_safe", "safe_predicted_unsafe")
+
+
+def _copy_atomic(source: Path, target: Path) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    shutil.copyfile(source, tmp)
+    os.replace(tmp, target)
+
+
+def _validation_metrics(metrics: dict[str, Any]) -> dict[str, float]:
+    return {name: float(metrics[f"val/{name}"]) for name in REPORTED if f"val/{name}" in metrics}
+
+
+def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
+    """Trains as configured; returns (validation metrics, the objects that did it).
+
+    The returned metrics are those of the last validation; ``objects["untrained"]`` holds the
+    untrained network's, when ``validate_untrained`` is set.
+    """
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = instantiate(cfg.data)
+    datamodule.setup("fit")  # fails here, before any training, on a bad store or batch setting
+    net = instantiate(cfg.model.net, **network_kwargs(datamodule.input_spec))
+    model = instantiate(cfg.model, net=net)
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    logger = instantiate(cfg.logger) if cfg.get("logger") else False
+    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
+    if logger:
+        logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+
+    objects: dict[str, Any] = {"datamodule": datamodule, "model": model, "trainer": trainer}
+    if cfg.get("validate_untrained") and cfg.get("ckpt_path") is None:
+        objects["untrained"] = _validation_metrics(trainer.validate(model, datamodule, verbose=False)[0])
+    trainer.fit(model, datamodule, ckpt_path=cfg.get("ckpt_path"))
+    metrics = _validation_metrics(trainer.callback_metrics)
+
+    checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
+    if trainer.is_global_zero and checkpoint is not None and checkpoint.best_model_path:
+        best = Path(cfg.paths.model) / "best.ckpt"
+        _copy_atomic(Path(checkpoint.best_model_path), best)
+        objects["best_checkpoint"] = best
+        if "untrained" in objects:
+            for name, trained in metrics.items():
+                log.info(
+                    "val/%-22s untrained %9.4f -> trained %9.4f", name, objects["untrained"][name], trained
+                )
+        log.info("best checkpoint (val/loss %.4f): %s", float(checkpoint.best_model_score), best)
+        log.info("run directory: %s", cfg.paths.output_dir)
+    return metrics, objects
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    # float32 matmuls on CPU gain nothing from lower precision; on GPUs TF32 is worth it
+    torch.set_float32_matmul_precision("high")
+    metrics, _ = train(cfg)
+    return metrics.get("loss")  # for Hydra sweepers that optimise the validation loss
+
+
+if __name__ == "__main__":
+    main()
