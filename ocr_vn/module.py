@@ -8,6 +8,7 @@ autograd method runs under ``torch.enable_grad()`` (the trainer must not use inf
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Any
 
 import lightning as L
@@ -108,6 +109,10 @@ class OCRVNModule(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["net_config"] = dict(self.net.config)
+        # the full input spec (LiDAR mounting, ranges) travels to calibration and export
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if datamodule is not None and hasattr(datamodule, "input_spec"):
+            checkpoint["input_spec"] = _plain(asdict(datamodule.input_spec))
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         stored = checkpoint.get("net_config")
@@ -119,6 +124,15 @@ class OCRVNModule(L.LightningModule):
                 f"{k}: checkpoint {a!r}, this model {b!r}" for k, (a, b) in differences.items()
             )
             raise ValueError(f"the checkpoint is for a different network or input spec: {detail}")
+
+
+def _plain(value: Any) -> Any:
+    """Tuples as lists, recursively: checkpoint contents that ``weights_only`` loading accepts."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _rate(event: torch.Tensor, among: torch.Tensor) -> torch.Tensor:

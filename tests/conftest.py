@@ -35,3 +35,15 @@ def pair_grids(tmp_path_factory, compose_config) -> Path:
         )
     )
     return artifacts / "grids"
+
+
+@pytest.fixture(scope="session")
+def smoke_artifacts(pair_grids: Path, compose_config, tmp_path_factory) -> Path:
+    """``pair_grids``'s artifacts folder with a smoke model trained on it (``model/best.ckpt``)."""
+    from train import train
+
+    artifacts = pair_grids.parent
+    run = tmp_path_factory.mktemp("smoke_run")
+    overrides = ["experiment=smoke", f"paths.artifacts={artifacts}", f"paths.output_dir={run}", "logger=csv"]
+    train(compose_config("train", overrides))
+    return artifacts

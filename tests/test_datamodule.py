@@ -106,9 +106,10 @@ def test_states_behind_obstacles_are_never_sampled_and_open_ones_are() -> None:
 
 
 def test_training_stream_is_reproducible_and_changes_with_the_epoch(pair_grids: Path) -> None:
-    first = batches(datamodule(pair_grids).train_dataloader())
+    loader = datamodule(pair_grids).train_dataloader()
+    first = batches(loader)
     second = batches(datamodule(pair_grids).train_dataloader())
-    assert len(first) == 4
+    assert len(first) == len(loader) == 4
     for a, b in zip(first, second, strict=True):
         assert all(torch.equal(a[k], b[k]) for k in a)
     other_epoch = PairStream(pair_grids / "train", datamodule(pair_grids).sampling, 2, 4, seed=0, epoch=1)
@@ -116,7 +117,9 @@ def test_training_stream_is_reproducible_and_changes_with_the_epoch(pair_grids: 
 
 
 def test_workers_take_disjoint_environments_reproducibly(pair_grids: Path) -> None:
-    run = batches(datamodule(pair_grids, num_workers=2, multiprocessing_context="spawn").train_dataloader())
+    loader = datamodule(pair_grids, num_workers=2, multiprocessing_context="spawn").train_dataloader()
+    run = batches(loader)
+    assert len(loader) == len(run)
     again = batches(datamodule(pair_grids, num_workers=2, multiprocessing_context="spawn").train_dataloader())
     assert len(run) == 4
     for a, b in zip(run, again, strict=True):
@@ -142,6 +145,9 @@ def test_validation_pairs_are_fixed_and_independent_of_workers(pair_grids: Path)
     np.testing.assert_array_equal(
         single, all_pairs(datamodule(pair_grids, num_workers=2, multiprocessing_context="spawn"))
     )
+    for workers in (0, 2):
+        loader = datamodule(pair_grids, num_workers=workers, multiprocessing_context="spawn").val_dataloader()
+        assert len(loader) == len(batches(loader))
     limited = datamodule(pair_grids, val_environments=1)
     assert sum(len(b["value"]) for b in limited.val_dataloader()) == 3 * 40
 

@@ -19,3 +19,5 @@ model:
     lr: 1.0e-5
 trainer:
   max_epochs: 200
+calibration:
+  num_points: 10000000

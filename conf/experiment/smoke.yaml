@@ -20,3 +20,8 @@ model:
 trainer:
   max_epochs: 1
 validate_untrained: false
+calibration:
+  num_points: 5000
+  eps: [1.0e-1, 1.0e-2]
+  deployed_eps: 1.0e-1
+  states_per_origin: 20

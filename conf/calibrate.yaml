@@ -1,0 +1,10 @@
+# python -m calibration: the conformal calibration level delta of the trained network (SPEC section 7).
+defaults:
+  - paths: default
+  - calibration: default
+  - hydra: default
+  - _self_
+  - experiment: null
+
+task_name: calibrate
+seed: 0

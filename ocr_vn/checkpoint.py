@@ -1,0 +1,58 @@
+"""Loading the value network alone from a training checkpoint, without unpickling anything."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ocr_vn.siren import OCRValueNetwork
+
+
+def file_sha256(path: Path | str) -> str:
+    """SHA-256 of a file's bytes, read in chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class TrainedNetwork:
+    """A trained value network with what its checkpoint says about its inputs.
+
+    Attributes:
+        net: the network, in eval mode on the CPU.
+        input_spec: ``data.datamodule.InputSpec`` as a plain dict (lidar, rel_radius, ranges).
+        sha256: checksum of the checkpoint file.
+        path: the checkpoint.
+    """
+
+    net: OCRValueNetwork
+    input_spec: dict[str, Any]
+    sha256: str
+    path: Path
+
+
+def load_network(path: Path | str) -> TrainedNetwork:
+    """The network of an ``OCRVNModule`` checkpoint (``torch.load(..., weights_only=True)``).
+
+    Raises:
+        FileNotFoundError: no checkpoint at ``path`` (train first).
+        ValueError: the file is not a checkpoint of ``OCRVNModule`` trained on a grid store.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint at {path}; run `make train` first")
+    checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    missing = [k for k in ("net_config", "state_dict", "input_spec") if k not in checkpoint]
+    if missing:
+        raise ValueError(f"{path} is not an OCR-VN training checkpoint: it lacks {missing}")
+    net = OCRValueNetwork(**checkpoint["net_config"])
+    state = {k.removeprefix("net."): v for k, v in checkpoint["state_dict"].items() if k.startswith("net.")}
+    net.load_state_dict(state)
+    return TrainedNetwork(net.eval(), checkpoint["input_spec"], file_sha256(path), path)
