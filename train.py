@@ -64,6 +64,11 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
     if trainer.is_global_zero and checkpoint is not None and checkpoint.best_model_path:
         best = Path(cfg.paths.model) / "best.ckpt"
         _copy_atomic(Path(checkpoint.best_model_path), best)
+        # the resolved config beside the model: export records its checksum
+        config = Path(cfg.paths.output_dir) / "train_config.yaml"
+        config.parent.mkdir(parents=True, exist_ok=True)
+        config.write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        _copy_atomic(config, best.with_name("train_config.yaml"))
         objects["best_checkpoint"] = best
         if "untrained" in objects:
             for name, trained in metrics.items():

@@ -164,6 +164,7 @@ class InputSpec:
         rel_radius: states lie within this distance of the scan's origin (m).
         disturbance_bound_lo, disturbance_bound_hi: (dbar_xy, dbar_theta) ranges seen in training.
         robot_radius: m.
+        control_lo, control_hi: the (v m/s, w rad/s) box of the dynamics the values were solved for.
     """
 
     lidar: LidarSpec
@@ -171,6 +172,8 @@ class InputSpec:
     disturbance_bound_lo: tuple[float, float]
     disturbance_bound_hi: tuple[float, float]
     robot_radius: float
+    control_lo: tuple[float, float]
+    control_hi: tuple[float, float]
 
 
 class GridPairDataModule(L.LightningDataModule):
@@ -287,13 +290,15 @@ class GridPairDataModule(L.LightningDataModule):
         """The network's input spec; available after ``setup``."""
         if self.train_store is None:
             raise RuntimeError("call setup() before reading input_spec")
-        ranges = self.train_store.spec.environments
+        ranges, controls = self.train_store.spec.environments, self.train_store.spec.controls
         return InputSpec(
             lidar=self.sampling.lidar,
             rel_radius=self.sampling.rel_radius,
             disturbance_bound_lo=(ranges.dbar_xy[0], ranges.dbar_theta[0]),
             disturbance_bound_hi=(ranges.dbar_xy[1], ranges.dbar_theta[1]),
             robot_radius=ranges.robot_radius,
+            control_lo=(controls.v[0], controls.w[0]),
+            control_hi=(controls.v[1], controls.w[1]),
         )
 
     def _loader(self, stream: PairStream) -> DataLoader:
