@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 ARTIFACTS ?= artifacts
 
 .DEFAULT_GOAL := help
-.PHONY: help install data train calibrate test test-full bench lint clean
+.PHONY: help install data train calibrate export test test-full bench lint clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
@@ -24,13 +24,20 @@ install: $(STAMP) ## create .venv with torch (CPU) and the project with its dev 
 data: $(STAMP) ## generate the default grid store under $(ARTIFACTS)/grids (resumable)
 	$(PY) -m data.generate paths.artifacts=$(ARTIFACTS)
 
-train: data ## the main job: generate the default data set if missing, train, calibrate
+train: data ## the main job: generate the default data set if missing, train, calibrate, export
 	$(PY) train.py paths.artifacts=$(ARTIFACTS)
 	$(PY) -m calibration paths.artifacts=$(ARTIFACTS)
-	@echo "artifacts: $(ARTIFACTS)/grids (data), $(ARTIFACTS)/model/best.ckpt (model), $(ARTIFACTS)/calibration/report.md (calibration)"
+	$(PY) -m export paths.artifacts=$(ARTIFACTS)
+	@echo "data:        $(ARTIFACTS)/grids"
+	@echo "model:       $(ARTIFACTS)/model/best.ckpt"
+	@echo "calibration: $(ARTIFACTS)/calibration/report.md"
+	@echo "deployable:  $(ARTIFACTS)/export/ocr_vn.onnx"
 
 calibrate: $(STAMP) ## calibrate the trained model: delta for each eps, report and figures
 	$(PY) -m calibration paths.artifacts=$(ARTIFACTS)
+
+export: $(STAMP) ## export the calibrated model to $(ARTIFACTS)/export/ocr_vn.onnx (self-checked)
+	$(PY) -m export paths.artifacts=$(ARTIFACTS)
 
 test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -m "not slow" -q

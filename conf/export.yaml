@@ -1,0 +1,10 @@
+# python -m export: the calibrated value network as one self-checked ONNX file (SPEC section 8).
+defaults:
+  - paths: default
+  - export: default
+  - hydra: default
+  - _self_
+  - experiment: null
+
+task_name: export
+seed: 0

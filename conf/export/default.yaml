@@ -1,0 +1,13 @@
+checkpoint: ${paths.model}/best.ckpt
+calibration: ${paths.artifacts}/calibration/calibration.json
+grids: ${paths.grids}
+output: ${paths.artifacts}/export/ocr_vn.onnx
+# without a calibration file, export only when asked, and mark the file uncalibrated
+allow_uncalibrated: false
+opset: 17
+check_points: 512        # random and validation inputs each, for the self-checks
+tolerances:
+  value: 1.0e-4          # m, ONNX Runtime versus torch
+  grad: 1.0e-3           # ONNX Runtime versus torch
+  finite_difference: 2.0e-2  # |fd - grad| / (1 + |grad|)
+  step: 1.0e-3           # finite-difference step on x_r (m, m, rad)

@@ -1,0 +1,210 @@
+"""The deployed value network on the robot: ONNX Runtime, numpy, and the metadata that travels with it.
+
+``ValueFunction.load(path)`` opens an exported ``ocr_vn.onnx`` (SPEC section 8), checks its
+metadata (present, untampered, calibrated unless asked otherwise), and evaluates V and dV/dx_r
+on validated inputs in physical units.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+
+INPUTS = ("state", "disturbance_bound", "lidar")
+OUTPUTS = ("value", "grad")
+METADATA_PREFIX = "ocr."
+CHECKSUM_KEY = "ocr.metadata_sha256"
+REQUIRED = (
+    "format",
+    "calibrated",
+    "lidar",
+    "control_lo",
+    "control_hi",
+    "disturbance_bound_lo",
+    "disturbance_bound_hi",
+    "robot_radius",
+    "rel_radius",
+    "checkpoint_sha256",
+    "train_config_sha256",
+)
+CALIBRATION_KEYS = ("delta", "deployed_eps", "calibration", "num_points", "beta")
+
+
+class MetadataError(ValueError):
+    """An ONNX file whose OCR metadata is missing, malformed, tampered with or uncalibrated."""
+
+
+def metadata_checksum(entries: dict[str, str]) -> str:
+    """SHA-256 over the sorted ``ocr.*`` entries other than the checksum itself."""
+    payload = json.dumps({k: v for k, v in sorted(entries.items()) if k != CHECKSUM_KEY}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()
+
+
+def encode_metadata(values: dict[str, Any]) -> dict[str, str]:
+    """ONNX metadata properties (string to string, JSON values) with their checksum."""
+    entries = {f"{METADATA_PREFIX}{k}": json.dumps(v, sort_keys=True) for k, v in values.items()}
+    entries[CHECKSUM_KEY] = metadata_checksum(entries)
+    return entries
+
+
+def decode_metadata(entries: dict[str, str], allow_uncalibrated: bool = False) -> dict[str, Any]:
+    """The metadata values of an exported file, verified.
+
+    Raises:
+        MetadataError: naming what is missing, malformed or altered.
+    """
+    ours = {k: v for k, v in entries.items() if k.startswith(METADATA_PREFIX)}
+    if CHECKSUM_KEY not in ours:
+        raise MetadataError(
+            "the model has no OCR metadata (ocr.metadata_sha256 missing): export it with `make export`"
+        )
+    if metadata_checksum(ours) != ours[CHECKSUM_KEY]:
+        raise MetadataError(
+            "the model's OCR metadata does not match its checksum: it was altered after export"
+        )
+    try:
+        values = {k[len(METADATA_PREFIX) :]: json.loads(v) for k, v in ours.items() if k != CHECKSUM_KEY}
+    except json.JSONDecodeError as err:
+        raise MetadataError(f"the model's OCR metadata is not valid JSON: {err}") from err
+    missing = [k for k in REQUIRED if k not in values]
+    if values.get("calibrated"):
+        missing += [k for k in CALIBRATION_KEYS if k not in values]
+    if missing:
+        raise MetadataError(f"the model's OCR metadata lacks {missing}")
+    if not values["calibrated"] and not allow_uncalibrated:
+        raise MetadataError(
+            "the model is not calibrated (no delta); calibrate and export again, or load it with "
+            "allow_uncalibrated=True to run it without a calibrated margin"
+        )
+    return values
+
+
+@dataclass(frozen=True)
+class LidarMetadata:
+    """The sensor the network was trained for: ray count, ranges (m), mounting offset (m, body frame).
+
+    Rays are at bearings heading + linspace(-pi, pi, num_rays, endpoint=False).
+    """
+
+    num_rays: int
+    min_range: float
+    max_range: float
+    mounting_offset: tuple[float, float]
+
+
+class ValueFunction:
+    """V_psi and dV/dx_r of an exported model, with its deployment metadata.
+
+    Use ``ValueFunction.load(path)``. Attributes: ``delta`` (m, None when uncalibrated),
+    ``calibration`` ({eps: delta}), ``lidar``, ``control_lo``/``control_hi`` ((v, w) box),
+    ``disturbance_bound_lo``/``_hi`` (the trained range), ``robot_radius`` (m), ``metadata`` (all).
+    """
+
+    def __init__(self, session: ort.InferenceSession, metadata: dict[str, Any]):
+        self._session = session
+        self.metadata = metadata
+        self.calibrated = bool(metadata["calibrated"])
+        self.delta: float | None = float(metadata["delta"]) if self.calibrated else None
+        self.calibration: dict[float, float] = (
+            {float(level["eps"]): float(level["delta"]) for level in metadata["calibration"]}
+            if self.calibrated
+            else {}
+        )
+        lidar = metadata["lidar"]
+        self.lidar = LidarMetadata(
+            int(lidar["num_rays"]),
+            float(lidar["min_range"]),
+            float(lidar["max_range"]),
+            tuple(float(v) for v in lidar["mounting_offset"]),
+        )
+        self.control_lo = np.asarray(metadata["control_lo"], dtype=np.float64)
+        self.control_hi = np.asarray(metadata["control_hi"], dtype=np.float64)
+        self.disturbance_bound_lo = np.asarray(metadata["disturbance_bound_lo"], dtype=np.float64)
+        self.disturbance_bound_hi = np.asarray(metadata["disturbance_bound_hi"], dtype=np.float64)
+        self.robot_radius = float(metadata["robot_radius"])
+
+    @classmethod
+    def load(cls, path: Path | str, allow_uncalibrated: bool = False, threads: int = 1) -> ValueFunction:
+        """Opens an exported model on the CPU with ``threads`` intra-op threads.
+
+        Raises:
+            FileNotFoundError: no file at ``path``.
+            MetadataError: missing, altered or uncalibrated metadata (see ``decode_metadata``).
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no exported model at {path}; run `make export`")
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        names = ([i.name for i in session.get_inputs()], [o.name for o in session.get_outputs()])
+        if names != (list(INPUTS), list(OUTPUTS)):
+            raise MetadataError(
+                f"{path} has inputs {names[0]} and outputs {names[1]}, expected {INPUTS} -> {OUTPUTS}"
+            )
+        metadata = decode_metadata(session.get_modelmeta().custom_metadata_map, allow_uncalibrated)
+        return cls(session, metadata)
+
+    def __call__(
+        self, state: np.ndarray, disturbance_bound: np.ndarray, lidar: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """V (B,) in m and dV/dx_r (B, 3) for state (B, 3), disturbance_bound (B, 2), lidar (B, num_rays).
+
+        Inputs are in physical units (m, rad, m/s, rad/s, m). A single query may drop the batch
+        axis; the outputs then drop it too.
+
+        Raises:
+            ValueError: wrong shapes or dtypes, non-finite values, a disturbance bound outside the
+                trained range, or LiDAR readings outside [min_range, max_range].
+        """
+        single = np.ndim(state) == 1
+        widths = (3, 2, self.lidar.num_rays)
+        arrays = [
+            _validated(name, value, width)
+            for name, value, width in zip(INPUTS, (state, disturbance_bound, lidar), widths, strict=True)
+        ]
+        batch = {a.shape[0] for a in arrays}
+        if len(batch) != 1:
+            raise ValueError(f"inputs disagree on the batch size: {[a.shape for a in arrays]}")
+        dbar, scan = arrays[1], arrays[2]
+        if np.any(dbar < self.disturbance_bound_lo - 1e-6) or np.any(dbar > self.disturbance_bound_hi + 1e-6):
+            bad = dbar[
+                np.any(
+                    (dbar < self.disturbance_bound_lo - 1e-6) | (dbar > self.disturbance_bound_hi + 1e-6),
+                    axis=1,
+                )
+            ][0]
+            raise ValueError(
+                f"disturbance_bound {bad.tolist()} lies outside the trained range "
+                f"[{self.disturbance_bound_lo.tolist()}, {self.disturbance_bound_hi.tolist()}]; clip it first"
+            )
+        if np.any(scan < self.lidar.min_range - 1e-6) or np.any(scan > self.lidar.max_range + 1e-6):
+            bad = scan[(scan < self.lidar.min_range - 1e-6) | (scan > self.lidar.max_range + 1e-6)][0]
+            raise ValueError(
+                f"lidar reading {bad} m lies outside [{self.lidar.min_range}, {self.lidar.max_range}] m; "
+                f"clip misses to max_range and treat faults before querying"
+            )
+        value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
+        return (value[0], grad[0]) if single else (value, grad)
+
+
+def _validated(name: str, value: np.ndarray, width: int) -> np.ndarray:
+    """``value`` as a contiguous float32 (B, width) array, or a ValueError naming the problem."""
+    array = np.asarray(value)
+    if not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise ValueError(f"{name} must be a real array, got dtype {array.dtype}")
+    if array.ndim == 1:
+        array = array[None]
+    if array.ndim != 2 or array.shape[1] != width:
+        raise ValueError(f"{name} must have shape (B, {width}) or ({width},), got {np.shape(value)}")
+    array = np.ascontiguousarray(array, dtype=np.float32)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} holds NaN or infinite values")
+    return array
