@@ -1,0 +1,188 @@
+"""ONNX export of the calibrated network and the robot-side ValueFunction (SPEC sections 1, 8)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+import torch
+
+from calibration.__main__ import calibrate
+from export.__main__ import export
+from export.checks import ExportCheckError
+from ocr_vn.checkpoint import load_network
+from ocr_vn.runtime import MetadataError, ValueFunction
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def exported(compose_config, smoke_artifacts: Path, tmp_path_factory) -> dict:
+    out = tmp_path_factory.mktemp("export")
+    calibrate(
+        compose_config(
+            "calibrate",
+            ["experiment=smoke", f"paths.artifacts={smoke_artifacts}", f"calibration.output_dir={out}"],
+        )
+    )
+    cfg = export_config(compose_config, smoke_artifacts, out, f"export.calibration={out}/calibration.json")
+    return {
+        "metadata": export(cfg),
+        "path": out / "ocr_vn.onnx",
+        "calibration": json.loads((out / "calibration.json").read_text()),
+    }
+
+
+def export_config(compose_config, artifacts: Path, out: Path, *overrides: str):
+    return compose_config(
+        "export",
+        ["experiment=smoke", f"paths.artifacts={artifacts}", f"export.output={out}/ocr_vn.onnx", *overrides],
+    )
+
+
+def random_inputs(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    state = np.column_stack([rng.uniform(-1, 1, (batch, 2)), rng.uniform(-np.pi, np.pi, batch)])
+    return state, rng.uniform([0, 0], [1, 2], (batch, 2)), rng.uniform(0.2, 10, (batch, 100))
+
+
+def test_metadata_travels_with_the_model(exported: dict, smoke_artifacts: Path) -> None:
+    model = onnx.load(str(exported["path"]))
+    assert all(not init.data_location for init in model.graph.initializer)  # no external data
+    vf = ValueFunction.load(exported["path"])
+    calibration = exported["calibration"]
+    assert vf.delta == calibration["deployed"]["delta"]
+    assert vf.calibration == {level["eps"]: level["delta"] for level in calibration["levels"]}
+    assert vf.metadata["num_points"] == 5000 and vf.metadata["beta"] == 1e-12
+    assert vf.lidar.num_rays == 100 and (vf.lidar.min_range, vf.lidar.max_range) == (0.2, 10.0)
+    assert vf.lidar.mounting_offset == (0.0, 0.0)
+    np.testing.assert_array_equal(vf.control_lo, [0.0, -2.0])
+    np.testing.assert_array_equal(vf.disturbance_bound_hi, [1.0, 2.0])
+    assert vf.robot_radius == 0.3
+    assert vf.metadata["checkpoint_sha256"] == load_network(smoke_artifacts / "model" / "best.ckpt").sha256
+    assert len(vf.metadata["train_config_sha256"]) == 64
+
+
+@pytest.mark.parametrize("batch", [1, 7, 1024])
+def test_dynamic_batch_matches_torch(exported: dict, smoke_artifacts: Path, batch: int) -> None:
+    vf = ValueFunction.load(exported["path"])
+    net = load_network(smoke_artifacts / "model" / "best.ckpt").net
+    state, dbar, lidar = random_inputs(batch, seed=batch)
+    value, grad = vf(state, dbar, lidar)
+    assert value.shape == (batch,) and grad.shape == (batch, 3)
+    reference_value, reference_grad = net.value_and_grad_autograd(
+        *(torch.tensor(a, dtype=torch.float32) for a in (state, dbar, lidar)), create_graph=False
+    )
+    np.testing.assert_allclose(value, reference_value.detach().numpy(), atol=1e-4)
+    np.testing.assert_allclose(grad, reference_grad.numpy(), atol=1e-3)
+    single_value, single_grad = vf(state[0], dbar[0], lidar[0])
+    assert np.shape(single_value) == () and single_grad.shape == (3,)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda s, d, r: (s[:, :2], d, r), r"state must have shape \(B, 3\)"),
+        (lambda s, d, r: (s, d, r[:, :99]), r"lidar must have shape \(B, 100\)"),
+        (lambda s, d, r: (s.astype(str), d, r), "real array"),
+        (lambda s, d, r: (np.where(s > 0.5, np.nan, s), d, r), "NaN or infinite"),
+        (lambda s, d, r: (s, d, np.where(r > 9, np.inf, r)), "NaN or infinite"),
+        (
+            lambda s, d, r: (s, d, np.where(r > 9, 12.0, r)),
+            r"lidar reading 12.0 m lies outside \[0.2, 10.0\]",
+        ),
+        (lambda s, d, r: (s, d, np.where(r > 9, -1.0, r)), "lidar reading -1.0 m"),
+        (lambda s, d, r: (s, d + np.array([0.0, 5.0]), r), "outside the trained range"),
+        (lambda s, d, r: (s[:3], d, r), "disagree on the batch size"),
+    ],
+)
+def test_malformed_inputs_are_rejected(exported: dict, change, message: str) -> None:
+    vf = ValueFunction.load(exported["path"])
+    with pytest.raises(ValueError, match=message):
+        vf(*change(*random_inputs(8)))
+
+
+def rewrite_metadata(source: Path, target: Path, edit) -> Path:
+    model = onnx.load(str(source))
+    entries = {p.key: p.value for p in model.metadata_props}
+    del model.metadata_props[:]
+    for key, value in edit(entries).items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.save(model, str(target))
+    return target
+
+
+def test_tampered_or_missing_metadata_is_refused(exported: dict, tmp_path: Path) -> None:
+    tampered = rewrite_metadata(
+        exported["path"], tmp_path / "tampered.onnx", lambda e: {**e, "ocr.delta": "-5.0"}
+    )
+    with pytest.raises(MetadataError, match="altered after export"):
+        ValueFunction.load(tampered)
+    bare = rewrite_metadata(exported["path"], tmp_path / "bare.onnx", lambda e: {})
+    with pytest.raises(MetadataError, match="no OCR metadata"):
+        ValueFunction.load(bare)
+
+
+def test_uncalibrated_export_loads_only_on_request(
+    compose_config, smoke_artifacts: Path, tmp_path: Path
+) -> None:
+    missing = f"export.calibration={tmp_path}/none.json"
+    with pytest.raises(FileNotFoundError, match="allow_uncalibrated=true"):
+        export(export_config(compose_config, smoke_artifacts, tmp_path, missing))
+    export(
+        export_config(compose_config, smoke_artifacts, tmp_path, missing, "export.allow_uncalibrated=true")
+    )
+    with pytest.raises(MetadataError, match="not calibrated"):
+        ValueFunction.load(tmp_path / "ocr_vn.onnx")
+    vf = ValueFunction.load(tmp_path / "ocr_vn.onnx", allow_uncalibrated=True)
+    assert vf.delta is None and not vf.calibrated
+
+
+def test_calibration_of_another_checkpoint_is_refused(
+    compose_config, exported: dict, smoke_artifacts: Path, tmp_path: Path
+) -> None:
+    stale = {**exported["calibration"], "model_sha256": "0" * 64}
+    (tmp_path / "calibration.json").write_text(json.dumps(stale))
+    with pytest.raises(ValueError, match="calibrates another checkpoint"):
+        export(
+            export_config(
+                compose_config, smoke_artifacts, tmp_path, f"export.calibration={tmp_path}/calibration.json"
+            )
+        )
+
+
+def test_a_failing_self_check_writes_nothing(
+    compose_config, exported: dict, smoke_artifacts: Path, tmp_path: Path
+) -> None:
+    cfg = export_config(
+        compose_config,
+        smoke_artifacts,
+        tmp_path,
+        f"export.calibration={exported['path'].parent}/calibration.json",
+        "export.tolerances.value=0.0",
+    )
+    with pytest.raises(ExportCheckError, match="disagree"):
+        export(cfg)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_runtime_imports_without_torch_jax_or_mujoco(exported: dict) -> None:
+    script = (
+        "import sys\n"
+        "for name in ('torch', 'jax', 'mujoco', 'lightning', 'hydra'): sys.modules[name] = None\n"
+        "import numpy as np\n"
+        "from ocr_vn.runtime import ValueFunction\n"
+        f"vf = ValueFunction.load({str(exported['path'])!r})\n"
+        "value, grad = vf(np.zeros(3), np.zeros(2), np.full(100, 5.0))\n"
+        "print(float(value), grad.shape, vf.delta)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert "(3,)" in result.stdout
