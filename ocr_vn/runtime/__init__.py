@@ -1,5 +1,17 @@
-"""Robot-side runtime (numpy and onnxruntime only): value-network wrapper, estimator, filter."""
+"""Robot-side runtime (numpy and onnxruntime only): value-network wrapper, estimator, QP, filter."""
 
+from ocr_vn.runtime.estimator import BoundEstimate, DisturbanceEstimator
+from ocr_vn.runtime.filter import MODES, FilterRecord, SafetyFilter
+from ocr_vn.runtime.qp import solve_filter_qp
 from ocr_vn.runtime.value_function import MetadataError, ValueFunction
 
-__all__ = ["MetadataError", "ValueFunction"]
+__all__ = [
+    "MODES",
+    "BoundEstimate",
+    "DisturbanceEstimator",
+    "FilterRecord",
+    "MetadataError",
+    "SafetyFilter",
+    "ValueFunction",
+    "solve_filter_qp",
+]

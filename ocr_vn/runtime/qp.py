@@ -1,0 +1,148 @@
+"""The least-restrictive safety QP of paper eq. 16, solved exactly (SPEC section 9).
+
+    min over omega = (v, w) in [omega_min, omega_max], s >= 0:  ||omega - omega_nom||^2 + lambda s^2
+    s.t.  a . omega - c >= -s,   a = (g1 cos theta_r + g2 sin theta_r, g3),
+                                 c = dbar_xy ||(g1, g2)|| + dbar_theta |g3|
+
+For a multiplier mu >= 0 of the constraint, the minimiser over the box is
+omega(mu) = clip(omega_nom + mu a / 2) and s(mu) = mu / (2 lambda). The constraint residual
+phi(mu) = a . omega(mu) + s(mu) - c is continuous, piecewise linear and strictly increasing,
+with at most four kinks (where a component of omega meets a bound), so its root is found in
+closed form on the segment that brackets it. If phi(0) >= 0 the nominal (clipped to the box) is
+already safe and the slack is zero.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def solve_filter_qp(
+    omega_nom: np.ndarray,
+    grad: np.ndarray,
+    theta: np.ndarray,
+    dbar: np.ndarray,
+    omega_min: np.ndarray,
+    omega_max: np.ndarray,
+    slack_weight: float = 1e3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The QP's exact solution, vectorised over any leading batch shape.
+
+    Args:
+        omega_nom: (..., 2) nominal twist (v m/s, w rad/s).
+        grad: (..., 3) dV/dx_r at the query state.
+        theta: (...) theta_r of the query state (rad).
+        dbar: (..., 2) disturbance bound (m/s, rad/s), >= 0.
+        omega_min, omega_max: (2,) the control box.
+        slack_weight: lambda > 0.
+
+    Returns:
+        omega (..., 2) the filtered twist and slack (...) >= 0.
+    """
+    if not slack_weight > 0:
+        raise ValueError(f"slack_weight must be positive, got {slack_weight}")
+    if (
+        np.ndim(omega_nom) == 1
+        and np.shape(omega_nom) == (2,)
+        and np.shape(grad) == (3,)
+        and np.shape(dbar) == (2,)
+    ):
+        # one robot: plain floats avoid numpy's per-call overhead (a control loop's case)
+        lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
+        if lo.shape != (2,) or hi.shape != (2,) or np.any(lo > hi):
+            raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
+        (v, w), slack = _solve_one(
+            np.asarray(omega_nom, dtype=np.float64).tolist(),
+            np.asarray(grad, dtype=np.float64).tolist(),
+            float(theta),
+            np.asarray(dbar, dtype=np.float64).tolist(),
+            lo.tolist(),
+            hi.tolist(),
+            float(slack_weight),
+        )
+        return np.array([v, w]), np.array(slack)
+    omega_nom, grad = np.asarray(omega_nom, dtype=np.float64), np.asarray(grad, dtype=np.float64)
+    theta, dbar = np.asarray(theta, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
+    lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
+    if omega_nom.shape[-1:] != (2,) or grad.shape[-1:] != (3,) or dbar.shape[-1:] != (2,):
+        raise ValueError(
+            f"expected omega_nom (..., 2), grad (..., 3), dbar (..., 2); got {omega_nom.shape}, "
+            f"{grad.shape}, {dbar.shape}"
+        )
+    if lo.shape != (2,) or hi.shape != (2,) or np.any(lo > hi):
+        raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
+    a = np.stack([grad[..., 0] * np.cos(theta) + grad[..., 1] * np.sin(theta), grad[..., 2]], axis=-1)
+    c = dbar[..., 0] * np.hypot(grad[..., 0], grad[..., 1]) + dbar[..., 1] * np.abs(grad[..., 2])
+    a, c, omega_nom = np.broadcast_arrays(a, c[..., None], omega_nom)
+    c = c[..., 0]
+
+    def residual(mu: np.ndarray) -> np.ndarray:
+        omega = np.clip(omega_nom[..., None, :] + mu[..., None] * a[..., None, :] / 2, lo, hi)
+        return np.sum(a[..., None, :] * omega, axis=-1) + mu / (2 * slack_weight) - c[..., None]
+
+    # kinks: mu where omega_nom_i + mu a_i / 2 reaches lo_i or hi_i, kept when positive
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kinks = np.concatenate([2 * (lo - omega_nom) / a, 2 * (hi - omega_nom) / a], axis=-1)
+    kinks = np.where(np.isfinite(kinks) & (kinks > 0), kinks, np.inf)
+    starts = np.sort(np.concatenate([np.zeros(kinks.shape[:-1] + (1,)), kinks], axis=-1), axis=-1)
+    ends = np.concatenate([starts[..., 1:], np.full(starts.shape[:-1] + (1,), np.inf)], axis=-1)
+    finite_starts = np.where(np.isfinite(starts), starts, 0.0)
+    # slope of phi on each segment: a_i^2 / 2 for each component free inside it, plus 1 / (2 lambda)
+    inside = np.where(np.isfinite(ends), (finite_starts + ends) / 2, finite_starts + 1.0)
+    moving = omega_nom[..., None, :] + inside[..., None] * a[..., None, :] / 2
+    free = (moving > lo) & (moving < hi)
+    slope = np.sum(np.where(free, a[..., None, :] ** 2 / 2, 0.0), axis=-1) + 1 / (2 * slack_weight)
+    phi_start = residual(finite_starts)
+    root = finite_starts - phi_start / slope
+    bracket = np.isfinite(starts) & (phi_start <= 0) & (root <= ends)
+    mu = np.max(np.where(bracket, root, 0.0), axis=-1)
+    mu = np.where(residual(np.zeros(c.shape + (1,)))[..., 0] >= 0, 0.0, np.maximum(mu, 0.0))
+    omega = np.clip(omega_nom + mu[..., None] * a / 2, lo, hi)
+    return omega, mu / (2 * slack_weight)
+
+
+def _solve_one(
+    omega_nom: list[float],
+    grad: list[float],
+    theta: float,
+    dbar: list[float],
+    lo: list[float],
+    hi: list[float],
+    slack_weight: float,
+) -> tuple[tuple[float, float], float]:
+    """The same solution for one robot in plain Python floats."""
+    g1, g2, g3 = grad
+    a = (g1 * math.cos(theta) + g2 * math.sin(theta), g3)
+    c = dbar[0] * math.hypot(g1, g2) + dbar[1] * abs(g3)
+
+    def omega(mu: float) -> tuple[float, float]:
+        return (
+            min(max(omega_nom[0] + mu * a[0] / 2, lo[0]), hi[0]),
+            min(max(omega_nom[1] + mu * a[1] / 2, lo[1]), hi[1]),
+        )
+
+    def residual(mu: float) -> float:
+        v, w = omega(mu)
+        return a[0] * v + a[1] * w + mu / (2 * slack_weight) - c
+
+    if residual(0.0) >= 0:
+        return omega(0.0), 0.0
+    kinks = sorted(
+        k
+        for i in (0, 1)
+        if a[i] != 0
+        for k in (2 * (lo[i] - omega_nom[i]) / a[i], 2 * (hi[i] - omega_nom[i]) / a[i])
+        if k > 0
+    )
+    starts = [0.0, *kinks]
+    for start, end in zip(starts, [*kinks, math.inf], strict=True):
+        inside = (start + end) / 2 if end < math.inf else start + 1.0
+        slope = 1 / (2 * slack_weight) + sum(
+            a[i] ** 2 / 2 for i in (0, 1) if lo[i] < omega_nom[i] + inside * a[i] / 2 < hi[i]
+        )
+        mu = start - residual(start) / slope
+        if mu <= end:
+            return omega(mu), mu / (2 * slack_weight)
+    raise AssertionError("phi is unbounded above: the last segment always holds the root")
