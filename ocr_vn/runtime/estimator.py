@@ -9,6 +9,10 @@ network was trained on.
 
 Until the history holds k + phi steps the estimator returns the upper end of the trained range:
 the most disturbance the network knows, so the filter is at its most cautious while it waits.
+
+A limit of eq. 13: the heading difference is wrapped, so a heading disturbance faster than
+pi / (eta k) (pi / 2 rad/s for a 2 s rollout) aliases to a smaller one. The paper trains up to
+2 rad/s; a shorter ``rollout_time`` raises the limit at the price of noisier estimates.
 """
 
 from __future__ import annotations
@@ -78,6 +82,11 @@ class DisturbanceEstimator:
         self._states: deque[np.ndarray] = deque(maxlen=self.k + 1)
         self._twists: deque[np.ndarray] = deque(maxlen=self.k)
         self._estimates: deque[np.ndarray] = deque(maxlen=self.phi)
+
+    @property
+    def max_heading_rate(self) -> float:
+        """The largest |dtheta| (rad/s) the wrapped rollout can tell apart: pi / (eta k)."""
+        return math.pi / (self.eta * self.k)
 
     def reset(self) -> None:
         """Forgets the history (after a relocalisation, say)."""

@@ -1,0 +1,122 @@
+"""The exact QP of eq. 16 against quadprog (SPEC section 9)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import quadprog
+
+from ocr_vn.runtime import solve_filter_qp
+
+LO, HI = np.array([0.0, -2.0]), np.array([2.0, 2.0])
+SLACK = 1e3
+
+
+def reference(omega_nom, grad, theta, dbar, lo=LO, hi=HI, slack_weight=SLACK) -> tuple[np.ndarray, float]:
+    """quadprog on x = (v, w, s): min x' G x / 2 - a' x  s.t.  C' x >= b."""
+    a = np.array([grad[0] * np.cos(theta) + grad[1] * np.sin(theta), grad[2]])
+    c = dbar[0] * np.hypot(grad[0], grad[1]) + dbar[1] * abs(grad[2])
+    G = 2 * np.diag([1.0, 1.0, slack_weight])
+    linear = np.array([2 * omega_nom[0], 2 * omega_nom[1], 0.0])
+    C = np.array([[a[0], a[1], 1.0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]]).T
+    b = np.array([c, lo[0], -hi[0], lo[1], -hi[1], 0.0])
+    x = quadprog.solve_qp(G, linear, C, b)[0]
+    return x[:2], x[2]
+
+
+def objective(omega, slack, omega_nom) -> np.ndarray:
+    return np.sum((omega - omega_nom) ** 2, axis=-1) + SLACK * slack**2
+
+
+def random_instances(n: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    omega_nom = np.column_stack([rng.uniform(-1, 3, n), rng.uniform(-3, 3, n)])
+    grad = rng.normal(size=(n, 3)) * rng.choice([0.01, 1.0, 10.0], size=(n, 1))
+    return omega_nom, grad, rng.uniform(-np.pi, np.pi, n), rng.uniform([0, 0], [1, 2], (n, 2))
+
+
+def check_against_reference(omega, slack, omega_nom, grad, theta, dbar) -> None:
+    a = np.stack([grad[:, 0] * np.cos(theta) + grad[:, 1] * np.sin(theta), grad[:, 2]], axis=-1)
+    c = dbar[:, 0] * np.hypot(grad[:, 0], grad[:, 1]) + dbar[:, 1] * np.abs(grad[:, 2])
+    assert np.all(omega >= LO - 1e-12) and np.all(omega <= HI + 1e-12) and np.all(slack >= 0)
+    assert np.all(np.sum(a * omega, axis=1) + slack >= c - 1e-9 * (1 + np.abs(c)))
+    expected = np.array(
+        [objective(*reference(*args), args[0]) for args in zip(omega_nom, grad, theta, dbar, strict=True)]
+    )
+    got = objective(omega, slack, omega_nom)
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
+
+
+def test_batch_matches_quadprog_on_10000_instances() -> None:
+    omega_nom, grad, theta, dbar = random_instances(10_000)
+    omega, slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK)
+    check_against_reference(omega, slack, omega_nom, grad, theta, dbar)
+
+
+def test_single_robot_path_matches_quadprog() -> None:
+    omega_nom, grad, theta, dbar = random_instances(3000, seed=1)
+    results = [
+        solve_filter_qp(*args, LO, HI, SLACK) for args in zip(omega_nom, grad, theta, dbar, strict=True)
+    ]
+    omega = np.array([r[0] for r in results])
+    slack = np.array([float(r[1]) for r in results])
+    check_against_reference(omega, slack, omega_nom, grad, theta, dbar)
+    batch_omega, batch_slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK)
+    np.testing.assert_allclose(omega, batch_omega, atol=1e-12)
+    np.testing.assert_allclose(slack, batch_slack, atol=1e-12)
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_edge_cases(batched: bool) -> None:
+    def solve(omega_nom, grad, theta, dbar):
+        if not batched:
+            omega, slack = solve_filter_qp(
+                np.array(omega_nom), np.array(grad), theta, np.array(dbar), LO, HI, SLACK
+            )
+            return omega, float(slack)
+        omega, slack = solve_filter_qp(
+            np.array([omega_nom]), np.array([grad]), np.array([theta]), np.array([dbar]), LO, HI, SLACK
+        )
+        return omega[0], float(slack[0])
+
+    # inactive: the nominal already satisfies the constraint and is returned untouched
+    omega, slack = solve([1.0, 0.5], [1.0, 0.0, 0.0], 0.0, [0.0, 0.0])
+    np.testing.assert_allclose(omega, [1.0, 0.5])
+    assert slack == 0
+    # nominal outside the box with an inactive constraint: projected onto the box
+    omega, slack = solve([3.0, -2.5], [1.0, 0.0, 0.0], 0.0, [0.0, 0.0])
+    np.testing.assert_allclose(omega, [2.0, -2.0])
+    assert slack == 0
+    # zero gradient: nothing to protect, the (clipped) nominal passes
+    omega, slack = solve([1.5, 2.5], [0.0, 0.0, 0.0], 1.0, [1.0, 2.0])
+    np.testing.assert_allclose(omega, [1.5, 2.0])
+    assert slack == 0
+    # active: the value falls when driving forward (g1 < 0 facing +x), so the filter slows down
+    omega, slack = solve([2.0, 0.0], [-1.0, 0.0, 0.0], 0.0, [0.2, 0.0])
+    expected_omega, expected_slack = reference([2.0, 0.0], [-1.0, 0.0, 0.0], 0.0, [0.2, 0.0])
+    np.testing.assert_allclose(omega, expected_omega, atol=1e-9)
+    assert omega[0] == pytest.approx(0.0, abs=1e-3)
+    # slack active: with a small gradient, part of the correction is cheaper in slack than in twist
+    omega, slack = solve([1.0, 0.0], [0.1, 0.0, 0.1], 0.0, [1.0, 2.0])
+    expected_omega, expected_slack = reference([1.0, 0.0], [0.1, 0.0, 0.1], 0.0, [1.0, 2.0])
+    np.testing.assert_allclose(omega, expected_omega, atol=1e-7)
+    assert slack == pytest.approx(expected_slack, rel=1e-6) and slack > 1e-3
+
+
+def test_any_leading_batch_shape() -> None:
+    omega_nom, grad, theta, dbar = random_instances(24, seed=3)
+    omega, slack = solve_filter_qp(
+        omega_nom.reshape(4, 6, 2), grad.reshape(4, 6, 3), theta.reshape(4, 6), dbar.reshape(4, 6, 2), LO, HI
+    )
+    assert omega.shape == (4, 6, 2) and slack.shape == (4, 6)
+    flat_omega, _ = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI)
+    np.testing.assert_allclose(omega.reshape(24, 2), flat_omega)
+
+
+def test_bad_arguments_raise() -> None:
+    with pytest.raises(ValueError, match="control box"):
+        solve_filter_qp(np.zeros((3, 2)), np.zeros((3, 3)), np.zeros(3), np.zeros((3, 2)), HI, LO)
+    with pytest.raises(ValueError, match="expected omega_nom"):
+        solve_filter_qp(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros((3, 2)), LO, HI)
+    with pytest.raises(ValueError, match="slack_weight"):
+        solve_filter_qp(np.zeros(2), np.zeros(3), 0.0, np.zeros(2), LO, HI, slack_weight=0.0)
