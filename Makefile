@@ -45,7 +45,8 @@ test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 test-full: $(STAMP) ## every test, the slow ones included
 	$(PY) -m pytest -q
 
-bench: data ## run every benchmark under bench/ (after `make data`) and print its figures
+bench: data ## run every benchmark under bench/ (after `make train`) and print its figures
+	$(PY) -m pip install --quiet -e ".[bench]"
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 lint: $(STAMP) ## ruff check and format check
