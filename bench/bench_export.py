@@ -10,32 +10,12 @@ artifacts/model/best.ckpt] [--repeats 2000]``; both files come from ``make train
 
 from __future__ import annotations
 
-import argparse
-import platform
-import time
-from pathlib import Path
-
 import numpy as np
 import torch
+from timing import latency, model_arguments, timed
 
 from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import ValueFunction
-
-
-def describe(microseconds: np.ndarray) -> str:
-    return f"median {np.median(microseconds):7.1f} us, p99 {np.percentile(microseconds, 99):7.1f} us"
-
-
-def latencies(call, repeats: int) -> np.ndarray:
-    """Seconds per call, after 50 warm-up calls."""
-    for _ in range(50):
-        call()
-    out = np.empty(repeats)
-    for i in range(repeats):
-        start = time.perf_counter()
-        call()
-        out[i] = time.perf_counter() - start
-    return out
 
 
 def inputs(batch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -49,28 +29,22 @@ def inputs(batch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
-    parser.add_argument("--checkpoint", type=Path, default=Path("artifacts/model/best.ckpt"))
-    parser.add_argument("--repeats", type=int, default=2000)
-    args = parser.parse_args()
-
-    print(f"machine: {platform.machine()}, Python {platform.python_version()}, model {args.model}")
+    args = model_arguments(__doc__.splitlines()[0])
     single = inputs(1)
     for threads in (1, 2):
         vf = ValueFunction.load(args.model, threads=threads)
-        t = latencies(lambda vf=vf: vf(*single), args.repeats) * 1e6
-        print(f"  onnxruntime batch 1, {threads} thread(s): {describe(t)}")
+        t = timed(lambda vf=vf: vf(*single), args.repeats)
+        print(f"  onnxruntime batch 1, {threads} thread(s): {latency(t)}")
     batch = inputs(1024)
     for threads in (1, 2):
         vf = ValueFunction.load(args.model, threads=threads)
-        t = latencies(lambda vf=vf: vf(*batch), max(50, args.repeats // 20))
+        t = timed(lambda vf=vf: vf(*batch), max(50, args.repeats // 20))
         print(f"  onnxruntime batch 1024, {threads} thread(s): {1024 / np.median(t) / 1e3:8.1f} k queries/s")
     net = load_network(args.checkpoint).net
     tensors = [torch.from_numpy(a) for a in single]
     with torch.no_grad():
-        t = latencies(lambda: net.value_and_grad(*tensors), args.repeats) * 1e6
-    print(f"  torch eager batch 1 ({torch.get_num_threads()} threads): {describe(t)}")
+        t = timed(lambda: net.value_and_grad(*tensors), args.repeats)
+    print(f"  torch eager batch 1 ({torch.get_num_threads()} threads): {latency(t)}")
 
 
 if __name__ == "__main__":

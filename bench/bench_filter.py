@@ -12,32 +12,12 @@ artifacts/model/best.ckpt]``; both come from ``make train``; cvxpy from ``pip in
 
 from __future__ import annotations
 
-import argparse
-import platform
-import time
-from pathlib import Path
-
 import numpy as np
 import torch
+from timing import latency, model_arguments, timed
 
 from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction, solve_filter_qp
-
-
-def timed(call, repeats: int) -> np.ndarray:
-    """Seconds per call after 20 warm-up calls."""
-    for _ in range(20):
-        call()
-    out = np.empty(repeats)
-    for i in range(repeats):
-        start = time.perf_counter()
-        call()
-        out[i] = time.perf_counter() - start
-    return out
-
-
-def us(seconds: np.ndarray) -> str:
-    return f"median {np.median(seconds) * 1e6:8.1f} us, p99 {np.percentile(seconds, 99) * 1e6:8.1f} us"
 
 
 def cvxpy_step(net, state, dbar, scan, nominal, lo, hi, slack_weight):
@@ -62,12 +42,7 @@ def cvxpy_step(net, state, dbar, scan, nominal, lo, hi, slack_weight):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
-    parser.add_argument("--checkpoint", type=Path, default=Path("artifacts/model/best.ckpt"))
-    parser.add_argument("--repeats", type=int, default=2000)
-    args = parser.parse_args()
-    print(f"machine: {platform.machine()}, Python {platform.python_version()}, model {args.model}")
+    args = model_arguments(__doc__.splitlines()[0])
 
     rng = np.random.default_rng(0)
     lo, hi = np.array([0.0, -2.0]), np.array([2.0, 2.0])
@@ -84,7 +59,7 @@ def main() -> None:
         i = next(index) % n
         solve_filter_qp(nominal[i], grad[i], theta[i], dbar[i], lo, hi)
 
-    print(f"  solve_filter_qp, one robot:            {us(timed(one, args.repeats * 5))}")
+    print(f"  solve_filter_qp, one robot:            {latency(timed(one, args.repeats * 5))}")
     batch = timed(lambda: solve_filter_qp(nominal, grad, theta, dbar, lo, hi), 200)
     print(f"  solve_filter_qp, batch of {n}: {np.median(batch) / n * 1e6:6.2f} us per robot")
 
@@ -105,7 +80,7 @@ def main() -> None:
         safety(np.array([2.0, 0.5]), state, scan, pose=pose, applied_twist=np.array([1.0, 0.0]))
 
     ours = timed(filter_step, args.repeats)
-    print(f"  filter step at batch 1 (network + estimator + QP): {us(ours)}")
+    print(f"  filter step at batch 1 (network + estimator + QP): {latency(ours)}")
     try:
         import cvxpy  # noqa: F401
     except ImportError:
@@ -114,7 +89,7 @@ def main() -> None:
     net = load_network(args.checkpoint).net
     bound = safety.disturbance_bound(pose, np.array([1.0, 0.0]))[0]
     theirs = timed(lambda: cvxpy_step(net, state, bound, scan, np.array([2.0, 0.5]), lo, hi, 1e3), 100)
-    print(f"  autograd + cvxpy QP built each step:               {us(theirs)}")
+    print(f"  autograd + cvxpy QP built each step:               {latency(theirs)}")
     print(f"  ratio (alternative / ours, medians): {np.median(theirs) / np.median(ours):.0f}x")
 
 
