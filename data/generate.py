@@ -66,14 +66,15 @@ class GenerationSummary:
 
     def describe(self) -> str:
         """A few lines for the log."""
+        timing = (
+            f"{self.seconds_per_environment:.2f} s/env (the first, with the JIT compile, "
+            f"{self.environment_seconds[0]:.2f} s)"
+            if self.written
+            else "nothing to solve"
+        )
         lines = [
             f"written {self.written} (of which {self.regenerated} replaced corrupt files), "
-            f"skipped {self.skipped} valid, {self.seconds_per_environment:.2f} s/env"
-            + (
-                f" (the first, with the JIT compile, {self.environment_seconds[0]:.2f} s)"
-                if self.written
-                else ""
-            )
+            f"skipped {self.skipped} valid, {timing}"
         ]
         if self.residual_max_abs_change:
             dv = np.asarray(self.residual_max_abs_change)

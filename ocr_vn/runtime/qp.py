@@ -44,22 +44,22 @@ def solve_filter_qp(
     if not slack_weight > 0:
         raise ValueError(f"slack_weight must be positive, got {slack_weight}")
     if (
-        np.ndim(omega_nom) == 1
-        and np.shape(omega_nom) == (2,)
+        np.shape(omega_nom) == (2,)
         and np.shape(grad) == (3,)
         and np.shape(dbar) == (2,)
+        and np.ndim(theta) == 0
     ):
         # one robot: plain floats avoid numpy's per-call overhead (a control loop's case)
-        lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
-        if lo.shape != (2,) or hi.shape != (2,) or np.any(lo > hi):
+        lo, hi = [float(x) for x in omega_min], [float(x) for x in omega_max]
+        if len(lo) != 2 or len(hi) != 2 or lo[0] > hi[0] or lo[1] > hi[1]:
             raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
         (v, w), slack = _solve_one(
-            np.asarray(omega_nom, dtype=np.float64).tolist(),
-            np.asarray(grad, dtype=np.float64).tolist(),
+            [float(x) for x in omega_nom],
+            [float(x) for x in grad],
             float(theta),
-            np.asarray(dbar, dtype=np.float64).tolist(),
-            lo.tolist(),
-            hi.tolist(),
+            [float(x) for x in dbar],
+            lo,
+            hi,
             float(slack_weight),
         )
         return np.array([v, w]), np.array(slack)
@@ -75,6 +75,25 @@ def solve_filter_qp(
         raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
     a = np.stack([grad[..., 0] * np.cos(theta) + grad[..., 1] * np.sin(theta), grad[..., 2]], axis=-1)
     c = dbar[..., 0] * np.hypot(grad[..., 0], grad[..., 1]) + dbar[..., 1] * np.abs(grad[..., 2])
+    return solve_halfspace_qp(omega_nom, a, c, lo, hi, slack_weight)
+
+
+def solve_halfspace_qp(
+    omega_nom: np.ndarray,
+    a: np.ndarray,
+    c: np.ndarray,
+    omega_min: np.ndarray,
+    omega_max: np.ndarray,
+    slack_weight: float = 1e3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """min ||omega - omega_nom||^2 + lambda s^2 over the box and s >= 0, s.t. a . omega - c >= -s.
+
+    The general form behind ``solve_filter_qp`` (any one linear constraint, such as a
+    control-barrier-function condition). omega_nom and a (..., 2), c (...); returns (omega, slack).
+    """
+    omega_nom, a = np.asarray(omega_nom, dtype=np.float64), np.asarray(a, dtype=np.float64)
+    c = np.asarray(c, dtype=np.float64)
+    lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
     a, c, omega_nom = np.broadcast_arrays(a, c[..., None], omega_nom)
     c = c[..., 0]
 

@@ -1,0 +1,1 @@
+"""MuJoCo deployment harness: scenes, a robot with unmodelled dynamics, LiDAR, planners, episodes."""

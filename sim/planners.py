@@ -1,0 +1,160 @@
+"""Nominal high-level planners (paper section VI-A1; SPEC section 10).
+
+Each planner maps what the robot knows (its pose estimate, the latest scan) to a twist command
+(v m/s, w rad/s) in the control box; none of them knows the safety filter exists.
+
+- ``NVE``: the naive goal-seeker: turn towards the goal, drive at full speed once the heading
+  error is below p_theta_max.
+- ``HMN``: a scripted collision-seeking operator standing in for the paper's adversarial human:
+  it steers at the nearest obstacle (it is told the obstacles) at full speed.
+- ``PS``: predictive sampling: 1,000 control sequences of 20 steps (0.2 s each, a 4 s horizon),
+  Gaussian around the best sequence of the previous step, rolled out through the unicycle model
+  over an occupancy grid built online from the scans, with a large cost on collisions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from data.geometry import LidarSpec, wrap_angle
+
+
+@dataclass(frozen=True)
+class ControlBox:
+    """The twist box: v in m/s, w in rad/s."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _steer(pose: np.ndarray, target: np.ndarray, box: ControlBox, p_theta_max: float) -> np.ndarray:
+    error = float(wrap_angle(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
+    w = float(np.clip(2.0 * error, box.lo[1], box.hi[1]))
+    v = float(box.hi[0]) if abs(error) < p_theta_max else float(box.lo[0])
+    return np.array([v, w])
+
+
+class NaiveGoalSeeker:
+    """NVE: turn to the goal, drive at full speed when within p_theta_max of it."""
+
+    def __init__(self, goal: np.ndarray, box: ControlBox, p_theta_max: float = math.pi / 4):
+        self.goal, self.box, self.p_theta_max = np.asarray(goal, dtype=float), box, p_theta_max
+
+    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+        return _steer(pose, self.goal, self.box, self.p_theta_max)
+
+
+class CollisionSeeker:
+    """HMN: aims at the nearest obstacle's centre at full speed."""
+
+    def __init__(self, obstacles: np.ndarray, box: ControlBox, p_theta_max: float = math.pi / 4):
+        self.obstacles, self.box, self.p_theta_max = np.asarray(obstacles, dtype=float), box, p_theta_max
+
+    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+        gaps = np.hypot(*(self.obstacles[:, :2] - pose[:2]).T) - self.obstacles[:, 2]
+        return _steer(pose, self.obstacles[int(np.argmin(gaps)), :2], self.box, self.p_theta_max)
+
+
+class OccupancyGrid:
+    """Cells hit by any scan so far, inflated by the robot's radius for collision checks.
+
+    Args:
+        lo, hi: (2,) corners of the mapped square (m).
+        resolution: cell size (m).
+        inflation: radius (m) within which a state next to a hit counts as colliding.
+    """
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, resolution: float, inflation: float):
+        self.lo, self.resolution = np.asarray(lo, dtype=float), resolution
+        self.shape = tuple(np.ceil((np.asarray(hi) - self.lo) / resolution).astype(int))
+        self.blocked = np.zeros(self.shape, dtype=bool)
+        reach = int(math.ceil(inflation / resolution))
+        dx, dy = np.meshgrid(np.arange(-reach, reach + 1), np.arange(-reach, reach + 1), indexing="ij")
+        keep = np.hypot(dx, dy) * resolution <= inflation
+        self._stencil = np.stack([dx[keep], dy[keep]], axis=-1)
+
+    def add_scan(self, pose: np.ndarray, scan: np.ndarray, lidar: LidarSpec) -> None:
+        """Marks the inflated cells around every hit (readings below max_range)."""
+        hits = scan < lidar.max_range
+        if not np.any(hits):
+            return
+        sensor = lidar.sensor_positions(pose)
+        angles = pose[2] + lidar.bearings()[hits]
+        points = sensor + scan[hits, None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+        cells = np.floor((points - self.lo) / self.resolution).astype(int)
+        marked = (cells[:, None, :] + self._stencil[None]).reshape(-1, 2)
+        inside = np.all((marked >= 0) & (marked < self.shape), axis=1)
+        self.blocked[marked[inside, 0], marked[inside, 1]] = True
+
+    def occupied(self, points: np.ndarray) -> np.ndarray:
+        """(...,) whether points (..., 2) fall in a blocked cell (outside the map: free)."""
+        cells = np.floor((points - self.lo) / self.resolution).astype(int)
+        inside = np.all((cells >= 0) & (cells < self.shape), axis=-1)
+        clipped = np.clip(cells, 0, np.array(self.shape) - 1)
+        return inside & self.blocked[clipped[..., 0], clipped[..., 1]]
+
+
+class PredictiveSampling:
+    """PS over an online occupancy grid (paper VI-A1 settings by default).
+
+    Args:
+        goal: (2,) m.
+        box: the control box.
+        lidar: the sensor (to map the scans).
+        robot_radius: m, the map's inflation.
+        samples: sequences per step (1,000).
+        steps: steps per sequence (20), each ``step_time`` long (0.2 s).
+        sigma: standard deviation of the sampled controls, in units of the box's half-width.
+        collision_cost: added per colliding step (1e9).
+        seed: the sampler's seed.
+    """
+
+    def __init__(
+        self,
+        goal: np.ndarray,
+        box: ControlBox,
+        lidar: LidarSpec,
+        robot_radius: float,
+        samples: int = 1000,
+        steps: int = 20,
+        step_time: float = 0.2,
+        sigma: float = 0.5,
+        collision_cost: float = 1e9,
+        seed: int = 0,
+        map_lo: tuple[float, float] = (-7.0, -7.0),
+        map_hi: tuple[float, float] = (7.0, 7.0),
+    ):
+        self.goal, self.box, self.lidar = np.asarray(goal, dtype=float), box, lidar
+        self.samples, self.steps, self.step_time = samples, steps, step_time
+        self.sigma, self.collision_cost = sigma, collision_cost
+        self.rng = np.random.default_rng(seed)
+        self.map = OccupancyGrid(np.array(map_lo), np.array(map_hi), 0.1, robot_radius)
+        # seeded at the centre of the control range, then warm-started with the best sequence
+        self.best = np.broadcast_to((box.lo + box.hi) / 2, (steps, 2)).copy()
+
+    def rollout_cost(self, pose: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        """Cost (N,) of control sequences (N, steps, 2) from ``pose`` through the unicycle model."""
+        heading = pose[2] + self.step_time * np.cumsum(controls[..., 1], axis=1)
+        previous = np.concatenate([np.full((len(controls), 1), pose[2]), heading[:, :-1]], axis=1)
+        dx = self.step_time * controls[..., 0] * np.cos(previous)
+        dy = self.step_time * controls[..., 0] * np.sin(previous)
+        xy = pose[:2] + np.stack([np.cumsum(dx, axis=1), np.cumsum(dy, axis=1)], axis=-1)
+        distance = np.hypot(*(xy - self.goal).transpose(2, 0, 1))
+        collisions = self.map.occupied(xy).sum(axis=1)
+        return distance.sum(axis=1) + self.collision_cost * collisions
+
+    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+        self.map.add_scan(pose, scan, self.lidar)
+        half = (self.box.hi - self.box.lo) / 2
+        warm = np.concatenate([self.best[1:], self.best[-1:]])
+        noise = self.rng.normal(size=(self.samples, self.steps, 2)) * self.sigma * half
+        candidates = np.clip(warm + noise, self.box.lo, self.box.hi)
+        candidates[0] = warm  # the previous plan, shifted, is always a candidate
+        self.best = candidates[int(np.argmin(self.rollout_cost(pose, candidates)))]
+        return self.best[0].copy()
+
+
+PLANNERS = ("PS", "NVE", "HMN")
