@@ -1,10 +1,12 @@
 """Low-level trackers: follow a commanded twist through traction-limited forces (SPEC section 10).
 
 The tracker pushes the robot's planar velocity towards the commanded one (v along the heading,
-no sideways velocity) with a force limited by traction, |F| <= mu m g, and the yaw rate with a
-torque limited by mu m g r. Low friction therefore makes the robot slide on when it brakes and
-drift outwards when it turns; a payload makes it heavier to stop. This is the unmodelled part of
-the dynamics that the filter's disturbance estimate has to absorb.
+no sideways velocity) with a force tuned for the nominal Go1 mass, limited by traction,
+|F| <= mu m g, and by what the legs can deliver, |F| <= 1.2 m_nominal g; the yaw rate likewise
+with a torque limited by those forces times the radius. Low friction therefore makes the robot
+slide on when it brakes and drift outwards when it turns; a payload makes it respond and stop more
+slowly, since the gains and the leg limit do not know about it. This is the unmodelled part of the
+dynamics that the filter's disturbance estimate has to absorb.
 
 Two characters, so that "one filter for any controller" is tried on more than one:
 ``agile`` (high gain, follows commands at once) and ``smooth`` (a first-order lag on the command
@@ -18,9 +20,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.scene import Scene
+from sim.scene import GO1_MASS, Scene
 
 GRAVITY = 9.81
+LEG_FORCE_LIMIT = 1.2 * GO1_MASS * GRAVITY  # N
 
 
 @dataclass(frozen=True)
@@ -55,11 +58,11 @@ class Tracker:
         self.control_period = control_period
         self.substeps = max(1, round(control_period / scene.model.opt.timestep))
         self._command = np.zeros(2)
-        mass = scene.spec.mass
-        self._force_limit = scene.spec.friction * mass * GRAVITY
+        self._force_limit = min(scene.spec.friction * scene.spec.mass * GRAVITY, LEG_FORCE_LIMIT)
         self._torque_limit = self._force_limit * scene.spec.robot_radius
-        self._mass = mass
-        self._inertia = float(scene.model.body_inertia[scene.robot_body][2])
+        # the gains are tuned for the nominal robot: a payload is not compensated
+        self._mass = GO1_MASS
+        self._inertia = GO1_MASS * scene.spec.robot_radius**2 / 2
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""

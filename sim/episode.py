@@ -1,0 +1,207 @@
+"""One benchmark episode in MuJoCo (paper section VI-D; SPEC section 10), and ``python -m sim.episode``.
+
+The loop, at the control period: the pose estimate (truth plus optional noise); a scan every scan
+period; the nominal planner's twist; the filter's twist from x_r (the pose relative to where the
+scan was taken), the scan and the estimated disturbance bound; the low-level tracker for one
+control period of physics. The episode ends on a MuJoCo contact between the robot and an
+obstacle (collision), within ``goal_radius`` of the goal (success), or at the timeout.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from data.failure import signed_distance
+from data.geometry import LidarSpec, to_origin_frame
+from data.settings import ControlBounds, GridSpec, SolverSpec
+from sim.filters import FILTERS, BarrierFilter, NoFilter, Observation, OCRFilter, OracleFilter
+from sim.lidar import MujocoLidar
+from sim.planners import PLANNERS, CollisionSeeker, ControlBox, NaiveGoalSeeker, PredictiveSampling
+from sim.robot import Tracker
+from sim.scene import Scene, SceneSpec
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode: the scene's condition, the controller and the filter.
+
+    Attributes:
+        obstacles: (n, 3) circles (cx, cy, r) m.
+        payload: kg; friction: mu (paper Table V).
+        planner: one of ``sim.planners.PLANNERS``; policy: a ``sim.robot.TRACKERS`` name.
+        filter: one of ``sim.filters.FILTERS``.
+        start: (3,) pose; goal: (2,) m; goal_radius: m; timeout: s.
+        control_period, scan_period, sim_dt: s.
+        pose_noise: standard deviation of the pose estimate's error (m, m, rad).
+        oracle_bound: the disturbance bound the oracle's exact grid is solved for.
+        seed: for the planner's sampling and the pose noise.
+    """
+
+    obstacles: np.ndarray
+    payload: float = 0.0
+    friction: float = 1.0
+    planner: str = "NVE"
+    policy: str = "agile"
+    filter: str = "none"
+    start: tuple[float, float, float] = (-5.0, 0.0, 0.0)
+    goal: tuple[float, float] = (5.0, 0.0)
+    goal_radius: float = 0.5
+    timeout: float = 60.0
+    control_period: float = 0.02
+    scan_period: float = 0.1
+    sim_dt: float = 0.002
+    pose_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    robot_radius: float = 0.3
+    oracle_bound: tuple[float, float] = (0.3, 0.5)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("planner", self.planner, PLANNERS), ("filter", self.filter, FILTERS)):
+            if value not in allowed:
+                raise ValueError(f"{name} {value!r} not found; available: {allowed}")
+        if self.scan_period < self.control_period:
+            raise ValueError(
+                f"scan_period {self.scan_period} s must be at least control_period {self.control_period} s"
+            )
+
+
+@dataclass
+class EpisodeResult:
+    """What happened, step by step (T control steps) and in summary."""
+
+    outcome: str
+    duration: float
+    poses: np.ndarray
+    nominal: np.ndarray
+    applied: np.ndarray
+    active: np.ndarray
+    clearance: np.ndarray
+    bounds: np.ndarray | None = None
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+def make_filter(spec: EpisodeSpec, value_function, box: ControlBox, lidar: LidarSpec):
+    """The episode's filter object (see ``sim.filters``)."""
+    if spec.filter == "none":
+        return NoFilter()
+    if spec.filter == "cbf":
+        return BarrierFilter(lidar.bearings(), spec.robot_radius, box.lo, box.hi)
+    if spec.filter == "oracle":
+        grid = GridSpec(lo=(-7.0, -7.0, -math.pi), hi=(7.0, 7.0, math.pi), shape=(71, 71, 36))
+        controls = ControlBounds(v=(box.lo[0], box.hi[0]), w=(box.lo[1], box.hi[1]))
+        return OracleFilter(
+            spec.obstacles, spec.robot_radius, np.array(spec.oracle_bound), grid, controls, SolverSpec()
+        )
+    if value_function is None:
+        raise ValueError(f"filter {spec.filter!r} needs the exported model (ValueFunction)")
+    return OCRFilter(value_function, spec.filter, spec.control_period)
+
+
+def run_episode(spec: EpisodeSpec, value_function=None) -> EpisodeResult:
+    """Runs one episode; deterministic for a given spec."""
+    scene = Scene.build(
+        SceneSpec(spec.obstacles, spec.robot_radius, spec.payload, spec.friction, spec.start, spec.sim_dt)
+    )
+    lidar_spec = LidarSpec() if value_function is None else LidarSpec(
+        value_function.lidar.num_rays, value_function.lidar.min_range, value_function.lidar.max_range,
+        value_function.lidar.mounting_offset,
+    )  # fmt: skip
+    box = ControlBox(np.array([0.0, -2.0]), np.array([2.0, 2.0]))
+    if value_function is not None:
+        box = ControlBox(value_function.control_lo, value_function.control_hi)
+    lidar = MujocoLidar(scene, lidar_spec)
+    tracker = Tracker(scene, spec.policy, spec.control_period)
+    goal = np.asarray(spec.goal, dtype=float)
+    planner = {
+        "NVE": lambda: NaiveGoalSeeker(goal, box),
+        "HMN": lambda: CollisionSeeker(spec.obstacles, box),
+        "PS": lambda: PredictiveSampling(goal, box, lidar_spec, spec.robot_radius, seed=spec.seed),
+    }[spec.planner]()
+    safety = make_filter(spec, value_function, box, lidar_spec)
+    rng = np.random.default_rng([spec.seed, 7])
+    scan_every = max(1, round(spec.scan_period / spec.control_period))
+    poses, nominals, applied, active, clearance = [], [], [], [], []
+    outcome, previous = "timeout", None
+    steps = int(round(spec.timeout / spec.control_period))
+    for step in range(steps):
+        true_pose = scene.pose
+        pose = true_pose + rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
+        if step % scan_every == 0:
+            scan, scan_pose, scan_step = lidar.scan(), pose, step
+        nominal = planner(pose, scan)
+        observation = Observation(
+            to_origin_frame(pose, scan_pose),
+            scan,
+            (step - scan_step) * spec.control_period,
+            pose,
+            true_pose,
+            previous,
+        )
+        twist, intervened = safety(nominal, observation)
+        tracker.step(twist)
+        previous = twist
+        poses.append(true_pose)
+        nominals.append(nominal)
+        applied.append(twist)
+        active.append(intervened)
+        clearance.append(float(signed_distance(scene.pose[:2], spec.obstacles, spec.robot_radius)))
+        if scene.in_collision():
+            outcome = "collision"
+            break
+        if np.hypot(*(scene.pose[:2] - goal)) < spec.goal_radius:
+            outcome = "success"
+            break
+    result = EpisodeResult(
+        outcome=outcome,
+        duration=len(poses) * spec.control_period,
+        poses=np.array(poses),
+        nominal=np.array(nominals),
+        applied=np.array(applied),
+        active=np.array(active),
+        clearance=np.array(clearance),
+        bounds=np.array(safety.bounds) if isinstance(safety, OCRFilter) else None,
+    )
+    result.metrics = episode_metrics(result, spec.control_period)
+    return result
+
+
+def episode_metrics(result: EpisodeResult, control_period: float) -> dict[str, float]:
+    """v_bar (mean speed, m/s), r_bar (filter activation rate) and q_bar (mean clearance, m)."""
+    path = np.hypot(*np.diff(result.poses[:, :2], axis=0).T).sum() if len(result.poses) > 1 else 0.0
+    return {
+        "v_bar": float(path / max(result.duration, control_period)),
+        "r_bar": float(np.mean(result.active)) if len(result.active) else 0.0,
+        "q_bar": float(np.mean(result.clearance)) if len(result.clearance) else 0.0,
+    }
+
+
+def plot_episode(spec: EpisodeSpec, result: EpisodeResult, path: Path) -> None:
+    """Top-down view in the style of the paper's Fig. 4: green where nominal, red where filtered."""
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
+
+    fig = Figure(figsize=(8, 4.5))
+    ax = fig.subplots()
+    for cx, cy, r in np.asarray(spec.obstacles):
+        ax.add_patch(Circle((cx, cy), r, color="0.4"))
+        ax.add_patch(Circle((cx, cy), r + spec.robot_radius, fill=False, ls=":", color="0.4"))
+    xy = result.poses[:, :2]
+    for i in range(len(xy) - 1):
+        ax.plot(xy[i : i + 2, 0], xy[i : i + 2, 1], color="r" if result.active[i] else "g", lw=2)
+    ax.plot(*spec.start[:2], "ko")
+    ax.add_patch(Circle(spec.goal, spec.goal_radius, fill=False, color="b"))
+    ax.set_aspect("equal")
+    ax.set_xlim(-6, 6)
+    ax.set_ylim(-3.5, 3.5)
+    ax.set_title(
+        f"{spec.planner}/{spec.policy} + {spec.filter}: {result.outcome} in {result.duration:.1f} s, "
+        f"r_bar {result.metrics['r_bar']:.2f}"
+    )
+    fig.savefig(path, dpi=120)

@@ -1,0 +1,164 @@
+"""The MuJoCo harness: LiDAR, contacts, the robot's unmodelled dynamics, planners, episodes."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from data.failure import signed_distance
+from data.geometry import LidarSpec, render_scan
+from sim.episode import EpisodeSpec, run_episode
+from sim.lidar import MujocoLidar
+from sim.planners import ControlBox, OccupancyGrid, PredictiveSampling
+from sim.robot import TRACKERS, Tracker
+from sim.scene import Scene, SceneSpec
+
+OBSTACLES = np.array([[0.0, 0.0, 0.8], [2.0, 1.5, 0.5], [-2.2, -1.3, 0.35]])
+BOX = ControlBox(np.array([0.0, -2.0]), np.array([2.0, 2.0]))
+
+
+def place(scene: Scene, pose) -> None:
+    scene.data.qpos[:3] = pose
+    scene.data.qvel[:] = 0
+    mujoco.mj_forward(scene.model, scene.data)
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.12, 0.03)])
+def test_lidar_matches_analytic_ray_circle_distances(offset) -> None:
+    rng = np.random.default_rng(0)
+    obstacles = np.hstack([rng.uniform(-4, 4, (8, 2)), rng.uniform(0.1, 1.0, (8, 1))])
+    scene = Scene.build(SceneSpec(obstacles))
+    lidar = LidarSpec(mounting_offset=offset)
+    sensor = MujocoLidar(scene, lidar)
+    for _ in range(10):
+        pose = np.array([*rng.uniform(-5, 5, 2), rng.uniform(-np.pi, np.pi)])
+        if signed_distance(pose[:2], obstacles, 0.0) < 0.4:
+            continue
+        np.testing.assert_allclose(sensor.scan(pose), render_scan(pose, obstacles, lidar), atol=1e-6)
+
+
+def test_mujoco_contact_agrees_with_geometry() -> None:
+    scene = Scene.build(SceneSpec(OBSTACLES))
+    rng = np.random.default_rng(1)
+    checked = 0
+    for _ in range(300):
+        pose = np.array([*rng.uniform(-3, 3, 2), rng.uniform(-np.pi, np.pi)])
+        gap = float(signed_distance(pose[:2], OBSTACLES, 0.3))
+        if abs(gap) < 1e-3:
+            continue
+        place(scene, pose)
+        assert scene.in_collision() == (gap < 0), (pose, gap)
+        checked += 1
+    assert checked > 250
+
+
+def run_straight(scene: Scene, tracker: str = "agile", accelerate: int = 100, brake: int = 200) -> float:
+    """Drives at 2 m/s, then commands a stop; returns the braking distance (m)."""
+    control = Tracker(scene, tracker, 0.02)
+    for _ in range(accelerate):
+        control.step(np.array([2.0, 0.0]))
+    start = scene.pose[0]
+    for _ in range(brake):
+        control.step(np.array([0.0, 0.0]))
+    return scene.pose[0] - start
+
+
+def free_scene(**kwargs) -> Scene:
+    return Scene.build(SceneSpec(np.zeros((0, 3)), start=(0.0, 0.0, 0.0), **kwargs))
+
+
+def test_braking_distance_grows_as_friction_falls() -> None:
+    distances = [run_straight(free_scene(friction=mu)) for mu in (1.5, 1.0, 0.5)]
+    assert distances[0] < distances[1] < distances[2]
+    assert distances[2] > 1.5 * distances[0]
+
+
+def test_payload_changes_the_mass_and_the_response() -> None:
+    light, heavy = free_scene(payload=-1.0), free_scene(payload=1.0)
+    assert light.model.body_mass[light.robot_body] == pytest.approx(11.0)
+    assert heavy.model.body_mass[heavy.robot_body] == pytest.approx(13.0)
+    assert run_straight(heavy) > run_straight(light)
+    # it takes effect in the dynamics: where the legs' force limit binds (high friction), the same
+    # first step accelerates the heavier robot less
+    speeds = []
+    for scene in (free_scene(payload=-1.0, friction=1.5), free_scene(payload=1.0, friction=1.5)):
+        Tracker(scene, "agile", 0.02).step(np.array([2.0, 0.0]))
+        speeds.append(scene.velocity[0])
+    assert speeds[0] > speeds[1]
+
+
+def test_low_friction_drifts_in_turns() -> None:
+    drift = []
+    # a 2 m/s, 2 rad/s turn asks 4 m/s^2 sideways: more than mu g on a slippery floor
+    for mu in (1.5, 0.3):
+        scene = free_scene(friction=mu)
+        control = Tracker(scene, "agile", 0.02)
+        for _ in range(100):
+            control.step(np.array([2.0, 0.0]))
+        for _ in range(25):
+            control.step(np.array([2.0, 2.0]))
+        heading = np.array([np.cos(scene.pose[2]), np.sin(scene.pose[2])])
+        velocity = scene.velocity[:2]
+        drift.append(abs(heading[0] * velocity[1] - heading[1] * velocity[0]))  # sideways speed
+    assert drift[1] > 1.4 * drift[0]
+
+
+def test_trackers_differ_in_character() -> None:
+    responses = {}
+    for name in TRACKERS:
+        scene = free_scene()
+        control = Tracker(scene, name, 0.02)
+        for _ in range(10):
+            control.step(np.array([1.0, 0.0]))
+        responses[name] = scene.velocity[0]
+    assert responses["agile"] > responses["smooth"] + 0.2
+    with pytest.raises(ValueError, match="available trackers"):
+        Tracker(free_scene(), "sluggish", 0.02)
+
+
+def test_naive_goal_seeker_hits_an_obstacle_on_its_path_and_the_oracle_stops_it() -> None:
+    on_path = np.array([[0.0, 0.0, 0.8]])
+    unfiltered = run_episode(EpisodeSpec(on_path, planner="NVE", filter="none", timeout=10.0))
+    assert unfiltered.outcome == "collision"
+    guarded = run_episode(EpisodeSpec(on_path, planner="NVE", filter="oracle", timeout=10.0))
+    assert guarded.outcome != "collision" and guarded.active.any()
+    assert guarded.clearance.min() > 0
+
+
+def test_cbf_keeps_its_distance() -> None:
+    result = run_episode(EpisodeSpec(np.array([[0.0, 0.0, 0.8]]), planner="NVE", filter="cbf", timeout=10.0))
+    assert result.outcome != "collision" and result.clearance.min() > 0
+
+
+def test_collision_seeker_finds_an_obstacle() -> None:
+    result = run_episode(EpisodeSpec(OBSTACLES, planner="HMN", filter="none", timeout=20.0))
+    assert result.outcome == "collision"
+
+
+def test_predictive_sampling_reaches_the_goal_deterministically() -> None:
+    spec = EpisodeSpec(np.array([[0.0, 0.3, 0.6]]), planner="PS", filter="none", timeout=12.0, seed=3)
+    first, second = run_episode(spec), run_episode(spec)
+    np.testing.assert_array_equal(first.poses, second.poses)
+    assert first.outcome == "success"
+    assert first.metrics["v_bar"] > 0.5 and first.metrics["r_bar"] == 0.0
+
+
+def test_occupancy_grid_marks_inflated_hits() -> None:
+    grid = OccupancyGrid(np.array([-5.0, -5.0]), np.array([5.0, 5.0]), 0.1, inflation=0.3)
+    lidar = LidarSpec()
+    obstacles = np.array([[2.0, 0.0, 0.5]])
+    grid.add_scan(np.zeros(3), render_scan(np.zeros(3), obstacles, lidar), lidar)
+    assert grid.occupied(np.array([[1.35, 0.0]]))[0]  # 0.15 m in front of the surface
+    assert not grid.occupied(np.array([[0.9, 0.0], [-2.0, 0.0]])).any()
+    planner = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=50)
+    assert planner(np.zeros(3), np.full(100, 10.0)).shape == (2,)
+
+
+def test_bad_episode_settings() -> None:
+    with pytest.raises(ValueError, match="planner 'RRT' not found"):
+        EpisodeSpec(OBSTACLES, planner="RRT")
+    with pytest.raises(ValueError, match="filter 'mpc' not found"):
+        EpisodeSpec(OBSTACLES, filter="mpc")
+    with pytest.raises(ValueError, match="needs the exported model"):
+        run_episode(EpisodeSpec(OBSTACLES, filter="ocr", timeout=0.1))
