@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import hydra
+import mujoco
 import numpy as np
 
 from data.failure import signed_distance
@@ -23,7 +25,7 @@ from sim.filters import FILTERS, BarrierFilter, NoFilter, Observation, OCRFilter
 from sim.lidar import MujocoLidar
 from sim.planners import PLANNERS, CollisionSeeker, ControlBox, NaiveGoalSeeker, PredictiveSampling
 from sim.robot import Tracker
-from sim.scene import Scene, SceneSpec
+from sim.scene import Scene, SceneSpec, sample_obstacles
 
 log = logging.getLogger(__name__)
 
@@ -205,3 +207,66 @@ def plot_episode(spec: EpisodeSpec, result: EpisodeResult, path: Path) -> None:
         f"r_bar {result.metrics['r_bar']:.2f}"
     )
     fig.savefig(path, dpi=120)
+
+
+def write_video(spec: EpisodeSpec, result: EpisodeResult, path: Path, fps: int = 25) -> bool:
+    """An MP4 of the episode replayed through ``mujoco.Renderer``; False (with a log line) without OpenGL."""
+    try:
+        import imageio.v3 as iio
+
+        scene = Scene.build(
+            SceneSpec(spec.obstacles, spec.robot_radius, spec.payload, spec.friction, spec.start)
+        )
+        renderer = mujoco.Renderer(scene.model, 360, 640)
+    except Exception as err:  # no GL context (headless without EGL/OSMesa) or no imageio
+        log.warning("no video: %s (set MUJOCO_GL=egl or osmesa where available)", err)
+        return False
+    every = max(1, round(1 / (fps * spec.control_period)))
+    frames = []
+    for pose in result.poses[::every]:
+        scene.data.qpos[:3] = pose
+        mujoco.mj_forward(scene.model, scene.data)
+        renderer.update_scene(scene.data)
+        frames.append(renderer.render())
+    iio.imwrite(path, np.stack(frames), fps=fps)
+    return True
+
+
+def episode_from_config(cfg) -> EpisodeSpec:
+    """The ``EpisodeSpec`` of an ``episode.yaml`` config."""
+    obstacles = cfg.obstacles
+    obstacles = (
+        sample_obstacles(np.random.default_rng(cfg.seed))
+        if obstacles is None
+        else np.asarray(obstacles, dtype=float)
+    )
+    return EpisodeSpec(
+        obstacles=obstacles, payload=cfg.payload, friction=cfg.friction, planner=cfg.planner,
+        policy=cfg.policy, filter=cfg.filter, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
+        seed=cfg.seed,
+    )  # fmt: skip
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="episode")
+def main(cfg) -> None:
+    spec = episode_from_config(cfg)
+    value_function = None
+    if spec.filter.startswith("ocr"):
+        from ocr_vn.runtime import ValueFunction
+
+        value_function = ValueFunction.load(cfg.model)
+    result = run_episode(spec, value_function)
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_episode(spec, result, out / "episode.png")
+    log.info(
+        "%s/%s + %s: %s after %.1f s; v_bar %.2f m/s, r_bar %.2f, q_bar %.2f m; figure %s",
+        spec.planner, spec.policy, spec.filter, result.outcome, result.duration, result.metrics["v_bar"],
+        result.metrics["r_bar"], result.metrics["q_bar"], out / "episode.png",
+    )  # fmt: skip
+    if cfg.video and write_video(spec, result, out / "episode.mp4"):
+        log.info("video %s", out / "episode.mp4")
+
+
+if __name__ == "__main__":
+    main()

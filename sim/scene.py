@@ -137,3 +137,28 @@ class Scene:
             or (c.geom2 == self.robot_geom and c.geom1 in self.obstacle_geoms)
             for c in contacts
         )
+
+
+def sample_obstacles(
+    rng: np.random.Generator,
+    count: int = 4,
+    center_range: float = 2.0,
+    radius_range: tuple[float, float] = (0.1, 1.0),
+    min_gap: float = 0.8,
+    max_tries: int = 1000,
+) -> np.ndarray:
+    """(count, 3) circles with centres uniform in [-c, c]^2 and radii uniform (SPEC section 10).
+
+    Any two circles keep ``min_gap`` m between their surfaces (by rejection), so that a robot of
+    0.3 m radius can pass between them and a path to the goal exists.
+    """
+    circles: list[np.ndarray] = []
+    for _ in range(max_tries):
+        candidate = np.array([*rng.uniform(-center_range, center_range, 2), rng.uniform(*radius_range)])
+        if all(np.hypot(*(candidate[:2] - c[:2])) - candidate[2] - c[2] >= min_gap for c in circles):
+            circles.append(candidate)
+            if len(circles) == count:
+                return np.array(circles)
+    raise ValueError(
+        f"could not place {count} obstacles {min_gap} m apart in [-{center_range}, {center_range}]^2"
+    )

@@ -1,0 +1,20 @@
+# python -m sim.episode: one MuJoCo episode with a planner, a low-level policy and a filter.
+defaults:
+  - paths: default
+  - hydra: default
+  - _self_
+  - experiment: null
+
+task_name: episode
+model: ${paths.artifacts}/export/ocr_vn.onnx   # the exported filter (ocr modes)
+output_dir: ${paths.artifacts}/sim/episode
+video: false          # an MP4 through mujoco.Renderer (needs an OpenGL backend)
+seed: 0               # draws the obstacles and seeds the planner
+obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (SPEC section 10)
+payload: 0.0          # kg
+friction: 1.0
+planner: PS           # PS | NVE | HMN
+policy: agile         # agile | smooth
+filter: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | cbf
+timeout: 60.0         # s
+pose_noise: [0.0, 0.0, 0.0]
