@@ -110,6 +110,8 @@ class PredictiveSampling:
         sigma: standard deviation of the sampled controls, in units of the box's half-width.
         collision_cost: added per colliding step (1e9).
         seed: the sampler's seed.
+        replan_every: calls between replans (the first control of the plan is held in between);
+            3 at a 50 Hz control rate replans at about 17 Hz.
     """
 
     def __init__(
@@ -126,6 +128,7 @@ class PredictiveSampling:
         seed: int = 0,
         map_lo: tuple[float, float] = (-7.0, -7.0),
         map_hi: tuple[float, float] = (7.0, 7.0),
+        replan_every: int = 3,
     ):
         self.goal, self.box, self.lidar = np.asarray(goal, dtype=float), box, lidar
         self.samples, self.steps, self.step_time = samples, steps, step_time
@@ -134,6 +137,7 @@ class PredictiveSampling:
         self.map = OccupancyGrid(np.array(map_lo), np.array(map_hi), 0.1, robot_radius)
         # seeded at the centre of the control range, then warm-started with the best sequence
         self.best = np.broadcast_to((box.lo + box.hi) / 2, (steps, 2)).copy()
+        self.replan_every, self._calls = replan_every, 0
 
     def rollout_cost(self, pose: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """Cost (N,) of control sequences (N, steps, 2) from ``pose`` through the unicycle model."""
@@ -147,6 +151,9 @@ class PredictiveSampling:
         return distance.sum(axis=1) + self.collision_cost * collisions
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+        self._calls += 1
+        if (self._calls - 1) % self.replan_every:
+            return self.best[0].copy()
         self.map.add_scan(pose, scan, self.lidar)
         half = (self.box.hi - self.box.lo) / 2
         warm = np.concatenate([self.best[1:], self.best[-1:]])
