@@ -89,8 +89,13 @@ class EpisodeResult:
     metrics: dict[str, float] = field(default_factory=dict)
 
 
-def make_filter(spec: EpisodeSpec, value_function, box: ControlBox, lidar: LidarSpec):
-    """The episode's filter object (see ``sim.filters``)."""
+def make_filter(
+    spec: EpisodeSpec, value_function, box: ControlBox, lidar: LidarSpec, oracle_cache: dict | None = None
+):
+    """The episode's filter object (see ``sim.filters``).
+
+    ``oracle_cache`` keeps oracle filters by scene, so the exact grid of a scene is solved once.
+    """
     if spec.filter == "none":
         return NoFilter()
     if spec.filter == "cbf":
@@ -106,7 +111,7 @@ def make_filter(spec: EpisodeSpec, value_function, box: ControlBox, lidar: Lidar
     return OCRFilter(value_function, spec.filter, spec.control_period)
 
 
-def run_episode(spec: EpisodeSpec, value_function=None) -> EpisodeResult:
+def run_episode(spec: EpisodeSpec, value_function=None, oracle_cache: dict | None = None) -> EpisodeResult:
     """Runs one episode; deterministic for a given spec."""
     scene = Scene.build(
         SceneSpec(spec.obstacles, spec.robot_radius, spec.payload, spec.friction, spec.start, spec.sim_dt)
@@ -126,7 +131,7 @@ def run_episode(spec: EpisodeSpec, value_function=None) -> EpisodeResult:
         "HMN": lambda: CollisionSeeker(spec.obstacles, box),
         "PS": lambda: PredictiveSampling(goal, box, lidar_spec, spec.robot_radius, seed=spec.seed),
     }[spec.planner]()
-    safety = make_filter(spec, value_function, box, lidar_spec)
+    safety = make_filter(spec, value_function, box, lidar_spec, oracle_cache)
     rng = np.random.default_rng([spec.seed, 7])
     scan_every = max(1, round(spec.scan_period / spec.control_period))
     poses, nominals, applied, active, clearance = [], [], [], [], []

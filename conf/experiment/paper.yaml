@@ -21,3 +21,5 @@ trainer:
   max_epochs: 200
 calibration:
   num_points: 10000000
+benchmark:
+  trials: 100

@@ -25,3 +25,11 @@ calibration:
   eps: [1.0e-1, 1.0e-2]
   deployed_eps: 1.0e-1
   states_per_origin: 20
+benchmark:
+  difficulties: [hard]
+  planners: [NVE]
+  policies: [agile]
+  filters: [none, ocr, cbf]
+  trials: 2
+  timeout: 8.0
+  workers: 1
