@@ -83,8 +83,8 @@ def test_scenes_are_a_pure_function_of_seed_difficulty_and_index() -> None:
 
 def test_aggregation_on_hand_made_rows() -> None:
     def row(outcome: str, v: float, filter_name: str = "ocr") -> dict:
-        return {"difficulty": "hard", "planner": "PS", "policy": "agile", "filter": filter_name, "outcome": outcome,
-                "v_bar": v, "r_bar": 0.1, "q_bar": 0.5}  # fmt: skip
+        cell = {"difficulty": "hard", "planner": "PS", "policy": "agile", "filter": filter_name}
+        return {**cell, "outcome": outcome, "v_bar": v, "r_bar": 0.1, "q_bar": 0.5}
 
     rows = [
         row("success", 1.0),
