@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 ARTIFACTS ?= artifacts
 
 .DEFAULT_GOAL := help
-.PHONY: help install data train calibrate export test test-full bench lint clean
+.PHONY: help install data train calibrate export sim test test-full bench lint clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
@@ -38,6 +38,9 @@ calibrate: $(STAMP) ## calibrate the trained model: delta for each eps, report a
 
 export: $(STAMP) ## export the calibrated model to $(ARTIFACTS)/export/ocr_vn.onnx (self-checked)
 	$(PY) -m export paths.artifacts=$(ARTIFACTS)
+
+sim: $(STAMP) ## the MuJoCo benchmark of the exported filter (paper Table III), resumable
+	$(PY) -m sim.benchmark paths.artifacts=$(ARTIFACTS)
 
 test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -m "not slow" -q
