@@ -14,7 +14,7 @@ benchmark:
   planners: [PS, NVE, HMN]
   policies: [agile, smooth]
   filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, cbf]
-  trials: 3          # scenes per difficulty; each runs every controller and filter
+  trials: 8          # scenes per difficulty; each runs every controller and filter
   timeout: 60.0      # s
   seed: 0
   workers: 2         # joblib processes, one per core
