@@ -18,3 +18,4 @@ policy: agile         # agile | smooth
 filter: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | cbf
 timeout: 60.0         # s
 pose_noise: [0.0, 0.0, 0.0]
+walls: null          # half-size (m) of a walled square arena; null: open floor

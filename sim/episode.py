@@ -43,6 +43,7 @@ class EpisodeSpec:
         control_period, scan_period, sim_dt: s.
         pose_noise: standard deviation of the pose estimate's error (m, m, rad).
         oracle_bound: the disturbance bound the oracle's exact grid is solved for.
+        walls: half-size (m) of a walled square arena, or None.
         seed: for the planner's sampling and the pose noise.
     """
 
@@ -62,6 +63,7 @@ class EpisodeSpec:
     pose_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
     robot_radius: float = 0.3
     oracle_bound: tuple[float, float] = (0.3, 0.5)
+    walls: float | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -114,7 +116,15 @@ def make_filter(
 def run_episode(spec: EpisodeSpec, value_function=None, oracle_cache: dict | None = None) -> EpisodeResult:
     """Runs one episode; deterministic for a given spec."""
     scene = Scene.build(
-        SceneSpec(spec.obstacles, spec.robot_radius, spec.payload, spec.friction, spec.start, spec.sim_dt)
+        SceneSpec(
+            spec.obstacles,
+            spec.robot_radius,
+            spec.payload,
+            spec.friction,
+            spec.start,
+            spec.sim_dt,
+            spec.walls,
+        )
     )
     lidar_spec = LidarSpec() if value_function is None else LidarSpec(
         value_function.lidar.num_rays, value_function.lidar.min_range, value_function.lidar.max_range,
@@ -248,7 +258,7 @@ def episode_from_config(cfg) -> EpisodeSpec:
     return EpisodeSpec(
         obstacles=obstacles, payload=cfg.payload, friction=cfg.friction, planner=cfg.planner,
         policy=cfg.policy, filter=cfg.filter, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
-        seed=cfg.seed,
+        walls=cfg.walls, seed=cfg.seed,
     )  # fmt: skip
 
 

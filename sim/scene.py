@@ -30,6 +30,7 @@ class SceneSpec:
         friction: the floor's friction coefficient mu.
         start: (3,) initial pose (m, m, rad).
         timestep: physics step (s).
+        walls: half-size (m) of a square arena closed by walls, or None for an open floor.
     """
 
     obstacles: np.ndarray
@@ -38,6 +39,7 @@ class SceneSpec:
     friction: float = 1.0
     start: tuple[float, float, float] = (-5.0, 0.0, 0.0)
     timestep: float = 0.002
+    walls: float | None = None
 
     @property
     def mass(self) -> float:
@@ -56,6 +58,21 @@ def scene_xml(spec: SceneSpec) -> str:
         f'group="{OBSTACLE_GROUP}" contype="2" conaffinity="1" rgba="0.55 0.55 0.6 1"/>'
         for i, (cx, cy, rad) in enumerate(np.asarray(spec.obstacles, dtype=float).reshape(-1, 3).tolist())
     )
+    walls = ""
+    if spec.walls is not None:
+        a, t = float(spec.walls), 0.05  # inner half-size, wall half-thickness
+        walls = "\n".join(
+            f'    <geom name="wall{i}" type="box" pos="{px!r} {py!r} {h!r}" size="{sx!r} {sy!r} {h!r}" '
+            f'group="{OBSTACLE_GROUP}" contype="2" conaffinity="1" rgba="0.6 0.5 0.4 1"/>'
+            for i, (px, py, sx, sy) in enumerate(
+                [
+                    (a + t, 0.0, t, a + 2 * t),
+                    (-a - t, 0.0, t, a + 2 * t),
+                    (0.0, a + t, a, t),
+                    (0.0, -a - t, a, t),
+                ]
+            )
+        )
     x, y, yaw = (float(v) for v in spec.start)
     return f"""<mujoco model="ocr_scene">
   <option timestep="{spec.timestep!r}" gravity="0 0 0" integrator="implicitfast"/>
@@ -64,6 +81,7 @@ def scene_xml(spec: SceneSpec) -> str:
     <geom name="floor" type="plane" size="12 12 0.1" friction="{float(spec.friction)!r} 0.005 0.0001"
           contype="0" conaffinity="0" rgba="0.85 0.85 0.8 1"/>
 {obstacles}
+{walls}
     <body name="robot" pos="0 0 {h!r}">
       <joint name="x" type="slide" axis="1 0 0" ref="0"/>
       <joint name="y" type="slide" axis="0 1 0"/>
@@ -102,12 +120,11 @@ class Scene:
         data = mujoco.MjData(model)
         mujoco.mj_resetDataKeyframe(model, data, 0)
         mujoco.mj_forward(model, data)
+        names = [f"obstacle{i}" for i in range(len(spec.obstacles))]
+        if spec.walls is not None:
+            names += [f"wall{i}" for i in range(4)]
         obstacles = np.array(
-            [
-                mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{i}")
-                for i in range(len(spec.obstacles))
-            ],
-            dtype=np.int64,
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names], dtype=np.int64
         )
         return cls(
             spec,

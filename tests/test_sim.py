@@ -162,3 +162,17 @@ def test_bad_episode_settings() -> None:
         EpisodeSpec(OBSTACLES, filter="mpc")
     with pytest.raises(ValueError, match="needs the exported model"):
         run_episode(EpisodeSpec(OBSTACLES, filter="ocr", timeout=0.1))
+
+
+def test_walls_close_the_arena_for_lidar_and_contacts() -> None:
+    scene = Scene.build(SceneSpec(np.zeros((0, 3)), start=(0.0, 0.0, 0.0), walls=3.0))
+    scan = MujocoLidar(scene, LidarSpec()).scan()
+    bearings = LidarSpec().bearings()
+    # a square of half-size 3 m seen from its centre: 3 / max(|cos|, |sin|) along each ray
+    np.testing.assert_allclose(
+        scan, 3.0 / np.maximum(np.abs(np.cos(bearings)), np.abs(np.sin(bearings))), atol=1e-9
+    )
+    place(scene, [2.8, 0.0, 0.0])
+    assert scene.in_collision()
+    place(scene, [2.6, 0.0, 0.0])
+    assert not scene.in_collision()
