@@ -78,7 +78,10 @@ class EpisodeSpec:
 
 @dataclass
 class EpisodeResult:
-    """What happened, step by step (T control steps) and in summary."""
+    """What happened, step by step (T control steps) and in summary.
+
+    ``records`` holds the OCR filter's ``FilterRecord`` of every step (value, delta, bound, slack).
+    """
 
     outcome: str
     duration: float
@@ -87,8 +90,13 @@ class EpisodeResult:
     applied: np.ndarray
     active: np.ndarray
     clearance: np.ndarray
-    bounds: np.ndarray | None = None
+    records: list = field(default_factory=list)
     metrics: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def bounds(self) -> np.ndarray | None:
+        """(T, 2) the disturbance bounds the OCR filter used (None for other filters)."""
+        return np.array([r.bound for r in self.records]) if self.records else None
 
 
 def make_filter(
@@ -183,7 +191,7 @@ def run_episode(spec: EpisodeSpec, value_function=None, oracle_cache: dict | Non
         applied=np.array(applied),
         active=np.array(active),
         clearance=np.array(clearance),
-        bounds=np.array(safety.bounds) if isinstance(safety, OCRFilter) else None,
+        records=safety.records if isinstance(safety, OCRFilter) else [],
     )
     result.metrics = episode_metrics(result, spec.control_period)
     return result

@@ -21,7 +21,7 @@ import numpy as np
 from data.environments import Environment
 from data.fields import in_bounds, interpolate, value_and_gradient
 from data.settings import ControlBounds, GridSpec, SolverSpec
-from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction
+from ocr_vn.runtime import DisturbanceEstimator, FilterRecord, SafetyFilter, ValueFunction
 from ocr_vn.runtime.qp import solve_filter_qp, solve_halfspace_qp
 
 FILTERS = ("none", "ocr", "ocr_no_de", "ocr_no_cal", "oracle", "cbf")
@@ -63,14 +63,14 @@ class OCRFilter:
                 control_period, value_function.disturbance_bound_lo, value_function.disturbance_bound_hi
             )
         self.filter = SafetyFilter(value_function, mode=mode, estimator=estimator)
-        self.bounds: list[np.ndarray] = []
+        self.records: list[FilterRecord] = []
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> tuple[np.ndarray, bool]:
         twist, record = self.filter(
             nominal, observation.relative_state, observation.scan, observation.scan_age,
             observation.pose, observation.applied_twist,
         )  # fmt: skip
-        self.bounds.append(record.bound)
+        self.records.append(record)
         return twist, record.active
 
 
