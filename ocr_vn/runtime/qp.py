@@ -43,25 +43,13 @@ def solve_filter_qp(
     """
     if not slack_weight > 0:
         raise ValueError(f"slack_weight must be positive, got {slack_weight}")
-    if (
-        np.shape(omega_nom) == (2,)
-        and np.shape(grad) == (3,)
-        and np.shape(dbar) == (2,)
-        and np.ndim(theta) == 0
-    ):
+    single = _single_robot(omega_nom, grad, theta, dbar)
+    if single is not None:
         # one robot: plain floats avoid numpy's per-call overhead (a control loop's case)
-        lo, hi = [float(x) for x in omega_min], [float(x) for x in omega_max]
+        lo, hi = _floats(omega_min), _floats(omega_max)
         if len(lo) != 2 or len(hi) != 2 or lo[0] > hi[0] or lo[1] > hi[1]:
             raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
-        (v, w), slack = _solve_one(
-            [float(x) for x in omega_nom],
-            [float(x) for x in grad],
-            float(theta),
-            [float(x) for x in dbar],
-            lo,
-            hi,
-            float(slack_weight),
-        )
+        (v, w), slack = _solve_one(*single, lo, hi, float(slack_weight))
         return np.array([v, w]), np.array(slack)
     omega_nom, grad = np.asarray(omega_nom, dtype=np.float64), np.asarray(grad, dtype=np.float64)
     theta, dbar = np.asarray(theta, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
@@ -122,6 +110,20 @@ def solve_halfspace_qp(
     return omega, mu / (2 * slack_weight)
 
 
+def _floats(values) -> list[float]:
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
+def _single_robot(omega_nom, grad, theta, dbar) -> tuple | None:
+    """The arguments as plain floats when they describe one robot, else None (the batch path)."""
+    if np.ndim(theta) != 0:
+        return None
+    omega_nom, grad, dbar = _floats(omega_nom), _floats(grad), _floats(dbar)
+    if len(omega_nom) != 2 or len(grad) != 3 or len(dbar) != 2 or isinstance(omega_nom[0], list):
+        return None
+    return omega_nom, grad, float(theta), dbar
+
+
 def _solve_one(
     omega_nom: list[float],
     grad: list[float],
@@ -133,35 +135,31 @@ def _solve_one(
 ) -> tuple[tuple[float, float], float]:
     """The same solution for one robot in plain Python floats."""
     g1, g2, g3 = grad
-    a = (g1 * math.cos(theta) + g2 * math.sin(theta), g3)
+    a0, a1 = g1 * math.cos(theta) + g2 * math.sin(theta), g3
     c = dbar[0] * math.hypot(g1, g2) + dbar[1] * abs(g3)
-
-    def omega(mu: float) -> tuple[float, float]:
-        return (
-            min(max(omega_nom[0] + mu * a[0] / 2, lo[0]), hi[0]),
-            min(max(omega_nom[1] + mu * a[1] / 2, lo[1]), hi[1]),
-        )
-
-    def residual(mu: float) -> float:
-        v, w = omega(mu)
-        return a[0] * v + a[1] * w + mu / (2 * slack_weight) - c
-
-    if residual(0.0) >= 0:
-        return omega(0.0), 0.0
-    kinks = sorted(
-        k
-        for i in (0, 1)
-        if a[i] != 0
-        for k in (2 * (lo[i] - omega_nom[i]) / a[i], 2 * (hi[i] - omega_nom[i]) / a[i])
-        if k > 0
-    )
-    starts = [0.0, *kinks]
-    for start, end in zip(starts, [*kinks, math.inf], strict=True):
+    u0, u1 = omega_nom
+    (lo0, lo1), (hi0, hi1) = lo, hi
+    v, w = min(max(u0, lo0), hi0), min(max(u1, lo1), hi1)
+    if a0 * v + a1 * w >= c:
+        return (v, w), 0.0
+    kinks = []
+    for a, u, low, high in ((a0, u0, lo0, hi0), (a1, u1, lo1, hi1)):
+        if a != 0:
+            kinks += [k for k in (2 * (low - u) / a, 2 * (high - u) / a) if k > 0]
+    kinks.sort()
+    inverse = 1 / (2 * slack_weight)
+    start = 0.0
+    for end in (*kinks, math.inf):
         inside = (start + end) / 2 if end < math.inf else start + 1.0
-        slope = 1 / (2 * slack_weight) + sum(
-            a[i] ** 2 / 2 for i in (0, 1) if lo[i] < omega_nom[i] + inside * a[i] / 2 < hi[i]
-        )
-        mu = start - residual(start) / slope
+        slope = inverse
+        if lo0 < u0 + inside * a0 / 2 < hi0:
+            slope += a0 * a0 / 2
+        if lo1 < u1 + inside * a1 / 2 < hi1:
+            slope += a1 * a1 / 2
+        v = min(max(u0 + start * a0 / 2, lo0), hi0)
+        w = min(max(u1 + start * a1 / 2, lo1), hi1)
+        mu = start - (a0 * v + a1 * w + start * inverse - c) / slope
         if mu <= end:
-            return omega(mu), mu / (2 * slack_weight)
+            return (min(max(u0 + mu * a0 / 2, lo0), hi0), min(max(u1 + mu * a1 / 2, lo1), hi1)), mu * inverse
+        start = end
     raise AssertionError("phi is unbounded above: the last segment always holds the root")
