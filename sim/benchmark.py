@@ -5,8 +5,10 @@ of a difficulty is one scene (obstacles, payload, friction), a pure function of 
 difficulty, i), shared by every controller and filter, so differences between cells are the
 filters' and not the draws'. Work is split by scene: one task runs every controller and filter
 on its scene and writes ``trials/<difficulty>_<i>.csv`` atomically, so a rerun completes the
-missing scenes and never duplicates one. The aggregation writes ``trials.csv``, ``summary.csv``,
-``report.md`` and the figures.
+missing scenes and never duplicates one. The aggregation reads every scene file in the folder
+and writes ``trials.csv``, ``summary.csv``, ``report.md`` and the figures, so the jobs of a
+Hydra multirun (``-m hydra/launcher=joblib benchmark.difficulties=[easy],[medium],[hard]``)
+fill and report one table.
 """
 
 from __future__ import annotations
@@ -186,7 +188,8 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
     )
     for _ in tqdm(jobs, total=len(missing), desc="scenes", unit="scene"):
         pass
-    rows = read_rows([path for _, _, path in tasks])
+    # every scene in the folder, so that the jobs of a multirun (one per difficulty, say) aggregate together
+    rows = read_rows(sorted((out / "trials").glob("*.csv")))
     summary = aggregate(rows)
     _write_csv(out / "trials.csv", rows, FIELDS)
     _write_csv(out / "summary.csv", summary, list(summary[0]))
@@ -211,7 +214,9 @@ def _check_settings(out: Path, settings: dict[str, Any]) -> None:
                 f"{out} holds trials run with other settings ({differences}); use another output_dir"
             )
     else:
-        path.write_text(json.dumps(stored, indent=2))
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(stored, indent=2))
+        os.replace(tmp, path)
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]], fields) -> None:

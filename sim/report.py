@@ -133,7 +133,9 @@ def write_report(
     settings: dict[str, Any], rows: list[dict[str, Any]], summary: list[dict[str, Any]], out: Path
 ) -> None:
     """``report.md`` with the tables and the figures, under ``out``."""
-    from sim.benchmark import trial_condition
+    from sim.benchmark import DIFFICULTIES, trial_condition
+
+    present = [d for d in DIFFICULTIES if any(e["difficulty"] == d for e in summary)]
 
     value_function = None
     if any(f.startswith("ocr") for f in settings["filters"]):
@@ -143,7 +145,7 @@ def write_report(
     plot_rates(summary, settings["filters"], out / "rates.png")
     controller = (settings["planners"][0], settings["policies"][0])
     plot_safety_grid(rows, settings["filters"], controller, out / "safety_grid.png")
-    difficulty = settings["difficulties"][-1]
+    difficulty = present[-1]
     plot_trajectories(
         settings, trial_condition(settings["seed"], difficulty, 0), out / "trajectories.png", value_function
     )
@@ -155,7 +157,7 @@ def write_report(
         "every controller and filter runs on the same scenes. Rates with 95 % Wilson intervals; v_bar, r_bar "
         "and q_bar over successful trials.",
         "",
-        *tables(summary, settings["difficulties"]),
+        *tables(summary, present),
         "## Success and collision rates",
         "",
         "![rates](rates.png)",

@@ -103,3 +103,14 @@ def test_aggregation_on_hand_made_rows() -> None:
     assert (ocr["success_lo"], ocr["success_hi"]) == pytest.approx((0.30064, 0.95441), abs=1e-4)
     assert np.isnan(summary["none"]["v_bar"]) and summary["none"]["timeout"] == 1.0
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+def test_multirun_jobs_report_one_table(compose_config, exported_smoke: Path, tmp_path: Path) -> None:
+    # two jobs of a sweep over difficulties, sharing the output folder
+    benchmark(smoke_benchmark(compose_config, exported_smoke, tmp_path, "benchmark.difficulties=[easy]"))
+    summary = benchmark(
+        smoke_benchmark(compose_config, exported_smoke, tmp_path, "benchmark.difficulties=[hard]")
+    )
+    assert {s["difficulty"] for s in summary} == {"easy", "hard"}
+    report = (tmp_path / "report.md").read_text()
+    assert "### easy" in report and "### hard" in report
