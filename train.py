@@ -57,7 +57,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
     objects: dict[str, Any] = {"datamodule": datamodule, "model": model, "trainer": trainer}
     if cfg.get("validate_untrained") and cfg.get("ckpt_path") is None:
         objects["untrained"] = _validation_metrics(trainer.validate(model, datamodule, verbose=False)[0])
-    trainer.fit(model, datamodule, ckpt_path=cfg.get("ckpt_path"))
+    # a resumed checkpoint is data we may not have written this run: no unpickling
+    trainer.fit(model, datamodule, ckpt_path=cfg.get("ckpt_path"), weights_only=True)
     metrics = _validation_metrics(trainer.callback_metrics)
 
     checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
