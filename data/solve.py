@@ -56,13 +56,17 @@ class BRTSolver:
         self.grid_spec = grid
         self.robot_radius = robot_radius
         self._positions = grid.states()[..., :2]
-        hj_grid = make_hj_grid(grid)
+        self._grid = make_hj_grid(grid)
         settings = hj.SolverSettings.with_accuracy(
             solver.accuracy, hamiltonian_postprocessor=hj.solver.backwards_reachable_tube
         )
-        times = jnp.array([0.0, -(solver.horizon - solver.convergence_window), -solver.horizon])
+        self._times = jnp.array([0.0, -(solver.horizon - solver.convergence_window), -solver.horizon])
 
-        def solve(failure_values: jax.Array, dbar: jax.Array) -> tuple[jax.Array, jax.Array]:
+        # the grid and the times are arguments, not captured constants: embedded as constants they
+        # made the compiled solve about 5 % slower than hj.solve's own compile (bench_generate.py)
+        def solve(
+            failure_values: jax.Array, dbar: jax.Array, hj_grid: hj.Grid, times: jax.Array
+        ) -> tuple[jax.Array, jax.Array]:
             dynamics = DisturbedDubins(controls, dbar[0], dbar[1])
             values = hj.solve(settings, dynamics, hj_grid, times, failure_values, progress_bar=False)
             return values[-1], values[-2]
@@ -78,7 +82,7 @@ class BRTSolver:
         """V(x, -T) of ``environment`` with its residual change over the convergence window."""
         failure = jnp.asarray(self.failure_values(environment))
         dbar = jnp.asarray(environment.disturbance_bound, dtype=jnp.float32)
-        final, earlier = self._solve(failure, dbar)
+        final, earlier = self._solve(failure, dbar, self._grid, self._times)
         final, earlier = np.asarray(final, dtype=np.float32), np.asarray(earlier, dtype=np.float32)
         return Solution(
             value=final,
