@@ -105,12 +105,7 @@ def run_scene(settings: dict[str, Any], difficulty: str, trial: int, path: str) 
                         "payload": round(condition.payload, 5), "friction": round(condition.friction, 5),
                     }
                 )  # fmt: skip
-    tmp = Path(f"{path}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    _write_csv(Path(path), rows, FIELDS)
     return path
 
 
@@ -220,7 +215,8 @@ def _check_settings(out: Path, settings: dict[str, Any]) -> None:
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]], fields) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+    """Writes ``rows`` to ``path`` through a temporary name (the process id keeps parallel writers apart)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(fields))
         writer.writeheader()

@@ -116,10 +116,11 @@ def _floats(values) -> list[float]:
 
 def _single_robot(omega_nom, grad, theta, dbar) -> tuple | None:
     """The arguments as plain floats when they describe one robot, else None (the batch path)."""
-    if np.ndim(theta) != 0:
+    # a batch never takes the conversion to lists, which would cost it a copy
+    if np.ndim(theta) != 0 or np.ndim(omega_nom) != 1:
         return None
     omega_nom, grad, dbar = _floats(omega_nom), _floats(grad), _floats(dbar)
-    if len(omega_nom) != 2 or len(grad) != 3 or len(dbar) != 2 or isinstance(omega_nom[0], list):
+    if len(omega_nom) != 2 or len(grad) != 3 or len(dbar) != 2:
         return None
     return omega_nom, grad, float(theta), dbar
 
