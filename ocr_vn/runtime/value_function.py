@@ -174,22 +174,19 @@ class ValueFunction:
         if len(batch) != 1:
             raise ValueError(f"inputs disagree on the batch size: {[a.shape for a in arrays]}")
         dbar, scan = arrays[1], arrays[2]
-        if np.any(dbar < self.disturbance_bound_lo - 1e-6) or np.any(dbar > self.disturbance_bound_hi + 1e-6):
-            bad = dbar[
-                np.any(
-                    (dbar < self.disturbance_bound_lo - 1e-6) | (dbar > self.disturbance_bound_hi + 1e-6),
-                    axis=1,
-                )
-            ][0]
+        outside = np.any(
+            (dbar < self.disturbance_bound_lo - 1e-6) | (dbar > self.disturbance_bound_hi + 1e-6), axis=1
+        )
+        if outside.any():
             raise ValueError(
-                f"disturbance_bound {bad.tolist()} lies outside the trained range "
+                f"disturbance_bound {dbar[outside][0].tolist()} lies outside the trained range "
                 f"[{self.disturbance_bound_lo.tolist()}, {self.disturbance_bound_hi.tolist()}]; clip it first"
             )
-        if np.any(scan < self.lidar.min_range - 1e-6) or np.any(scan > self.lidar.max_range + 1e-6):
-            bad = scan[(scan < self.lidar.min_range - 1e-6) | (scan > self.lidar.max_range + 1e-6)][0]
+        out_of_range = (scan < self.lidar.min_range - 1e-6) | (scan > self.lidar.max_range + 1e-6)
+        if out_of_range.any():
             raise ValueError(
-                f"lidar reading {bad} m lies outside [{self.lidar.min_range}, {self.lidar.max_range}] m; "
-                f"clip misses to max_range and treat faults before querying"
+                f"lidar reading {scan[out_of_range][0]} m lies outside [{self.lidar.min_range}, "
+                f"{self.lidar.max_range}] m; clip misses to max_range and treat faults before querying"
             )
         value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
         return (value[0], grad[0]) if single else (value, grad)
