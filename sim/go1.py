@@ -1,0 +1,280 @@
+"""A Unitree Go1 in the MuJoCo scene: the legged counterpart of ``sim.scene.Scene`` (issue 15).
+
+The robot is Google DeepMind's MuJoCo Playground Go1 (``go1_mjx_fullcollisions.xml`` from the
+``playground`` wheel, Apache-2.0), with its real kinematics, masses, inertias, joint ranges, joint
+damping and friction, and primitive collision geoms on every link. The wheel does not carry the
+visual meshes it points to, so the file is loaded through ``mujoco.MjSpec``, its mesh geoms and
+mesh assets are deleted, and its position servos are replaced by torque motors with the same force
+limits (23.7 N m at abduction and hip, 35.55 N m at the knee) for the torque-level controller of
+``sim.locomotion``. Install the model source with::
+
+    pip install --no-deps playground==0.2.0
+
+(``--no-deps``: the XML files are plain package data; the full install pulls brax, flax, orbax and
+warp-lang, 1.6 GB, none of which is needed here. The package is located with
+``importlib.util.find_spec`` and never imported.)
+
+The scene adds what the file lacks: a floor and feet with the condition's friction, cylindrical
+obstacles at exact positions (1 m tall, so that the trunk-mounted LiDAR sees them), optional walls,
+the payload as extra trunk mass, and a standing start at the spec's planar pose.
+
+Contacts: every robot geom collides with the floor and with obstacles, never with another robot
+geom; obstacles and walls do not collide with the floor. ``in_collision`` is any contact between
+any robot geom (legs included) and an obstacle or a wall.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sim.scene import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
+
+GO1_XML = "_src/locomotion/go1/xmls/go1_mjx_fullcollisions.xml"
+INSTALL = "pip install --no-deps playground==0.2.0"
+
+LEGS = ("FR", "FL", "RR", "RL")  # the model's leg order (joints, actuators, feet)
+HIP_TORQUE, KNEE_TORQUE = 23.7, 35.55  # N m, the model's (and the real motors') force limits
+STAND_JOINTS = np.array([0.0, 0.9, -1.8] * 4)  # rad, abduction, hip, knee of every leg
+FOOT_RADIUS = 0.023  # m, the foot spheres of the model
+OBSTACLE_HEIGHT = 1.0  # m, well above the LiDAR
+# The LiDAR (a Slamtec RPLiDAR A2 in the paper's hardware, section VII) sits on the trunk's top
+# plate: the trunk's collision cylinders reach 0.058 m above the trunk frame, the A2's scan plane is
+# about 0.03 m above its base. An estimate from those two numbers, not a measured mounting.
+LIDAR_MOUNT_Z = 0.09  # m above the trunk frame's origin
+FALL_HEIGHT = 0.15  # m, trunk origin height below which the robot has fallen (standing: ~0.28)
+FALL_TILT = 0.8  # rad, angle between the trunk's z axis and the vertical past which it has fallen
+
+# contype/conaffinity bits: robot geoms (1, 2) touch the floor and obstacles (2, 1), not each other;
+# floor and obstacles (2, 1) do not touch each other
+_ROBOT_BITS, _WORLD_BITS = (1, 2), (2, 1)
+
+
+def go1_xml_path() -> Path:
+    """The path of ``go1_mjx_fullcollisions.xml`` in the installed ``playground`` wheel.
+
+    Raises:
+        ModuleNotFoundError: if the wheel is not installed (the message names the pip command).
+    """
+    found = importlib.util.find_spec("mujoco_playground")
+    if found is None or not found.submodule_search_locations:
+        raise ModuleNotFoundError(
+            f"the Go1 model comes from the playground wheel, which is not installed: run `{INSTALL}`"
+        )
+    path = Path(list(found.submodule_search_locations)[0]) / GO1_XML
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} is missing; the Go1 model needs playground 0.2.0: `{INSTALL}`")
+    return path
+
+
+def go1_spec(friction: float = 1.0, timestep: float = 0.002) -> mujoco.MjSpec:
+    """The Go1 as an ``MjSpec``: meshes removed, torque motors, feet of friction ``friction``.
+
+    Args:
+        friction: the feet's sliding friction coefficient mu (> 0).
+        timestep: physics step, s (> 0).
+
+    Returns:
+        A spec with the trunk (free joint) at the origin and no floor; the caller adds the world.
+    """
+    if not friction > 0:
+        raise ValueError(f"friction must be positive, got {friction}")
+    if not timestep > 0:
+        raise ValueError(f"timestep must be positive, got {timestep} s")
+    spec = mujoco.MjSpec.from_file(str(go1_xml_path()))
+    for geom in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH]:
+        spec.delete(geom)
+    for mesh in list(spec.meshes):
+        spec.delete(mesh)
+    spec.compiler.meshdir = ""
+    # the file's options are tuned for MJX (one solver iteration, Euler without damping); on the
+    # CPU, MuJoCo's defaults with the implicit-in-velocity integrator are stable at 2 ms
+    spec.option.timestep = timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.iterations = 50
+    spec.option.ls_iterations = 20
+    spec.option.disableflags = 0
+    for geom in spec.geoms:
+        geom.contype, geom.conaffinity = _ROBOT_BITS
+        geom.group = ROBOT_GROUP
+        if geom.name in LEGS:  # the foot spheres
+            geom.friction = [friction, 0.005, 0.0001]
+    for actuator in spec.actuators:
+        limit = float(actuator.forcerange[1])
+        actuator.set_to_motor()
+        actuator.inheritrange = 0
+        actuator.ctrlrange = [-limit, limit]
+        actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        actuator.forcerange = [-limit, limit]
+        actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    for sensor in list(spec.sensors):  # observation sensors of the learned policies; unused here
+        spec.delete(sensor)
+    return spec
+
+
+def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
+    """Adds the floor, the obstacles and the walls of ``scene`` to ``spec``'s world body."""
+    world = spec.worldbody
+    floor = world.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[30.0, 30.0, 0.1], condim=3,
+        friction=[float(scene.friction), 0.005, 0.0001], rgba=[0.85, 0.85, 0.8, 1.0],
+    )  # fmt: skip
+    floor.contype, floor.conaffinity = _WORLD_BITS
+    h = OBSTACLE_HEIGHT / 2
+    for i, (cx, cy, r) in enumerate(np.asarray(scene.obstacles, dtype=float).reshape(-1, 3).tolist()):
+        geom = world.add_geom(
+            name=f"obstacle{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[cx, cy, h], size=[r, h, 0.0],
+            group=OBSTACLE_GROUP, rgba=[0.55, 0.55, 0.6, 1.0],
+        )  # fmt: skip
+        geom.contype, geom.conaffinity = _WORLD_BITS
+    if scene.walls is not None:
+        a, t = float(scene.walls), 0.05  # inner half-size, wall half-thickness
+        for i, (px, py, sx, sy) in enumerate(
+            [(a + t, 0.0, t, a + 2 * t), (-a - t, 0.0, t, a + 2 * t), (0.0, a + t, a, t), (0.0, -a - t, a, t)]
+        ):
+            geom = world.add_geom(
+                name=f"wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[px, py, h], size=[sx, sy, h],
+                group=OBSTACLE_GROUP, rgba=[0.6, 0.5, 0.4, 1.0],
+            )  # fmt: skip
+            geom.contype, geom.conaffinity = _WORLD_BITS
+
+
+def yaw_of(quat: np.ndarray) -> float:
+    """The yaw (rad, in [-pi, pi)) of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = quat
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return float((yaw + np.pi) % (2 * np.pi) - np.pi)
+
+
+@dataclass
+class Go1Scene:
+    """A compiled Go1 scene, standing at the spec's start pose.
+
+    The interface matches ``sim.scene.Scene`` (``model``, ``data``, ``robot_body``, ``pose``,
+    ``in_collision``) plus what a legged robot adds (``fallen``, ``lidar_height``).
+
+    Attributes:
+        spec: the scene description (``robot_radius`` is the filter's disc; the Go1's own geoms
+            decide contacts).
+        model, data: MuJoCo.
+        robot_body: the trunk's body id (the LiDAR's excluded body; the root of the robot).
+        robot_geoms: (k,) ids of every robot geom.
+        obstacle_geoms: (n,) ids of obstacle and wall geoms.
+        foot_geoms: (4,) geom ids of the feet, in ``LEGS`` order.
+        foot_sites: (4,) site ids of the feet (sphere centres), in ``LEGS`` order.
+    """
+
+    spec: SceneSpec
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    robot_body: int
+    robot_geoms: np.ndarray
+    obstacle_geoms: np.ndarray
+    foot_geoms: np.ndarray
+    foot_sites: np.ndarray
+
+    @classmethod
+    def build(cls, spec: SceneSpec, timestep: float | None = None) -> Go1Scene:
+        """Compiles the Go1 scene of ``spec``.
+
+        Args:
+            spec: obstacles, payload (kg on the trunk, total mass must stay positive), friction
+                (floor and feet), start pose, walls. ``spec.timestep`` is used unless ``timestep``
+                is given.
+            timestep: physics step (s); the gait of ``sim.locomotion`` is tuned for 0.002.
+        """
+        if not spec.friction > 0:
+            raise ValueError(f"friction must be positive, got {spec.friction}")
+        robot = go1_spec(spec.friction, spec.timestep if timestep is None else timestep)
+        _add_world(robot, spec)
+        model = robot.compile()
+        trunk = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+        base_mass = float(model.body_mass[trunk])
+        if base_mass + spec.payload <= 0:
+            raise ValueError(f"trunk mass {base_mass} + payload {spec.payload} kg must be positive")
+        # the payload rides on the trunk as a uniform scaling of its mass and inertia
+        model.body_inertia[trunk] *= (base_mass + spec.payload) / base_mass
+        model.body_mass[trunk] = base_mass + spec.payload
+        data = mujoco.MjData(model)
+        mujoco.mj_setConst(model, data)
+        names = [f"obstacle{i}" for i in range(len(np.asarray(spec.obstacles).reshape(-1, 3)))]
+        if spec.walls is not None:
+            names += [f"wall{i}" for i in range(4)]
+        geom_id = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
+        robot_geoms = np.flatnonzero(model.geom_bodyid > 0)
+        scene = cls(
+            spec,
+            model,
+            data,
+            trunk,
+            robot_geoms,
+            np.array([geom_id(n) for n in names], dtype=np.int64),
+            np.array([geom_id(n) for n in LEGS], dtype=np.int64),
+            np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in LEGS]),
+        )
+        scene._is_robot = np.zeros(model.ngeom, dtype=bool)
+        scene._is_robot[robot_geoms] = True
+        scene._is_obstacle = np.zeros(model.ngeom, dtype=bool)
+        scene._is_obstacle[scene.obstacle_geoms] = True
+        scene.reset()
+        return scene
+
+    def reset(self) -> None:
+        """Puts the robot at the start pose, standing with its feet on the floor, at rest."""
+        model, data = self.model, self.data
+        mujoco.mj_resetData(model, data)
+        x, y, yaw = (float(v) for v in self.spec.start)
+        data.qpos[:3] = (x, y, 0.4)
+        data.qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+        data.qpos[7:19] = STAND_JOINTS
+        mujoco.mj_kinematics(model, data)
+        lowest = float(data.site_xpos[self.foot_sites, 2].min())
+        data.qpos[2] -= lowest - FOOT_RADIUS
+        mujoco.mj_forward(model, data)
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) the trunk's planar pose (x m, y m, yaw rad wrapped to [-pi, pi))."""
+        return np.array([self.data.qpos[0], self.data.qpos[1], yaw_of(self.data.qpos[3:7])])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(3,) world-frame (vx m/s, vy m/s, yaw rate rad/s) of the trunk."""
+        w_world = self.data.xmat[self.robot_body].reshape(3, 3) @ self.data.qvel[3:6]
+        return np.array([self.data.qvel[0], self.data.qvel[1], w_world[2]])
+
+    @property
+    def lidar_height(self) -> float:
+        """z (m) of the LiDAR's ray origins: the sensor on the trunk's top plate, at its current height."""
+        return float(self.data.xpos[self.robot_body, 2] + LIDAR_MOUNT_Z)
+
+    @property
+    def tilt(self) -> float:
+        """Angle (rad) between the trunk's z axis and the vertical."""
+        return float(np.arccos(np.clip(self.data.xmat[self.robot_body, 8], -1.0, 1.0)))
+
+    def fallen(self) -> bool:
+        """Whether the trunk is below ``FALL_HEIGHT`` or tilted past ``FALL_TILT``."""
+        return bool(self.data.xpos[self.robot_body, 2] < FALL_HEIGHT or self.tilt > FALL_TILT)
+
+    def in_collision(self) -> bool:
+        """Whether any robot geom touches an obstacle or a wall (call after mj_forward)."""
+        n = self.data.ncon
+        if n == 0:
+            return False
+        g1, g2 = self.data.contact.geom1[:n], self.data.contact.geom2[:n]
+        hit = (self._is_robot[g1] & self._is_obstacle[g2]) | (self._is_robot[g2] & self._is_obstacle[g1])
+        return bool(hit.any())
+
+    def feet_in_contact(self) -> np.ndarray:
+        """(4,) bool, whether each foot (``LEGS`` order) touches the floor."""
+        n = self.data.ncon
+        touching = np.zeros(4, dtype=bool)
+        if n:
+            geoms = np.concatenate([self.data.contact.geom1[:n], self.data.contact.geom2[:n]])
+            touching = np.isin(self.foot_geoms, geoms)
+        return touching
