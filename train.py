@@ -8,7 +8,6 @@ logger and the trainer from the config, fits, and copies the best checkpoint to
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -21,16 +20,10 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from ocr_vn.siren import network_kwargs
+from ocr_vn.utils import atomic_write, atomic_write_text
 
 log = logging.getLogger(__name__)
 REPORTED = ("loss", "value_mae", "grad_mae", "unsafe_predicted_safe", "safe_predicted_unsafe")
-
-
-def _copy_atomic(source: Path, target: Path) -> None:
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    shutil.copyfile(source, tmp)
-    os.replace(tmp, target)
 
 
 def _validation_metrics(metrics: dict[str, Any]) -> dict[str, float]:
@@ -46,8 +39,9 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
     L.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")  # fails here, before any training, on a bad store or batch setting
-    net = instantiate(cfg.model.net, **network_kwargs(datamodule.input_spec))
-    model = instantiate(cfg.model, net=net)
+    spec = datamodule.deployment_spec
+    net = instantiate(cfg.model.net, **network_kwargs(spec))
+    model = instantiate(cfg.model, net=net, spec=spec.to_dict())
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
     logger = instantiate(cfg.logger) if cfg.get("logger") else False
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
@@ -64,12 +58,11 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
     checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
     if trainer.is_global_zero and checkpoint is not None and checkpoint.best_model_path:
         best = Path(cfg.paths.model) / "best.ckpt"
-        _copy_atomic(Path(checkpoint.best_model_path), best)
+        atomic_write(best, lambda tmp: shutil.copyfile(checkpoint.best_model_path, tmp))
         # the resolved config beside the model: export records its checksum
-        config = Path(cfg.paths.output_dir) / "train_config.yaml"
-        config.parent.mkdir(parents=True, exist_ok=True)
-        config.write_text(OmegaConf.to_yaml(cfg, resolve=True))
-        _copy_atomic(config, best.with_name("train_config.yaml"))
+        resolved = OmegaConf.to_yaml(cfg, resolve=True)
+        atomic_write_text(Path(cfg.paths.output_dir) / "train_config.yaml", resolved)
+        atomic_write_text(best.with_name("train_config.yaml"), resolved)
         objects["best_checkpoint"] = best
         if "untrained" in objects:
             for name, trained in metrics.items():

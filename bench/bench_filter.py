@@ -64,9 +64,9 @@ def main() -> None:
     print(f"  solve_filter_qp, batch of {n}: {np.median(batch) / n * 1e6:6.2f} us per robot")
 
     vf = ValueFunction.load(args.model, threads=1)
-    estimator = DisturbanceEstimator(0.02, vf.disturbance_bound_lo, vf.disturbance_bound_hi)
+    estimator = DisturbanceEstimator(0.02, vf.spec.disturbance_lo, vf.spec.disturbance_hi)
     safety = SafetyFilter(vf, estimator=estimator)
-    scan = np.full(vf.lidar.num_rays, vf.lidar.max_range)
+    scan = np.full(vf.spec.lidar.num_rays, vf.spec.lidar.max_range)
     scan[40:60] = 0.5  # an obstacle just ahead
     pose, twist = np.zeros(3), None
     for _ in range(estimator.k + estimator.phi + 1):  # fill the estimator's history first

@@ -76,7 +76,7 @@ def main() -> None:
 
     datamodule = GridPairDataModule(args.grids, states_per_origin=args.states, num_workers=args.workers)
     datamodule.setup("fit")
-    kwargs = network_kwargs(datamodule.input_spec)
+    kwargs = network_kwargs(datamodule.deployment_spec)
     store = GridStore(args.grids / "train")
     sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, datamodule.sampling)
     rng = np.random.default_rng(0)

@@ -1,13 +1,16 @@
 """``python -m calibration``: calibrate the trained value network (paper Theorem 1, SPEC section 7).
 
-Writes ``calibration.json``, ``report.md`` and the figures under ``calibration.output_dir``.
+Draws N points from ``calibration.distribution``, computes every statistic of
+``calibration.statistics`` for each eps, checks each on held-out points, and deploys the level
+of ``calibration.score`` at ``calibration.deployed_eps``. Writes ``calibration.json``,
+``report.md`` and the figures under ``calibration.output_dir``.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -15,14 +18,16 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from calibration.conformal import calibration_level, outlier_count, smallest_sample_size
+from calibration.conformal import outlier_count, smallest_sample_size
 from calibration.report import plot_predicted_vs_true, plot_scores, plot_value_slices, write_report
-from calibration.scoring import score
+from calibration.scoring import Scores, score
+from calibration.statistics import GUARANTEES, held_out_check, levels, statistic
 from data.failure import signed_distance
-from data.geometry import LidarSpec
 from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
 from data.store import MANIFEST, GridStore
 from ocr_vn.checkpoint import file_sha256, load_network
+from ocr_vn.spec import SCORES, CalibrationSpec
+from ocr_vn.utils import atomic_write_text, check_integer
 
 log = logging.getLogger(__name__)
 
@@ -30,9 +35,7 @@ log = logging.getLogger(__name__)
 def _check_settings(cfg: DictConfig) -> tuple[list[float], float]:
     eps = [float(e) for e in cfg.eps]
     beta = float(cfg.beta)
-    num_points = cfg.num_points
-    if isinstance(num_points, bool) or not isinstance(num_points, int) or num_points < 1:
-        raise ValueError(f"calibration.num_points must be a positive integer, got {num_points!r}")
+    num_points = check_integer("calibration.num_points", cfg.num_points)
     for value in (*eps, beta, float(cfg.deployed_eps)):
         if not 0 < value < 1:
             raise ValueError(f"eps and beta must lie in (0, 1), got {value} (eps {eps}, beta {beta})")
@@ -44,57 +47,116 @@ def _check_settings(cfg: DictConfig) -> tuple[list[float], float]:
     return eps, beta
 
 
-def _check_inputs(trained_spec: dict[str, Any], store: GridStore, net_config: dict[str, Any]) -> None:
-    ranges = store.spec.environments
-    wanted = {
-        "disturbance_bound_lo": [ranges.dbar_xy[0], ranges.dbar_theta[0]],
-        "disturbance_bound_hi": [ranges.dbar_xy[1], ranges.dbar_theta[1]],
-        "robot_radius": ranges.robot_radius,
-    }
-    differences = [
-        f"{key}: model {trained_spec.get(key)!r}, data {value!r}"
-        for key, value in wanted.items()
-        if trained_spec.get(key) != value
-    ]
-    if trained_spec["lidar"]["num_rays"] != net_config["num_rays"]:
-        differences.append(
-            f"num_rays: spec {trained_spec['lidar']['num_rays']}, network {net_config['num_rays']}"
-        )
-    if differences:
-        raise ValueError(
-            f"the model and the validation data disagree on their inputs: {'; '.join(differences)}"
-        )
+DISTRIBUTIONS = {"uniform_free": 0.0, "near_obstacles": 1.0}  # name -> share of origins near obstacles
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def _tabulate(
+    scores: Scores, held_out: Scores, eps: list[float], beta: float, clip: float
+) -> dict[str, dict[str, Any]]:
+    """Every statistic's levels for each eps, with its held-out event frequency."""
+    table = {}
+    for name in SCORES:
+        samples = statistic(name, scores.predicted, scores.true, clip)
+        rows = []
+        for e in eps:
+            try:
+                (level,) = levels(samples, [e], beta)
+            except ValueError as err:  # this statistic's N is too small for (eps, beta)
+                rows.append(
+                    {"eps": e, "num_points": len(samples), "k": None, "delta": None, "note": str(err)}
+                )
+                continue
+            check = held_out_check(name, held_out.predicted, held_out.true, level, clip)
+            lo, hi = check.interval
+            rows.append(
+                {
+                    "eps": e, "num_points": level.num_points, "k": level.k, "delta": _finite(level.delta),
+                    "held_out": {"events": check.events, "points": check.points, "rate": check.rate,
+                                 "lo": lo, "hi": hi},
+                }
+            )  # fmt: skip
+        table[name] = {"num_points": len(samples), "guarantee": GUARANTEES[name], "levels": rows}
+    return table
 
 
 def calibrate(cfg: DictConfig) -> dict[str, Any]:
-    """Scores the validation split and computes k and delta for each eps; returns the summary."""
+    """Scores the validation split, tabulates every statistic for each eps and checks each on
+    held-out points; returns the summary (the deployed level under ``deployed``)."""
     settings = cfg.calibration
     eps, beta = _check_settings(settings)
+    if settings.score not in SCORES:
+        raise ValueError(f"calibration.score={settings.score!r} not found; available: {SCORES}")
+    if settings.distribution not in DISTRIBUTIONS:
+        raise ValueError(
+            f"calibration.distribution={settings.distribution!r} not found; "
+            f"available: {sorted(DISTRIBUTIONS)}"
+        )
+    check_integer("calibration.holdout_points", settings.holdout_points)
     trained = load_network(settings.checkpoint)
     store = GridStore(Path(settings.grids) / "val")
-    _check_inputs(trained.input_spec, store, trained.net.config)
-    lidar = LidarSpec(**trained.input_spec["lidar"])
+    data_spec = store.spec.deployment_spec(trained.spec.lidar, trained.spec.query_radius)
+    trained.spec.require_match(
+        data_spec, f"the checkpoint {trained.path}", f"the validation store {store.root}"
+    )
+    if trained.spec.lidar.num_rays != trained.net.config["num_rays"]:
+        raise ValueError(
+            f"num_rays: spec {trained.spec.lidar.num_rays}, network {trained.net.config['num_rays']}"
+        )
     sampling = SamplingSpec(
         origins_per_environment=settings.origins_per_environment,
         states_per_origin=settings.states_per_origin,
         rel_radius=settings.calib_radius,
-        lidar=lidar,
+        lidar=trained.spec.lidar,
+        near_fraction=DISTRIBUTIONS[settings.distribution],
+        near_distance=settings.near_distance,
     )
     scores = score(
         trained.net, store, sampling, settings.num_points, seed=cfg.seed, chunk_points=settings.chunk_points
     )
-    levels = []
-    for e in eps:
-        k = outlier_count(settings.num_points, e, beta)
-        levels.append({"eps": e, "k": k, "delta": calibration_level(scores.scores, k)})
-    deployed = next(level for level in levels if level["eps"] == float(settings.deployed_eps))
+    # independent draws of the same distribution (another seed), never used to choose delta
+    held_out = score(
+        trained.net, store, sampling, settings.holdout_points, seed=cfg.seed + 1,
+        chunk_points=settings.chunk_points,
+    )  # fmt: skip
+    clip = float(settings.clip)
+    table = _tabulate(scores, held_out, eps, beta, clip)
+    chosen = table[settings.score]
+    deployed = next(row for row in chosen["levels"] if row["eps"] == float(settings.deployed_eps))
+    if deployed["delta"] is None:
+        raise ValueError(
+            f"calibration.score={settings.score} gives no finite delta at eps {deployed['eps']} "
+            f"({deployed.get('note', 'fewer unsafe points than outliers')}); choose another score or eps"
+        )
+    calibration = CalibrationSpec(
+        score=settings.score,
+        distribution=settings.distribution,
+        num_points=deployed["num_points"],
+        beta=beta,
+        eps=deployed["eps"],
+        delta=deployed["delta"],
+        calib_radius=settings.calib_radius,
+        levels=tuple((row["eps"], row["delta"]) for row in chosen["levels"] if row["delta"] is not None),
+    )
+    true, predicted = scores.true, scores.predicted
+    near = (true > -0.3) & (true < 0.5)
     summary = {
         "num_points": settings.num_points,
+        "holdout_points": settings.holdout_points,
         "beta": beta,
         "calib_radius": settings.calib_radius,
+        "distribution": settings.distribution,
+        "clip": clip,
         "num_environments": len(store),
-        "levels": levels,
-        "deployed": {"eps": deployed["eps"], "delta": deployed["delta"]},
+        "statistics": table,
+        "deployed": asdict(calibration),
+        "spec": trained.spec.to_dict(),
+        "unsafe_fraction": float(np.mean(true <= 0)),
+        "unsafe_predicted_safe": float(np.mean(predicted[true <= 0] > 0)) if np.any(true <= 0) else None,
+        "near_boundary_mae": float(np.mean(np.abs(predicted[near] - true[near]))) if near.any() else None,
         "score_mean": float(np.mean(scores.scores)),
         "score_std": float(np.std(scores.scores)),
         "score_max": float(np.max(scores.scores)),
@@ -107,11 +169,11 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
     out = Path(settings.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = {
-        "Conformal scores": "scores.png",
+        "Calibration statistics": "scores.png",
         "Predicted versus true value": "predicted_vs_true.png",
         "Value and gradient around one origin": "value_slices.png",
     }
-    plot_scores(scores, levels, out / figures["Conformal scores"])
+    plot_scores(scores, table, clip, out / figures["Calibration statistics"])
     plot_predicted_vs_true(scores, out / figures["Predicted versus true value"])
     environment = PreparedEnvironment.from_grid(store.load(store.indices[0]), store.spec.grid)
     sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, sampling)
@@ -119,18 +181,21 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
     origins = sampler.sample_origins(environment, np.random.default_rng(cfg.seed))
     origin = origins[np.argmin(signed_distance(origins[:, :2], environment.obstacles, 0.0))]
     plot_value_slices(
-        trained.net, environment, store.spec.grid, lidar, origin, trained.input_spec["rel_radius"],
+        trained.net, environment, store.spec.grid, trained.spec.lidar, origin, trained.spec.query_radius,
         out / figures["Value and gradient around one origin"],
     )  # fmt: skip
     write_report(summary, figures, out / "report.md")
-    tmp = out / f".calibration.json.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, out / "calibration.json")
-    for level in levels:
-        log.info("eps %-6g k %-9d delta %.4f m", level["eps"], level["k"], level["delta"])
+    atomic_write_text(out / "calibration.json", json.dumps(summary, indent=2) + "\n")
+    for name, entry in table.items():
+        for row in entry["levels"]:
+            delta = "   n/a  " if row["delta"] is None else f"{row['delta']:8.4f}"
+            log.info("%-12s eps %-6g N %-8d delta %s m", name, row["eps"], row["num_points"], delta)
     log.info(
-        "deployed delta %.4f m (eps %g); report: %s", deployed["delta"], deployed["eps"], out / "report.md"
-    )
+        "deployed delta %.4f m (%s score, eps %g, N %d); near-boundary MAE %s m; report: %s",
+        calibration.delta, calibration.score, calibration.eps, calibration.num_points,
+        f"{summary['near_boundary_mae']:.3f}" if summary["near_boundary_mae"] is not None else "n/a",
+        out / "report.md",
+    )  # fmt: skip
     return summary
 
 

@@ -12,27 +12,30 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from calibration.scoring import Scores
+from calibration.statistics import statistic
 from data.fields import in_bounds, interpolate
 from data.geometry import LidarSpec, from_origin_frame, gradient_to_origin_frame, render_scan
 from data.pairs import PreparedEnvironment
 from data.settings import GridSpec
 from ocr_vn.siren import OCRValueNetwork
+from ocr_vn.utils import atomic_write_text
 
 
-def plot_scores(scores: Scores, levels: list[dict[str, Any]], path: Path) -> None:
-    """Histogram of the scores with a line at each delta."""
-    fig = Figure(figsize=(7, 4))
-    ax = fig.subplots()
-    ax.hist(scores.scores, bins=200, color="0.5", log=True)
-    for level, color in zip(levels, colormaps["viridis"](np.linspace(0.1, 0.9, len(levels))), strict=True):
-        ax.axvline(
-            level["delta"], color=color, label=f"eps = {level['eps']:g}: delta = {level['delta']:.3f} m"
-        )
-    ax.set_xlabel("score V_psi - V (m); positive over-estimates safety")
-    ax.set_ylabel("points")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+def plot_scores(scores: Scores, table: dict[str, dict[str, Any]], clip: float, path: Path) -> None:
+    """One histogram per statistic, with a line at each finite delta."""
+    fig = Figure(figsize=(12, 7), layout="constrained")
+    for ax, (name, entry) in zip(fig.subplots(2, 2).ravel(), table.items(), strict=True):
+        samples = statistic(name, scores.predicted, scores.true, clip)
+        samples = samples[np.isfinite(samples)]
+        ax.hist(samples, bins=200, color="0.5", log=True)
+        rows = entry["levels"]
+        for row, color in zip(rows, colormaps["viridis"](np.linspace(0.1, 0.9, len(rows))), strict=True):
+            if row["delta"] is not None:
+                ax.axvline(row["delta"], color=color, label=f"eps {row['eps']:g}: delta {row['delta']:.3f} m")
+        ax.set_title(f"{name} (N = {entry['num_points']:,})")
+        ax.set_xlabel("statistic (m); larger over-estimates safety")
+        ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
 
 
 def plot_predicted_vs_true(scores: Scores, path: Path) -> None:
@@ -125,21 +128,47 @@ def plot_value_slices(
     fig.savefig(path, dpi=120)
 
 
+def _delta(row: dict[str, Any]) -> str:
+    return "n/a" if row["delta"] is None else f"{row['delta']:.3f}"
+
+
+def _held_out(row: dict[str, Any]) -> str:
+    check = row.get("held_out")
+    if check is None:
+        return row.get("note", "n/a").split(";")[0]
+    return f"{check['rate']:.4f} [{check['lo']:.4f}, {check['hi']:.4f}] of {check['points']:,}"
+
+
 def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -> None:
-    """``report.md`` with the calibration table in the layout of the paper's Table II."""
+    """``report.md``: every statistic for each eps (the paper's Table II layout), what each
+    guarantees, and the held-out frequency of its event next to eps."""
+    deployed = summary["deployed"]
     lines = [
         "# Calibration of the OCR value network",
         "",
-        f"N = {summary['num_points']:,} points within {summary['calib_radius']} m of origins in "
-        f"{summary['num_environments']} validation environments; beta = {summary['beta']:g}.",
+        f"N = {summary['num_points']:,} points ({summary['distribution']}) within "
+        f"{summary['calib_radius']} m of origins in {summary['num_environments']} validation environments; beta = {summary['beta']:g}; "
+        f"{summary['unsafe_fraction']:.1%} of them unsafe (V <= 0). Held-out check: "
+        f"{summary['holdout_points']:,} independent points of the same distribution.",
         "",
-        "| eps | outliers k | delta (m) |",
-        "| --- | --- | --- |",
-        *(f"| {level['eps']:g} | {level['k']:,} | {level['delta']:.3f} |" for level in summary["levels"]),
+        "| statistic | eps | N | outliers k | delta (m) | held-out event rate [95 % interval] |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, entry in summary["statistics"].items():
+        for row in entry["levels"]:
+            k = "n/a" if row["k"] is None else f"{row['k']:,}"
+            cells = [name, f"{row['eps']:g}", f"{row['num_points']:,}", k, _delta(row), _held_out(row)]
+            lines.append(f"| {' | '.join(cells)} |")
+    lines += ["", "What each guarantees, with probability at least 1 - beta over the calibration draw:", ""]
+    lines += [f"- `{name}`: {entry['guarantee']}" for name, entry in summary["statistics"].items()]
+    mae = summary["near_boundary_mae"]
+    lines += [
         "",
-        f"Deployed: delta = {summary['deployed']['delta']:.3f} m (eps = {summary['deployed']['eps']:g}). "
-        f"Scores V_psi - V: mean {summary['score_mean']:.3f} m, std {summary['score_std']:.3f} m, "
-        f"max {summary['score_max']:.3f} m.",
+        f"Deployed: delta = {deployed['delta']:.3f} m, the `{deployed['score']}` statistic at eps = "
+        f"{deployed['eps']:g} (N = {deployed['num_points']:,}). Paper scores V_psi - V: mean "
+        f"{summary['score_mean']:.3f} m, std {summary['score_std']:.3f} m, max {summary['score_max']:.3f} m; "
+        f"mean |V_psi - V| near the boundary (-0.3 < V < 0.5 m): "
+        f"{'n/a' if mae is None else f'{mae:.3f} m'}.",
         "",
         f"Model: `{summary['model']}` (sha256 {summary['model_sha256'][:16]}...); data manifest sha256 "
         f"{summary['data_manifest_sha256'][:16]}....",
@@ -147,4 +176,4 @@ def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -
     ]
     for title, name in figures.items():
         lines += [f"## {title}", "", f"![{title}]({name})", ""]
-    path.write_text("\n".join(lines))
+    atomic_write_text(path, "\n".join(lines))

@@ -1,4 +1,4 @@
-"""Conformal scores s = V_psi - V on points drawn as the filter queries the network (SPEC section 7).
+"""V_psi and V on points drawn as the filter queries the network (SPEC section 7).
 
 Points come from the validation split through the datamodule's own sampler (``data.pairs``):
 origins in free space, their scans, and states within ``calib_radius`` of each origin. They are
@@ -13,24 +13,26 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from data.datamodule import GridCache
-from data.pairs import Pairs, PairSampler, SamplingSpec
+from data.pairs import GridCache, Pairs, PairSampler, SamplingSpec
 from data.store import GridStore
 from ocr_vn.siren import OCRValueNetwork
 
 
 @dataclass(frozen=True)
 class Scores:
-    """N conformal scores and a subsample of the values behind them.
+    """The network's and the grid's value at N points.
 
     Attributes:
-        scores: (N,) float32 V_psi - V in m; positive means the network over-estimates safety.
-        predicted, true: (M,) float32 V_psi and V of the first M points (for plots), m.
+        predicted, true: (N,) float32 V_psi and V in m.
     """
 
-    scores: np.ndarray
     predicted: np.ndarray
     true: np.ndarray
+
+    @property
+    def scores(self) -> np.ndarray:
+        """(N,) the paper's scores V_psi - V (m); positive means the network over-estimates safety."""
+        return self.predicted - self.true
 
 
 def predict(
@@ -50,7 +52,6 @@ def score(
     num_points: int,
     seed: int,
     chunk_points: int = 65_536,
-    keep: int = 20_000,
     cache_size: int = 64,
     progress: bool = True,
 ) -> Scores:
@@ -63,8 +64,8 @@ def score(
         raise ValueError(f"the validation split at {store.root} holds no environments")
     sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, sampling)
     cache = GridCache(store, cache_size)
-    scores = np.empty(num_points, dtype=np.float32)
-    predicted, true = [], []
+    predicted = np.empty(num_points, dtype=np.float32)
+    true = np.empty(num_points, dtype=np.float32)
     filled, draw = 0, 0
     with tqdm(total=num_points, unit="pt", unit_scale=True, desc="scoring", disable=not progress) as bar:
         while filled < num_points:
@@ -78,11 +79,8 @@ def score(
                 np.concatenate([getattr(p, key) for p in chunk])[:take]
                 for key in ("state", "disturbance_bound", "lidar", "value")
             )
-            values = predict(net, state, dbar, lidar)
-            scores[filled : filled + take] = values - value
-            kept = max(0, min(take, keep - filled))
-            predicted.append(values[:kept])
-            true.append(value[:kept])
+            predicted[filled : filled + take] = predict(net, state, dbar, lidar)
+            true[filled : filled + take] = value
             filled += take
             bar.update(take)
-    return Scores(scores, np.concatenate(predicted), np.concatenate(true))
+    return Scores(predicted, true)

@@ -10,9 +10,7 @@ worker count.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import lightning as L
@@ -20,9 +18,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from data.geometry import LidarSpec
-from data.pairs import Pairs, PairSampler, PreparedEnvironment, SamplingSpec
+from data.pairs import GridCache, Pairs, PairSampler, SamplingSpec
 from data.store import MANIFEST, GridStore
+from ocr_vn.spec import DeploymentSpec, LidarSpec
+from ocr_vn.utils import check_integer
 
 Batch = dict[str, torch.Tensor]
 BATCH_KEYS = ("state", "disturbance_bound", "lidar", "value", "grad")
@@ -46,33 +45,6 @@ def _shard() -> tuple[int, int]:
     info = get_worker_info()
     worker, workers = (info.id, info.num_workers) if info is not None else (0, 1)
     return rank * workers + worker, world * workers
-
-
-class GridCache:
-    """The most recently used environments of a store, prepared for sampling.
-
-    Args:
-        store: the split to read.
-        capacity: how many prepared environments to keep (each is 4 float32 values per node).
-    """
-
-    def __init__(self, store: GridStore, capacity: int):
-        self.store = store
-        self.capacity = capacity
-        self._entries: OrderedDict[int, PreparedEnvironment] = OrderedDict()
-
-    def __getitem__(self, index: int) -> PreparedEnvironment:
-        if index in self._entries:
-            self._entries.move_to_end(index)
-            return self._entries[index]
-        prepared = PreparedEnvironment.from_grid(self.store.load(index), self.store.spec.grid)
-        self._entries[index] = prepared
-        if len(self._entries) > self.capacity:
-            self._entries.popitem(last=False)
-        return prepared
-
-    def __len__(self) -> int:
-        return len(self._entries)
 
 
 class PairStream(IterableDataset):
@@ -155,27 +127,6 @@ class PairStream(IterableDataset):
                 yield collate(pairs)
 
 
-@dataclass(frozen=True)
-class InputSpec:
-    """What the network reads, as the data set defines it (for normalisation and export checks).
-
-    Attributes:
-        lidar: the sensor.
-        rel_radius: states lie within this distance of the scan's origin (m).
-        disturbance_bound_lo, disturbance_bound_hi: (dbar_xy, dbar_theta) ranges seen in training.
-        robot_radius: m.
-        control_lo, control_hi: the (v m/s, w rad/s) box of the dynamics the values were solved for.
-    """
-
-    lidar: LidarSpec
-    rel_radius: float
-    disturbance_bound_lo: tuple[float, float]
-    disturbance_bound_hi: tuple[float, float]
-    robot_radius: float
-    control_lo: tuple[float, float]
-    control_hi: tuple[float, float]
-
-
 class GridPairDataModule(L.LightningDataModule):
     """Training and validation pairs streamed from ``<artifacts>/grids``.
 
@@ -232,8 +183,7 @@ class GridPairDataModule(L.LightningDataModule):
             ("num_workers", num_workers, 0),
             ("cache_size", cache_size, 1),
         ):
-            if isinstance(value, bool) or int(value) != value or value < least:
-                raise ValueError(f"data.{name} must be an integer >= {least}, got {value!r}")
+            check_integer(f"data.{name}", value, least)
         if val_environments is not None and val_environments < 1:
             raise ValueError(f"data.val_environments must be positive or null, got {val_environments}")
         self.environments_per_batch = int(environments_per_batch)
@@ -286,20 +236,11 @@ class GridPairDataModule(L.LightningDataModule):
         return store
 
     @property
-    def input_spec(self) -> InputSpec:
-        """The network's input spec; available after ``setup``."""
+    def deployment_spec(self) -> DeploymentSpec:
+        """The contract of a network trained on these pairs (uncalibrated); available after ``setup``."""
         if self.train_store is None:
-            raise RuntimeError("call setup() before reading input_spec")
-        ranges, controls = self.train_store.spec.environments, self.train_store.spec.controls
-        return InputSpec(
-            lidar=self.sampling.lidar,
-            rel_radius=self.sampling.rel_radius,
-            disturbance_bound_lo=(ranges.dbar_xy[0], ranges.dbar_theta[0]),
-            disturbance_bound_hi=(ranges.dbar_xy[1], ranges.dbar_theta[1]),
-            robot_radius=ranges.robot_radius,
-            control_lo=(controls.v[0], controls.w[0]),
-            control_hi=(controls.v[1], controls.w[1]),
-        )
+            raise RuntimeError("call setup() before reading deployment_spec")
+        return self.train_store.spec.deployment_spec(self.sampling.lidar, self.sampling.rel_radius)
 
     def _loader(self, stream: PairStream) -> DataLoader:
         return DataLoader(

@@ -12,7 +12,7 @@ import hj_reachability as hj
 import jax
 import jax.numpy as jnp
 
-from data.settings import ControlBounds
+from ocr_vn.spec import ControlBox
 
 
 class DisturbedDubins(hj.dynamics.Dynamics):
@@ -27,7 +27,7 @@ class DisturbedDubins(hj.dynamics.Dynamics):
         dbar_theta: heading disturbance bound (rad/s), >= 0.
     """
 
-    def __init__(self, controls: ControlBounds, dbar_xy: jax.Array | float, dbar_theta: jax.Array | float):
+    def __init__(self, controls: ControlBox, dbar_xy: jax.Array | float, dbar_theta: jax.Array | float):
         control_space = hj.sets.Box(
             jnp.array([controls.v[0], controls.w[0]]), jnp.array([controls.v[1], controls.w[1]])
         )
@@ -87,7 +87,7 @@ class DisturbedDubins(hj.dynamics.Dynamics):
 
 
 def hamiltonian(
-    theta: jax.Array, grad_value: jax.Array, controls: ControlBounds, dbar_xy: float, dbar_theta: float
+    theta: jax.Array, grad_value: jax.Array, controls: ControlBox, dbar_xy: float, dbar_theta: float
 ) -> jax.Array:
     """Closed-form H(x, p) of SPEC section 2, for checks. theta (...,), grad_value (..., 3)."""
     p1, p2, p3 = grad_value[..., 0], grad_value[..., 1], grad_value[..., 2]

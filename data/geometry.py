@@ -7,14 +7,23 @@ points against a scan. Positions in m, angles in rad, poses (px, py, theta).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from ocr_vn.spec import LidarSpec
+from ocr_vn.utils import wrap_angle
 
-def wrap_angle(theta: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi), same shape."""
-    return (np.asarray(theta) + np.pi) % (2 * np.pi) - np.pi
+__all__ = [
+    "LidarSpec",
+    "from_origin_frame",
+    "gradient_to_origin_frame",
+    "render_scan",
+    "rotate",
+    "scan_range_at",
+    "segment_clear",
+    "to_origin_frame",
+    "visible",
+    "wrap_angle",
+]
 
 
 def rotate(vectors: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -45,45 +54,6 @@ def gradient_to_origin_frame(gradient: np.ndarray, origin_theta: np.ndarray) -> 
     dV/dp_r = R(-theta_o) dV/dp; dV/dtheta_r = dV/dtheta.
     """
     return np.concatenate([rotate(gradient[..., :2], -origin_theta), gradient[..., 2:]], axis=-1)
-
-
-@dataclass(frozen=True)
-class LidarSpec:
-    """A planar LiDAR (SPEC section 5).
-
-    Attributes:
-        num_rays: rays per scan, at bearings heading + linspace(-pi, pi, num_rays, endpoint=False).
-        min_range, max_range: readings are clipped to [min_range, max_range] m; a ray that hits
-            nothing reads max_range.
-        mounting_offset: sensor position (x forward, y left) in the body frame, m.
-    """
-
-    num_rays: int = 100
-    min_range: float = 0.2
-    max_range: float = 10.0
-    mounting_offset: tuple[float, float] = (0.0, 0.0)
-
-    def __post_init__(self) -> None:
-        if int(self.num_rays) != self.num_rays or self.num_rays < 3:
-            raise ValueError(f"lidar.num_rays must be an integer >= 3, got {self.num_rays}")
-        if not 0 <= self.min_range < self.max_range < np.inf:
-            raise ValueError(
-                f"lidar ranges must satisfy 0 <= min_range < max_range < inf, got "
-                f"[{self.min_range}, {self.max_range}]"
-            )
-        if len(self.mounting_offset) != 2:
-            raise ValueError(f"lidar.mounting_offset must be (x, y) in m, got {self.mounting_offset}")
-        object.__setattr__(self, "num_rays", int(self.num_rays))
-        object.__setattr__(self, "mounting_offset", tuple(float(v) for v in self.mounting_offset))
-
-    def bearings(self) -> np.ndarray:
-        """Ray bearings relative to the heading (num_rays,), rad."""
-        return np.linspace(-np.pi, np.pi, self.num_rays, endpoint=False)
-
-    def sensor_positions(self, poses: np.ndarray) -> np.ndarray:
-        """Sensor positions (..., 2) of robot poses (..., 3)."""
-        offset = np.broadcast_to(np.asarray(self.mounting_offset), poses.shape[:-1] + (2,))
-        return poses[..., :2] + rotate(offset, poses[..., 2])
 
 
 def render_scan(poses: np.ndarray, obstacles: np.ndarray, lidar: LidarSpec) -> np.ndarray:

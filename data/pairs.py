@@ -7,6 +7,7 @@ in the origin's frame. Everything is a pure function of the environment and the 
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,8 @@ from data.failure import signed_distance
 from data.fields import in_bounds, interpolate, value_and_gradient
 from data.geometry import LidarSpec, gradient_to_origin_frame, render_scan, to_origin_frame, visible
 from data.settings import GridSpec
-from data.store import EnvironmentGrid
+from data.store import EnvironmentGrid, GridStore
+from ocr_vn.utils import check_integer
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,10 @@ class SamplingSpec:
         rel_radius: states lie within rel_radius (m) of their origin.
         lidar: the sensor whose scan the network reads.
         max_tries: rejection rounds before an origin or its states count as impossible to draw.
+        near_fraction: the share of origins drawn near obstacles, with clearance l in
+            (0, near_distance), where the value changes sign and the filter decides; the rest are
+            uniform in free space (paper: 0).
+        near_distance: m, the clearance below which an origin counts as near.
     """
 
     origins_per_environment: int = 10
@@ -37,14 +43,15 @@ class SamplingSpec:
     rel_radius: float = 1.0
     lidar: LidarSpec = field(default_factory=LidarSpec)
     max_tries: int = 50
+    near_fraction: float = 0.0
+    near_distance: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("origins_per_environment", "states_per_origin", "max_tries"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ValueError(f"sampling.{name} must be a positive integer, got {value!r}")
-            object.__setattr__(self, name, int(value))
-        for name in ("ego_radius", "rel_radius"):
+            object.__setattr__(self, name, check_integer(f"sampling.{name}", getattr(self, name)))
+        if not 0 <= float(self.near_fraction) <= 1:
+            raise ValueError(f"sampling.near_fraction must lie in [0, 1], got {self.near_fraction}")
+        for name in ("ego_radius", "rel_radius", "near_distance"):
             value = float(getattr(self, name))
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"sampling.{name} must be a positive length in m, got {value}")
@@ -67,6 +74,33 @@ class PreparedEnvironment:
     @classmethod
     def from_grid(cls, grid: EnvironmentGrid, spec: GridSpec) -> PreparedEnvironment:
         return cls(grid.index, grid.obstacles, grid.disturbance_bound, value_and_gradient(grid.value, spec))
+
+
+class GridCache:
+    """The most recently used environments of a store, prepared for sampling.
+
+    Args:
+        store: the split to read.
+        capacity: how many prepared environments to keep (each is 4 float32 values per node).
+    """
+
+    def __init__(self, store: GridStore, capacity: int):
+        self.store = store
+        self.capacity = capacity
+        self._entries: OrderedDict[int, PreparedEnvironment] = OrderedDict()
+
+    def __getitem__(self, index: int) -> PreparedEnvironment:
+        if index in self._entries:
+            self._entries.move_to_end(index)
+            return self._entries[index]
+        prepared = PreparedEnvironment.from_grid(self.store.load(index), self.store.spec.grid)
+        self._entries[index] = prepared
+        if len(self._entries) > self.capacity:
+            self._entries.popitem(last=False)
+        return prepared
+
+    def __len__(self) -> int:
+        return len(self._entries)
 
 
 @dataclass(frozen=True)
@@ -107,22 +141,37 @@ class PairSampler:
     def sample_origins(self, environment: PreparedEnvironment, rng: np.random.Generator) -> np.ndarray:
         """(O, 3) origin poses with |px|, |py| < ego_radius and l > 0, theta uniform.
 
+        A share ``near_fraction`` of them also has l < near_distance (uniform over that band).
+
         Raises:
-            ValueError: when max_tries rounds find too few free origins, naming the environment.
+            ValueError: when max_tries rounds find too few such origins, naming the environment.
         """
-        count, radius = self.spec.origins_per_environment, self.spec.ego_radius
+        count = self.spec.origins_per_environment
+        near = int(round(self.spec.near_fraction * count))
+        free = self._draw_positions(environment, rng, count - near, np.inf)
+        close = self._draw_positions(environment, rng, near, self.spec.near_distance)
+        theta = rng.uniform(-np.pi, np.pi, size=(count, 1))
+        return np.hstack([np.concatenate([free, close]), theta])
+
+    def _draw_positions(
+        self, environment: PreparedEnvironment, rng: np.random.Generator, count: int, below: float
+    ) -> np.ndarray:
+        """(count, 2) positions in the ego square with clearance l in (0, below), by rejection."""
+        radius = self.spec.ego_radius
         found = np.empty((0, 2))
+        if count == 0:
+            return found
         for _ in range(self.spec.max_tries):
             candidates = rng.uniform(-radius, radius, size=(4 * count, 2))
-            free = signed_distance(candidates, environment.obstacles, self.robot_radius) > 0
-            found = np.concatenate([found, candidates[free]])[:count]
+            clearance = signed_distance(candidates, environment.obstacles, self.robot_radius)
+            found = np.concatenate([found, candidates[(clearance > 0) & (clearance < below)]])[:count]
             if len(found) == count:
-                theta = rng.uniform(-np.pi, np.pi, size=(count, 1))
-                return np.hstack([found, theta])
+                return found
+        band = "" if below == np.inf else f" and clearance below sampling.near_distance={below} m"
         raise ValueError(
             f"environment {environment.index}: found only {len(found)} of {count} free origins within "
-            f"|px|, |py| < sampling.ego_radius={radius} m in {self.spec.max_tries} tries; the obstacles "
-            f"cover almost all of that square"
+            f"|px|, |py| < sampling.ego_radius={radius} m{band} in {self.spec.max_tries} tries; the "
+            f"obstacles cover almost all of that square"
         )
 
     def sample_states(

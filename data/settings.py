@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
+from ocr_vn.spec import ControlBox, DeploymentSpec, LidarSpec
+
 ACCURACIES = ("low", "medium", "high", "very_high")
 
 
@@ -82,18 +84,6 @@ class GridSpec:
     def states(self) -> np.ndarray:
         """All grid states (Nx, Ny, Ntheta, 3), float64."""
         return np.stack(np.meshgrid(*self.coordinate_vectors(), indexing="ij"), axis=-1)
-
-
-@dataclass(frozen=True)
-class ControlBounds:
-    """The control box of the reduced-order model (paper eq. 10): v in m/s, w in rad/s."""
-
-    v: tuple[float, float] = (0.0, 2.0)
-    w: tuple[float, float] = (-2.0, 2.0)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "v", _interval("dynamics.v", self.v))
-        object.__setattr__(self, "w", _interval("dynamics.w", self.w))
 
 
 @dataclass(frozen=True)
@@ -169,7 +159,7 @@ class GenerationSpec:
     """Everything that determines a grid store's contents, except the environment counts."""
 
     grid: GridSpec
-    controls: ControlBounds
+    controls: ControlBox
     environments: EnvironmentRanges
     solver: SolverSpec
     seed: int
@@ -179,7 +169,7 @@ class GenerationSpec:
         """Builds and validates the spec from the ``generate`` stage's config."""
         return cls(
             grid=GridSpec(**_plain(cfg["grid"])),
-            controls=ControlBounds(**_plain(cfg["dynamics"])),
+            controls=ControlBox(**_plain(cfg["dynamics"])),
             environments=EnvironmentRanges(**_plain(cfg["environments"])),
             solver=SolverSpec(**_plain(cfg["solver"])),
             seed=int(cfg["seed"]),
@@ -190,10 +180,23 @@ class GenerationSpec:
         """Rebuilds the spec that a store's manifest records."""
         return cls(
             grid=GridSpec(**manifest["grid"]),
-            controls=ControlBounds(**manifest["dynamics"]),
+            controls=ControlBox(**manifest["dynamics"]),
             environments=EnvironmentRanges(**manifest["environments"]),
             solver=SolverSpec(**manifest["solver"]),
             seed=int(manifest["seed"]),
+        )
+
+    def deployment_spec(self, lidar: LidarSpec, query_radius: float) -> DeploymentSpec:
+        """The contract of a network trained on this data with ``lidar`` scans and states within
+        ``query_radius`` of each scan's origin (uncalibrated)."""
+        ranges = self.environments
+        return DeploymentSpec(
+            lidar=lidar,
+            control=self.controls,
+            disturbance_lo=(ranges.dbar_xy[0], ranges.dbar_theta[0]),
+            disturbance_hi=(ranges.dbar_xy[1], ranges.dbar_theta[1]),
+            robot_radius=ranges.robot_radius,
+            query_radius=query_radius,
         )
 
     def to_dict(self) -> dict[str, Any]:

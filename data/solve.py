@@ -16,7 +16,8 @@ import numpy as np
 from data.dynamics import DisturbedDubins
 from data.environments import Environment
 from data.failure import signed_distance
-from data.settings import ControlBounds, GridSpec, SolverSpec
+from data.settings import GridSpec, SolverSpec
+from ocr_vn.spec import ControlBox
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ class BRTSolver:
         robot_radius: radius of the robot's disc (m), for the failure function.
     """
 
-    def __init__(self, grid: GridSpec, controls: ControlBounds, solver: SolverSpec, robot_radius: float):
+    def __init__(self, grid: GridSpec, controls: ControlBox, solver: SolverSpec, robot_radius: float):
         self.grid_spec = grid
         self.robot_radius = robot_radius
         self._positions = grid.states()[..., :2]

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import re
 import zipfile
 from collections.abc import Mapping
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from data.settings import GenerationSpec
+from ocr_vn.utils import atomic_write_bytes
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
@@ -76,15 +76,6 @@ def value_checksum(value: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(value, dtype=np.float32).tobytes()).hexdigest()
 
 
-def _atomic_write_bytes(path: Path, payload: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(payload)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def write_environment(path: Path, grid: EnvironmentGrid) -> None:
     """Writes ``grid`` to ``path`` atomically and deterministically."""
     arrays = {
@@ -104,7 +95,7 @@ def write_environment(path: Path, grid: EnvironmentGrid) -> None:
             archive.writestr(
                 zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0)), member.getvalue()
             )
-    _atomic_write_bytes(Path(path), buffer.getvalue())
+    atomic_write_bytes(Path(path), buffer.getvalue())
 
 
 def read_environment(path: Path, shape: tuple[int, int, int] | None = None) -> EnvironmentGrid:
@@ -206,7 +197,7 @@ def ensure_manifest(split_dir: Path, manifest: Mapping[str, Any]) -> None:
             )
         if stored.get("num_environments") == manifest["num_environments"]:
             return
-    _atomic_write_bytes(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
+    atomic_write_bytes(path, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
 
 
 class GridStore:

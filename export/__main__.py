@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -14,35 +13,31 @@ import numpy as np
 import onnx
 from omegaconf import DictConfig
 
-from data.datamodule import GridCache
-from data.geometry import LidarSpec
-from data.pairs import PairSampler, SamplingSpec
+from data.pairs import GridCache, PairSampler, SamplingSpec
 from data.store import GridStore
 from export.checks import Tolerances, check_export
 from export.graph import export_onnx
 from ocr_vn.checkpoint import TrainedNetwork, file_sha256, load_network
 from ocr_vn.runtime.value_function import ValueFunction, encode_metadata
+from ocr_vn.spec import CalibrationSpec, DeploymentSpec
+from ocr_vn.utils import atomic_write
 
 log = logging.getLogger(__name__)
-FORMAT = 1
 BEARINGS = "heading + linspace(-pi, pi, num_rays, endpoint=False), counter-clockwise, rad"
 
 
 def deployment_metadata(
     trained: TrainedNetwork, calibration: dict[str, Any] | None, train_config_sha256: str | None
 ) -> dict[str, Any]:
-    """Everything a deployer must not get wrong, as JSON-ready values (SPEC section 8)."""
-    spec = trained.input_spec
+    """Everything a deployer must not get wrong, as JSON-ready values (SPEC section 8).
+
+    ``spec`` is the deployment contract with the calibration's description (``ocr_vn.spec``);
+    the rest records where the file came from.
+    """
+    deployed = None if calibration is None else CalibrationSpec(**calibration["deployed"])
     values: dict[str, Any] = {
-        "format": FORMAT,
-        "calibrated": calibration is not None,
-        "lidar": {**spec["lidar"], "bearings": BEARINGS},
-        "control_lo": spec["control_lo"],
-        "control_hi": spec["control_hi"],
-        "disturbance_bound_lo": spec["disturbance_bound_lo"],
-        "disturbance_bound_hi": spec["disturbance_bound_hi"],
-        "robot_radius": spec["robot_radius"],
-        "rel_radius": spec["rel_radius"],
+        "spec": trained.spec.with_calibration(deployed).to_dict(),
+        "bearings": BEARINGS,
         "net_config": trained.net.config,
         "checkpoint_sha256": trained.sha256,
         "train_config_sha256": train_config_sha256,
@@ -50,18 +45,11 @@ def deployment_metadata(
         "lidar m; value m",
     }
     if calibration is not None:
-        values.update(
-            delta=calibration["deployed"]["delta"],
-            deployed_eps=calibration["deployed"]["eps"],
-            calibration=[
-                {"eps": level["eps"], "k": level["k"], "delta": level["delta"]}
-                for level in calibration["levels"]
-            ],
-            num_points=calibration["num_points"],
-            beta=calibration["beta"],
-            calib_radius=calibration["calib_radius"],
-            calibration_data_manifest_sha256=calibration["data_manifest_sha256"],
-        )
+        values["calibration_statistics"] = {
+            name: [{"eps": row["eps"], "delta": row["delta"]} for row in entry["levels"]]
+            for name, entry in calibration["statistics"].items()
+        }
+        values["calibration_data_manifest_sha256"] = calibration["data_manifest_sha256"]
     return values
 
 
@@ -69,17 +57,15 @@ def check_inputs(
     trained: TrainedNetwork, grids: Path, count: int, seed: int
 ) -> dict[str, dict[str, np.ndarray]]:
     """Random inputs over the trained ranges and real ones from the validation split, float32."""
-    spec = trained.input_spec
-    lidar = LidarSpec(**spec["lidar"])
+    spec = trained.spec
+    lidar = spec.lidar
     rng = np.random.default_rng(seed)
-    radius = spec["rel_radius"]
+    radius = spec.query_radius
     random = {
         "state": np.column_stack(
             [rng.uniform(-radius, radius, (count, 2)), rng.uniform(-math.pi, math.pi, count)]
         ),
-        "disturbance_bound": rng.uniform(
-            spec["disturbance_bound_lo"], spec["disturbance_bound_hi"], (count, 2)
-        ),
+        "disturbance_bound": rng.uniform(spec.disturbance_lo, spec.disturbance_hi, (count, 2)),
         "lidar": rng.uniform(lidar.min_range, lidar.max_range, (count, lidar.num_rays)),
     }
     store = GridStore(Path(grids) / "val")
@@ -106,6 +92,13 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     calibration = None
     if calibration_path.is_file():
         calibration = json.loads(calibration_path.read_text())
+        if "deployed" not in calibration or "spec" not in calibration:
+            raise ValueError(
+                f"{calibration_path} predates the deployment contract: run `make calibrate` again"
+            )
+        DeploymentSpec.from_dict(calibration["spec"], str(calibration_path)).require_match(
+            trained.spec, str(calibration_path), f"the checkpoint {trained.path}"
+        )
         if calibration.get("model_sha256") != trained.sha256:
             raise ValueError(
                 f"{calibration_path} calibrates another checkpoint (sha256 "
@@ -123,31 +116,26 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     )
 
     output = Path(settings.output)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = output.with_name(f".{output.name}.{os.getpid()}.tmp")
-    try:
+    errors: dict[str, float] = {}
+
+    def write(tmp: Path) -> None:
         export_onnx(trained.net, tmp, opset=settings.opset)
         model = onnx.load(str(tmp))
         for key, value in encode_metadata(metadata).items():
             model.metadata_props.add(key=key, value=value)
         model.producer_name = "ocr-filter"
         onnx.save(model, str(tmp))
-        errors = check_export(
-            tmp,
-            trained.net,
-            check_inputs(trained, settings.grids, settings.check_points, cfg.seed),
-            Tolerances(**settings.tolerances),
-        )
+        inputs = check_inputs(trained, settings.grids, settings.check_points, cfg.seed)
+        errors.update(check_export(tmp, trained.net, inputs, Tolerances(**settings.tolerances)))
         ValueFunction.load(tmp, allow_uncalibrated=calibration is None)  # the runtime accepts it
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, output)
+
+    atomic_write(output, write)
     for name, error in errors.items():
         log.info("check %-28s worst error %.2e", name, error)
+    deployed = metadata["spec"]["calibration"]
     delta = (
-        f"delta {metadata['delta']:.4f} m (eps {metadata['deployed_eps']:g})"
-        if calibration
+        f"delta {deployed['delta']:.4f} m ({deployed['score']} score, eps {deployed['eps']:g})"
+        if deployed
         else "UNCALIBRATED"
     )
     log.info("wrote %s (%.1f kB), %s", output, output.stat().st_size / 1e3, delta)

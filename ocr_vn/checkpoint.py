@@ -5,11 +5,11 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import torch
 
 from ocr_vn.siren import OCRValueNetwork
+from ocr_vn.spec import DeploymentSpec
 
 
 def file_sha256(path: Path | str) -> str:
@@ -27,13 +27,13 @@ class TrainedNetwork:
 
     Attributes:
         net: the network, in eval mode on the CPU.
-        input_spec: ``data.datamodule.InputSpec`` as a plain dict (lidar, rel_radius, ranges).
+        spec: the deployment contract of the data it was trained on (uncalibrated).
         sha256: checksum of the checkpoint file.
         path: the checkpoint.
     """
 
     net: OCRValueNetwork
-    input_spec: dict[str, Any]
+    spec: DeploymentSpec
     sha256: str
     path: Path
 
@@ -44,15 +44,17 @@ def load_network(path: Path | str) -> TrainedNetwork:
     Raises:
         FileNotFoundError: no checkpoint at ``path`` (train first).
         ValueError: the file is not a checkpoint of ``OCRVNModule`` trained on a grid store.
+        SpecError: the checkpoint predates the deployment contract or has another version.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}; run `make train` first")
     checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    missing = [k for k in ("net_config", "state_dict", "input_spec") if k not in checkpoint]
+    missing = [k for k in ("net_config", "state_dict") if k not in checkpoint]
     if missing:
         raise ValueError(f"{path} is not an OCR-VN training checkpoint: it lacks {missing}")
+    spec = DeploymentSpec.from_dict(checkpoint.get("deployment_spec"), str(path))
     net = OCRValueNetwork(**checkpoint["net_config"])
     state = {k.removeprefix("net."): v for k, v in checkpoint["state_dict"].items() if k.startswith("net.")}
     net.load_state_dict(state)
-    return TrainedNetwork(net.eval(), checkpoint["input_spec"], file_sha256(path), path)
+    return TrainedNetwork(net.eval(), spec, file_sha256(path), path)

@@ -7,14 +7,14 @@ autograd method runs under ``torch.enable_grad()`` (the trainer must not use inf
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import asdict
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import lightning as L
 import torch
 
 from ocr_vn.siren import OCRValueNetwork
+from ocr_vn.spec import DeploymentSpec
 
 GRAD_METHODS = ("explicit", "autograd")
 Batch = dict[str, torch.Tensor]
@@ -28,6 +28,8 @@ class OCRVNModule(L.LightningModule):
         optimizer: a partial that takes the parameters (``_partial_: true`` in the config).
         grad_weight: weight of the gradient term (paper 1).
         grad_method: "explicit" (chain rule through the sine layers) or "autograd" (double backward).
+        spec: the deployment contract of the data it trains on (``DeploymentSpec.to_dict()`` form,
+            which survives ``hydra.utils.instantiate``); saved in every checkpoint.
     """
 
     def __init__(
@@ -36,6 +38,7 @@ class OCRVNModule(L.LightningModule):
         optimizer: Callable[..., torch.optim.Optimizer],
         grad_weight: float = 1.0,
         grad_method: str = "explicit",
+        spec: Mapping[str, Any] | None = None,
     ):
         super().__init__()
         if grad_method not in GRAD_METHODS:
@@ -43,11 +46,12 @@ class OCRVNModule(L.LightningModule):
         if not grad_weight >= 0:
             raise ValueError(f"model.grad_weight must be >= 0, got {grad_weight}")
         # the optimizer partial is config, not data: checkpoints stay loadable with weights_only=True
-        self.save_hyperparameters(ignore=["net", "optimizer"])
+        self.save_hyperparameters(ignore=["net", "optimizer", "spec"])
         self.net = net
         self.optimizer_factory = optimizer
         self.grad_weight = grad_weight
         self.grad_method = grad_method
+        self.spec = None if spec is None else DeploymentSpec.from_dict(spec, "model.spec")
 
     def value_and_grad(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         inputs = (batch["state"], batch["disturbance_bound"], batch["lidar"])
@@ -109,10 +113,8 @@ class OCRVNModule(L.LightningModule):
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["net_config"] = dict(self.net.config)
-        # the full input spec (LiDAR mounting, ranges) travels to calibration and export
-        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
-        if datamodule is not None and hasattr(datamodule, "input_spec"):
-            checkpoint["input_spec"] = _plain(asdict(datamodule.input_spec))
+        if self.spec is not None:
+            checkpoint["deployment_spec"] = self.spec.to_dict()
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         stored = checkpoint.get("net_config")
@@ -124,15 +126,9 @@ class OCRVNModule(L.LightningModule):
                 f"{k}: checkpoint {a!r}, this model {b!r}" for k, (a, b) in differences.items()
             )
             raise ValueError(f"the checkpoint is for a different network or input spec: {detail}")
-
-
-def _plain(value: Any) -> Any:
-    """Tuples as lists, recursively: checkpoint contents that ``weights_only`` loading accepts."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    return value
+        if self.spec is not None:
+            resumed = DeploymentSpec.from_dict(checkpoint.get("deployment_spec"), "the resumed checkpoint")
+            resumed.require_match(self.spec, "the resumed checkpoint", "this run's data")
 
 
 def _rate(event: torch.Tensor, among: torch.Tensor) -> torch.Tensor:

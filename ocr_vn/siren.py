@@ -181,12 +181,12 @@ class OCRValueNetwork(nn.Module):
         return value, grad
 
 
-def network_kwargs(input_spec: Any) -> dict[str, Any]:
-    """The normalisation arguments of ``OCRValueNetwork`` for a ``data.datamodule.InputSpec``."""
+def network_kwargs(spec: Any) -> dict[str, Any]:
+    """The normalisation arguments of ``OCRValueNetwork`` for an ``ocr_vn.spec.DeploymentSpec``."""
     return {
-        "num_rays": input_spec.lidar.num_rays,
-        "state_scale": (input_spec.rel_radius, input_spec.rel_radius, math.pi),
-        "disturbance_bound_lo": tuple(input_spec.disturbance_bound_lo),
-        "disturbance_bound_hi": tuple(input_spec.disturbance_bound_hi),
-        "lidar_range": (input_spec.lidar.min_range, input_spec.lidar.max_range),
+        "num_rays": spec.lidar.num_rays,
+        "state_scale": (spec.query_radius, spec.query_radius, math.pi),
+        "disturbance_bound_lo": tuple(spec.disturbance_lo),
+        "disturbance_bound_hi": tuple(spec.disturbance_hi),
+        "lidar_range": (spec.lidar.min_range, spec.lidar.max_range),
     }

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import logging
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from joblib import Parallel, delayed
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
+from ocr_vn.utils import wilson_interval
 from sim.episode import EpisodeSpec, run_episode
 from sim.filters import FILTERS
 from sim.planners import PLANNERS
@@ -66,17 +66,6 @@ def trial_condition(seed: int, difficulty: str, trial: int) -> Condition:
     rng = np.random.default_rng([seed, list(DIFFICULTIES).index(difficulty), trial])
     ranges = DIFFICULTIES[difficulty]
     return Condition(sample_obstacles(rng), _draw(rng, ranges["payload"]), _draw(rng, ranges["friction"]))
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial rate."""
-    if trials == 0:
-        return (0.0, 1.0)
-    p = successes / trials
-    denominator = 1 + z**2 / trials
-    center = (p + z**2 / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denominator
-    return (max(0.0, center - half), min(1.0, center + half))
 
 
 def run_scene(settings: dict[str, Any], difficulty: str, trial: int, path: str) -> str:

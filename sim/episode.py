@@ -20,10 +20,11 @@ import numpy as np
 
 from data.failure import signed_distance
 from data.geometry import LidarSpec, to_origin_frame
-from data.settings import ControlBounds, GridSpec, SolverSpec
+from data.settings import GridSpec, SolverSpec
+from ocr_vn.spec import ControlBox
 from sim.filters import FILTERS, BarrierFilter, NoFilter, Observation, OCRFilter, OracleFilter
 from sim.lidar import MujocoLidar
-from sim.planners import PLANNERS, CollisionSeeker, ControlBox, NaiveGoalSeeker, PredictiveSampling
+from sim.planners import PLANNERS, CollisionSeeker, NaiveGoalSeeker, PredictiveSampling
 from sim.robot import Tracker
 from sim.scene import Scene, SceneSpec, sample_obstacles
 
@@ -112,9 +113,8 @@ def make_filter(
         return BarrierFilter(lidar.bearings(), spec.robot_radius, box.lo, box.hi)
     if spec.filter == "oracle":
         grid = GridSpec(lo=(-7.0, -7.0, -math.pi), hi=(7.0, 7.0, math.pi), shape=(71, 71, 36))
-        controls = ControlBounds(v=(box.lo[0], box.hi[0]), w=(box.lo[1], box.hi[1]))
         return OracleFilter(
-            spec.obstacles, spec.robot_radius, np.array(spec.oracle_bound), grid, controls, SolverSpec()
+            spec.obstacles, spec.robot_radius, np.array(spec.oracle_bound), grid, box, SolverSpec()
         )
     if value_function is None:
         raise ValueError(f"filter {spec.filter!r} needs the exported model (ValueFunction)")
@@ -134,13 +134,8 @@ def run_episode(spec: EpisodeSpec, value_function=None, oracle_cache: dict | Non
             spec.walls,
         )
     )
-    lidar_spec = LidarSpec() if value_function is None else LidarSpec(
-        value_function.lidar.num_rays, value_function.lidar.min_range, value_function.lidar.max_range,
-        value_function.lidar.mounting_offset,
-    )  # fmt: skip
-    box = ControlBox(np.array([0.0, -2.0]), np.array([2.0, 2.0]))
-    if value_function is not None:
-        box = ControlBox(value_function.control_lo, value_function.control_hi)
+    lidar_spec = LidarSpec() if value_function is None else value_function.spec.lidar
+    box = ControlBox() if value_function is None else value_function.spec.control
     lidar = MujocoLidar(scene, lidar_spec)
     tracker = Tracker(scene, spec.policy, spec.control_period)
     goal = np.asarray(spec.goal, dtype=float)

@@ -20,9 +20,10 @@ import numpy as np
 
 from data.environments import Environment
 from data.fields import in_bounds, interpolate, value_and_gradient
-from data.settings import ControlBounds, GridSpec, SolverSpec
+from data.settings import GridSpec, SolverSpec
 from ocr_vn.runtime import DisturbanceEstimator, FilterRecord, SafetyFilter, ValueFunction
 from ocr_vn.runtime.qp import solve_filter_qp, solve_halfspace_qp
+from ocr_vn.spec import ControlBox
 
 FILTERS = ("none", "ocr", "ocr_no_de", "ocr_no_cal", "oracle", "cbf")
 
@@ -60,7 +61,7 @@ class OCRFilter:
         estimator = None
         if mode == "ocr":
             estimator = DisturbanceEstimator(
-                control_period, value_function.disturbance_bound_lo, value_function.disturbance_bound_hi
+                control_period, value_function.spec.disturbance_lo, value_function.spec.disturbance_hi
             )
         self.filter = SafetyFilter(value_function, mode=mode, estimator=estimator)
         self.records: list[FilterRecord] = []
@@ -83,7 +84,7 @@ class OracleFilter:
         robot_radius: float,
         disturbance_bound: np.ndarray,
         grid: GridSpec,
-        controls: ControlBounds,
+        controls: ControlBox,
         solver: SolverSpec,
         margin: float = 0.1,
     ):

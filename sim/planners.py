@@ -15,19 +15,11 @@ Each planner maps what the robot knows (its pose estimate, the latest scan) to a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from data.geometry import LidarSpec, wrap_angle
-
-
-@dataclass(frozen=True)
-class ControlBox:
-    """The twist box: v in m/s, w in rad/s."""
-
-    lo: np.ndarray
-    hi: np.ndarray
+from ocr_vn.spec import ControlBox, LidarSpec
+from ocr_vn.utils import wrap_angle
 
 
 def _steer(pose: np.ndarray, target: np.ndarray, box: ControlBox, p_theta_max: float) -> np.ndarray:

@@ -19,10 +19,10 @@ import numpy as np
 from omegaconf import DictConfig
 
 from data.geometry import LidarSpec, to_origin_frame
+from ocr_vn.spec import ControlBox
 from sim.episode import episode_from_config, make_filter
 from sim.filters import Observation
 from sim.lidar import MujocoLidar
-from sim.planners import ControlBox
 from sim.robot import Tracker
 from sim.scene import Scene, SceneSpec
 
@@ -42,7 +42,7 @@ def main(cfg: DictConfig) -> None:
             spec.obstacles, spec.robot_radius, spec.payload, spec.friction, spec.start, walls=spec.walls
         )
     )
-    box = ControlBox(np.array([0.0, -2.0]), np.array([2.0, 2.0]))
+    box = ControlBox()
     lidar_spec = LidarSpec()
     lidar, tracker = MujocoLidar(scene, lidar_spec), Tracker(scene, spec.policy, spec.control_period)
     safety = make_filter(spec, value_function, box, lidar_spec)

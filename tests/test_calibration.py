@@ -110,24 +110,49 @@ def test_calibration_stage_writes_every_output(compose_config, smoke_artifacts: 
         assert (tmp_path / name).stat().st_size > 0
     stored = json.loads((tmp_path / "calibration.json").read_text())
     assert stored == json.loads(json.dumps(summary))
-    assert [level["k"] for level in stored["levels"]] == [outlier_count(5000, e, 1e-12) for e in (0.1, 0.01)]
-    deltas = [level["delta"] for level in stored["levels"]]
+    paper = stored["statistics"]["paper"]["levels"]
+    assert [row["k"] for row in paper] == [outlier_count(5000, e, 1e-12) for e in (0.1, 0.01)]
+    deltas = [row["delta"] for row in paper]
     assert deltas[0] <= deltas[1]  # a smaller violation rate needs a larger margin
-    assert stored["deployed"] == {"eps": 0.1, "delta": deltas[0]}
+    assert set(stored["statistics"]) == {"paper", "clipped", "joint", "conditional"}
+    # the conditional statistic counts the unsafe points only
+    unsafe = round(stored["unsafe_fraction"] * 5000)
+    assert stored["statistics"]["conditional"]["num_points"] == unsafe
+    deployed = stored["deployed"]
+    assert (deployed["score"], deployed["eps"], deployed["delta"]) == ("paper", 0.1, deltas[0])
+    assert deployed["num_points"] == 5000 and deployed["distribution"] == "uniform_free"
+    assert paper[0]["held_out"]["points"] == stored["holdout_points"]
     assert stored["model_sha256"] == file_sha256(smoke_artifacts / "model" / "best.ckpt")
-    assert "| 0.1 |" in (tmp_path / "report.md").read_text()
+    assert "| paper | 0.1 |" in (tmp_path / "report.md").read_text()
     # the same settings draw the same points
-    assert (
-        calibrate(smoke_calibration(compose_config, smoke_artifacts, tmp_path / "again"))["levels"]
-        == summary["levels"]
-    )
+    again = calibrate(smoke_calibration(compose_config, smoke_artifacts, tmp_path / "again"))
+    assert again["statistics"] == summary["statistics"]
+
+
+def test_another_score_and_distribution_are_deployed_with_their_description(
+    compose_config, smoke_artifacts: Path, tmp_path: Path
+) -> None:
+    summary = calibrate(
+        smoke_calibration(
+            compose_config, smoke_artifacts, tmp_path, "calibration.score=clipped",
+            "calibration.distribution=near_obstacles",
+        )
+    )  # fmt: skip
+    deployed = summary["deployed"]
+    assert (deployed["score"], deployed["distribution"]) == ("clipped", "near_obstacles")
+    assert deployed["delta"] == summary["statistics"]["clipped"]["levels"][0]["delta"]
+    # origins near obstacles see more unsafe states than origins anywhere in free space
+    uniform = calibrate(smoke_calibration(compose_config, smoke_artifacts, tmp_path / "uniform"))
+    assert summary["unsafe_fraction"] > uniform["unsafe_fraction"]
 
 
 @pytest.mark.parametrize(
     ("override", "message"),
     [
         ("calibration.num_points=1000", "use at least N = 2750"),
-        ("calibration.num_points=0", "num_points must be a positive integer"),
+        ("calibration.num_points=0", "num_points must be an integer >= 1"),
+        ("calibration.score=median", "calibration.score='median' not found"),
+        ("calibration.distribution=grid", "calibration.distribution='grid' not found"),
         ("calibration.beta=0", r"must lie in \(0, 1\)"),
         ("calibration.eps=[0.1,1.5]", r"must lie in \(0, 1\)"),
         ("calibration.deployed_eps=0.05", "deployed_eps=0.05 must be one of"),
@@ -152,5 +177,5 @@ def test_model_and_data_with_different_input_specs_are_refused(
     cfg = smoke_calibration(
         compose_config, smoke_artifacts, tmp_path / "out", f"paths.grids={tmp_path / 'grids'}"
     )
-    with pytest.raises(ValueError, match="disturbance_bound_hi: model"):
+    with pytest.raises(ValueError, match=r"disturbance_hi: \[1.0, 2.0\] != \[0.5, 2.0\]"):
         calibrate(cfg)

@@ -57,7 +57,7 @@ def test_batch_shapes_units_and_labels(pair_grids: Path) -> None:
     assert torch.all((batch["state"][:, 2] >= -np.pi) & (batch["state"][:, 2] < np.pi))
     assert torch.all((batch["lidar"] >= 0.2) & (batch["lidar"] <= 10.0))
     assert torch.isfinite(batch["value"]).all() and torch.isfinite(batch["grad"]).all()
-    assert dm.input_spec.disturbance_bound_hi == (1.0, 2.0)
+    assert dm.deployment_spec.disturbance_hi == (1.0, 2.0)
 
 
 def test_pairs_agree_with_the_grid_in_the_origin_frame(pair_grids: Path) -> None:

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from data.dynamics import DisturbedDubins, hamiltonian
-from data.settings import ControlBounds
+from ocr_vn.spec import ControlBox
 
-CONTROLS = ControlBounds()
+CONTROLS = ControlBox()
 
 
 def brute_force_hamiltonian(theta: float, p: np.ndarray, dbar_xy: float, dbar_theta: float) -> float:

@@ -17,6 +17,8 @@ from export.__main__ import export
 from export.checks import ExportCheckError
 from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import MetadataError, ValueFunction
+from ocr_vn.runtime.value_function import encode_metadata
+from ocr_vn.spec import SpecError, SpecMismatchError
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,13 +59,21 @@ def test_metadata_travels_with_the_model(exported: dict, smoke_artifacts: Path) 
     vf = ValueFunction.load(exported["path"])
     calibration = exported["calibration"]
     assert vf.delta == calibration["deployed"]["delta"]
-    assert vf.calibration == {level["eps"]: level["delta"] for level in calibration["levels"]}
-    assert vf.metadata["num_points"] == 5000 and vf.metadata["beta"] == 1e-12
-    assert vf.lidar.num_rays == 100 and (vf.lidar.min_range, vf.lidar.max_range) == (0.2, 10.0)
-    assert vf.lidar.mounting_offset == (0.0, 0.0)
-    np.testing.assert_array_equal(vf.control_lo, [0.0, -2.0])
-    np.testing.assert_array_equal(vf.disturbance_bound_hi, [1.0, 2.0])
-    assert vf.robot_radius == 0.3
+    described = vf.spec.calibration
+    assert (described.score, described.distribution, described.eps) == ("paper", "uniform_free", 0.1)
+    assert (described.num_points, described.beta, described.calib_radius) == (5000, 1e-12, 0.1)
+    paper = calibration["statistics"]["paper"]["levels"]
+    assert described.levels == tuple((row["eps"], row["delta"]) for row in paper)
+    assert vf.metadata["calibration_statistics"]["conditional"][0]["eps"] == 0.1
+    lidar = vf.spec.lidar
+    assert lidar.num_rays == 100 and (lidar.min_range, lidar.max_range) == (0.2, 10.0)
+    assert lidar.mounting_offset == (0.0, 0.0)
+    np.testing.assert_array_equal(vf.spec.control.lo, [0.0, -2.0])
+    assert vf.spec.disturbance_hi == (1.0, 2.0)
+    assert vf.spec.robot_radius == 0.3 and vf.spec.query_radius == 1.0
+    # the contract round-trips: checkpoint -> ONNX metadata -> ValueFunction
+    trained = load_network(smoke_artifacts / "model" / "best.ckpt")
+    assert vf.spec.with_calibration(None) == trained.spec
     assert vf.metadata["checkpoint_sha256"] == load_network(smoke_artifacts / "model" / "best.ckpt").sha256
     assert len(vf.metadata["train_config_sha256"]) == 64
 
@@ -128,6 +138,37 @@ def test_tampered_or_missing_metadata_is_refused(exported: dict, tmp_path: Path)
         ValueFunction.load(bare)
 
 
+def test_files_and_checkpoints_without_a_contract_version_are_refused(
+    exported: dict, smoke_artifacts: Path, tmp_path: Path
+) -> None:
+    def old_format(entries: dict) -> dict:
+        values = {k[4:]: json.loads(v) for k, v in entries.items() if k != "ocr.metadata_sha256"}
+        values["spec"].pop("version")
+        return encode_metadata(values)  # a consistent checksum: the file is old, not altered
+
+    old = rewrite_metadata(exported["path"], tmp_path / "old.onnx", old_format)
+    with pytest.raises(MetadataError, match="no deployment contract version.*make calibrate export"):
+        ValueFunction.load(old)
+    checkpoint = torch.load(smoke_artifacts / "model" / "best.ckpt", weights_only=True)
+    del checkpoint["deployment_spec"]
+    torch.save(checkpoint, tmp_path / "old.ckpt")
+    with pytest.raises(SpecError, match="no deployment contract version.*make train"):
+        load_network(tmp_path / "old.ckpt")
+
+
+def test_a_calibration_of_another_contract_is_refused_naming_the_field(
+    compose_config, exported: dict, smoke_artifacts: Path, tmp_path: Path
+) -> None:
+    changed = json.loads(json.dumps(exported["calibration"]))
+    changed["spec"]["robot_radius"] = 0.25
+    (tmp_path / "calibration.json").write_text(json.dumps(changed))
+    cfg = export_config(
+        compose_config, smoke_artifacts, tmp_path, f"export.calibration={tmp_path}/calibration.json"
+    )
+    with pytest.raises(SpecMismatchError, match=r"robot_radius: 0.25 != 0.3"):
+        export(cfg)
+
+
 def test_uncalibrated_export_loads_only_on_request(
     compose_config, smoke_artifacts: Path, tmp_path: Path
 ) -> None:
@@ -140,7 +181,7 @@ def test_uncalibrated_export_loads_only_on_request(
     with pytest.raises(MetadataError, match="not calibrated"):
         ValueFunction.load(tmp_path / "ocr_vn.onnx")
     vf = ValueFunction.load(tmp_path / "ocr_vn.onnx", allow_uncalibrated=True)
-    assert vf.delta is None and not vf.calibrated
+    assert vf.delta is None and vf.spec.calibration is None
 
 
 def test_calibration_of_another_checkpoint_is_refused(

@@ -15,20 +15,18 @@ from export.graph import export_onnx
 from ocr_vn.runtime import MODES, DisturbanceEstimator, SafetyFilter, ValueFunction
 from ocr_vn.runtime.value_function import encode_metadata
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
+from ocr_vn.spec import CalibrationSpec, DeploymentSpec
 
 
-def export_with_delta(net: OCRValueNetwork, input_spec, delta: float, path: Path) -> Path:
+def export_with_delta(net: OCRValueNetwork, spec: DeploymentSpec, delta: float, path: Path) -> Path:
     export_onnx(net, path)
     model = onnx.load(str(path))
+    calibration = CalibrationSpec("paper", "uniform_free", 1, 1e-12, 0.01, delta, 0.1, ((0.01, delta),))
     values = {
-        "format": 1, "calibrated": True, "delta": delta, "deployed_eps": 0.01,
-        "calibration": [{"eps": 0.01, "k": 0, "delta": delta}], "num_points": 1, "beta": 1e-12,
-        "lidar": {"num_rays": 100, "min_range": 0.2, "max_range": 10.0, "mounting_offset": [0.0, 0.0]},
-        "control_lo": list(input_spec.control_lo), "control_hi": list(input_spec.control_hi),
-        "disturbance_bound_lo": list(input_spec.disturbance_bound_lo),
-        "disturbance_bound_hi": list(input_spec.disturbance_bound_hi),
-        "robot_radius": 0.3, "rel_radius": 1.0, "checkpoint_sha256": "test", "train_config_sha256": None,
-    }  # fmt: skip
+        "spec": spec.with_calibration(calibration).to_dict(),
+        "checkpoint_sha256": "test",
+        "train_config_sha256": None,
+    }
     for key, value in encode_metadata(values).items():
         model.metadata_props.add(key=key, value=value)
     onnx.save(model, str(path))
@@ -54,7 +52,7 @@ def fitted(pair_grids: Path, tmp_path_factory) -> tuple[ValueFunction, Case, Cas
     )
     dm.setup("fit")
     torch.manual_seed(0)
-    net = OCRValueNetwork(width=64, depth=2, omega_0=10.0, **network_kwargs(dm.input_spec))
+    net = OCRValueNetwork(width=64, depth=2, omega_0=10.0, **network_kwargs(dm.deployment_spec))
     optimizer = torch.optim.Adam(net.parameters(), lr=1e-3)
     for batch in dm.train_dataloader():
         optimizer.zero_grad()
@@ -81,7 +79,7 @@ def fitted(pair_grids: Path, tmp_path_factory) -> tuple[ValueFunction, Case, Cas
         f"the fitted network must rank the pairs as the grid does: {predicted}"
     )
     path = tmp_path_factory.mktemp("filter") / "model.onnx"
-    vf = ValueFunction.load(export_with_delta(net, dm.input_spec, sum(predicted) / 2, path))
+    vf = ValueFunction.load(export_with_delta(net, dm.deployment_spec, sum(predicted) / 2, path))
     return vf, cases[0], cases[1]
 
 
@@ -95,7 +93,7 @@ def test_passes_the_nominal_far_from_obstacles_and_intervenes_near_them(fitted) 
     twist, record = safety(nominal, near.state, near.scan)
     assert record.active and record.value <= record.delta
     assert not np.allclose(twist, nominal)
-    assert np.all(twist >= value_function.control_lo) and np.all(twist <= value_function.control_hi)
+    assert np.all(twist >= value_function.spec.control.lo) and np.all(twist <= value_function.spec.control.hi)
     _, grad = value_function(near.state, record.bound, near.scan)
     # the QP's constraint holds at the returned twist, up to the slack
     theta = near.state[2]
@@ -115,7 +113,7 @@ def test_ablation_modes(fitted) -> None:
     np.testing.assert_array_equal(record.bound, [0.0, 0.0])
     # without an estimator, the full filter assumes the largest disturbance it was trained on
     _, record = SafetyFilter(value_function)(np.array([1.0, 0.0]), far.state, far.scan)
-    np.testing.assert_array_equal(record.bound, value_function.disturbance_bound_hi)
+    np.testing.assert_array_equal(record.bound, value_function.spec.disturbance_hi)
     with pytest.raises(ValueError, match=r"available modes: \('ocr', 'ocr_no_de', 'ocr_no_cal'\)"):
         SafetyFilter(value_function, mode="cbf")
     assert MODES == ("ocr", "ocr_no_de", "ocr_no_cal")
@@ -124,7 +122,7 @@ def test_ablation_modes(fitted) -> None:
 def test_the_estimator_feeds_the_bound(fitted) -> None:
     value_function, far, _ = fitted
     estimator = DisturbanceEstimator(
-        0.02, value_function.disturbance_bound_lo, value_function.disturbance_bound_hi
+        0.02, value_function.spec.disturbance_lo, value_function.spec.disturbance_hi
     )
     safety = SafetyFilter(value_function, estimator=estimator)
     pose, twist = np.zeros(3), None

@@ -8,14 +8,15 @@ import pytest
 
 from data.failure import signed_distance
 from data.geometry import LidarSpec, render_scan
+from ocr_vn.spec import ControlBox
 from sim.episode import EpisodeSpec, run_episode
 from sim.lidar import MujocoLidar
-from sim.planners import ControlBox, OccupancyGrid, PredictiveSampling
+from sim.planners import OccupancyGrid, PredictiveSampling
 from sim.robot import TRACKERS, Tracker
 from sim.scene import Scene, SceneSpec
 
 OBSTACLES = np.array([[0.0, 0.0, 0.8], [2.0, 1.5, 0.5], [-2.2, -1.3, 0.35]])
-BOX = ControlBox(np.array([0.0, -2.0]), np.array([2.0, 2.0]))
+BOX = ControlBox()
 
 
 def place(scene: Scene, pose) -> None:

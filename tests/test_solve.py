@@ -7,8 +7,9 @@ import pytest
 
 from data.environments import Environment
 from data.failure import signed_distance
-from data.settings import ControlBounds, GridSpec, SolverSpec
+from data.settings import GridSpec, SolverSpec
 from data.solve import BRTSolver
+from ocr_vn.spec import ControlBox
 
 GRID = GridSpec(lo=(-5.0, -5.0, -np.pi), hi=(5.0, 5.0, np.pi), shape=(21, 21, 12))
 SOLVER = SolverSpec(accuracy="very_high")
@@ -18,7 +19,7 @@ OBSTACLES = np.array([[1.0, 0.5, 0.8], [-2.0, -2.5, 0.5], [-1.5, 3.0, 1.0]])
 
 @pytest.fixture(scope="module")
 def solver() -> BRTSolver:
-    return BRTSolver(GRID, ControlBounds(), SOLVER, ROBOT_RADIUS)
+    return BRTSolver(GRID, ControlBox(), SOLVER, ROBOT_RADIUS)
 
 
 def solve(solver: BRTSolver, dbar: tuple[float, float], obstacles: np.ndarray = OBSTACLES) -> np.ndarray:
@@ -71,7 +72,7 @@ def test_position_disturbance_erodes_the_safe_set(solver: BRTSolver) -> None:
 def test_pure_drift_has_the_analytic_value() -> None:
     # with no control at all, the disturbance pushes straight at the obstacle for T s:
     # V = l - dbar_xy * T wherever that straight push does not reach the centre
-    frozen = ControlBounds(v=(0.0, 0.0), w=(0.0, 0.0))
+    frozen = ControlBox(v=(0.0, 0.0), w=(0.0, 0.0))
     drift_solver = BRTSolver(GRID, frozen, SOLVER, ROBOT_RADIUS)
     single = np.array([[0.0, 0.0, 0.5]])
     value = drift_solver.solve(Environment(single, np.array([0.5, 0.0]))).value

@@ -18,6 +18,7 @@ from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
 from data.store import GridStore
 from ocr_vn.module import OCRVNModule
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
+from ocr_vn.spec import SpecMismatchError
 from train import train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,7 +66,7 @@ def test_every_config_group_instantiates(
     cfg = smoke_train(compose_config, pair_grids, tmp_path, override)
     datamodule = instantiate(cfg.data)
     datamodule.setup("fit")
-    net = instantiate(cfg.model.net, **network_kwargs(datamodule.input_spec))
+    net = instantiate(cfg.model.net, **network_kwargs(datamodule.deployment_spec))
     assert isinstance(instantiate(cfg.model, net=net), OCRVNModule)
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
     logger = instantiate(cfg.logger)
@@ -104,12 +105,21 @@ def test_resume_continues_the_step_count(compose_config, pair_grids: Path, tmp_p
     )
     with pytest.raises(ValueError, match="width: checkpoint 32, this model 16"):
         train(other)
+    moved = smoke_train(
+        compose_config,
+        pair_grids,
+        tmp_path / "moved",
+        f"ckpt_path={last}",
+        "data.lidar.mounting_offset=[0.1,0]",
+    )
+    with pytest.raises(SpecMismatchError, match=r"lidar.mounting_offset: \[0.0, 0.0\] != \[0.1, 0.0\]"):
+        train(moved)
 
 
 def test_the_model_overfits_one_batch(pair_grids: Path) -> None:
     torch.manual_seed(0)
     batch = real_batch(pair_grids)
-    net = OCRValueNetwork(width=64, depth=2, **network_kwargs(_input_spec(pair_grids)))
+    net = OCRValueNetwork(width=64, depth=2, **network_kwargs(_deployment_spec(pair_grids)))
     module = OCRVNModule(net, optimizer=lambda params: torch.optim.Adam(params, lr=1e-3))
     optimizer = module.configure_optimizers()
     losses = []
@@ -127,7 +137,7 @@ def test_the_model_overfits_one_batch(pair_grids: Path) -> None:
 def test_validation_supervises_the_gradient(pair_grids: Path, method: str) -> None:
     torch.manual_seed(0)
     batch = real_batch(pair_grids)
-    net = OCRValueNetwork(width=32, depth=2, **network_kwargs(_input_spec(pair_grids)))
+    net = OCRValueNetwork(width=32, depth=2, **network_kwargs(_deployment_spec(pair_grids)))
     module = OCRVNModule(net, optimizer=lambda params: torch.optim.Adam(params), grad_method=method)
     trainer = L.Trainer(
         logger=False, enable_checkpointing=False, enable_progress_bar=False, inference_mode=False
@@ -148,7 +158,7 @@ def test_validation_supervises_the_gradient(pair_grids: Path, method: str) -> No
 def test_non_finite_loss_names_the_batch(pair_grids: Path) -> None:
     batch = real_batch(pair_grids)
     batch["value"][3] = float("nan")
-    net = OCRValueNetwork(width=16, depth=1, **network_kwargs(_input_spec(pair_grids)))
+    net = OCRValueNetwork(width=16, depth=1, **network_kwargs(_deployment_spec(pair_grids)))
     module = OCRVNModule(net, optimizer=lambda params: torch.optim.Adam(params))
     with pytest.raises(FloatingPointError, match=r"batch 7 .*'value': False"):
         module.training_step(batch, 7)
@@ -160,12 +170,12 @@ def test_bad_module_settings(pair_grids: Path) -> None:
         OCRVNModule(net, optimizer=torch.optim.Adam, grad_method="finite_differences")
 
 
-def _input_spec(grids: Path):
+def _deployment_spec(grids: Path):
     from data.datamodule import GridPairDataModule
 
     datamodule = GridPairDataModule(grids, environments_per_batch=2)
     datamodule.setup("fit")
-    return datamodule.input_spec
+    return datamodule.deployment_spec
 
 
 def _run(command: list[str], cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:

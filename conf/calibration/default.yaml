@@ -10,3 +10,8 @@ calib_radius: 0.1             # m: states this close to the scan's origin, as th
 origins_per_environment: 10
 states_per_origin: 100
 chunk_points: 65536           # inputs scored at a time
+score: paper                  # the deployed statistic: paper | clipped | joint | conditional (SPEC 7)
+clip: 1.0                     # m, c of the clipped statistic
+distribution: uniform_free    # uniform_free (origins anywhere free) | near_obstacles (clearance < near_distance)
+near_distance: 1.0            # m
+holdout_points: 100000        # independent points for the empirical check of each guarantee

@@ -69,6 +69,8 @@ class SafetyFilter:
         front_cone: full width (rad) of the cone of rays that count; readings outside it read as
             the maximum range (None: all rays).
         max_scan_age: scans older than this (s) count as stale.
+        delta: the level to compare V_psi with (m); None uses the calibrated one (a delta sweep
+            overrides it; mode ``ocr_no_cal`` always uses 0).
     """
 
     def __init__(
@@ -79,25 +81,28 @@ class SafetyFilter:
         slack_weight: float = 1e3,
         front_cone: float | None = None,
         max_scan_age: float = 0.5,
+        delta: float | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
-        if mode != "ocr_no_cal" and value_function.delta is None:
+        if mode != "ocr_no_cal" and delta is None and value_function.delta is None:
             raise ValueError(f"mode {mode!r} needs a calibrated model (delta); use mode 'ocr_no_cal'")
         self.value_function = value_function
         self.mode = mode
         self.estimator = estimator
         self.slack_weight = slack_weight
         self.max_scan_age = max_scan_age
-        self.delta = 0.0 if mode == "ocr_no_cal" else float(value_function.delta)
-        lidar = value_function.lidar
-        bearings = np.linspace(-np.pi, np.pi, lidar.num_rays, endpoint=False)
-        self._masked = None if front_cone is None else np.abs(bearings) > front_cone / 2
+        self.delta = 0.0 if mode == "ocr_no_cal" else float(value_function.delta if delta is None else delta)
+        self.lidar = value_function.spec.lidar
+        self._box_lo, self._box_hi = value_function.spec.control.lo, value_function.spec.control.hi
+        self._bound_lo = np.asarray(value_function.spec.disturbance_lo)
+        self._bound_hi = np.asarray(value_function.spec.disturbance_hi)
+        self._masked = None if front_cone is None else np.abs(self.lidar.bearings()) > front_cone / 2
         self.faults = FaultCounts()
 
     def clean_scan(self, scan: np.ndarray, age: float = 0.0) -> tuple[np.ndarray, int]:
         """The scan as the network should read it (num_rays,), and how many readings were faults."""
-        lidar = self.value_function.lidar
+        lidar = self.lidar
         scan = np.asarray(scan, dtype=np.float64)
         if scan.shape != (lidar.num_rays,):
             self.faults.wrong_length_scans += 1
@@ -117,11 +122,10 @@ class SafetyFilter:
         self, pose: np.ndarray | None, applied_twist: np.ndarray | None
     ) -> tuple[np.ndarray, bool]:
         """The bound for this step: zero (ocr_no_de), the estimator's, or the trained maximum."""
-        vf = self.value_function
         if self.mode == "ocr_no_de":
-            return np.clip(np.zeros(2), vf.disturbance_bound_lo, vf.disturbance_bound_hi), False
+            return np.clip(np.zeros(2), self._bound_lo, self._bound_hi), False
         if self.estimator is None or pose is None:
-            return vf.disturbance_bound_hi.copy(), False
+            return self._bound_hi.copy(), False
         estimate = self.estimator.update(pose, applied_twist)
         return estimate.bound, estimate.clipped
 
@@ -161,9 +165,8 @@ class SafetyFilter:
         self.faults.steps += 1
         if value > self.delta:
             return nominal, FilterRecord(value, self.delta, bound, False, 0.0, faulty, clipped)
-        vf = self.value_function
         twist, slack = solve_filter_qp(
-            nominal, grad, relative_state[2], bound, vf.control_lo, vf.control_hi, self.slack_weight
+            nominal, grad, relative_state[2], bound, self._box_lo, self._box_hi, self.slack_weight
         )
         self.faults.interventions += 1
         return twist, FilterRecord(value, self.delta, bound, True, float(slack), faulty, clipped)

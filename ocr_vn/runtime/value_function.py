@@ -1,39 +1,28 @@
 """The deployed value network on the robot: ONNX Runtime, numpy, and the metadata that travels with it.
 
 ``ValueFunction.load(path)`` opens an exported ``ocr_vn.onnx`` (SPEC section 8), checks its
-metadata (present, untampered, calibrated unless asked otherwise), and evaluates V and dV/dx_r
-on validated inputs in physical units.
+metadata (present, untampered, of this contract's version, calibrated unless asked otherwise),
+and evaluates V and dV/dx_r on validated inputs in physical units. The metadata's ``spec`` entry
+is the deployment contract (``ocr_vn.spec.DeploymentSpec``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import onnxruntime as ort
 
+from ocr_vn.spec import DeploymentSpec, SpecError
+
 INPUTS = ("state", "disturbance_bound", "lidar")
 OUTPUTS = ("value", "grad")
 METADATA_PREFIX = "ocr."
 CHECKSUM_KEY = "ocr.metadata_sha256"
-REQUIRED = (
-    "format",
-    "calibrated",
-    "lidar",
-    "control_lo",
-    "control_hi",
-    "disturbance_bound_lo",
-    "disturbance_bound_hi",
-    "robot_radius",
-    "rel_radius",
-    "checkpoint_sha256",
-    "train_config_sha256",
-)
-CALIBRATION_KEYS = ("delta", "deployed_eps", "calibration", "num_points", "beta")
+REQUIRED = ("spec", "checkpoint_sha256", "train_config_sha256")
 
 
 class MetadataError(ValueError):
@@ -73,11 +62,16 @@ def decode_metadata(entries: dict[str, str], allow_uncalibrated: bool = False) -
     except json.JSONDecodeError as err:
         raise MetadataError(f"the model's OCR metadata is not valid JSON: {err}") from err
     missing = [k for k in REQUIRED if k not in values]
-    if values.get("calibrated"):
-        missing += [k for k in CALIBRATION_KEYS if k not in values]
     if missing:
-        raise MetadataError(f"the model's OCR metadata lacks {missing}")
-    if not values["calibrated"] and not allow_uncalibrated:
+        raise MetadataError(
+            f"the model's OCR metadata lacks {missing}: it predates this runtime's contract; "
+            "rerun `make calibrate export` (or `make train` for a checkpoint without a contract)"
+        )
+    try:
+        spec = DeploymentSpec.from_dict(values["spec"], "the model's OCR metadata")
+    except SpecError as err:
+        raise MetadataError(str(err)) from err
+    if spec.calibration is None and not allow_uncalibrated:
         raise MetadataError(
             "the model is not calibrated (no delta); calibrate and export again, or load it with "
             "allow_uncalibrated=True to run it without a calibrated margin"
@@ -85,49 +79,21 @@ def decode_metadata(entries: dict[str, str], allow_uncalibrated: bool = False) -
     return values
 
 
-@dataclass(frozen=True)
-class LidarMetadata:
-    """The sensor the network was trained for: ray count, ranges (m), mounting offset (m, body frame).
-
-    Rays are at bearings heading + linspace(-pi, pi, num_rays, endpoint=False).
-    """
-
-    num_rays: int
-    min_range: float
-    max_range: float
-    mounting_offset: tuple[float, float]
-
-
 class ValueFunction:
     """V_psi and dV/dx_r of an exported model, with its deployment metadata.
 
-    Use ``ValueFunction.load(path)``. Attributes: ``delta`` (m, None when uncalibrated),
-    ``calibration`` ({eps: delta}), ``lidar``, ``control_lo``/``control_hi`` ((v, w) box),
-    ``disturbance_bound_lo``/``_hi`` (the trained range), ``robot_radius`` (m), ``metadata`` (all).
+    Use ``ValueFunction.load(path)``. Attributes: ``spec`` (the deployment contract: LiDAR,
+    control box, trained disturbance ranges, robot radius, query region, calibration), ``delta``
+    (m, None when uncalibrated), ``metadata`` (every entry, checksums included).
     """
 
     def __init__(self, session: ort.InferenceSession, metadata: dict[str, Any]):
         self._session = session
         self.metadata = metadata
-        self.calibrated = bool(metadata["calibrated"])
-        self.delta: float | None = float(metadata["delta"]) if self.calibrated else None
-        self.calibration: dict[float, float] = (
-            {float(level["eps"]): float(level["delta"]) for level in metadata["calibration"]}
-            if self.calibrated
-            else {}
-        )
-        lidar = metadata["lidar"]
-        self.lidar = LidarMetadata(
-            int(lidar["num_rays"]),
-            float(lidar["min_range"]),
-            float(lidar["max_range"]),
-            tuple(float(v) for v in lidar["mounting_offset"]),
-        )
-        self.control_lo = np.asarray(metadata["control_lo"], dtype=np.float64)
-        self.control_hi = np.asarray(metadata["control_hi"], dtype=np.float64)
-        self.disturbance_bound_lo = np.asarray(metadata["disturbance_bound_lo"], dtype=np.float64)
-        self.disturbance_bound_hi = np.asarray(metadata["disturbance_bound_hi"], dtype=np.float64)
-        self.robot_radius = float(metadata["robot_radius"])
+        self.spec = DeploymentSpec.from_dict(metadata["spec"], "the model's OCR metadata")
+        self.delta: float | None = self.spec.delta
+        self._bound_lo = np.asarray(self.spec.disturbance_lo)
+        self._bound_hi = np.asarray(self.spec.disturbance_hi)
 
     @classmethod
     def load(cls, path: Path | str, allow_uncalibrated: bool = False, threads: int = 1) -> ValueFunction:
@@ -165,7 +131,7 @@ class ValueFunction:
                 trained range, or LiDAR readings outside [min_range, max_range].
         """
         single = np.ndim(state) == 1
-        widths = (3, 2, self.lidar.num_rays)
+        widths = (3, 2, self.spec.lidar.num_rays)
         arrays = [
             _validated(name, value, width)
             for name, value, width in zip(INPUTS, (state, disturbance_bound, lidar), widths, strict=True)
@@ -174,19 +140,18 @@ class ValueFunction:
         if len(batch) != 1:
             raise ValueError(f"inputs disagree on the batch size: {[a.shape for a in arrays]}")
         dbar, scan = arrays[1], arrays[2]
-        outside = np.any(
-            (dbar < self.disturbance_bound_lo - 1e-6) | (dbar > self.disturbance_bound_hi + 1e-6), axis=1
-        )
+        outside = np.any((dbar < self._bound_lo - 1e-6) | (dbar > self._bound_hi + 1e-6), axis=1)
         if outside.any():
             raise ValueError(
                 f"disturbance_bound {dbar[outside][0].tolist()} lies outside the trained range "
-                f"[{self.disturbance_bound_lo.tolist()}, {self.disturbance_bound_hi.tolist()}]; clip it first"
+                f"[{list(self.spec.disturbance_lo)}, {list(self.spec.disturbance_hi)}]; clip it first"
             )
-        out_of_range = (scan < self.lidar.min_range - 1e-6) | (scan > self.lidar.max_range + 1e-6)
+        lidar = self.spec.lidar
+        out_of_range = (scan < lidar.min_range - 1e-6) | (scan > lidar.max_range + 1e-6)
         if out_of_range.any():
             raise ValueError(
-                f"lidar reading {scan[out_of_range][0]} m lies outside [{self.lidar.min_range}, "
-                f"{self.lidar.max_range}] m; clip misses to max_range and treat faults before querying"
+                f"lidar reading {scan[out_of_range][0]} m lies outside [{lidar.min_range}, "
+                f"{lidar.max_range}] m; clip misses to max_range and treat faults before querying"
             )
         value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
         return (value[0], grad[0]) if single else (value, grad)

@@ -1,0 +1,68 @@
+"""Small helpers shared by every stage and the robot-side runtime (standard library and numpy only)."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def wrap_angle(theta: Any) -> Any:
+    """Angles wrapped to [-pi, pi) (SPEC: every stored angle), same shape; floats stay floats."""
+    if isinstance(theta, float | int):
+        return (theta + math.pi) % (2 * math.pi) - math.pi
+    return (np.asarray(theta) + np.pi) % (2 * np.pi) - np.pi
+
+
+def check_integer(name: str, value: Any, least: int = 1) -> int:
+    """``value`` as an int, or a ValueError naming ``name`` when it is not an integer >= ``least``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer | float) or int(value) != value:
+        raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+    if value < least:
+        raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+    return int(value)
+
+
+def atomic_write(path: Path | str, write: Callable[[Path], None]) -> Path:
+    """Writes a file whole or not at all: ``write(tmp)`` fills a temporary name, fsynced, then renamed.
+
+    The temporary name carries the process id, so parallel writers of one folder never share one;
+    a crash leaves only a hidden ``.tmp`` file that no reader looks at.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: Path | str, text: str) -> Path:
+    """``atomic_write`` of a text file."""
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
+
+
+def atomic_write_bytes(path: Path | str, payload: bytes) -> Path:
+    """``atomic_write`` of a binary file."""
+    return atomic_write(path, lambda tmp: tmp.write_bytes(payload))
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % Wilson score interval of a binomial rate ((0, 1) for no trials)."""
+    if trials == 0:
+        return (0.0, 1.0)
+    p = successes / trials
+    denominator = 1 + z**2 / trials
+    center = (p + z**2 / (2 * trials)) / denominator
+    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denominator
+    return (max(0.0, center - half), min(1.0, center + half))
