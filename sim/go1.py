@@ -26,19 +26,23 @@ any robot geom (legs included) and an obstacle or a wall.
 from __future__ import annotations
 
 import importlib.util
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from sim.lidar import MujocoLidar
 from sim.scene import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
 
 GO1_XML = "_src/locomotion/go1/xmls/go1_mjx_fullcollisions.xml"
 INSTALL = "pip install --no-deps playground==0.2.0"
 
 LEGS = ("FR", "FL", "RR", "RL")  # the model's leg order (joints, actuators, feet)
-HIP_TORQUE, KNEE_TORQUE = 23.7, 35.55  # N m, the model's (and the real motors') force limits
+# the motors: torque limits of the model (= Unitree's Go1 description), and the joint speed limits of
+# that description (30.1 rad/s at abduction and hip, 20.06 rad/s at the knee, URDF <limit velocity>)
+TORQUE_LIMITS = np.array([23.7, 23.7, 35.55] * 4)  # N m
+SPEED_LIMITS = np.array([30.1, 30.1, 20.06] * 4)  # rad/s
 STAND_JOINTS = np.array([0.0, 0.9, -1.8] * 4)  # rad, abduction, hip, knee of every leg
 FOOT_RADIUS = 0.023  # m, the foot spheres of the model
 OBSTACLE_HEIGHT = 1.0  # m, well above the LiDAR
@@ -176,6 +180,14 @@ class Go1Scene:
     obstacle_geoms: np.ndarray
     foot_geoms: np.ndarray
     foot_sites: np.ndarray
+    _is_robot: np.ndarray = field(init=False, repr=False)
+    _is_obstacle: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._is_robot = np.zeros(self.model.ngeom, dtype=bool)
+        self._is_robot[self.robot_geoms] = True
+        self._is_obstacle = np.zeros(self.model.ngeom, dtype=bool)
+        self._is_obstacle[self.obstacle_geoms] = True
 
     @classmethod
     def build(cls, spec: SceneSpec, timestep: float | None = None) -> Go1Scene:
@@ -216,10 +228,6 @@ class Go1Scene:
             np.array([geom_id(n) for n in LEGS], dtype=np.int64),
             np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in LEGS]),
         )
-        scene._is_robot = np.zeros(model.ngeom, dtype=bool)
-        scene._is_robot[robot_geoms] = True
-        scene._is_obstacle = np.zeros(model.ngeom, dtype=bool)
-        scene._is_obstacle[scene.obstacle_geoms] = True
         scene.reset()
         return scene
 
@@ -270,6 +278,24 @@ class Go1Scene:
         hit = (self._is_robot[g1] & self._is_obstacle[g2]) | (self._is_robot[g2] & self._is_obstacle[g1])
         return bool(hit.any())
 
+    def torque_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(12,), (12,) the joint torques (N m) the motors can deliver at the current joint speeds.
+
+        A DC motor's linear torque-speed line: the torque that drives a joint in its direction of
+        motion falls from the limit at rest to zero at the speed limit; braking torque stays at the
+        limit. Without it the torque motors would spin the knees past what the real ones can.
+        """
+        speed = self.data.qvel[6:18] / SPEED_LIMITS
+        hi = TORQUE_LIMITS * np.clip(1.0 - speed, 0.0, 1.0)
+        lo = -TORQUE_LIMITS * np.clip(1.0 + speed, 0.0, 1.0)
+        return lo, hi
+
+    def apply_torques(self, tau: np.ndarray) -> None:
+        """Writes joint torques (12,) N m (``LEGS`` order, abduction, hip, knee) to the motors, clipped to
+        ``torque_bounds``."""
+        lo, hi = self.torque_bounds()
+        self.data.ctrl[:] = np.clip(tau, lo, hi)
+
     def feet_in_contact(self) -> np.ndarray:
         """(4,) bool, whether each foot (``LEGS`` order) touches the floor."""
         n = self.data.ncon
@@ -278,3 +304,32 @@ class Go1Scene:
             geoms = np.concatenate([self.data.contact.geom1[:n], self.data.contact.geom2[:n]])
             touching = np.isin(self.foot_geoms, geoms)
         return touching
+
+
+class Go1Lidar(MujocoLidar):
+    """``sim.lidar.MujocoLidar`` with its rays at ``scene.lidar_height`` instead of the disc's mid-height.
+
+    Rays are horizontal in the trunk's yaw frame: the scan is what a gimbal-levelled sensor would
+    read. A sensor bolted to the trunk tilts with it instead: at roll or pitch theta, a ray of range
+    r ends r sin(theta) above or below the sensor's height, so at the trot's usual 0.03-0.06 rad a
+    ray would hit the floor beyond h / sin(theta) (about 6-12 m from 0.37 m) and at the 0.15-0.2 rad
+    of hard turns and stops beyond about 2 m, reading spurious short ranges, and could pass over
+    obstacles lower than its own height. A real robot compensates with the IMU (discarding returns
+    whose end point lies below a floor threshold, or clipping them to max_range). Here the obstacles
+    are 1 m tall cylinders, so the only effect of the trunk's motion is the origin's height, which
+    bobs by about 1 cm.
+    """
+
+    def scan(self, pose: np.ndarray | None = None) -> np.ndarray:
+        """(num_rays,) ranges in m from ``pose`` (default: the trunk's true planar pose)."""
+        pose = self.scene.pose if pose is None else np.asarray(pose, dtype=np.float64)
+        sensor = self.spec.sensor_positions(pose)
+        angles = pose[2] + self.spec.bearings()
+        directions = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
+        origin = np.array([sensor[0], sensor[1], self.scene.lidar_height])
+        mujoco.mj_multiRay(
+            self.scene.model, self.scene.data, origin, directions.ravel(), self._groups, True,
+            self.scene.robot_body, self._ids, self._dist, None, self.spec.num_rays, self.spec.max_range,
+        )  # fmt: skip
+        ranges = np.where(self._ids >= 0, self._dist, self.spec.max_range)
+        return np.clip(ranges, self.spec.min_range, self.spec.max_range)

@@ -145,6 +145,11 @@ class Go1Controller:
         self._liftoff = data.site_xpos[self.scene.foot_sites].copy()
         self._swinging = np.zeros(4, dtype=bool)
 
+    @property
+    def standing(self) -> bool:
+        """Whether the robot stands on all four feet (the gait is paused)."""
+        return self._standing
+
     # -- the public step ---------------------------------------------------------------------------
 
     def step(self, twist: np.ndarray) -> None:
@@ -164,7 +169,7 @@ class Go1Controller:
         model, data = self.scene.model, self.scene.data
         for _ in range(self.substeps):
             mujoco.mj_step1(model, data)
-            data.ctrl[:] = self._torques()
+            self.scene.apply_torques(self._torques())
             mujoco.mj_step2(model, data)
         mujoco.mj_forward(model, data)
 
@@ -174,7 +179,12 @@ class Go1Controller:
         g, dt = self.gait, self.dt
         dv = np.clip(self._target[0] - self.command[0], -g.accel * dt, g.accel * dt)
         dw = np.clip(self._target[1] - self.command[1], -g.yaw_accel * dt, g.yaw_accel * dt)
-        self.command = self.command + np.array([dv, dw])
+        v, w = self.command[0] + dv, self.command[1] + dw
+        # while the speed ramps down, the turn may only tighten as far as the lateral cap allows
+        speed = max(v, float(self.scene.data.qvel[:2] @ self.scene.data.xmat[self._trunk, [0, 3]]))
+        if abs(speed * w) > g.lateral_accel:
+            w = float(np.clip(w, -g.lateral_accel / speed, g.lateral_accel / speed))
+        self.command = np.array([v, w])
 
     def _advance_gait(self, speed: float, yaw_rate: float) -> np.ndarray:
         """Moves the gait clock one step; returns (4,) bool, the legs in stance."""
@@ -189,7 +199,10 @@ class Go1Controller:
             self._phase = (self._phase + self.dt / g.period) % 1.0
             touchdown = (before < 0.5 <= self._phase) or self._phase < before
             if touchdown and idle and speed < 0.15 and abs(yaw_rate) < 0.3:
+                # stand where the robot is: pulling back to the integrated reference would walk it
                 self._standing, self._phase = True, 0.0
+                self._ref_xy = self.scene.data.qpos[:2].copy()
+                self._ref_yaw = self.scene.pose[2]
                 return np.ones(4, dtype=bool)
         swing_a = self._phase < 0.5
         return ~PAIR_A if swing_a else PAIR_A.copy()
