@@ -25,6 +25,7 @@ Torques are clipped to the motors' limits by the actuators' control ranges.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -54,6 +55,10 @@ class GaitSpec:
         accel: m/s^2, rate limit of the shaped forward command.
         yaw_accel: rad/s^2, rate limit of the shaped yaw-rate command.
         raibert_gain: s, foot placement feedback on the velocity error.
+        turn_gain: s^2, foot shift out of a turn per unit of v x w (m/s^2).
+        lateral_accel: m/s^2, cap on the turn's centripetal acceleration v |w| (the speed gives way).
+        compensate: whether stance torques cancel the joints' modelled damping and friction.
+        max_reach: m, largest horizontal distance of a foot target from its hip.
         swing_kp, swing_kd: N/m, N s/m, the swing foot's Cartesian PD.
         kp_pos, kd_pos: (3,) 1/s^2, 1/s, trunk position and velocity gains (x, y, z).
         kp_rot, kd_rot: (3,) 1/s^2, 1/s, trunk attitude gains (roll, pitch, yaw).
@@ -72,6 +77,7 @@ class GaitSpec:
     turn_gain: float = 0.02
     lateral_accel: float = 2.0
     compensate: bool = True
+    max_reach: float = 0.22
     swing_kp: float = 700.0
     swing_kd: float = 15.0
     kp_pos: tuple[float, float, float] = (20.0, 20.0, 120.0)
@@ -85,9 +91,9 @@ def _skew(r: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
 
 
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def _clip(x: float, bound: float) -> float:
+    """x clipped to [-bound, bound] (bound >= 0)."""
+    return min(max(x, -bound), bound)
 
 
 def _wrap(angle: float) -> float:
@@ -130,7 +136,11 @@ class Go1Controller:
         mu = self.gait.mu
         edges = np.array([[mu, 0.0, 1.0], [-mu, 0.0, 1.0], [0.0, mu, 1.0], [0.0, -mu, 1.0]]).T
         self._edges = edges  # (3, 4) generators of the friction pyramid
+        # square roots of the wrench weights (force N, torque N m); the regulariser keeps forces small
         self._weights = np.sqrt(np.array([1.0, 1.0, 1.0, 20.0, 20.0, 10.0]))
+        self._regularisation = 1e-2
+        self._kp_pos, self._kd_pos = np.asarray(self.gait.kp_pos), np.asarray(self.gait.kd_pos)
+        self._kp_rot, self._kd_rot = np.asarray(self.gait.kp_rot), np.asarray(self.gait.kd_rot)
         self.reset()
 
     def reset(self) -> None:
@@ -177,13 +187,14 @@ class Go1Controller:
 
     def _shape_command(self) -> None:
         g, dt = self.gait, self.dt
-        dv = np.clip(self._target[0] - self.command[0], -g.accel * dt, g.accel * dt)
-        dw = np.clip(self._target[1] - self.command[1], -g.yaw_accel * dt, g.yaw_accel * dt)
-        v, w = self.command[0] + dv, self.command[1] + dw
+        v, w = float(self.command[0]), float(self.command[1])
+        v += _clip(float(self._target[0]) - v, g.accel * dt)
+        w += _clip(float(self._target[1]) - w, g.yaw_accel * dt)
         # while the speed ramps down, the turn may only tighten as far as the lateral cap allows
-        speed = max(v, float(self.scene.data.qvel[:2] @ self.scene.data.xmat[self._trunk, [0, 3]]))
+        heading = self.scene.data.xmat[self._trunk]
+        speed = max(v, float(self.scene.data.qvel[0] * heading[0] + self.scene.data.qvel[1] * heading[3]))
         if abs(speed * w) > g.lateral_accel:
-            w = float(np.clip(w, -g.lateral_accel / speed, g.lateral_accel / speed))
+            w = _clip(w, g.lateral_accel / speed)
         self.command = np.array([v, w])
 
     def _advance_gait(self, speed: float, yaw_rate: float) -> np.ndarray:
@@ -208,108 +219,131 @@ class Go1Controller:
         return ~PAIR_A if swing_a else PAIR_A.copy()
 
     def _torques(self) -> np.ndarray:
-        scene, data, g = self.scene, self.scene.data, self.gait
+        """(12,) joint torques (N m) for the current state; advances the gait clock by one step."""
+        data = self.scene.data
         self._shape_command()
         rot = data.xmat[self._trunk].reshape(3, 3)
-        yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
-        pos = data.qpos[:3]
-        vel = data.qvel[:3]
-        omega = rot @ data.qvel[3:6]
-        v_cmd, w_cmd = self.command
-        heading = np.array([np.cos(yaw), np.sin(yaw)])
-        vel_cmd = np.array([v_cmd * heading[0], v_cmd * heading[1], 0.0])
-        stance = self._advance_gait(float(np.hypot(vel[0], vel[1])), float(omega[2]))
-
-        # references integrated from the shaped command, kept near the trunk
-        self._ref_xy += vel_cmd[:2] * self.dt
-        error_xy = self._ref_xy - pos[:2]
-        if np.hypot(*error_xy) > 0.1:
-            self._ref_xy = pos[:2] + error_xy * (0.1 / np.hypot(*error_xy))
-        self._ref_yaw = _wrap(self._ref_yaw + w_cmd * self.dt)
-        yaw_error = _wrap(self._ref_yaw - yaw)
-        if abs(yaw_error) > 0.2:
-            self._ref_yaw, yaw_error = _wrap(yaw + np.sign(yaw_error) * 0.2), float(np.sign(yaw_error) * 0.2)
-
-        # desired centroidal wrench (world frame)
-        kp, kd = np.asarray(g.kp_pos), np.asarray(g.kd_pos)
-        pos_error = np.array([self._ref_xy[0] - pos[0], self._ref_xy[1] - pos[1], g.height - pos[2]])
-        # the centripetal acceleration of the commanded arc, w x v, as a feedforward
-        accel = (
-            kp * pos_error + kd * (vel_cmd - vel) + np.array([-w_cmd * vel_cmd[1], w_cmd * vel_cmd[0], 0.0])
-        )
-        force = self._mass * (accel + np.array([0.0, 0.0, GRAVITY]))
-        # attitude error: rotation from the trunk to the level, yaw-referenced frame
-        rot_error = _rot_z(yaw + yaw_error) @ rot.T
-        axis = 0.5 * np.array(
-            [
-                rot_error[2, 1] - rot_error[1, 2],
-                rot_error[0, 2] - rot_error[2, 0],
-                rot_error[1, 0] - rot_error[0, 1],
-            ]
-        )
-        axis_body = rot.T @ axis
-        omega_body = data.qvel[3:6]
-        omega_cmd_body = rot.T @ np.array([0.0, 0.0, w_cmd])
-        alpha_body = np.asarray(g.kp_rot) * axis_body + np.asarray(g.kd_rot) * (omega_cmd_body - omega_body)
-        torque = rot @ (self._inertia_body @ alpha_body)
-
-        feet = data.site_xpos[scene.foot_sites]
-        com = data.subtree_com[self._trunk]
-        tau = np.zeros(12)
-        jacobians = []
+        yaw = math.atan2(rot[1, 0], rot[0, 0])
+        pos, vel = data.qpos[:3], data.qvel[:3]
+        v_cmd, w_cmd = float(self.command[0]), float(self.command[1])
+        vel_cmd = np.array([v_cmd * math.cos(yaw), v_cmd * math.sin(yaw), 0.0])
+        yaw_rate = float(rot[2] @ data.qvel[3:6])
+        stance = self._advance_gait(math.hypot(vel[0], vel[1]), yaw_rate)
+        force, torque = self._wrench(rot, yaw, pos, vel, vel_cmd, w_cmd)
+        feet = data.site_xpos[self.scene.foot_sites]
+        jacobians = np.empty((4, 3, self.scene.model.nv))
         for i in range(4):
-            mujoco.mj_jacSite(scene.model, data, self._jacp, None, int(scene.foot_sites[i]))
-            jacobians.append(self._jacp.copy())
+            mujoco.mj_jacSite(self.scene.model, data, jacobians[i], None, int(self.scene.foot_sites[i]))
+        tau = np.zeros(12)
+        self._stance_torques(tau, stance, feet, jacobians, force, torque)
+        self._swing_torques(tau, stance, feet, jacobians, rot, pos, vel, vel_cmd, w_cmd)
+        return tau
 
-        # stance: a friction-pyramid NNLS for the ground reaction forces
+    def _wrench(
+        self, rot: np.ndarray, yaw: float, pos: np.ndarray, vel: np.ndarray, vel_cmd: np.ndarray, w_cmd: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The desired net force (3,) N and torque (3,) N m on the trunk, world frame."""
+        g, dt = self.gait, self.dt
+        # references integrated from the shaped command, kept within reach of the trunk
+        self._ref_xy += vel_cmd[:2] * dt
+        error_xy = self._ref_xy - pos[:2]
+        distance = math.hypot(error_xy[0], error_xy[1])
+        if distance > 0.1:
+            error_xy *= 0.1 / distance
+            self._ref_xy = pos[:2] + error_xy
+        self._ref_yaw = _wrap(self._ref_yaw + w_cmd * dt)
+        yaw_error = _clip(_wrap(self._ref_yaw - yaw), 0.2)
+        self._ref_yaw = _wrap(yaw + yaw_error)
+        pos_error = np.array([error_xy[0], error_xy[1], g.height - pos[2]])
+        # plus the centripetal acceleration of the commanded arc, w x v, as a feedforward
+        accel = self._kp_pos * pos_error + self._kd_pos * (vel_cmd - vel)
+        accel += (-w_cmd * vel_cmd[1], w_cmd * vel_cmd[0], GRAVITY)
+        # attitude error: the rotation vector from the trunk to the level frame of the reference yaw
+        c, s = math.cos(yaw + yaw_error), math.sin(yaw + yaw_error)
+        error = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ rot.T
+        axis = 0.5 * np.array(
+            [error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1]]
+        )
+        omega_body = self.scene.data.qvel[3:6]
+        alpha = self._kp_rot * (rot.T @ axis) + self._kd_rot * (rot[2] * w_cmd - omega_body)
+        return self._mass * accel, rot @ (self._inertia_body @ alpha)
+
+    def _stance_torques(
+        self,
+        tau: np.ndarray,
+        stance: np.ndarray,
+        feet: np.ndarray,
+        jacobians: np.ndarray,
+        force: np.ndarray,
+        torque: np.ndarray,
+    ) -> None:
+        """Writes the stance legs' torques into ``tau`` (12,): friction-pyramid NNLS, tau = -J^T f."""
+        data = self.scene.data
         legs = np.flatnonzero(stance)
         n = len(legs)
-        wrench_map = np.zeros((6, 4 * n))
+        com = data.subtree_com[self._trunk]
+        lhs = np.zeros((6 + 4 * n, 4 * n))
         for k, i in enumerate(legs):
-            wrench_map[:3, 4 * k : 4 * k + 4] = self._edges
-            wrench_map[3:, 4 * k : 4 * k + 4] = _skew(feet[i] - com) @ self._edges
-        lhs = np.vstack([self._weights[:, None] * wrench_map, 1e-2 * np.eye(4 * n)])
-        rhs = np.concatenate([self._weights * np.concatenate([force, torque]), np.zeros(4 * n)])
+            lhs[:3, 4 * k : 4 * k + 4] = self._edges
+            lhs[3:6, 4 * k : 4 * k + 4] = _skew(feet[i] - com) @ self._edges
+        lhs[:6] *= self._weights[:, None]
+        lhs[6:] = self._regularisation * np.eye(4 * n)
+        rhs = np.zeros(6 + 4 * n)
+        rhs[:3], rhs[3:6] = force, torque
+        rhs[:6] *= self._weights
         beta = nnls(lhs, rhs, maxiter=200)[0]
         for k, i in enumerate(legs):
+            dofs = self._dofs[i]
             grf = self._edges @ beta[4 * k : 4 * k + 4]
-            tau[3 * i : 3 * i + 3] = -jacobians[i][:, self._dofs[i]].T @ grf
-            if g.compensate:
-                qd = data.qvel[self._dofs[i]]
-                tau[3 * i : 3 * i + 3] += self._damping[i] * qd + self._friction[i] * np.tanh(qd / 0.05)
+            tau[dofs - 6] = -jacobians[i][:, dofs].T @ grf
+            if self.gait.compensate:  # the joints' viscous and dry friction, known from the model
+                qd = data.qvel[dofs]
+                tau[dofs - 6] += self._damping[i] * qd + self._friction[i] * np.tanh(qd / 0.05)
 
-        # swing: Raibert placement on a lift-and-place trajectory, Cartesian PD through J^T
+    def _swing_torques(
+        self,
+        tau: np.ndarray,
+        stance: np.ndarray,
+        feet: np.ndarray,
+        jacobians: np.ndarray,
+        rot: np.ndarray,
+        pos: np.ndarray,
+        vel: np.ndarray,
+        vel_cmd: np.ndarray,
+        w_cmd: float,
+    ) -> None:
+        """Writes the swing legs' torques into ``tau`` (12,): Raibert targets, Cartesian PD through J^T."""
+        data, g = self.scene.data, self.gait
         swing_time = 0.5 * g.period
         for i in np.flatnonzero(~stance):
             leg_phase = (self._phase if PAIR_A[i] else self._phase - 0.5) / 0.5  # in [0, 1)
             if not self._swinging[i]:
                 self._swinging[i] = True
                 self._liftoff[i] = feet[i]
+            # the hip's position and velocity at touchdown, the trunk moving on the commanded twist
             remaining = (1.0 - leg_phase) * swing_time
             offset = rot @ HIP_OFFSETS[i]
-            offset_td = _rot_z(w_cmd * remaining) @ offset
+            c, s = math.cos(w_cmd * remaining), math.sin(w_cmd * remaining)
+            offset_td = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1], 0.0])
             hip_td = pos + vel_cmd * remaining + offset_td
-            hip_vel = vel_cmd + np.cross([0.0, 0.0, w_cmd], offset_td)
+            hip_vel = vel_cmd + (-w_cmd * offset_td[1], w_cmd * offset_td[0], 0.0)
+            # Raibert: the neutral point, velocity feedback and a shift out of the turn (v x w)
             target = hip_td + hip_vel * (swing_time / 2) + g.raibert_gain * (vel - vel_cmd)
-            target += g.turn_gain * np.cross(vel, [0.0, 0.0, w_cmd])
+            target += (g.turn_gain * vel[1] * w_cmd, -g.turn_gain * vel[0] * w_cmd, 0.0)
             reach = target[:2] - hip_td[:2]
-            norm = np.hypot(*reach)
-            if norm > 0.22:
-                target[:2] = hip_td[:2] + reach * (0.22 / norm)
+            norm = math.hypot(reach[0], reach[1])
+            if norm > g.max_reach:
+                target[:2] = hip_td[:2] + reach * (g.max_reach / norm)
             target[2] = FOOT_RADIUS
+            # smoothstep along the ground, a raised cosine of swing_height on top
             s = leg_phase * leg_phase * (3.0 - 2.0 * leg_phase)
             ds = 6.0 * leg_phase * (1.0 - leg_phase) / swing_time
             start = self._liftoff[i]
             desired = start + (target - start) * s
             desired_vel = (target - start) * ds
-            lift = 0.5 * (1.0 - np.cos(2.0 * np.pi * leg_phase))
-            desired[2] = start[2] + (FOOT_RADIUS - start[2]) * s + g.swing_height * lift
-            desired_vel[2] = (FOOT_RADIUS - start[2]) * ds + g.swing_height * np.pi * np.sin(
-                2.0 * np.pi * leg_phase
-            ) / swing_time
-            foot_vel = jacobians[i] @ data.qvel
-            cart = g.swing_kp * (desired - feet[i]) + g.swing_kd * (desired_vel - foot_vel)
+            desired[2] += 0.5 * g.swing_height * (1.0 - math.cos(2.0 * math.pi * leg_phase))
+            desired_vel[2] += g.swing_height * math.pi * math.sin(2.0 * math.pi * leg_phase) / swing_time
+            cart = g.swing_kp * (desired - feet[i]) + g.swing_kd * (desired_vel - jacobians[i] @ data.qvel)
             dofs = self._dofs[i]
-            tau[3 * i : 3 * i + 3] = jacobians[i][:, dofs].T @ cart + data.qfrc_bias[dofs]
+            tau[dofs - 6] = jacobians[i][:, dofs].T @ cart + data.qfrc_bias[dofs]
         self._swinging &= ~stance
-        return tau
