@@ -1,4 +1,4 @@
-"""The exact QP of eq. 16 against quadprog (SPEC section 9)."""
+"""The exact QP of eq. 16 against quadprog (SPEC section 9), with the paper's and a weighted objective."""
 
 from __future__ import annotations
 
@@ -6,26 +6,29 @@ import numpy as np
 import pytest
 import quadprog
 
-from ocr_vn.runtime import solve_filter_qp
+from ocr_vn.runtime import solve_filter_qp, tie_break_nominal
 
 LO, HI = np.array([0.0, -2.0]), np.array([2.0, 2.0])
 SLACK = 1e3
+PAPER = (1.0, 1.0)
 
 
-def reference(omega_nom, grad, theta, dbar, lo=LO, hi=HI, slack_weight=SLACK) -> tuple[np.ndarray, float]:
+def reference(
+    omega_nom, grad, theta, dbar, lo=LO, hi=HI, slack_weight=SLACK, weights=PAPER
+) -> tuple[np.ndarray, float]:
     """quadprog on x = (v, w, s): min x' G x / 2 - a' x  s.t.  C' x >= b."""
     a = np.array([grad[0] * np.cos(theta) + grad[1] * np.sin(theta), grad[2]])
     c = dbar[0] * np.hypot(grad[0], grad[1]) + dbar[1] * abs(grad[2])
-    G = 2 * np.diag([1.0, 1.0, slack_weight])
-    linear = np.array([2 * omega_nom[0], 2 * omega_nom[1], 0.0])
+    G = 2 * np.diag([weights[0], weights[1], slack_weight])
+    linear = np.array([2 * weights[0] * omega_nom[0], 2 * weights[1] * omega_nom[1], 0.0])
     C = np.array([[a[0], a[1], 1.0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]]).T
     b = np.array([c, lo[0], -hi[0], lo[1], -hi[1], 0.0])
     x = quadprog.solve_qp(G, linear, C, b)[0]
     return x[:2], x[2]
 
 
-def objective(omega, slack, omega_nom) -> np.ndarray:
-    return np.sum((omega - omega_nom) ** 2, axis=-1) + SLACK * slack**2
+def objective(omega, slack, omega_nom, weights=PAPER) -> np.ndarray:
+    return np.sum(np.array(weights) * (omega - omega_nom) ** 2, axis=-1) + SLACK * slack**2
 
 
 def random_instances(n: int, seed: int = 0):
@@ -35,15 +38,18 @@ def random_instances(n: int, seed: int = 0):
     return omega_nom, grad, rng.uniform(-np.pi, np.pi, n), rng.uniform([0, 0], [1, 2], (n, 2))
 
 
-def check_against_reference(omega, slack, omega_nom, grad, theta, dbar) -> None:
+def check_against_reference(omega, slack, omega_nom, grad, theta, dbar, weights=PAPER) -> None:
     a = np.stack([grad[:, 0] * np.cos(theta) + grad[:, 1] * np.sin(theta), grad[:, 2]], axis=-1)
     c = dbar[:, 0] * np.hypot(grad[:, 0], grad[:, 1]) + dbar[:, 1] * np.abs(grad[:, 2])
     assert np.all(omega >= LO - 1e-12) and np.all(omega <= HI + 1e-12) and np.all(slack >= 0)
     assert np.all(np.sum(a * omega, axis=1) + slack >= c - 1e-9 * (1 + np.abs(c)))
     expected = np.array(
-        [objective(*reference(*args), args[0]) for args in zip(omega_nom, grad, theta, dbar, strict=True)]
+        [
+            objective(*reference(*args, weights=weights), args[0], weights)
+            for args in zip(omega_nom, grad, theta, dbar, strict=True)
+        ]
     )
-    got = objective(omega, slack, omega_nom)
+    got = objective(omega, slack, omega_nom, weights)
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12)
 
 
@@ -51,6 +57,52 @@ def test_batch_matches_quadprog_on_10000_instances() -> None:
     omega_nom, grad, theta, dbar = random_instances(10_000)
     omega, slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK)
     check_against_reference(omega, slack, omega_nom, grad, theta, dbar)
+
+
+@pytest.mark.parametrize("weights", [(10.0, 1.0), (1.0, 25.0), (0.3, 0.07)])
+def test_weighted_batch_matches_quadprog_on_10000_instances(weights) -> None:
+    omega_nom, grad, theta, dbar = random_instances(10_000, seed=4)
+    omega, slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK, weights=weights)
+    check_against_reference(omega, slack, omega_nom, grad, theta, dbar, weights)
+
+
+def test_weighted_single_robot_path_matches_quadprog_and_the_batch() -> None:
+    weights = (10.0, 1.0)
+    omega_nom, grad, theta, dbar = random_instances(3000, seed=5)
+    results = [
+        solve_filter_qp(*args, LO, HI, SLACK, weights=weights)
+        for args in zip(omega_nom, grad, theta, dbar, strict=True)
+    ]
+    omega = np.array([r[0] for r in results])
+    slack = np.array([float(r[1]) for r in results])
+    check_against_reference(omega, slack, omega_nom, grad, theta, dbar, weights)
+    batch_omega, batch_slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK, weights=weights)
+    np.testing.assert_allclose(omega, batch_omega, atol=1e-12)
+    np.testing.assert_allclose(slack, batch_slack, atol=1e-12)
+
+
+def test_unit_weights_are_the_paper_objective_bit_for_bit() -> None:
+    omega_nom, grad, theta, dbar = random_instances(2000, seed=6)
+    paper = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI)
+    unit = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, weights=(1.0, 1.0))
+    np.testing.assert_array_equal(paper[0], unit[0])
+    np.testing.assert_array_equal(paper[1], unit[1])
+    for i in range(200):
+        args = (omega_nom[i], grad[i], theta[i], dbar[i], LO, HI)
+        np.testing.assert_array_equal(
+            solve_filter_qp(*args, weights=(1.0, 1.0))[0], solve_filter_qp(*args)[0]
+        )
+
+
+def test_heavier_v_weight_turns_before_it_brakes() -> None:
+    # facing +x, the value falls driving forward and rises turning left: the paper objective
+    # mostly brakes, a dear v mostly turns; both meet the same constraint
+    args = (np.array([1.5, 0.0]), np.array([-1.0, 0.0, 0.5]), 0.0, np.array([0.0, 0.0]), LO, HI)
+    paper, paper_slack = solve_filter_qp(*args)
+    weighted, weighted_slack = solve_filter_qp(*args, weights=(10.0, 1.0))
+    assert weighted[0] > paper[0] + 0.5 and weighted[1] > paper[1] + 0.5
+    for omega, slack in ((paper, paper_slack), (weighted, weighted_slack)):
+        assert -omega[0] + 0.5 * omega[1] + slack == pytest.approx(0.0, abs=1e-12)  # on the boundary
 
 
 def test_single_robot_path_matches_quadprog() -> None:
@@ -113,6 +165,49 @@ def test_any_leading_batch_shape() -> None:
     np.testing.assert_allclose(omega.reshape(24, 2), flat_omega)
 
 
+def test_tie_break_turns_to_the_given_side_only_when_head_on_and_violating() -> None:
+    # facing +x with the obstacle straight ahead: grad points back (-x), dV/dtheta = 0
+    head_on = np.array([-1.0, 0.0, 0.0])
+    nominal = np.array([1.5, 0.1])
+    for side in (1, -1):
+        turned, fires = tie_break_nominal(nominal, head_on, 0.0, np.zeros(2), side, 0.8, np.pi / 6)
+        assert fires
+        np.testing.assert_allclose(turned, [1.5, side * 0.8])
+    # a faster nominal turn in the chosen direction is kept
+    turned, _ = tie_break_nominal(np.array([1.5, -1.2]), head_on, 0.0, np.zeros(2), 1, 0.8, np.pi / 6)
+    np.testing.assert_allclose(turned, [1.5, 1.2])
+    # 40 degrees off head-on is outside a 30 degree cone, inside a 45 degree one
+    oblique = np.array([-np.cos(np.radians(40)), np.sin(np.radians(40)), 0.0])
+    assert not tie_break_nominal(nominal, oblique, 0.0, np.zeros(2), 1, 0.8, np.pi / 6)[1]
+    assert tie_break_nominal(nominal, oblique, 0.0, np.zeros(2), 1, 0.8, np.pi / 4)[1]
+    # heading pi/2 turns the head-on direction with it
+    assert tie_break_nominal(nominal, np.array([0.0, -1.0, 0.0]), np.pi / 2, np.zeros(2), 1, 0.8, 0.1)[1]
+    # reversing away from the obstacle, or a nominal the constraint already allows: unchanged
+    _, fires = tie_break_nominal(np.array([-0.5, 0.0]), head_on, 0.0, np.zeros(2), 1, 0.8, np.pi / 6)
+    assert not fires
+    _, fires = tie_break_nominal(np.array([0.0, 0.3]), head_on, 0.0, np.zeros(2), 1, 0.8, np.pi / 6)
+    assert not fires
+    # batched, with a side per robot
+    turned, fires = tie_break_nominal(
+        np.tile(nominal, (3, 1)), np.tile(head_on, (3, 1)), np.zeros(3), np.zeros((3, 2)),
+        np.array([1, -1, 1]), 0.8, np.pi / 6,
+    )  # fmt: skip
+    np.testing.assert_allclose(turned[:, 1], [0.8, -0.8, 0.8])
+    assert fires.all()
+
+
+def test_tie_break_then_the_qp_escapes_the_head_on_standstill() -> None:
+    # dV/dtheta = 0: the constraint only limits v, so every objective brakes to v = 0 and keeps
+    # w at the nominal's ~0 (the equilibrium); with the tie-break it brakes while turning
+    head_on, dbar = np.array([-1.0, 0.0, 0.0]), np.array([0.0, 0.0])
+    nominal = np.array([1.5, 0.0])
+    stuck, _ = solve_filter_qp(nominal, head_on, 0.0, dbar, LO, HI, weights=(10.0, 1.0))
+    assert stuck[0] < 0.02 and stuck[1] == 0.0  # v is the slack's small share
+    turned, _ = tie_break_nominal(nominal, head_on, 0.0, dbar, -1, 0.8, np.pi / 6)
+    escaping, _ = solve_filter_qp(turned, head_on, 0.0, dbar, LO, HI, weights=(10.0, 1.0))
+    np.testing.assert_allclose(escaping, [stuck[0], -0.8])
+
+
 def test_bad_arguments_raise() -> None:
     with pytest.raises(ValueError, match="control box"):
         solve_filter_qp(np.zeros((3, 2)), np.zeros((3, 3)), np.zeros(3), np.zeros((3, 2)), HI, LO)
@@ -120,3 +215,11 @@ def test_bad_arguments_raise() -> None:
         solve_filter_qp(np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3), np.zeros((3, 2)), LO, HI)
     with pytest.raises(ValueError, match="slack_weight"):
         solve_filter_qp(np.zeros(2), np.zeros(3), 0.0, np.zeros(2), LO, HI, slack_weight=0.0)
+    with pytest.raises(
+        ValueError, match=r"weights must be two finite positive costs \(k_v, k_w\), got \[1.0, 0.0\]"
+    ):
+        solve_filter_qp(np.zeros(2), np.zeros(3), 0.0, np.zeros(2), LO, HI, weights=(1.0, 0.0))
+    with pytest.raises(ValueError, match="side must be"):
+        tie_break_nominal(np.zeros(2), np.ones(3), 0.0, np.zeros(2), 0, 0.8, 0.5)
+    with pytest.raises(ValueError, match="opposed_angle"):
+        tie_break_nominal(np.zeros(2), np.ones(3), 0.0, np.zeros(2), 1, 0.8, 2.0)

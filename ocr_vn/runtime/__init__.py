@@ -2,7 +2,7 @@
 
 from ocr_vn.runtime.estimator import BoundEstimate, DisturbanceEstimator
 from ocr_vn.runtime.filter import MODES, FilterRecord, SafetyFilter
-from ocr_vn.runtime.qp import solve_filter_qp
+from ocr_vn.runtime.qp import solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import MetadataError, ValueFunction
 
 __all__ = [
@@ -14,4 +14,5 @@ __all__ = [
     "SafetyFilter",
     "ValueFunction",
     "solve_filter_qp",
+    "tie_break_nominal",
 ]
