@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 	# the CPU build of torch first, so nothing below pulls a CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e ".[dev]"
+	$(PY) -m pip install --quiet --no-deps playground==0.2.0
 	touch $(STAMP)
 
 install: $(STAMP) ## create .venv with torch (CPU) and the project with its dev extras

@@ -2,8 +2,11 @@
 
 Everything runs at the physics rate (500 Hz at the default 2 ms step) in numpy:
 
-1. Command shaping: the twist is clipped to the reachable box and rate-limited (``GaitSpec.accel``,
-   ``GaitSpec.yaw_accel``); the shaped command is what the trunk is asked to do.
+1. Command shaping: the twist is clipped to the box [0, v_max] x [-w_max, w_max], the speed is
+   lowered where a turn's centripetal acceleration v |w| would pass ``GaitSpec.lateral_accel``
+   (the turn is never reduced: turning is what a safety filter relies on), and both are
+   rate-limited (``GaitSpec.accel``, ``GaitSpec.yaw_accel``); the shaped command is what the trunk
+   is asked to do.
 2. Gait scheduler: a trot (diagonal pairs FR+RL and FL+RR) of period ``GaitSpec.period`` and duty
    0.5. With a zero command and a trunk nearly at rest, the robot stands on all four feet at the next
    touchdown, and trots again from a standstill when a command arrives.
@@ -20,7 +23,15 @@ Everything runs at the physics rate (500 Hz at the default 2 ms step) in numpy:
    PD through J^T plus gravity and Coriolis compensation of the leg.
 
 The state is the simulator's truth (a real Go1 would estimate it from the IMU and leg kinematics).
-Torques are clipped to the motors' limits by the actuators' control ranges.
+Torques pass through ``Go1Scene.apply_torques``: the motors' torque limits and a DC-motor
+torque-speed line up to the joints' rated speeds.
+
+Measured (``bench/bench_go1.py``, +1 kg, mu 0.5 and 1.5; steady state after 2 s): straight, the
+trot holds every v in [0, 2] m/s within 0.01 m/s; in place, every |w| <= 2 rad/s; while walking,
+(v, w) is tracked within about 0.05 where v |w| <= 2 m/s^2, and beyond that the speed gives way
+(v = 2 / |w|: 1.0 m/s at 2 rad/s, 1.3 m/s at 1.5 rad/s). The rectangle tracked everywhere is
+v in [0, 1] m/s x |w| <= 2 rad/s. Transients follow the rate limits (2 m/s^2, 6 rad/s^2), and the
+trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequency.
 """
 
 from __future__ import annotations
@@ -104,9 +115,10 @@ class Go1Controller:
     """The trot controller on a ``Go1Scene``; call ``step(twist)`` once per control period.
 
     Attributes:
-        max_speed: m/s, the forward speed the trot reaches and holds on every floor and payload of
-            the benchmark (the top of the box it clips commands to).
-        max_yaw_rate: rad/s, likewise for |w|.
+        max_speed: m/s, the forward speed the trot reaches and holds, straight, on every floor
+            and payload of Table V (2.0; the top of the box it clips commands to). In a turn the
+            speed is held below ``GaitSpec.lateral_accel`` / |w| (1.0 m/s at 2 rad/s).
+        max_yaw_rate: rad/s, the largest |w| (2.0, reached in place and at every speed).
         command: (2,) the shaped (rate-limited) twist the trunk is tracking now.
     """
 

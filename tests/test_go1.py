@@ -151,13 +151,15 @@ def random_twists(controller: Go1Controller, seconds: float, seed: int) -> None:
         drive(controller, twist if rng.random() > 0.15 else np.zeros(2), 1.0)
 
 
-def test_does_not_fall_under_random_twists() -> None:
-    s = scene(friction=0.5, payload=1.0)
-    random_twists(Go1Controller(s, 0.02), 20.0, seed=0)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("friction, payload", [(0.5, 1.0), (0.5, -1.0), (1.5, 1.0), (1.5, -1.0)])
+@pytest.mark.parametrize(
+    "friction, payload",
+    [
+        (0.5, 1.0),
+        pytest.param(0.5, -1.0, marks=pytest.mark.slow),
+        pytest.param(1.5, 1.0, marks=pytest.mark.slow),
+        pytest.param(1.5, -1.0, marks=pytest.mark.slow),
+    ],
+)
 def test_does_not_fall_in_a_minute_of_random_twists(friction: float, payload: float) -> None:
     s = scene(friction=friction, payload=payload)
     random_twists(Go1Controller(s, 0.02), 60.0, seed=int(10 * friction + payload))
