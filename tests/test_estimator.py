@@ -100,3 +100,49 @@ def test_bad_arguments() -> None:
     estimator.update(np.zeros(3), None)
     with pytest.raises(ValueError, match="only be None on the first"):
         estimator.update(np.zeros(3), None)
+
+
+def reference_bound(states: list, twists: list, k: int, phi: int, c: float, b: float) -> np.ndarray:
+    """Eq. 13-14 from the whole history: the last phi rollouts over k steps, trimmed, |mean| + b std."""
+    estimates = []
+    for end in range(len(states) - phi, len(states)):
+        x = states[end - k].copy()
+        for twist in twists[end - k : end]:
+            x = x + ETA * np.array([twist[0] * np.cos(x[2]), twist[0] * np.sin(x[2]), twist[1]])
+        d = states[end] - x
+        d[2] = (d[2] + np.pi) % (2 * np.pi) - np.pi
+        estimates.append(d / (ETA * k))
+    estimates = np.array(estimates)
+    cut = int(round(phi * (1 - c) / 2))
+    bound = []
+    for values in (np.hypot(estimates[:, 0], estimates[:, 1]), estimates[:, 2]):
+        middle = np.sort(values)[cut : phi - cut]
+        bound.append(abs(middle.mean()) + b * middle.std())
+    return np.array(bound)
+
+
+def test_ring_buffers_match_the_whole_history_across_wraps_and_a_reset() -> None:
+    estimator = DisturbanceEstimator(ETA, LO, HI, rollout_time=0.5, window_time=0.3, middle_fraction=0.7)
+    k, phi = estimator.k, estimator.phi
+    rng = np.random.default_rng(7)
+    states, twists, state, applied = [], [], np.zeros(3), None
+    for i in range(400):
+        if i == 150:  # a relocalisation: the history starts again
+            estimator.reset()
+            states, twists, applied = [], [], None
+        measured = state + rng.normal(0, 0.02, 3)
+        estimate = estimator.update(measured, applied)
+        states.append(measured)
+        if len(states) >= k + phi:
+            assert estimate.ready
+            np.testing.assert_allclose(
+                estimate.raw, reference_bound(states, twists, k, phi, 0.7, 2.0), atol=1e-12
+            )
+        else:
+            assert not estimate.ready
+        applied = np.array([rng.uniform(0, 2), rng.uniform(-2, 2)])
+        twists.append(applied)
+        state = state + ETA * np.array(
+            [applied[0] * np.cos(state[2]), applied[0] * np.sin(state[2]), applied[1]]
+        )
+        state = state + ETA * rng.normal(0, 0.3, 3)

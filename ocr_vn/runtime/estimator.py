@@ -18,7 +18,6 @@ pi / (eta k) (pi / 2 rad/s for a 2 s rollout) aliases to a smaller one. The pape
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,9 +78,17 @@ class DisturbanceEstimator:
             raise ValueError(f"bound range must be two (2,) arrays with lo <= hi, got {bound_lo}, {bound_hi}")
         self.middle_fraction = middle_fraction
         self.std_factor = std_factor
-        self._states: deque[np.ndarray] = deque(maxlen=self.k + 1)
-        self._twists: deque[np.ndarray] = deque(maxlen=self.k)
-        self._estimates: deque[np.ndarray] = deque(maxlen=self.phi)
+        # preallocated ring buffers: a control loop's step then allocates nothing for the history
+        self._states = np.empty((self.k + 1, 3))  # the last k + 1 poses, slot i % (k + 1)
+        # twist i lies in columns i % k and i % k + k, so the last k in order are one contiguous
+        # slice; rows v and w, so each is contiguous too
+        self._twists = np.empty((2, 2 * self.k))
+        self._estimates = np.empty((2, self.phi))  # rows: ||(dx, dy)||, dtheta (order is irrelevant)
+        self._headings = np.empty(self.k)
+        self._cut = int(round(self.phi * (1 - middle_fraction) / 2))
+        if self.phi <= 2 * self._cut:
+            self._cut = 0
+        self.reset()
 
     @property
     def max_heading_rate(self) -> float:
@@ -90,9 +97,7 @@ class DisturbanceEstimator:
 
     def reset(self) -> None:
         """Forgets the history (after a relocalisation, say)."""
-        self._states.clear()
-        self._twists.clear()
-        self._estimates.clear()
+        self._num_states = self._num_twists = self._num_estimates = 0
 
     def update(self, state: np.ndarray, applied_twist: np.ndarray | None) -> BoundEstimate:
         """Adds the pose estimate ``state`` (3,) and the twist (2,) applied since the last update.
@@ -106,46 +111,48 @@ class DisturbanceEstimator:
             twist = np.asarray(applied_twist, dtype=np.float64)
             if twist.shape != (2,):
                 raise ValueError(f"applied_twist must have shape (2,), got {twist.shape}")
-            self._twists.append(twist)
-        elif self._states:
+            slot = self._num_twists % self.k
+            self._twists[:, slot] = self._twists[:, slot + self.k] = twist
+            self._num_twists += 1
+        elif self._num_states:
             raise ValueError("applied_twist may only be None on the first update")
-        self._states.append(state)
-        if len(self._states) == self.k + 1 and len(self._twists) == self.k:
-            self._estimates.append(self._one_estimate())
-        if len(self._estimates) < self.phi:
+        self._states[self._num_states % (self.k + 1)] = state
+        self._num_states += 1
+        if self._num_states >= self.k + 1 and self._num_twists >= self.k:
+            dx, dy, dtheta = self._one_estimate()
+            slot = self._num_estimates % self.phi
+            self._estimates[0, slot], self._estimates[1, slot] = math.hypot(dx, dy), dtheta
+            self._num_estimates += 1
+        if self._num_estimates < self.phi:
             return BoundEstimate(self.bound_hi.copy(), self.bound_hi.copy(), False, False)
         raw = self._bound()
-        bound = np.clip(raw, self.bound_lo, self.bound_hi)
+        bound = np.minimum(np.maximum(raw, self.bound_lo), self.bound_hi)
         return BoundEstimate(bound, raw, bool(np.any(bound != raw)), True)
 
-    def _one_estimate(self) -> np.ndarray:
-        """d = (x_now - x_pred) / (eta k) (3,) from the Euler rollout of the recorded twists."""
-        start, now = self._states[0], self._states[-1]
-        twists = np.asarray(self._twists)
+    def _one_estimate(self) -> tuple[float, float, float]:
+        """d = (x_now - x_pred) / (eta k) from the Euler rollout of the recorded twists."""
+        k, eta = self.k, self.eta
+        now = self._states[(self._num_states - 1) % (k + 1)]
+        start = self._states[self._num_states % (k + 1)]  # the slot the next pose overwrites
+        first = self._num_twists % k
+        v, w = self._twists[:, first : first + k]  # the last k, oldest first
         # theta before each step: theta_0 + eta * (w_0 + ... + w_{j-1})
-        headings = start[2] + self.eta * np.concatenate([[0.0], np.cumsum(twists[:-1, 1])])
-        predicted = np.array(
-            [
-                start[0] + self.eta * np.sum(twists[:, 0] * np.cos(headings)),
-                start[1] + self.eta * np.sum(twists[:, 0] * np.sin(headings)),
-                start[2] + self.eta * np.sum(twists[:, 1]),
-            ]
-        )
-        difference = now - predicted
-        difference[2] = (difference[2] + math.pi) % (2 * math.pi) - math.pi
-        return difference / (self.eta * self.k)
+        headings = self._headings
+        headings[0] = 0.0
+        np.cumsum(w[:-1], out=headings[1:])
+        headings *= eta
+        headings += start[2]
+        predicted_x = start[0] + eta * float(v @ np.cos(headings))
+        predicted_y = start[1] + eta * float(v @ np.sin(headings))
+        predicted_theta = start[2] + eta * float(w.sum())
+        dtheta = (float(now[2]) - predicted_theta + math.pi) % (2 * math.pi) - math.pi
+        scale = eta * k
+        return (float(now[0]) - predicted_x) / scale, (float(now[1]) - predicted_y) / scale, dtheta / scale
 
     def _bound(self) -> np.ndarray:
-        estimates = np.asarray(self._estimates)
-        return np.array(
-            [
-                self._trimmed_bound(np.hypot(estimates[:, 0], estimates[:, 1])),
-                self._trimmed_bound(estimates[:, 2]),
-            ]
-        )
-
-    def _trimmed_bound(self, values: np.ndarray) -> float:
-        values = np.sort(values)
-        cut = int(round(len(values) * (1 - self.middle_fraction) / 2))
-        middle = values[cut : len(values) - cut] if len(values) > 2 * cut else values
-        return float(abs(middle.mean()) + self.std_factor * middle.std())
+        """|mean| + b std of the middle fraction of each row of the window's estimates (2,)."""
+        middle = np.sort(self._estimates, axis=1)[:, self._cut : self.phi - self._cut]
+        mean = middle.sum(axis=1) / middle.shape[1]
+        spread = middle - mean[:, None]
+        std = np.sqrt((spread * spread).sum(axis=1) / middle.shape[1])
+        return np.abs(mean) + self.std_factor * std
