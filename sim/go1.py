@@ -15,8 +15,11 @@ warp-lang, 1.6 GB, none of which is needed here. The package is located with
 ``importlib.util.find_spec`` and never imported.)
 
 The scene adds what the file lacks: a floor and feet with the condition's friction, cylindrical
-obstacles at exact positions (1 m tall, so that the trunk-mounted LiDAR sees them), optional walls,
-the payload as extra trunk mass, and a standing start at the spec's planar pose.
+obstacles at exact positions (1 m tall, so that the trunk-mounted LiDAR sees them; geom group
+``OBSTACLE_GROUP``), optional walls, the payload as extra trunk mass (mass and inertia scaled,
+then ``mj_setConst``), and a standing start at the spec's planar pose. Torques reach the motors
+through ``apply_torques``, which adds a DC motor's torque-speed line up to the joint speed limits
+of Unitree's Go1 description. ``Go1Lidar`` casts the LiDAR's rays from ``lidar_height``.
 
 Contacts: every robot geom collides with the floor and with obstacles, never with another robot
 geom; obstacles and walls do not collide with the floor. ``in_collision`` is any contact between

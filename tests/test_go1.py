@@ -69,6 +69,28 @@ def test_start_pose_friction_and_walls() -> None:
     assert len(s.obstacle_geoms) == 4 and not s.in_collision() and not s.fallen()
 
 
+def test_fall_is_detected_by_height_and_tilt() -> None:
+    s = scene()
+    assert not s.fallen() and s.lidar_height == pytest.approx(s.data.qpos[2] + go1.LIDAR_MOUNT_Z)
+    s.data.qpos[3:7] = (np.cos(0.5), np.sin(0.5), 0.0, 0.0)  # rolled by 1 rad
+    mujoco.mj_forward(s.model, s.data)
+    assert s.tilt == pytest.approx(1.0) and s.fallen()
+    s.reset()
+    s.data.qpos[2] = go1.FALL_HEIGHT - 0.01
+    mujoco.mj_forward(s.model, s.data)
+    assert s.fallen()
+
+
+def test_motors_lose_torque_towards_their_rated_speed() -> None:
+    s = scene()
+    s.data.qvel[6:18] = 0.5 * go1.SPEED_LIMITS
+    lo, hi = s.torque_bounds()
+    np.testing.assert_allclose(hi, 0.5 * go1.TORQUE_LIMITS)  # driving
+    np.testing.assert_allclose(lo, -go1.TORQUE_LIMITS)  # braking
+    s.apply_torques(np.full(12, 100.0))
+    np.testing.assert_allclose(s.data.ctrl, 0.5 * go1.TORQUE_LIMITS)
+
+
 def test_payload_takes_effect() -> None:
     light, heavy = scene(payload=-1.0), scene(payload=1.0)
     assert mujoco.mj_getTotalmass(heavy.model) - mujoco.mj_getTotalmass(light.model) == pytest.approx(2.0)
