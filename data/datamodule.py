@@ -147,6 +147,8 @@ class GridPairDataModule(L.LightningDataModule):
         seed, val_seed: seeds of the training and validation streams.
         max_tries: rejection rounds of the origin and state samplers.
         multiprocessing_context: how workers start ("fork", "spawn"; None: the platform's default).
+        near_fraction, near_distance: the share of origins drawn with clearance below
+            near_distance (m), where V changes sign (``data.pairs.SamplingSpec``; paper 0).
     """
 
     def __init__(
@@ -166,6 +168,8 @@ class GridPairDataModule(L.LightningDataModule):
         val_seed: int = 1234,
         max_tries: int = 50,
         multiprocessing_context: str | None = None,
+        near_fraction: float = 0.0,
+        near_distance: float = 1.0,
     ):
         super().__init__()
         self.grids = Path(grids)
@@ -176,6 +180,8 @@ class GridPairDataModule(L.LightningDataModule):
             rel_radius=rel_radius,
             lidar=LidarSpec(**dict(lidar or {})),
             max_tries=max_tries,
+            near_fraction=near_fraction,
+            near_distance=near_distance,
         )
         for name, value, least in (
             ("environments_per_batch", environments_per_batch, 1),

@@ -1,12 +1,15 @@
 """The LightningModule that trains the OCR value network (SPEC section 6).
 
-Loss = mean (V_psi - V)^2 + grad_weight * mean ||dV_psi/dx_r - dV/dx_r||^2 over the batch.
+Loss = mean w (V_psi - V)^2 + grad_weight * mean w ||dV_psi/dx_r - dV/dx_r||^2 over the batch,
+with w = 1 + boundary_weight * exp(-(V / boundary_width)^2) normalised to mean 1: the filter
+decides near V = 0, so errors there cost more (boundary_weight = 0 is the paper's plain mean).
 Validation supervises the gradient too; the explicit chain rule needs no autograd, and the
 autograd method runs under ``torch.enable_grad()`` (the trainer must not use inference mode).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -15,8 +18,10 @@ import torch
 
 from ocr_vn.siren import OCRValueNetwork
 from ocr_vn.spec import DeploymentSpec
+from ocr_vn.utils import check_integer
 
 GRAD_METHODS = ("explicit", "autograd")
+SCHEDULERS = ("constant", "cosine")
 Batch = dict[str, torch.Tensor]
 
 
@@ -28,6 +33,11 @@ class OCRVNModule(L.LightningModule):
         optimizer: a partial that takes the parameters (``_partial_: true`` in the config).
         grad_weight: weight of the gradient term (paper 1).
         grad_method: "explicit" (chain rule through the sine layers) or "autograd" (double backward).
+        boundary_weight: extra weight of pairs near V = 0 (0: the paper's unweighted loss).
+        boundary_width: m, the width of that weight.
+        scheduler: "constant" (paper) or "cosine" (linear warm-up, then cosine decay to zero over
+            the run's optimiser steps).
+        warmup_steps: steps of the cosine schedule's linear warm-up.
         spec: the deployment contract of the data it trains on (``DeploymentSpec.to_dict()`` form,
             which survives ``hydra.utils.instantiate``); saved in every checkpoint.
     """
@@ -38,6 +48,10 @@ class OCRVNModule(L.LightningModule):
         optimizer: Callable[..., torch.optim.Optimizer],
         grad_weight: float = 1.0,
         grad_method: str = "explicit",
+        boundary_weight: float = 0.0,
+        boundary_width: float = 0.3,
+        scheduler: str = "constant",
+        warmup_steps: int = 0,
         spec: Mapping[str, Any] | None = None,
     ):
         super().__init__()
@@ -45,12 +59,22 @@ class OCRVNModule(L.LightningModule):
             raise ValueError(f"model.grad_method must be one of {GRAD_METHODS}, got {grad_method!r}")
         if not grad_weight >= 0:
             raise ValueError(f"model.grad_weight must be >= 0, got {grad_weight}")
+        if not (boundary_weight >= 0 and boundary_width > 0):
+            raise ValueError(
+                f"model.boundary_weight must be >= 0 and model.boundary_width > 0 m, got "
+                f"{boundary_weight} and {boundary_width}"
+            )
+        if scheduler not in SCHEDULERS:
+            raise ValueError(f"model.scheduler must be one of {SCHEDULERS}, got {scheduler!r}")
+        check_integer("model.warmup_steps", warmup_steps, least=0)
         # the optimizer partial is config, not data: checkpoints stay loadable with weights_only=True
         self.save_hyperparameters(ignore=["net", "optimizer", "spec"])
         self.net = net
         self.optimizer_factory = optimizer
         self.grad_weight = grad_weight
         self.grad_method = grad_method
+        self.boundary_weight, self.boundary_width = boundary_weight, boundary_width
+        self.scheduler, self.warmup_steps = scheduler, warmup_steps
         self.spec = None if spec is None else DeploymentSpec.from_dict(spec, "model.spec")
 
     def value_and_grad(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
@@ -65,7 +89,12 @@ class OCRVNModule(L.LightningModule):
         grad_error = grad - batch["grad"]
         value_mse = value_error.pow(2).mean()
         grad_mse = grad_error.pow(2).sum(-1).mean()
-        loss = value_mse + self.grad_weight * grad_mse
+        if self.boundary_weight > 0:
+            weight = 1 + self.boundary_weight * torch.exp(-((batch["value"] / self.boundary_width) ** 2))
+            weight = weight / weight.mean()
+            loss = (weight * (value_error.pow(2) + self.grad_weight * grad_error.pow(2).sum(-1))).mean()
+        else:
+            loss = value_mse + self.grad_weight * grad_mse
         unsafe = batch["value"] <= 0
         predicted_safe = value.detach() > 0
         metrics = {
@@ -108,8 +137,20 @@ class OCRVNModule(L.LightningModule):
     def test_step(self, batch: Batch, batch_idx: int) -> None:
         self._shared_step(batch, "test")
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return self.optimizer_factory(params=self.parameters())
+    def configure_optimizers(self) -> torch.optim.Optimizer | dict[str, Any]:
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler == "constant":
+            return optimizer
+        total = max(int(self.trainer.estimated_stepping_batches), self.warmup_steps + 1)
+        warmup = self.warmup_steps
+
+        def factor(step: int) -> float:
+            if step < warmup:
+                return (step + 1) / warmup
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / (total - warmup))))
+
+        schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["net_config"] = dict(self.net.config)

@@ -5,6 +5,16 @@ dbar = (dbar_xy m/s, dbar_theta rad/s), and the scan (num_rays ranges in m). The
 normalisation of every input and of the output lives in the module as buffers, so training,
 calibration, export and the filter all feed physical units and read V in metres.
 
+With ``clearance_prior`` the network does not have to learn the geometry it can read: V is the
+clearance that the scan shows at x_r minus a learned non-negative deficit,
+
+    V_psi = l_scan(x_r) - value_scale * softplus(SIREN(x_r, dbar, scan)),
+    l_scan(x_r) = min over the scan's polyline of ||p - p_r|| - robot_radius,
+
+where the polyline joins consecutive hit points (a gap wider than ``segment_gap`` splits it). The
+true value obeys V <= l (the tube only removes states; SPEC section 4), so this form puts the
+prior on the safe side: the deficit is what the disturbance costs, zero for dbar_xy = 0.
+
 ``value_and_grad`` returns V and dV/dx_r by the chain rule written out through the sine layers
 (reverse accumulation: one cotangent per layer, the layers' cosines reused from the forward
 pass). It is plain tensor algebra, so it exports to ONNX and trains with ordinary backprop;
@@ -54,8 +64,13 @@ class OCRValueNetwork(nn.Module):
         state_scale: half-ranges (m, m, rad) of x_r used to normalise it to about [-1, 1].
         disturbance_bound_lo, disturbance_bound_hi: (dbar_xy, dbar_theta) range seen in training.
         lidar_range: (min, max) of a reading in m.
-        value_scale: V = value_scale * (network output) + value_offset, in m.
-        value_offset: m.
+        value_scale: V = value_scale * (network output) + value_offset, in m (with the clearance
+            prior: the deficit's scale).
+        value_offset: m (unused with the clearance prior).
+        clearance_prior: V = the scan's clearance minus a learned non-negative deficit.
+        robot_radius: m, subtracted from the scan's distance (clearance prior).
+        mounting_offset: (x, y) of the sensor in the scan origin's frame, m (clearance prior).
+        segment_gap: m, consecutive hits farther apart than this are not joined (clearance prior).
     """
 
     def __init__(
@@ -70,6 +85,10 @@ class OCRValueNetwork(nn.Module):
         lidar_range: Sequence[float] = (0.2, 10.0),
         value_scale: float = 1.0,
         value_offset: float = 0.0,
+        clearance_prior: bool = False,
+        robot_radius: float = 0.3,
+        mounting_offset: Sequence[float] = (0.0, 0.0),
+        segment_gap: float = 0.5,
     ):
         super().__init__()
         if width < 1 or depth < 1:
@@ -92,6 +111,10 @@ class OCRValueNetwork(nn.Module):
             "lidar_range": [lidar_lo, lidar_hi],
             "value_scale": float(value_scale),
             "value_offset": float(value_offset),
+            "clearance_prior": bool(clearance_prior),
+            "robot_radius": float(robot_radius),
+            "mounting_offset": [float(v) for v in mounting_offset],
+            "segment_gap": float(segment_gap),
         }
         center = torch.cat(
             [torch.zeros(STATE_DIM), (lo + hi) / 2, torch.full((num_rays,), (lidar_lo + lidar_hi) / 2)]
@@ -108,6 +131,9 @@ class OCRValueNetwork(nn.Module):
         self.register_buffer("input_scale", half.float())
         self.register_buffer("value_scale", torch.tensor(float(value_scale)))
         self.register_buffer("value_offset", torch.tensor(float(value_offset)))
+        bearings = torch.linspace(-math.pi, math.pi, num_rays + 1)[:-1]
+        self.register_buffer("ray_directions", torch.stack([torch.cos(bearings), torch.sin(bearings)], -1))
+        self.register_buffer("sensor_offset", torch.tensor([float(v) for v in mounting_offset]))
         in_features = STATE_DIM + DISTURBANCE_DIM + num_rays
         self.layers = nn.ModuleList(
             SineLayer(in_features if i == 0 else width, width, omega_0, first=i == 0) for i in range(depth)
@@ -134,6 +160,41 @@ class OCRValueNetwork(nn.Module):
         x = torch.cat([state, disturbance_bound, lidar], dim=-1)
         return (x - self.input_center) / self.input_scale
 
+    def clearance(self, state: torch.Tensor, lidar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """l_scan (B,) in m at x_r and its gradient (B, 3) (zero in theta_r), by the envelope theorem.
+
+        The distance to the nearest point q of the scan's polyline has gradient (p_r - q) / |p_r - q|;
+        a scan without hits reads max_range.
+        """
+        max_range = self.config["lidar_range"][1]
+        hit = lidar < max_range - 1e-4  # (B, R)
+        points = self.sensor_offset + lidar.unsqueeze(-1) * self.ray_directions  # (B, R, 2)
+        following = torch.roll(points, -1, dims=1)
+        joined = hit & torch.roll(hit, -1, dims=1)
+        joined = joined & ((following - points).norm(dim=-1) < self.config["segment_gap"])
+        end = torch.where(joined.unsqueeze(-1), following, points)
+        edge = end - points
+        relative = state[:, None, :2] - points
+        t = ((relative * edge).sum(-1) / (edge * edge).sum(-1).clamp(min=1e-12)).clamp(0.0, 1.0)
+        nearest = points + t.unsqueeze(-1) * edge
+        gap = state[:, None, :2] - nearest
+        distance = torch.where(hit, gap.norm(dim=-1), torch.full_like(t, max_range))
+        closest, index = distance.min(dim=-1)
+        direction = torch.gather(gap, 1, index[:, None, None].expand(-1, 1, 2)).squeeze(1)
+        direction = direction / closest.clamp(min=1e-6).unsqueeze(-1)
+        direction = torch.where((closest < max_range).unsqueeze(-1), direction, torch.zeros_like(direction))
+        grad = torch.cat([direction, torch.zeros_like(direction[:, :1])], dim=-1)
+        return closest - self.config["robot_radius"], grad
+
+    def _siren(self, h: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The head's output (B,) and each layer's cosines, from normalised inputs."""
+        cosines = []
+        for layer in self.layers:
+            z = layer.preactivation(h)
+            h = torch.sin(z)
+            cosines.append(torch.cos(z))
+        return self.head(h).squeeze(-1), cosines
+
     def forward(
         self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor
     ) -> torch.Tensor:
@@ -141,7 +202,10 @@ class OCRValueNetwork(nn.Module):
         h = self._inputs(state, disturbance_bound, lidar)
         for layer in self.layers:
             h = torch.sin(layer.preactivation(h))
-        return self.head(h).squeeze(-1) * self.value_scale + self.value_offset
+        out = self.head(h).squeeze(-1)
+        if self.config["clearance_prior"]:
+            return self.clearance(state, lidar)[0] - self.value_scale * nn.functional.softplus(out)
+        return out * self.value_scale + self.value_offset
 
     def value_and_grad(
         self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor
@@ -150,21 +214,22 @@ class OCRValueNetwork(nn.Module):
 
         With h_l = sin(z_l), z_l = omega_0 (W_l h_{l-1} + b_l), the cotangent runs back as
         g_{l-1} = omega_0 W_l^T (cos(z_l) * g_l), starting from the head's weights; the first
-        layer maps it onto the normalised inputs, and the state's scale maps it onto x_r.
+        layer maps it onto the normalised inputs, and the state's scale maps it onto x_r. With the
+        clearance prior the deficit's softplus contributes its sigmoid and the clearance its own
+        gradient.
         """
-        h = self._inputs(state, disturbance_bound, lidar)
-        cosines = []
-        for layer in self.layers:
-            z = layer.preactivation(h)
-            h = torch.sin(z)
-            cosines.append(torch.cos(z))
-        value = self.head(h).squeeze(-1) * self.value_scale + self.value_offset
-        g = self.head.weight.expand(h.shape[0], -1)  # dV/dh_L up to value_scale, (B, width)
+        out, cosines = self._siren(self._inputs(state, disturbance_bound, lidar))
+        g = self.head.weight.expand(out.shape[0], -1)  # d out / dh_L, (B, width)
         for layer, cosine in zip(reversed(self.layers[1:]), reversed(cosines[1:]), strict=True):
             g = (g * cosine) @ (layer.omega_0 * layer.linear.weight)
         first = self.layers[0]
         g = (g * cosines[0]) @ (first.omega_0 * first.linear.weight[:, :STATE_DIM])
-        return value, g * (self.value_scale / self.input_scale[:STATE_DIM])
+        g = g * (self.value_scale / self.input_scale[:STATE_DIM])
+        if self.config["clearance_prior"]:
+            clearance, clearance_grad = self.clearance(state, lidar)
+            value = clearance - self.value_scale * nn.functional.softplus(out)
+            return value, clearance_grad - torch.sigmoid(out).unsqueeze(-1) * g
+        return out * self.value_scale + self.value_offset, g
 
     def value_and_grad_autograd(
         self,
@@ -182,11 +247,14 @@ class OCRValueNetwork(nn.Module):
 
 
 def network_kwargs(spec: Any) -> dict[str, Any]:
-    """The normalisation arguments of ``OCRValueNetwork`` for an ``ocr_vn.spec.DeploymentSpec``."""
+    """The normalisation and geometry arguments of ``OCRValueNetwork`` for an
+    ``ocr_vn.spec.DeploymentSpec``."""
     return {
         "num_rays": spec.lidar.num_rays,
         "state_scale": (spec.query_radius, spec.query_radius, math.pi),
         "disturbance_bound_lo": tuple(spec.disturbance_lo),
         "disturbance_bound_hi": tuple(spec.disturbance_hi),
         "lidar_range": (spec.lidar.min_range, spec.lidar.max_range),
+        "robot_radius": spec.robot_radius,
+        "mounting_offset": tuple(spec.lidar.mounting_offset),
     }

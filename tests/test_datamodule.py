@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from data.datamodule import GridCache, GridPairDataModule, PairStream
+from data.failure import signed_distance
 from data.fields import interpolate
 from data.geometry import LidarSpec, from_origin_frame, render_scan
 from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
@@ -197,3 +198,15 @@ def test_manifests_of_the_splits_must_agree(pair_grids: Path, tmp_path: Path) ->
     manifest_path.write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match="differs from val grid"):
         datamodule(tmp_path / "grids")
+
+
+def test_near_origins_lie_in_the_clearance_band_and_the_rest_anywhere_free() -> None:
+    obstacles = np.array([[1.0, 1.0, 0.5], [-2.0, 0.5, 0.8]])
+    spec = SamplingSpec(origins_per_environment=200, near_fraction=0.25, near_distance=0.6)
+    origins = PairSampler(GRID, 0.3, spec).sample_origins(synthetic(obstacles), np.random.default_rng(0))
+    clearance = signed_distance(origins[:, :2], obstacles, 0.3)
+    assert origins.shape == (200, 3) and np.all(clearance > 0)
+    assert np.all(clearance[150:] < 0.6)  # the near share, drawn last
+    assert np.mean(clearance[:150] >= 0.6) > 0.5  # uniform free origins are mostly farther
+    with pytest.raises(ValueError, match="near_fraction must lie in"):
+        SamplingSpec(near_fraction=1.5)

@@ -87,3 +87,32 @@ def test_bad_shapes_are_refused() -> None:
         net(state[:, :2], dbar, lidar)
     with pytest.raises(ValueError, match="width"):
         OCRValueNetwork(width=0)
+
+
+def test_clearance_prior_gradient_equals_autograd_and_the_value_never_exceeds_the_clearance() -> None:
+    torch.manual_seed(3)
+    net = OCRValueNetwork(width=32, depth=2, clearance_prior=True, mounting_offset=(0.1, 0.0)).double()
+    state, dbar, lidar = (x.double() for x in inputs(64, seed=2))
+    lidar[:, 40:60] = 10.0  # a stretch of misses splits the polyline
+    value, grad = net.value_and_grad(state, dbar, lidar)
+    reference_value, reference_grad = net.value_and_grad_autograd(state, dbar, lidar)
+    torch.testing.assert_close(value, reference_value, rtol=0, atol=1e-12)
+    torch.testing.assert_close(grad, reference_grad, rtol=1e-9, atol=1e-12)
+    clearance, _ = net.clearance(state, lidar)
+    assert torch.all(value <= clearance)
+
+
+def test_clearance_of_a_wall_scan_is_the_distance_to_the_wall() -> None:
+    """A straight wall at x = 2 m seen by every forward ray: l = 2 - px - robot_radius."""
+    net = OCRValueNetwork(width=8, depth=1, clearance_prior=True, robot_radius=0.3, segment_gap=0.5).double()
+    bearings = torch.linspace(-math.pi, math.pi, 101, dtype=torch.float64)[:-1]
+    forward = torch.cos(bearings) > 0.3
+    ranges = torch.where(forward, 2.0 / torch.cos(bearings).clamp(min=1e-3), torch.tensor(10.0)).clamp(
+        max=10.0
+    )
+    state = torch.tensor([[0.0, 0.0, 0.0], [0.5, 0.2, 1.0], [-0.4, -0.3, -2.0]], dtype=torch.float64)
+    clearance, grad = net.clearance(state, ranges.expand(3, -1))
+    torch.testing.assert_close(clearance, 2.0 - state[:, 0] - 0.3, rtol=0, atol=1e-6)
+    torch.testing.assert_close(
+        grad, torch.tensor([[-1.0, 0.0, 0.0]] * 3, dtype=torch.float64), rtol=0, atol=1e-6
+    )

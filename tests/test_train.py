@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from torch.utils.data import DataLoader
 from data.datamodule import collate
 from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
 from data.store import GridStore
+from ocr_vn.checkpoint import load_network
 from ocr_vn.module import OCRVNModule
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
 from ocr_vn.spec import SpecMismatchError
@@ -213,3 +215,41 @@ def test_multirun_sweep_runs_each_in_its_own_directory(pair_grids: Path, tmp_pat
     assert runs == ["0", "1"]
     for run in runs:
         assert list((tmp_path / "sweep" / run / "checkpoints").glob("*.ckpt"))
+
+
+def test_boundary_weighted_cosine_training_with_the_clearance_prior(
+    compose_config, pair_grids: Path, tmp_path: Path
+) -> None:
+    overrides = (
+        "model.net.clearance_prior=true", "model.boundary_weight=4", "model.scheduler=cosine",
+        "model.warmup_steps=2", "data.near_fraction=0.5", "trainer.max_epochs=2",
+    )  # fmt: skip
+    metrics, objects = train(smoke_train(compose_config, pair_grids, tmp_path, *overrides))
+    assert all(np.isfinite(v) for v in metrics.values())
+    trainer = objects["trainer"]
+    # 4 steps: warm-up to the peak over 2, then the cosine decays it to zero at the end
+    schedule = trainer.lr_scheduler_configs[0].scheduler
+    assert schedule.base_lrs[0] == pytest.approx(1e-4) and trainer.global_step == 4
+    assert [schedule.lr_lambdas[0](step) for step in range(5)] == pytest.approx([0.5, 1.0, 1.0, 0.5, 0.0])
+    net = load_network(objects["best_checkpoint"]).net
+    assert net.config["clearance_prior"] and net.config["robot_radius"] == 0.3
+
+
+def test_the_boundary_weight_counts_errors_near_the_boundary_more() -> None:
+    torch.manual_seed(0)
+    module = OCRVNModule(OCRValueNetwork(width=8, depth=1), torch.optim.Adam, boundary_weight=9.0)
+    module.log = module.log_dict = lambda *args, **kwargs: None
+    state, lidar = torch.zeros(2, 3), torch.full((2, 100), 5.0)
+    batch = {
+        "state": state,
+        "disturbance_bound": torch.zeros(2, 2),
+        "lidar": lidar,
+        "grad": torch.zeros(2, 3),
+    }
+    batch["value"] = torch.tensor([0.0, 3.0])  # one pair on the boundary, one 3 m away
+    with torch.no_grad():
+        value, grad = module.value_and_grad(batch)
+        loss = module._shared_step(batch, "train")
+    weight = torch.tensor([10.0, 1.0 + 9.0 * math.exp(-100.0)])  # 1 + 9 exp(-(V / 0.3)^2)
+    per_pair = (value - batch["value"]) ** 2 + grad.pow(2).sum(-1)
+    assert loss.item() == pytest.approx(float((weight * per_pair).sum() / weight.sum()), rel=1e-5)
