@@ -6,16 +6,19 @@ defaults:
   - experiment: null
 
 task_name: episode
-model: ${paths.artifacts}/export/ocr_vn.onnx   # the exported filter (ocr modes)
+onnx: ${paths.artifacts}/export/ocr_vn.onnx   # the exported filter (read by the ocr modes)
 output_dir: ${paths.artifacts}/sim/episode
 video: false          # an MP4 through mujoco.Renderer (needs an OpenGL backend)
 seed: 0               # draws the obstacles and seeds the planner
 obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (SPEC section 10)
 payload: 0.0          # kg
 friction: 1.0
-planner: PS           # PS | NVE | HMN
-policy: agile         # agile | smooth
-filter: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | cbf
+planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)
+policy: agile         # agile | smooth (sim.policies.POLICIES)
+filter:
+  name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf
+  objective: paper    # the filter QP's choice among safe twists (SafetyFilter's objective)
+  delta: null         # m: overrides the calibrated level of ocr and ocr_no_de; null: calibrated
 timeout: 60.0         # s
 pose_noise: [0.0, 0.0, 0.0]
 walls: null          # half-size (m) of a walled square arena; null: open floor

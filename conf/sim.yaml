@@ -2,19 +2,11 @@
 # Sized to finish in about 15 minutes on 2 CPU cores; experiment=paper runs 100 trials per cell.
 defaults:
   - paths: default
+  - sim: default          # conf/sim/default.yaml, placed at benchmark.* (sim.settings.BenchmarkSpec)
   - hydra: default
   - _self_
   - experiment: null
 
 task_name: sim
-benchmark:
-  model: ${paths.artifacts}/export/ocr_vn.onnx
-  output_dir: ${paths.artifacts}/sim
-  difficulties: [easy, medium, hard]
-  planners: [PS, NVE, HMN]
-  policies: [agile, smooth]
-  filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, cbf]
-  trials: 8          # scenes per difficulty; each runs every controller and filter
-  timeout: 60.0      # s
-  seed: 0
-  workers: 2         # joblib processes, one per core
+filter:
+  objective: paper        # the filter QP's choice among safe twists (SafetyFilter's objective)

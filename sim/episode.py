@@ -1,10 +1,17 @@
-"""One benchmark episode in MuJoCo (paper section VI-D; SPEC section 10), and ``python -m sim.episode``.
+"""One episode in MuJoCo (paper section VI-D; SPEC section 10), and ``python -m sim.episode``.
 
-The loop, at the control period: the pose estimate (truth plus optional noise); a scan every scan
-period; the nominal planner's twist; the filter's twist from x_r (the pose relative to where the
-scan was taken), the scan and the estimated disturbance bound; the low-level tracker for one
-control period of physics. The episode ends on a MuJoCo contact between the robot and an
-obstacle (collision), within ``goal_radius`` of the goal (success), or at the timeout.
+``Episode.step`` is the one control step that the benchmark's episodes (``run_episode``) and the
+viewer's teleoperation (``sim.teleop``) share: the pose estimate (truth plus optional noise); a
+scan every scan period; the nominal twist (the planner's, or the one given, as the keyboard's);
+the filter's twist from x_r (the pose relative to where the scan was taken), the scan, its age
+and the estimated disturbance bound; the low-level controller for one control period of physics.
+An episode ends on a MuJoCo contact between the robot and an obstacle (collision), a legged
+robot's fall, within ``goal_radius`` of the goal (success), or at the timeout.
+
+The planner, the low-level policy (which brings its own scene) and the filter come from the
+registries ``sim.planners.PLANNERS``, ``sim.policies.POLICIES`` and ``sim.filters.FILTERS``; the
+LiDAR and the control box are the loaded model's (``ValueFunction.spec``), or the contract's
+defaults without a model.
 """
 
 from __future__ import annotations
@@ -17,18 +24,23 @@ from pathlib import Path
 import hydra
 import mujoco
 import numpy as np
+from omegaconf import DictConfig
 
 from data.failure import signed_distance
-from data.geometry import LidarSpec, to_origin_frame
-from data.settings import GridSpec, SolverSpec
-from ocr_vn.spec import ControlBox
-from sim.filters import FILTERS, BarrierFilter, NoFilter, Observation, OCRFilter, OracleFilter
+from data.geometry import to_origin_frame
+from ocr_vn.runtime import FilterRecord, ValueFunction
+from ocr_vn.spec import DeploymentSpec
+from sim.filters import FilterContext, Observation, filter_kind
 from sim.lidar import MujocoLidar
-from sim.planners import PLANNERS, CollisionSeeker, NaiveGoalSeeker, PredictiveSampling
-from sim.robot import Tracker
+from sim.oracle import OracleGrids
+from sim.planners import planner_kind
+from sim.policies import policy
 from sim.scene import Scene, SceneSpec, sample_obstacles
 
 log = logging.getLogger(__name__)
+OUTCOMES = ("success", "collision", "fall", "timeout")
+STALL_SPEED = 0.05  # m/s: slower than this counts as stopped ...
+STALL_NOMINAL = 0.5  # m/s: ... while the nominal twist asks for more than this
 
 
 @dataclass(frozen=True)
@@ -38,14 +50,17 @@ class EpisodeSpec:
     Attributes:
         obstacles: (n, 3) circles (cx, cy, r) m.
         payload: kg; friction: mu (paper Table V).
-        planner: one of ``sim.planners.PLANNERS``; policy: a ``sim.robot.TRACKERS`` name.
-        filter: one of ``sim.filters.FILTERS``.
+        planner: a ``sim.planners.PLANNERS`` name; policy: a ``sim.policies.POLICIES`` name.
+        filter: a ``sim.filters.FILTERS`` name.
         start: (3,) pose; goal: (2,) m; goal_radius: m; timeout: s.
         control_period, scan_period, sim_dt: s.
         pose_noise: standard deviation of the pose estimate's error (m, m, rad).
-        oracle_bound: the disturbance bound the oracle's exact grid is solved for.
+        robot_radius: m, the disc of the failure function and the clearance.
+        oracle_bound: (m/s, rad/s) the bound of ``oracle_fixed``'s exact grid.
         walls: half-size (m) of a walled square arena, or None.
         seed: for the planner's sampling and the pose noise.
+        objective: the filter QP's objective among safe twists ("paper": minimum deviation).
+        delta: overrides the OCR filter's calibrated level (m) where the filter takes one.
     """
 
     obstacles: np.ndarray
@@ -66,22 +81,150 @@ class EpisodeSpec:
     oracle_bound: tuple[float, float] = (0.3, 0.5)
     walls: float | None = None
     seed: int = 0
+    objective: str = "paper"
+    delta: float | None = None
 
     def __post_init__(self) -> None:
-        for name, value, allowed in (("planner", self.planner, PLANNERS), ("filter", self.filter, FILTERS)):
-            if value not in allowed:
-                raise ValueError(f"{name} {value!r} not found; available: {allowed}")
+        planner_kind(self.planner)
+        policy(self.policy)
+        filter_kind(self.filter)
         if self.scan_period < self.control_period:
             raise ValueError(
                 f"scan_period {self.scan_period} s must be at least control_period {self.control_period} s"
             )
+        if self.delta is not None and not math.isfinite(self.delta):
+            raise ValueError(f"delta must be a finite level in m or None, got {self.delta}")
+
+    def scene_spec(self) -> SceneSpec:
+        """The scene this episode runs in."""
+        return SceneSpec(
+            self.obstacles,
+            self.robot_radius,
+            self.payload,
+            self.friction,
+            self.start,
+            self.sim_dt,
+            self.walls,
+        )
+
+
+@dataclass(frozen=True)
+class Step:
+    """One control step (the fields of ``EpisodeResult``, for one step; see there)."""
+
+    pose: np.ndarray
+    nominal: np.ndarray
+    applied: np.ndarray
+    active: bool
+    clearance: float
+    speed: float
+    scan: np.ndarray
+    scan_pose: np.ndarray
+    record: FilterRecord | None
+    outcome: str | None
+
+
+class Episode:
+    """One episode's scene, LiDAR, planner, filter and low-level controller, stepped by ``step``.
+
+    Args:
+        spec: the episode.
+        value_function: the exported model (its LiDAR and box are used); None: the defaults.
+        grids: the oracle's exact grids, shared across the episodes of a scene; None: a new
+            memory-only cache.
+    """
+
+    def __init__(
+        self, spec: EpisodeSpec, value_function: ValueFunction | None = None, grids: OracleGrids | None = None
+    ):
+        self.spec = spec
+        self.deployment = DeploymentSpec() if value_function is None else value_function.spec
+        low_level = policy(spec.policy)
+        self.scene = low_level.build_scene(spec.scene_spec())
+        self.controller = low_level.make_controller(self.scene, spec.control_period)
+        self.lidar = MujocoLidar(self.scene, self.deployment.lidar)
+        self.planner = planner_kind(spec.planner).build(spec, self.deployment)
+        grids = OracleGrids() if grids is None else grids
+        self.filter = filter_kind(spec.filter).build(
+            FilterContext(spec, self.deployment, value_function, grids)
+        )
+        self.goal = np.asarray(spec.goal, dtype=float)
+        self.index = 0
+        self._rng = np.random.default_rng([spec.seed, 7])
+        self._scan_every = max(1, round(spec.scan_period / spec.control_period))
+        self._previous: np.ndarray | None = None
+
+    def step(self, nominal: np.ndarray | None = None) -> Step:
+        """Advances one control period.
+
+        Args:
+            nominal: (2,) the nominal twist (v m/s, w rad/s); None asks the episode's planner.
+
+        Returns:
+            The step, with ``outcome`` "collision", "fall" or "success" when it ends the episode
+            (None otherwise; the caller decides what a timeout is).
+        """
+        spec, scene = self.spec, self.scene
+        true_pose = scene.pose
+        pose = true_pose + self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
+        if self.index % self._scan_every == 0:
+            self._scan, self._scan_pose, self._scan_index = self.lidar.scan(), pose, self.index
+        if nominal is None:
+            nominal = self.planner(pose, self._scan)
+        observation = Observation(
+            to_origin_frame(pose, self._scan_pose),
+            self._scan,
+            (self.index - self._scan_index) * spec.control_period,
+            pose,
+            true_pose,
+            self._previous,
+        )
+        records = len(self.filter.records)
+        twist, active = self.filter(np.asarray(nominal, dtype=float), observation)
+        self.controller.step(twist)
+        self._previous, self.index = twist, self.index + 1
+        outcome = None
+        if scene.in_collision():
+            outcome = "collision"
+        elif scene.fallen():
+            outcome = "fall"
+        elif np.hypot(*(scene.pose[:2] - self.goal)) < spec.goal_radius:
+            outcome = "success"
+        return Step(
+            pose=true_pose,
+            nominal=np.asarray(nominal, dtype=float),
+            applied=np.asarray(twist, dtype=float),
+            active=bool(active),
+            clearance=float(signed_distance(scene.pose[:2], spec.obstacles, spec.robot_radius)),
+            speed=float(np.hypot(*scene.velocity[:2])),
+            scan=self._scan,
+            scan_pose=self._scan_pose,
+            record=self.filter.records[-1] if len(self.filter.records) > records else None,
+            outcome=outcome,
+        )
 
 
 @dataclass
 class EpisodeResult:
     """What happened, step by step (T control steps) and in summary.
 
-    ``records`` holds the OCR filter's ``FilterRecord`` of every step (value, delta, bound, slack).
+    These names are what video and log writers read; keep them stable.
+
+    Attributes:
+        outcome: one of ``OUTCOMES``.
+        duration: s, T control periods.
+        poses: (T, 3) the true pose (m, m, rad) at the start of each step.
+        nominal: (T, 2) the nominal twist (v m/s, w rad/s).
+        applied: (T, 2) the filter's twist, sent to the low-level controller.
+        active: (T,) bool, whether the filter replaced the nominal twist.
+        clearance: (T,) m, the robot disc's distance to the nearest obstacle after the step.
+        speed: (T,) m/s, the planar speed after the step.
+        scans: (T, num_rays) m, the latest scan at each step.
+        scan_poses: (T, 3) the pose estimate the scan was taken at.
+        records: the filter's ``FilterRecord`` of every step (V_psi or the exact V as ``value``,
+            ``delta``, ``bound``, ``slack``, ``bound_clipped``, ...); empty for ``none`` and ``cbf``.
+        delta: m, the level the filter compared V with (None for filters without one).
+        metrics: ``episode_metrics``.
     """
 
     outcome: str
@@ -91,114 +234,80 @@ class EpisodeResult:
     applied: np.ndarray
     active: np.ndarray
     clearance: np.ndarray
-    records: list = field(default_factory=list)
+    speed: np.ndarray
+    scans: np.ndarray
+    scan_poses: np.ndarray
+    records: list[FilterRecord] = field(default_factory=list)
+    delta: float | None = None
     metrics: dict[str, float] = field(default_factory=dict)
 
     @property
     def bounds(self) -> np.ndarray | None:
-        """(T, 2) the disturbance bounds the OCR filter used (None for other filters)."""
+        """(T, 2) the disturbance bounds the filter used (None for filters without records)."""
         return np.array([r.bound for r in self.records]) if self.records else None
 
 
-def make_filter(
-    spec: EpisodeSpec, value_function, box: ControlBox, lidar: LidarSpec, oracle_cache: dict | None = None
-):
-    """The episode's filter object (see ``sim.filters``).
-
-    ``oracle_cache`` keeps oracle filters by scene, so the exact grid of a scene is solved once.
-    """
-    if spec.filter == "none":
-        return NoFilter()
-    if spec.filter == "cbf":
-        return BarrierFilter(lidar.bearings(), spec.robot_radius, box.lo, box.hi)
-    if spec.filter == "oracle":
-        grid = GridSpec(lo=(-7.0, -7.0, -math.pi), hi=(7.0, 7.0, math.pi), shape=(71, 71, 36))
-        return OracleFilter(
-            spec.obstacles, spec.robot_radius, np.array(spec.oracle_bound), grid, box, SolverSpec()
-        )
-    if value_function is None:
-        raise ValueError(f"filter {spec.filter!r} needs the exported model (ValueFunction)")
-    return OCRFilter(value_function, spec.filter, spec.control_period)
-
-
-def run_episode(spec: EpisodeSpec, value_function=None, oracle_cache: dict | None = None) -> EpisodeResult:
-    """Runs one episode; deterministic for a given spec."""
-    scene = Scene.build(
-        SceneSpec(
-            spec.obstacles,
-            spec.robot_radius,
-            spec.payload,
-            spec.friction,
-            spec.start,
-            spec.sim_dt,
-            spec.walls,
-        )
-    )
-    lidar_spec = LidarSpec() if value_function is None else value_function.spec.lidar
-    box = ControlBox() if value_function is None else value_function.spec.control
-    lidar = MujocoLidar(scene, lidar_spec)
-    tracker = Tracker(scene, spec.policy, spec.control_period)
-    goal = np.asarray(spec.goal, dtype=float)
-    planner = {
-        "NVE": lambda: NaiveGoalSeeker(goal, box),
-        "HMN": lambda: CollisionSeeker(spec.obstacles, box),
-        "PS": lambda: PredictiveSampling(goal, box, lidar_spec, spec.robot_radius, seed=spec.seed),
-    }[spec.planner]()
-    safety = make_filter(spec, value_function, box, lidar_spec, oracle_cache)
-    rng = np.random.default_rng([spec.seed, 7])
-    scan_every = max(1, round(spec.scan_period / spec.control_period))
-    poses, nominals, applied, active, clearance = [], [], [], [], []
-    outcome, previous = "timeout", None
-    steps = int(round(spec.timeout / spec.control_period))
-    for step in range(steps):
-        true_pose = scene.pose
-        pose = true_pose + rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
-        if step % scan_every == 0:
-            scan, scan_pose, scan_step = lidar.scan(), pose, step
-        nominal = planner(pose, scan)
-        observation = Observation(
-            to_origin_frame(pose, scan_pose),
-            scan,
-            (step - scan_step) * spec.control_period,
-            pose,
-            true_pose,
-            previous,
-        )
-        twist, intervened = safety(nominal, observation)
-        tracker.step(twist)
-        previous = twist
-        poses.append(true_pose)
-        nominals.append(nominal)
-        applied.append(twist)
-        active.append(intervened)
-        clearance.append(float(signed_distance(scene.pose[:2], spec.obstacles, spec.robot_radius)))
-        if scene.in_collision():
-            outcome = "collision"
-            break
-        if np.hypot(*(scene.pose[:2] - goal)) < spec.goal_radius:
-            outcome = "success"
+def run_episode(
+    spec: EpisodeSpec, value_function: ValueFunction | None = None, grids: OracleGrids | None = None
+) -> EpisodeResult:
+    """Runs one episode to its end; deterministic for a given spec (see ``Episode`` for the args)."""
+    episode = Episode(spec, value_function, grids)
+    steps, outcome = [], "timeout"
+    for _ in range(int(round(spec.timeout / spec.control_period))):
+        steps.append(episode.step())
+        if steps[-1].outcome is not None:
+            outcome = steps[-1].outcome
             break
     result = EpisodeResult(
         outcome=outcome,
-        duration=len(poses) * spec.control_period,
-        poses=np.array(poses),
-        nominal=np.array(nominals),
-        applied=np.array(applied),
-        active=np.array(active),
-        clearance=np.array(clearance),
-        records=safety.records if isinstance(safety, OCRFilter) else [],
+        duration=len(steps) * spec.control_period,
+        **{
+            name: np.array([getattr(s, key) for s in steps]).reshape(len(steps), *shape)
+            for name, key, shape in (
+                ("poses", "pose", (3,)),
+                ("nominal", "nominal", (2,)),
+                ("applied", "applied", (2,)),
+                ("active", "active", ()),
+                ("clearance", "clearance", ()),
+                ("speed", "speed", ()),
+                ("scans", "scan", (episode.deployment.lidar.num_rays,)),
+                ("scan_poses", "scan_pose", (3,)),
+            )
+        },
+        records=list(episode.filter.records),
+        delta=episode.filter.delta,
     )
     result.metrics = episode_metrics(result, spec.control_period)
     return result
 
 
 def episode_metrics(result: EpisodeResult, control_period: float) -> dict[str, float]:
-    """v_bar (mean speed, m/s), r_bar (filter activation rate) and q_bar (mean clearance, m)."""
-    path = np.hypot(*np.diff(result.poses[:, :2], axis=0).T).sum() if len(result.poses) > 1 else 0.0
+    """One trial's numbers (paper VI-C, and what HMN and the deadlock analysis need).
+
+    Returns:
+        v_bar: m/s, path length over duration. r_bar: the filter's activation rate.
+        q_bar: m, the trial's minimum clearance to the obstacle set (the benchmark averages it
+            over successful trials). stall: the fraction of steps slower than ``STALL_SPEED``
+            while the nominal asks for more than ``STALL_NOMINAL``. first_intervention: s, the
+            time of the first active step (NaN: none). deviation: mean ||u - u_nom|| over the
+            active steps, in the QP's own (m/s, rad/s) metric (NaN: none). clipped: the fraction
+            of steps whose disturbance bound was clipped to the trained range (NaN: no records).
+    """
+    steps = len(result.active)
+    path = np.hypot(*np.diff(result.poses[:, :2], axis=0).T).sum() if steps > 1 else 0.0
+    active = np.asarray(result.active, dtype=bool)
+    nan = float("nan")
+    stalled = (result.speed < STALL_SPEED) & (result.nominal[:, 0] > STALL_NOMINAL) if steps else active
     return {
         "v_bar": float(path / max(result.duration, control_period)),
-        "r_bar": float(np.mean(result.active)) if len(result.active) else 0.0,
-        "q_bar": float(np.mean(result.clearance)) if len(result.clearance) else 0.0,
+        "r_bar": float(np.mean(active)) if steps else 0.0,
+        "q_bar": float(np.min(result.clearance)) if steps else nan,
+        "stall": float(np.mean(stalled)) if steps else 0.0,
+        "first_intervention": float(np.argmax(active) * control_period) if active.any() else nan,
+        "deviation": (
+            float(np.mean(np.hypot(*(result.applied - result.nominal)[active].T))) if active.any() else nan
+        ),
+        "clipped": float(np.mean([r.bound_clipped for r in result.records])) if result.records else nan,
     }
 
 
@@ -232,9 +341,7 @@ def write_video(spec: EpisodeSpec, result: EpisodeResult, path: Path, fps: int =
     try:
         import imageio.v3 as iio
 
-        scene = Scene.build(
-            SceneSpec(spec.obstacles, spec.robot_radius, spec.payload, spec.friction, spec.start)
-        )
+        scene = Scene.build(spec.scene_spec())
         renderer = mujoco.Renderer(scene.model, 360, 640)
     except Exception as err:  # no GL context (headless without EGL/OSMesa) or no imageio
         log.warning("no video: %s (set MUJOCO_GL=egl or osmesa where available)", err)
@@ -250,7 +357,7 @@ def write_video(spec: EpisodeSpec, result: EpisodeResult, path: Path, fps: int =
     return True
 
 
-def episode_from_config(cfg) -> EpisodeSpec:
+def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
     """The ``EpisodeSpec`` of an ``episode.yaml`` config."""
     obstacles = cfg.obstacles
     obstacles = (
@@ -260,20 +367,20 @@ def episode_from_config(cfg) -> EpisodeSpec:
     )
     return EpisodeSpec(
         obstacles=obstacles, payload=cfg.payload, friction=cfg.friction, planner=cfg.planner,
-        policy=cfg.policy, filter=cfg.filter, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
-        walls=cfg.walls, seed=cfg.seed,
+        policy=cfg.policy, filter=cfg.filter.name, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
+        walls=cfg.walls, seed=cfg.seed, objective=cfg.filter.objective, delta=cfg.filter.delta,
     )  # fmt: skip
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="episode")
-def main(cfg) -> None:
-    spec = episode_from_config(cfg)
-    value_function = None
-    if spec.filter.startswith("ocr"):
-        from ocr_vn.runtime import ValueFunction
+def load_model(cfg: DictConfig, spec: EpisodeSpec) -> ValueFunction | None:
+    """The exported model at ``cfg.onnx`` when the filter reads it, else None."""
+    return ValueFunction.load(cfg.onnx) if filter_kind(spec.filter).needs_model else None
 
-        value_function = ValueFunction.load(cfg.model)
-    result = run_episode(spec, value_function)
+
+def episode(cfg: DictConfig) -> EpisodeResult:
+    """Runs the configured episode and writes its figure (and video) under ``cfg.output_dir``."""
+    spec = episode_from_config(cfg)
+    result = run_episode(spec, load_model(cfg, spec))
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     plot_episode(spec, result, out / "episode.png")
@@ -284,6 +391,12 @@ def main(cfg) -> None:
     )  # fmt: skip
     if cfg.video and write_video(spec, result, out / "episode.mp4"):
         log.info("video %s", out / "episode.mp4")
+    return result
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="episode")
+def main(cfg: DictConfig) -> None:
+    episode(cfg)
 
 
 if __name__ == "__main__":

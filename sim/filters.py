@@ -1,31 +1,40 @@
-"""The filters an episode can run (paper section VI): none, the OCR modes, oracle and cbf.
+"""The filters an episode can run (paper section VI), as a registry of name -> factory.
 
 Every filter maps a nominal twist and what the robot observes at one control step to the twist
-it applies, and says whether it intervened.
+it applies, and says whether it intervened; it keeps a ``FilterRecord`` per step where it has one
+(``records``) and the level it compares the value with (``delta``, None where it has none).
 
 - ``none``: passes the nominal twist.
 - ``ocr``, ``ocr_no_de``, ``ocr_no_cal``: ``ocr_vn.runtime.SafetyFilter`` on the exported network.
-- ``oracle``: the same least-restrictive QP on an exact value grid solved by the data pipeline
-  for the scene's true obstacles at a fixed disturbance bound, queried at the true pose; the
-  reference that needs no learning.
+- ``oracle``: the same ``SafetyFilter`` (estimator, objective, QP) on the exact value of the
+  scene's true obstacles queried at the true pose instead of the network (``sim.oracle``), with
+  V > 0.1 m passing the nominal and the estimator's bound rounded up to a 3 x 3 lattice over the
+  trained range (each lattice point's grid solved once per scene): oracle versus ocr is the
+  learning error alone.
+- ``oracle_fixed``: the oracle at one fixed bound (``EpisodeSpec.oracle_bound``): oracle_fixed
+  versus oracle is the estimator's value.
 - ``cbf``: a LiDAR-distance control barrier function: with d the nearest reading and b its
   bearing, h = d - robot_radius - margin and dh/dt = -v cos(b), the QP keeps dh/dt >= -alpha h.
+
+Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from data.environments import Environment
-from data.fields import in_bounds, interpolate, value_and_gradient
-from data.settings import GridSpec, SolverSpec
 from ocr_vn.runtime import DisturbanceEstimator, FilterRecord, SafetyFilter, ValueFunction
-from ocr_vn.runtime.qp import solve_filter_qp, solve_halfspace_qp
-from ocr_vn.spec import ControlBox
+from ocr_vn.runtime.qp import solve_halfspace_qp
+from ocr_vn.spec import DeploymentSpec
+from sim.oracle import ExactValue, FixedBound, LatticeEstimator, OracleGrids
 
-FILTERS = ("none", "ocr", "ocr_no_de", "ocr_no_cal", "oracle", "cbf")
+if TYPE_CHECKING:
+    from sim.episode import EpisodeSpec
 
 
 @dataclass(frozen=True)
@@ -49,24 +58,57 @@ class Observation:
     applied_twist: np.ndarray | None
 
 
+def objective_keyword(objective: str) -> dict[str, str]:
+    """``SafetyFilter``'s ``objective=`` keyword: omitted for the paper's objective, so that a
+    runtime without the liveness objectives still runs it."""
+    return {} if objective == "paper" else {"objective": objective}
+
+
+@dataclass(frozen=True)
+class FilterContext:
+    """What a filter factory may read.
+
+    Attributes:
+        spec: the episode (obstacles, robot radius, control period, objective, delta, oracle bound).
+        deployment: the contract (the model's, or the defaults without one): LiDAR, box, ranges.
+        value_function: the exported network, None without one.
+        grids: the oracle's exact grids, shared by the episodes of one scene.
+    """
+
+    spec: EpisodeSpec
+    deployment: DeploymentSpec
+    value_function: ValueFunction | None
+    grids: OracleGrids
+
+
 class NoFilter:
+    """Passes the nominal twist."""
+
+    delta = None
+
+    def __init__(self) -> None:
+        self.records: list[FilterRecord] = []
+
     def __call__(self, nominal: np.ndarray, observation: Observation) -> tuple[np.ndarray, bool]:
         return nominal, False
 
 
-class OCRFilter:
-    """The OCR filter in one of its modes, with a disturbance estimator for mode ``ocr``."""
+class RuntimeFilter:
+    """``ocr_vn.runtime.SafetyFilter`` called with an ``Observation``: OCR, or the oracle on the exact value.
 
-    def __init__(self, value_function: ValueFunction, mode: str, control_period: float):
-        estimator = None
-        if mode == "ocr":
-            estimator = DisturbanceEstimator(
-                control_period, value_function.spec.disturbance_lo, value_function.spec.disturbance_hi
-            )
-        self.filter = SafetyFilter(value_function, mode=mode, estimator=estimator)
+    Args:
+        safety: the runtime filter (its value function, mode, estimator, delta and objective).
+        exact: the oracle's exact value function (told the true pose before each call); None for OCR.
+    """
+
+    def __init__(self, safety: SafetyFilter, exact: ExactValue | None = None):
+        self.filter, self.exact = safety, exact
+        self.delta = safety.delta
         self.records: list[FilterRecord] = []
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> tuple[np.ndarray, bool]:
+        if self.exact is not None:
+            self.exact.locate(observation.true_pose, observation.relative_state)
         twist, record = self.filter(
             nominal, observation.relative_state, observation.scan, observation.scan_age,
             observation.pose, observation.applied_twist,
@@ -75,42 +117,10 @@ class OCRFilter:
         return twist, record.active
 
 
-class OracleFilter:
-    """The least-restrictive QP on the exact value of the true scene (V > 0 passes the nominal)."""
-
-    def __init__(
-        self,
-        obstacles: np.ndarray,
-        robot_radius: float,
-        disturbance_bound: np.ndarray,
-        grid: GridSpec,
-        controls: ControlBox,
-        solver: SolverSpec,
-        margin: float = 0.1,
-    ):
-        from data.solve import BRTSolver  # JAX only here, for the reference filter
-
-        self.grid, self.margin = grid, margin
-        self.bound = np.asarray(disturbance_bound, dtype=float)
-        value = (
-            BRTSolver(grid, controls, solver, robot_radius).solve(Environment(obstacles, self.bound)).value
-        )
-        self.field = value_and_gradient(value, grid)
-        self.lo, self.hi = np.array([controls.v[0], controls.w[0]]), np.array([controls.v[1], controls.w[1]])
-
-    def __call__(self, nominal: np.ndarray, observation: Observation) -> tuple[np.ndarray, bool]:
-        pose = observation.true_pose
-        if not in_bounds(self.grid, pose[None])[0]:
-            return nominal, False
-        value, *grad = interpolate(self.field, self.grid, pose[None])[0]
-        if value > self.margin:
-            return nominal, False
-        twist, _ = solve_filter_qp(nominal, np.array(grad), pose[2], self.bound, self.lo, self.hi)
-        return twist, True
-
-
 class BarrierFilter:
     """A LiDAR-distance CBF on the nearest reading (the common alternative users would pick)."""
+
+    delta = None
 
     def __init__(
         self,
@@ -123,6 +133,7 @@ class BarrierFilter:
     ):
         self.bearings, self.robot_radius = lidar_bearings, robot_radius
         self.lo, self.hi, self.alpha, self.margin = lo, hi, alpha, margin
+        self.records: list[FilterRecord] = []
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> tuple[np.ndarray, bool]:
         scan = np.where(np.isfinite(observation.scan), observation.scan, 0.0)
@@ -133,3 +144,79 @@ class BarrierFilter:
             return nominal, False
         twist, _ = solve_halfspace_qp(nominal, a, -self.alpha * h, self.lo, self.hi)
         return twist, True
+
+
+@dataclass(frozen=True)
+class FilterKind:
+    """A registered filter.
+
+    Attributes:
+        build: ``FilterContext`` -> the filter.
+        needs_model: whether it reads the exported network.
+        takes_delta: whether ``EpisodeSpec.delta`` (a delta sweep) changes its level.
+    """
+
+    build: Callable[[FilterContext], Any]
+    needs_model: bool = False
+    takes_delta: bool = False
+
+
+def _no_filter(context: FilterContext) -> NoFilter:
+    return NoFilter()
+
+
+def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
+    if context.value_function is None:
+        raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
+    spec, ranges = context.spec, context.value_function.spec
+    estimator = None
+    if mode == "ocr":
+        estimator = DisturbanceEstimator(spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
+    safety = SafetyFilter(
+        context.value_function, mode=mode, estimator=estimator, delta=spec.delta,
+        **objective_keyword(spec.objective),
+    )  # fmt: skip
+    return RuntimeFilter(safety)
+
+
+def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBound) -> RuntimeFilter:
+    exact = ExactValue(context.spec.obstacles, context.deployment, context.grids)
+    safety = SafetyFilter(
+        exact, mode="ocr", estimator=estimator, delta=exact.delta, **objective_keyword(context.spec.objective)
+    )
+    return RuntimeFilter(safety, exact)
+
+
+def _oracle(context: FilterContext) -> RuntimeFilter:
+    ranges = context.deployment
+    estimator = DisturbanceEstimator(
+        context.spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi
+    )
+    return _oracle_filter(context, LatticeEstimator(estimator))
+
+
+def _oracle_fixed(context: FilterContext) -> RuntimeFilter:
+    return _oracle_filter(context, FixedBound(np.asarray(context.spec.oracle_bound)))
+
+
+def _cbf(context: FilterContext) -> BarrierFilter:
+    box = context.deployment.control
+    return BarrierFilter(context.deployment.lidar.bearings(), context.spec.robot_radius, box.lo, box.hi)
+
+
+FILTERS: dict[str, FilterKind] = {
+    "none": FilterKind(_no_filter),
+    "ocr": FilterKind(partial(_ocr, mode="ocr"), needs_model=True, takes_delta=True),
+    "ocr_no_de": FilterKind(partial(_ocr, mode="ocr_no_de"), needs_model=True, takes_delta=True),
+    "ocr_no_cal": FilterKind(partial(_ocr, mode="ocr_no_cal"), needs_model=True),
+    "oracle": FilterKind(_oracle),
+    "oracle_fixed": FilterKind(_oracle_fixed),
+    "cbf": FilterKind(_cbf),
+}
+
+
+def filter_kind(name: str) -> FilterKind:
+    """The filter registered as ``name``; a ValueError lists the available ones."""
+    if name not in FILTERS:
+        raise ValueError(f"filter {name!r} not found; available: {sorted(FILTERS)}")
+    return FILTERS[name]

@@ -1,4 +1,8 @@
-"""The simulated LiDAR: ``mujoco.mj_multiRay`` from the sensor, against obstacles only (SPEC section 10)."""
+"""The simulated LiDAR: ``mujoco.mj_multiRay`` from the sensor, against obstacles only (SPEC section 10).
+
+The rays leave at ``scene.lidar_height``, so one sensor serves every scene that has one (the disc's
+mid-height in ``sim.scene``, the trunk's top plate in ``sim.go1``).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,7 @@ import mujoco
 import numpy as np
 
 from data.geometry import LidarSpec
-from sim.scene import HEIGHT, OBSTACLE_GROUP, Scene
+from sim.scene import OBSTACLE_GROUP, Scene
 
 
 class MujocoLidar:
@@ -16,6 +20,7 @@ class MujocoLidar:
     """
 
     def __init__(self, scene: Scene, spec: LidarSpec):
+        """``scene``: any scene with ``model``, ``data``, ``robot_body``, ``pose`` and ``lidar_height``."""
         self.scene = scene
         self.spec = spec
         self._groups = np.zeros(6, dtype=np.uint8)
@@ -29,7 +34,7 @@ class MujocoLidar:
         sensor = self.spec.sensor_positions(pose)
         angles = pose[2] + self.spec.bearings()
         directions = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
-        origin = np.array([sensor[0], sensor[1], HEIGHT / 2])
+        origin = np.array([sensor[0], sensor[1], self.scene.lidar_height])
         mujoco.mj_multiRay(
             self.scene.model, self.scene.data, origin, directions.ravel(), self._groups, True,
             self.scene.robot_body, self._ids, self._dist, None, self.spec.num_rays, self.spec.max_range,

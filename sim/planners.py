@@ -3,10 +3,11 @@
 Each planner maps what the robot knows (its pose estimate, the latest scan) to a twist command
 (v m/s, w rad/s) in the control box; none of them knows the safety filter exists.
 
-- ``NVE``: the naive goal-seeker: turn towards the goal, drive at full speed once the heading
-  error is below p_theta_max.
+- ``NVE``: the naive goal-seeker of paper VI-A1: v = v_max while the heading error is at most
+  pi/2 (else v_min), w = w_max (or w_min) times min(|error| / p_theta_max, 1), p_theta_max = pi/4.
 - ``HMN``: a scripted collision-seeking operator standing in for the paper's adversarial human:
-  it steers at the nearest obstacle (it is told the obstacles) at full speed.
+  it steers at the nearest obstacle (it is told the obstacles) at full speed. It has no goal, so
+  the benchmark scores it by collisions and interventions, not by success.
 - ``PS``: predictive sampling: 1,000 control sequences of 20 steps (0.2 s each, a 4 s horizon),
   Gaussian around the best sequence of the previous step, rolled out through the unicycle model
   over an occupancy grid built online from the scans, with a large cost on collisions.
@@ -15,39 +16,58 @@ Each planner maps what the robot knows (its pose estimate, the latest scan) to a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ocr_vn.spec import ControlBox, LidarSpec
+from ocr_vn.spec import ControlBox, DeploymentSpec, LidarSpec
 from ocr_vn.utils import wrap_angle
 
+if TYPE_CHECKING:
+    from sim.episode import EpisodeSpec
 
-def _steer(pose: np.ndarray, target: np.ndarray, box: ControlBox, p_theta_max: float) -> np.ndarray:
+
+def steer(
+    pose: np.ndarray, target: np.ndarray, box: ControlBox, drive_within: float, turn_saturation: float
+) -> np.ndarray:
+    """The twist (2,) that turns towards ``target`` (2,) m from ``pose`` (3,).
+
+    v = v_max while |heading error| <= ``drive_within`` rad, else v_min; w = w_max (error > 0) or
+    w_min (error <= 0) times min(|error| / ``turn_saturation``, 1) (paper VI-A1's NVE law).
+    """
     error = float(wrap_angle(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
-    w = float(np.clip(2.0 * error, box.lo[1], box.hi[1]))
-    v = float(box.hi[0]) if abs(error) < p_theta_max else float(box.lo[0])
+    scale = min(abs(error) / turn_saturation, 1.0)
+    w = float(box.hi[1] if error > 0 else box.lo[1]) * scale
+    v = float(box.hi[0]) if abs(error) <= drive_within else float(box.lo[0])
     return np.array([v, w])
 
 
 class NaiveGoalSeeker:
-    """NVE: turn to the goal, drive at full speed when within p_theta_max of it."""
+    """NVE (paper VI-A1): drive while the goal is ahead (|error| <= pi/2), turn rate saturating at
+    p_theta_max = pi/4."""
 
     def __init__(self, goal: np.ndarray, box: ControlBox, p_theta_max: float = math.pi / 4):
         self.goal, self.box, self.p_theta_max = np.asarray(goal, dtype=float), box, p_theta_max
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
-        return _steer(pose, self.goal, self.box, self.p_theta_max)
+        return steer(pose, self.goal, self.box, math.pi / 2, self.p_theta_max)
 
 
 class CollisionSeeker:
-    """HMN: aims at the nearest obstacle's centre at full speed."""
+    """HMN: aims at the nearest obstacle's centre, at full speed once within pi/4 of it.
+
+    The turn rate saturates at 1 rad of error: on the default box (w_max = 2 rad/s) the gain-2 law
+    the benchmark has always used for HMN.
+    """
 
     def __init__(self, obstacles: np.ndarray, box: ControlBox, p_theta_max: float = math.pi / 4):
         self.obstacles, self.box, self.p_theta_max = np.asarray(obstacles, dtype=float), box, p_theta_max
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
         gaps = np.hypot(*(self.obstacles[:, :2] - pose[:2]).T) - self.obstacles[:, 2]
-        return _steer(pose, self.obstacles[int(np.argmin(gaps)), :2], self.box, self.p_theta_max)
+        return steer(pose, self.obstacles[int(np.argmin(gaps)), :2], self.box, self.p_theta_max, 1.0)
 
 
 class OccupancyGrid:
@@ -156,4 +176,46 @@ class PredictiveSampling:
         return self.best[0].copy()
 
 
-PLANNERS = ("PS", "NVE", "HMN")
+@dataclass(frozen=True)
+class PlannerKind:
+    """A registered planner.
+
+    Attributes:
+        build: (episode spec, deployment contract) -> a planner, called as planner(pose, scan).
+        has_goal: whether it seeks the goal (its success rate means something).
+    """
+
+    build: Callable[[EpisodeSpec, DeploymentSpec], Any]
+    has_goal: bool = True
+
+
+def _predictive_sampling(spec: EpisodeSpec, deployment: DeploymentSpec) -> PredictiveSampling:
+    return PredictiveSampling(
+        np.asarray(spec.goal, dtype=float),
+        deployment.control,
+        deployment.lidar,
+        spec.robot_radius,
+        seed=spec.seed,
+    )
+
+
+def _naive(spec: EpisodeSpec, deployment: DeploymentSpec) -> NaiveGoalSeeker:
+    return NaiveGoalSeeker(np.asarray(spec.goal, dtype=float), deployment.control)
+
+
+def _collision_seeker(spec: EpisodeSpec, deployment: DeploymentSpec) -> CollisionSeeker:
+    return CollisionSeeker(spec.obstacles, deployment.control)
+
+
+PLANNERS: dict[str, PlannerKind] = {
+    "PS": PlannerKind(_predictive_sampling),
+    "NVE": PlannerKind(_naive),
+    "HMN": PlannerKind(_collision_seeker, has_goal=False),
+}
+
+
+def planner_kind(name: str) -> PlannerKind:
+    """The planner registered as ``name``; a ValueError lists the available ones."""
+    if name not in PLANNERS:
+        raise ValueError(f"planner {name!r} not found; available: {sorted(PLANNERS)}")
+    return PLANNERS[name]

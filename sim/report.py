@@ -1,7 +1,14 @@
-"""The benchmark's report: Table III style tables per difficulty (as Table VI) and the figures."""
+"""The benchmark's report, from what the benchmark wrote: tables per difficulty (as Table VI) and figures.
+
+Reads ``settings.json``, ``trials.csv``, ``summary.csv``, ``calibration_levels.json`` and the saved
+trajectories of a benchmark folder (``sim.results``); runs no episode. Goal-seeking controllers
+get the paper's Table III columns; HMN, which has no goal, gets its collision rate, the time to
+the first intervention and the mean ||u - u_nom|| while the filter is active instead of success.
+"""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -10,82 +17,117 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from sim.episode import EpisodeSpec, run_episode
+from ocr_vn.utils import atomic_write_text
+from sim.conditions import DIFFICULTIES
+from sim.filters import filter_kind
+from sim.planners import planner_kind
+from sim.results import SceneTrajectories, read_csv, read_trajectories
 
 
 def _percent(entry: dict[str, Any], outcome: str) -> str:
     return f"{entry[outcome]:.2f} [{entry[f'{outcome}_lo']:.2f}, {entry[f'{outcome}_hi']:.2f}]"
 
 
-def _number(value: float) -> str:
-    return "-" if math.isnan(value) else f"{value:.2f}"
+def _number(value: float | None) -> str:
+    return "-" if value is None or math.isnan(value) else f"{value:.2f}"
+
+
+def _series(entries: list[dict[str, Any]]) -> list[tuple[str, float | None]]:
+    """The (filter, delta) pairs of ``entries``, in order of appearance."""
+    return list(dict.fromkeys((e["filter"], e["delta"]) for e in entries))
+
+
+def _label(name: str, delta: float | None) -> str:
+    return name if delta is None else f"{name} (delta {delta:.2f})"
 
 
 def tables(summary: list[dict[str, Any]], difficulties: list[str]) -> list[str]:
-    """Markdown: per difficulty, one row per controller and filter (rates with 95 % Wilson intervals)."""
+    """Markdown per difficulty: the goal-seeking controllers' table (rates with 95 % Wilson
+    intervals, stalls, v_bar, r_bar, q_bar, the clipped-bound fraction), then HMN's."""
+    falls = any(e["fall"] > 0 for e in summary)
     lines = []
     for difficulty in difficulties:
         entries = [e for e in summary if e["difficulty"] == difficulty]
         if not entries:
             continue
-        lines += [
-            f"### {difficulty} (n = {entries[0]['trials']} trials per row)",
-            "",
-            "| controller | filter | success | collision | timeout | v_bar (m/s) | r_bar | q_bar (m) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |",
-        ]
-        for e in entries:
-            lines.append(
-                f"| {e['planner']}/{e['policy']} | {e['filter']} | {_percent(e, 'success')} | "
-                f"{_percent(e, 'collision')} | {_percent(e, 'timeout')} | {_number(e['v_bar'])} | "
-                f"{_number(e['r_bar'])} | {_number(e['q_bar'])} |"
-            )
-        lines.append("")
+        goal = [e for e in entries if planner_kind(e["planner"]).has_goal]
+        operator = [e for e in entries if not planner_kind(e["planner"]).has_goal]
+        lines += [f"### {difficulty} (n = {entries[0]['trials']} trials per row)", ""]
+        if goal:
+            fall = " fall |" if falls else ""
+            lines += [
+                f"| controller | filter | delta (m) | success | collision | timeout |{fall} stall | "
+                "v_bar (m/s) | r_bar | q_bar (m) | bound clipped |",
+                "| --- " * (11 + falls) + "|",
+            ]
+            for e in goal:
+                fall = f" {_percent(e, 'fall')} |" if falls else ""
+                lines.append(
+                    f"| {e['planner']}/{e['policy']} | {e['filter']} | {_number(e['delta'])} | "
+                    f"{_percent(e, 'success')} | {_percent(e, 'collision')} | "
+                    f"{_percent(e, 'timeout')} |{fall} "
+                    f"{_number(e['stall'])} | {_number(e['v_bar'])} | {_number(e['r_bar'])} | "
+                    f"{_number(e['q_bar'])} | {_number(e['clipped'])} |"
+                )
+            lines.append("")
+        if operator:
+            lines += [
+                "| operator | filter | delta (m) | collision | first intervention (s) | "
+                "mean ‖u - u_nom‖ when active | r_bar | bound clipped |",
+                "| --- " * 8 + "|",
+            ]
+            for e in operator:
+                lines.append(
+                    f"| {e['planner']}/{e['policy']} | {e['filter']} | {_number(e['delta'])} | "
+                    f"{_percent(e, 'collision')} | {_number(e['first_intervention'])} | "
+                    f"{_number(e['deviation'])} | {_number(e['r_bar'])} | {_number(e['clipped'])} |"
+                )
+            lines.append("")
     return lines
 
 
-def plot_rates(summary: list[dict[str, Any]], filters: list[str], path: Path) -> None:
+def plot_rates(summary: list[dict[str, Any]], path: Path) -> None:
     """Success and collision rate per cell: one panel per difficulty, bars per controller and filter."""
     difficulties = list(dict.fromkeys(e["difficulty"] for e in summary))
     controllers = list(dict.fromkeys(f"{e['planner']}/{e['policy']}" for e in summary))
+    series = _series(summary)
     fig = Figure(figsize=(4 + 2.2 * len(controllers), 3.2 * len(difficulties)), layout="constrained")
     axes = np.atleast_1d(fig.subplots(len(difficulties), 1, squeeze=False)[:, 0])
-    width = 0.8 / len(filters)
+    width = 0.8 / len(series)
     for ax, difficulty in zip(axes, difficulties, strict=True):
-        for j, name in enumerate(filters):
+        for j, (name, delta) in enumerate(series):
             cells = {
                 f"{e['planner']}/{e['policy']}": e
                 for e in summary
-                if e["difficulty"] == difficulty and e["filter"] == name
+                if e["difficulty"] == difficulty and (e["filter"], e["delta"]) == (name, delta)
             }
             x = np.arange(len(controllers)) + j * width
             success = [cells[c]["success"] if c in cells else 0 for c in controllers]
             collision = [cells[c]["collision"] if c in cells else 0 for c in controllers]
-            ax.bar(x, success, width, label=f"{name} success", color=f"C{j}")
+            ax.bar(x, success, width, label=f"{_label(name, delta)} success", color=f"C{j}")
             ax.bar(x, [-c for c in collision], width, color=f"C{j}", alpha=0.45)
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xticks(np.arange(len(controllers)) + 0.4 - width / 2, controllers)
         ax.set_ylim(-1.05, 1.05)
         ax.set_ylabel("success (up) / collision (down)")
         ax.set_title(difficulty)
-    axes[0].legend(ncol=min(len(filters), 6), fontsize=7, loc="lower left")
+    axes[0].legend(ncol=min(len(series), 6), fontsize=7, loc="lower left")
     fig.savefig(path, dpi=110)
 
 
-def plot_safety_grid(
-    rows: list[dict[str, Any]], filters: list[str], controller: tuple[str, str], path: Path
-) -> None:
+def plot_safety_grid(rows: list[dict[str, Any]], controller: tuple[str, str], path: Path) -> None:
     """Collision-free rate over payload x friction bins for one controller and each filter (Fig. 5 style)."""
     chosen = [r for r in rows if (r["planner"], r["policy"]) == controller]
+    series = _series(chosen)
     payload_edges, friction_edges = np.linspace(-1, 1, 4), np.linspace(0.5, 1.5, 4)
-    fig = Figure(figsize=(3.4 * len(filters) + 1, 3.4), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(1, len(filters), squeeze=False)[0])
-    for ax, name in zip(axes, filters, strict=True):
+    fig = Figure(figsize=(3.4 * len(series) + 1, 3.4), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(series), squeeze=False)[0])
+    for ax, (name, delta) in zip(axes, series, strict=True):
         rate = np.full((3, 3), np.nan)
         for i in range(3):
             for j in range(3):
                 cell = [
-                    r for r in chosen if r["filter"] == name
+                    r for r in chosen if (r["filter"], r["delta"]) == (name, delta)
                     and payload_edges[i] <= r["payload"] <= payload_edges[i + 1]
                     and friction_edges[j] <= r["friction"] <= friction_edges[j + 1]
                 ]  # fmt: skip
@@ -94,7 +136,7 @@ def plot_safety_grid(
         image = ax.imshow(
             rate.T, origin="lower", vmin=0, vmax=1, cmap="RdYlGn", extent=(-1, 1, 0.5, 1.5), aspect="auto"
         )
-        ax.set_title(name)
+        ax.set_title(_label(name, delta), fontsize=9)
         ax.set_xlabel("payload (kg)")
     axes[0].set_ylabel("friction")
     fig.colorbar(image, ax=list(axes), label="collision-free rate (blank: no trial)")
@@ -102,60 +144,89 @@ def plot_safety_grid(
     fig.savefig(path, dpi=110)
 
 
-def plot_trajectories(settings: dict[str, Any], condition, path: Path, value_function) -> None:
-    """One scene, each controller with no filter and with OCR (Fig. 4 style)."""
-    controllers = [(p, q) for p in settings["planners"] for q in settings["policies"]]
-    shown = [f for f in ("none", "ocr") if f in settings["filters"]] or settings["filters"][:1]
+def plot_trajectories(scene: SceneTrajectories, path: Path) -> None:
+    """One saved scene, each controller with no filter and with OCR (or the first filter) (Fig. 4 style)."""
+    episodes = {}
+    for e in scene.episodes:  # the first of each (controller, filter): the calibrated delta of a sweep
+        episodes.setdefault((e.planner, e.policy, e.filter), e)
+    controllers = list(dict.fromkeys((p, q) for p, q, _ in episodes))
+    names = list(dict.fromkeys(f for _, _, f in episodes))
+    shown = [f for f in ("none", "ocr") if f in names] or names[:1]
     fig = Figure(figsize=(4.2 * len(shown), 2.6 * len(controllers)), layout="constrained")
     axes = fig.subplots(len(controllers), len(shown), squeeze=False)
     for row, (planner, policy) in enumerate(controllers):
         for col, name in enumerate(shown):
-            spec = EpisodeSpec(
-                condition.obstacles, payload=condition.payload, friction=condition.friction, planner=planner,
-                policy=policy, filter=name, timeout=settings["timeout"], seed=0,
-            )  # fmt: skip
-            result = run_episode(spec, value_function)
             ax = axes[row, col]
-            for cx, cy, r in condition.obstacles:
+            for cx, cy, r in scene.obstacles:
                 ax.add_patch(Circle((cx, cy), r, color="0.4"))
-            xy = result.poses[:, :2]
-            for i in range(len(xy) - 1):
-                ax.plot(xy[i : i + 2, 0], xy[i : i + 2, 1], color="r" if result.active[i] else "g", lw=1.5)
-            ax.add_patch(Circle(spec.goal, spec.goal_radius, fill=False, color="b"))
+            ax.add_patch(Circle(scene.goal, scene.goal_radius, fill=False, color="b"))
             ax.set_xlim(-6, 6)
             ax.set_ylim(-3.5, 3.5)
             ax.set_aspect("equal")
-            ax.set_title(f"{planner}/{policy} + {name}: {result.outcome}", fontsize=9)
+            episode = episodes.get((planner, policy, name))
+            if episode is None:
+                continue
+            xy = episode.poses[:, :2]
+            for i in range(len(xy) - 1):
+                ax.plot(xy[i : i + 2, 0], xy[i : i + 2, 1], color="r" if episode.active[i] else "g", lw=1.5)
+            ax.set_title(f"{planner}/{policy} + {name}: {episode.outcome}", fontsize=9)
     fig.savefig(path, dpi=110)
 
 
-def write_report(
-    settings: dict[str, Any], rows: list[dict[str, Any]], summary: list[dict[str, Any]], out: Path
-) -> None:
-    """``report.md`` with the tables and the figures, under ``out``."""
-    from sim.benchmark import DIFFICULTIES, trial_condition
+def plot_delta_sweep(rows: list[dict[str, Any]], levels: dict[str, Any] | None, path: Path) -> None:
+    """Success, collision and timeout rate against delta, for each filter a sweep overrides, over the
+    goal-seeking controllers and every difficulty; the model's calibrated levels marked."""
+    swept = [r for r in rows if filter_kind(r["filter"]).takes_delta and planner_kind(r["planner"]).has_goal]
+    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    axes = fig.subplots(1, 3)
+    for j, name in enumerate(dict.fromkeys(r["filter"] for r in swept)):
+        deltas = sorted({r["delta"] for r in swept if r["filter"] == name})
+        for ax, outcome in zip(axes, ("success", "collision", "timeout"), strict=True):
+            rates = [
+                np.mean([r["outcome"] == outcome for r in swept if (r["filter"], r["delta"]) == (name, d)])
+                for d in deltas
+            ]
+            ax.plot(deltas, rates, "o-", color=f"C{j}", label=name)
+    statistics = {} if levels is None else levels.get("statistics", {})
+    marks = [  # a level the calibration could not certify (too few points for its eps) is None
+        (score, level["eps"], level["delta"])
+        for score, found in statistics.items()
+        for level in found
+        if level["delta"] is not None
+    ]
+    for ax, outcome in zip(axes, ("success", "collision", "timeout"), strict=True):
+        for k, (score, eps, delta) in enumerate(marks):
+            ax.axvline(delta, color=f"C{k + 3}", ls=":", lw=1, label=f"{score}, eps {eps:g}")
+        if levels is not None and levels.get("deployed") is not None:
+            ax.axvline(levels["deployed"], color="k", lw=1.2, label="deployed")
+        ax.set_xlabel("delta (m)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(f"{outcome} rate")
+    axes[0].legend(fontsize=7)
+    fig.savefig(path, dpi=110)
 
+
+def write_report(out: Path) -> None:
+    """``report.md`` and its figures under ``out``, from the files the benchmark wrote there."""
+    out = Path(out)
+    settings = json.loads((out / "settings.json").read_text())
+    rows = read_csv([out / "trials.csv"])
+    summary = read_csv([out / "summary.csv"])
+    levels_path = out / "calibration_levels.json"
+    levels = json.loads(levels_path.read_text()) if levels_path.is_file() else None
     present = [d for d in DIFFICULTIES if any(e["difficulty"] == d for e in summary)]
-
-    value_function = None
-    if any(f.startswith("ocr") for f in settings["filters"]):
-        from ocr_vn.runtime import ValueFunction
-
-        value_function = ValueFunction.load(settings["model"])
-    plot_rates(summary, settings["filters"], out / "rates.png")
+    plot_rates(summary, out / "rates.png")
     controller = (settings["planners"][0], settings["policies"][0])
-    plot_safety_grid(rows, settings["filters"], controller, out / "safety_grid.png")
-    difficulty = present[-1]
-    plot_trajectories(
-        settings, trial_condition(settings["seed"], difficulty, 0), out / "trajectories.png", value_function
-    )
+    plot_safety_grid(rows, controller, out / "safety_grid.png")
     lines = [
         "# MuJoCo benchmark",
         "",
-        f"Seed {settings['seed']}, {settings['trials']} scenes per difficulty, "
-        f"timeout {settings['timeout']} s; "
-        "every controller and filter runs on the same scenes. Rates with 95 % Wilson intervals; v_bar, r_bar "
-        "and q_bar over successful trials.",
+        f"Seed {settings['seed']}, {max(e['trials'] for e in summary)} scenes per difficulty, "
+        f"timeout {settings['timeout']} s, filter objective `{settings['objective']}`; every controller "
+        "and filter runs on the same scenes. Rates with 95 % Wilson intervals; v_bar, r_bar and q_bar "
+        "(each trial's minimum clearance) over successful trials; stall: the fraction of time slower "
+        "than 0.05 m/s while the nominal asks more than 0.5 m/s; bound clipped: the fraction of steps "
+        "whose estimated disturbance bound was clipped to the trained range.",
         "",
         *tables(summary, present),
         "## Success and collision rates",
@@ -166,9 +237,17 @@ def write_report(
         "",
         "![safety grid](safety_grid.png)",
         "",
-        f"## Trajectories on {difficulty} scene 0 (green: nominal, red: filtered)",
-        "",
-        "![trajectories](trajectories.png)",
-        "",
     ]
-    (out / "report.md").write_text("\n".join(lines))
+    if settings.get("deltas"):
+        plot_delta_sweep(rows, levels, out / "delta_sweep.png")
+        lines += ["## Outcomes against delta", "", "![delta sweep](delta_sweep.png)", ""]
+    saved = out / "trajectories" / f"{present[-1]}_0000.npz"
+    if saved.is_file():
+        plot_trajectories(read_trajectories(saved), out / "trajectories.png")
+        lines += [
+            f"## Trajectories on {present[-1]} scene 0 (green: nominal, red: filtered)",
+            "",
+            "![trajectories](trajectories.png)",
+            "",
+        ]
+    atomic_write_text(out / "report.md", "\n".join(lines))

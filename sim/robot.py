@@ -48,7 +48,7 @@ TRACKERS = {
 
 
 class Tracker:
-    """Applies one tracker to a scene; call ``step(twist, dt)`` once per control period."""
+    """Applies one tracker to a scene; call ``step(twist)`` once per control period."""
 
     def __init__(self, scene: Scene, name: str, control_period: float):
         if name not in TRACKERS:

@@ -146,6 +146,15 @@ class Scene:
         """(3,) world-frame (vx, vy, yaw rate)."""
         return self.data.qvel[:3].copy()
 
+    @property
+    def lidar_height(self) -> float:
+        """z (m) of the LiDAR's ray origins: the disc's mid-height."""
+        return HEIGHT / 2
+
+    def fallen(self) -> bool:
+        """A disc on planar joints cannot fall (the legged scene of ``sim.go1`` can)."""
+        return False
+
     def in_collision(self) -> bool:
         """Whether MuJoCo reports a contact between the robot and an obstacle (call after mj_forward)."""
         contacts = self.data.contact[: self.data.ncon]

@@ -3,21 +3,46 @@
 from __future__ import annotations
 
 import csv
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import sim.benchmark
 from calibration.__main__ import calibrate
 from export.__main__ import export
-from sim.benchmark import aggregate, benchmark, trial_condition, wilson_interval
+from ocr_vn.utils import wilson_interval
+from sim.benchmark import aggregate, benchmark
+from sim.conditions import trial_condition
+from sim.results import read_trajectories
+from sim.settings import BenchmarkSpec
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def exported_smoke(compose_config, smoke_artifacts: Path) -> Path:
-    calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-    export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
+        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
     return smoke_artifacts
+
+
+@pytest.fixture
+def episode_counter(monkeypatch) -> list:
+    """The specs of the episodes the benchmark runs (in this process: the smoke run has one worker)."""
+    specs = []
+    real = sim.benchmark.run_episode
+
+    def counting(spec, *args, **kwargs):
+        specs.append(spec)
+        return real(spec, *args, **kwargs)
+
+    monkeypatch.setattr(sim.benchmark, "run_episode", counting)
+    return specs
 
 
 def smoke_benchmark(compose_config, artifacts: Path, out: Path, *overrides: str):
@@ -42,9 +67,18 @@ def test_smoke_benchmark_writes_every_output_and_pairs_trials(
         "rates.png",
         "safety_grid.png",
         "trajectories.png",
+        "calibration_levels.json",
+        "trajectories/hard_0000.npz",
     ):
         assert (tmp_path / name).stat().st_size > 0
+    assert not (tmp_path / "trajectories" / "hard_0001.npz").exists()  # saved_scenes = 1
+    saved = read_trajectories(tmp_path / "trajectories" / "hard_0000.npz")
+    assert [e.filter for e in saved.episodes] == ["none", "ocr", "cbf"]
     rows = read(tmp_path / "trials.csv")
+    trial_zero = {r["filter"]: r for r in rows if r["trial"] == "0"}
+    for episode in saved.episodes:  # the figure's trajectories are the table's episodes
+        assert episode.outcome == trial_zero[episode.filter]["outcome"]
+        assert len(episode.poses) * 0.02 == pytest.approx(float(trial_zero[episode.filter]["duration"]))
     assert len(rows) == 2 * 3  # scenes x filters
     assert {r["filter"] for r in rows} == {"none", "ocr", "cbf"}
     for trial in ("0", "1"):
@@ -55,15 +89,18 @@ def test_smoke_benchmark_writes_every_output_and_pairs_trials(
 
 
 def test_a_resumed_run_adds_nothing_and_recomputes_only_what_is_missing(
-    compose_config, exported_smoke: Path, tmp_path: Path
+    compose_config, exported_smoke: Path, tmp_path: Path, episode_counter: list
 ) -> None:
     cfg = smoke_benchmark(compose_config, exported_smoke, tmp_path)
     benchmark(cfg)
+    assert len(episode_counter) == 2 * 3  # scenes x filters
     before = (tmp_path / "trials.csv").read_text()
     benchmark(cfg)
+    assert len(episode_counter) == 6  # every scene on disk: no episode runs
     assert (tmp_path / "trials.csv").read_text() == before
     (tmp_path / "trials" / "hard_0001.csv").unlink()
     benchmark(cfg)
+    assert len(episode_counter) == 9 and {s.seed for s in episode_counter[6:]} == {1}  # scene 1 only
     assert (tmp_path / "trials.csv").read_text() == before  # episodes are deterministic
     with pytest.raises(ValueError, match="other settings"):
         benchmark(smoke_benchmark(compose_config, exported_smoke, tmp_path, "benchmark.timeout=5.0"))
@@ -83,8 +120,8 @@ def test_scenes_are_a_pure_function_of_seed_difficulty_and_index() -> None:
 
 def test_aggregation_on_hand_made_rows() -> None:
     def row(outcome: str, v: float, filter_name: str = "ocr") -> dict:
-        cell = {"difficulty": "hard", "planner": "PS", "policy": "agile", "filter": filter_name}
-        return {**cell, "outcome": outcome, "v_bar": v, "r_bar": 0.1, "q_bar": 0.5}
+        cell = {"difficulty": "hard", "planner": "PS", "policy": "agile", "filter": filter_name, "delta": 1.0}
+        return {**cell, "outcome": outcome, "v_bar": v, "r_bar": 0.1, "q_bar": v / 10, "stall": v / 100}
 
     rows = [
         row("success", 1.0),
@@ -99,6 +136,9 @@ def test_aggregation_on_hand_made_rows() -> None:
         ocr["trials"] == 4 and ocr["success"] == 0.75 and ocr["collision"] == 0.25 and ocr["timeout"] == 0.0
     )
     assert ocr["v_bar"] == pytest.approx(2.0)  # over the successful trials only
+    assert ocr["q_bar"] == pytest.approx(0.2)  # the mean of the successful trials' minimum clearances
+    assert ocr["stall"] == pytest.approx((1 + 2 + 3 + 9) / 400)  # over every trial
+    assert np.isnan(ocr["first_intervention"])  # no trial defines it
     # the Wilson interval of 3 of 4, by its formula
     assert (ocr["success_lo"], ocr["success_hi"]) == pytest.approx((0.30064, 0.95441), abs=1e-4)
     assert np.isnan(summary["none"]["v_bar"]) and summary["none"]["timeout"] == 1.0
@@ -114,3 +154,96 @@ def test_multirun_jobs_report_one_table(compose_config, exported_smoke: Path, tm
     assert {s["difficulty"] for s in summary} == {"easy", "hard"}
     report = (tmp_path / "report.md").read_text()
     assert "### easy" in report and "### hard" in report
+
+
+def test_a_delta_sweep_runs_one_model_at_each_level(
+    compose_config, exported_smoke: Path, tmp_path: Path, episode_counter: list
+) -> None:
+    cfg = smoke_benchmark(
+        compose_config, exported_smoke, tmp_path, "benchmark.deltas=[0.25,1.5]",
+        "benchmark.filters=[none,ocr,ocr_no_cal]", "benchmark.trials=1",
+    )  # fmt: skip
+    summary = benchmark(cfg)
+    # none and ocr_no_cal once (a sweep does not change them), ocr once per level
+    assert [(s.filter, s.delta) for s in episode_counter] == [
+        ("none", None), ("ocr", 0.25), ("ocr", 1.5), ("ocr_no_cal", None)
+    ]  # fmt: skip
+    rows = read(tmp_path / "trials.csv")
+    assert [(r["filter"], r["delta"]) for r in rows] == [
+        ("none", ""),
+        ("ocr", "0.25"),
+        ("ocr", "1.5"),
+        ("ocr_no_cal", "0.0"),
+    ]
+    assert {(s["filter"], s["delta"]) for s in summary} == {
+        ("none", None),
+        ("ocr", 0.25),
+        ("ocr", 1.5),
+        ("ocr_no_cal", 0.0),
+    }
+    assert (tmp_path / "delta_sweep.png").stat().st_size > 0
+    levels = json.loads((tmp_path / "calibration_levels.json").read_text())
+    assert levels["statistics"]["paper"][0]["eps"] == 0.1  # what the figure marks
+    assert "| NVE/agile | ocr | 1.50 |" in (tmp_path / "report.md").read_text()
+
+
+def test_hmn_is_reported_by_collisions_and_interventions(
+    compose_config, exported_smoke: Path, tmp_path: Path
+) -> None:
+    overrides = ("benchmark.planners=[HMN]", "benchmark.filters=[none,cbf]", "benchmark.trials=1")
+    benchmark(smoke_benchmark(compose_config, exported_smoke, tmp_path, *overrides))
+    report = (tmp_path / "report.md").read_text()
+    assert "| operator | filter | delta (m) | collision | first intervention (s) |" in report
+    assert "| HMN/agile | cbf |" in report and "| success |" not in report
+
+
+def test_the_benchmark_settings_are_checked_with_their_names(compose_config, tmp_path: Path) -> None:
+    cfg = smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.filters=[none,mpc]")
+    with pytest.raises(
+        ValueError, match=r"benchmark.filters: \['mpc'\] not found; available: .*'oracle_fixed'"
+    ):
+        BenchmarkSpec.from_config(cfg)
+    with pytest.raises(ValueError, match="benchmark.trials must be an integer >= 1, got 0"):
+        BenchmarkSpec.from_config(smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.trials=0"))
+    paper = BenchmarkSpec.from_config(compose_config("sim", ["experiment=paper"]))
+    assert paper.trials == 100 and "oracle_fixed" in paper.filters and paper.objective == "paper"
+
+
+def run_entry_point(module: str, *overrides: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", module, *overrides], cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
+
+
+def test_the_episode_entry_point_runs_under_the_smoke_experiment(
+    exported_smoke: Path, tmp_path: Path
+) -> None:
+    done = run_entry_point(
+        "sim.episode", "experiment=smoke", f"paths.artifacts={exported_smoke}", f"output_dir={tmp_path}",
+        f"hydra.run.dir={tmp_path / 'run'}", "planner=NVE", "filter.name=ocr", "timeout=1.0",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "episode.png").stat().st_size > 0
+
+
+def test_the_benchmark_entry_point_runs_under_the_smoke_experiment(
+    exported_smoke: Path, tmp_path: Path
+) -> None:
+    done = run_entry_point(
+        "sim.benchmark", "experiment=smoke", f"paths.artifacts={exported_smoke}",
+        f"benchmark.output_dir={tmp_path}", f"hydra.run.dir={tmp_path / 'run'}", "benchmark.trials=1",
+        "benchmark.timeout=1.0",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "| NVE/agile | ocr |" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize("experiment", ["smoke", "paper"])
+def test_the_sim_entry_points_compose_under_every_experiment(compose_config, experiment: str) -> None:
+    from sim.episode import episode_from_config
+
+    spec = episode_from_config(compose_config("episode", [f"experiment={experiment}"]))
+    assert spec.filter == "ocr" and spec.objective == "paper"
+    assert isinstance(compose_config("episode", [f"experiment={experiment}"]).onnx, str)
+    settings = BenchmarkSpec.from_config(compose_config("sim", [f"experiment={experiment}"]))
+    assert settings.onnx.endswith("ocr_vn.onnx")

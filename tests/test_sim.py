@@ -11,7 +11,7 @@ from data.geometry import LidarSpec, render_scan
 from ocr_vn.spec import ControlBox
 from sim.episode import EpisodeSpec, run_episode
 from sim.lidar import MujocoLidar
-from sim.planners import OccupancyGrid, PredictiveSampling
+from sim.planners import NaiveGoalSeeker, OccupancyGrid, PredictiveSampling
 from sim.robot import TRACKERS, Tracker
 from sim.scene import Scene, SceneSpec
 
@@ -118,13 +118,27 @@ def test_trackers_differ_in_character() -> None:
         Tracker(free_scene(), "sluggish", 0.02)
 
 
-def test_naive_goal_seeker_hits_an_obstacle_on_its_path_and_the_oracle_stops_it() -> None:
+@pytest.mark.parametrize("oracle", ["oracle", "oracle_fixed"])
+def test_naive_goal_seeker_hits_an_obstacle_on_its_path_and_the_oracle_stops_it(oracle: str) -> None:
     on_path = np.array([[0.0, 0.0, 0.8]])
     unfiltered = run_episode(EpisodeSpec(on_path, planner="NVE", filter="none", timeout=10.0))
     assert unfiltered.outcome == "collision"
-    guarded = run_episode(EpisodeSpec(on_path, planner="NVE", filter="oracle", timeout=10.0))
+    guarded = run_episode(EpisodeSpec(on_path, planner="NVE", filter=oracle, timeout=10.0))
     assert guarded.outcome != "collision" and guarded.active.any()
     assert guarded.clearance.min() > 0
+    assert len(guarded.records) == len(guarded.active)
+    np.testing.assert_array_equal([r.active for r in guarded.records], guarded.active)
+
+
+def test_naive_goal_seeker_follows_the_papers_law() -> None:
+    planner = NaiveGoalSeeker(np.array([5.0, 0.0]), BOX)
+
+    def twist(error: float) -> np.ndarray:  # at the origin, heading -error: the goal lies at +error
+        return planner(np.array([0.0, 0.0, -error]), np.full(100, 10.0))
+
+    np.testing.assert_allclose(twist(0.3), [2.0, 2.0 * 0.3 / (np.pi / 4)])  # unsaturated turn
+    np.testing.assert_allclose(twist(-1.2), [2.0, -2.0])  # drives up to pi/2, turn saturated at pi/4
+    np.testing.assert_allclose(twist(np.pi / 2 + 0.05), [0.0, 2.0])  # behind: v_min
 
 
 def test_cbf_keeps_its_distance() -> None:
@@ -159,8 +173,10 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
 def test_bad_episode_settings() -> None:
     with pytest.raises(ValueError, match="planner 'RRT' not found"):
         EpisodeSpec(OBSTACLES, planner="RRT")
-    with pytest.raises(ValueError, match="filter 'mpc' not found"):
+    with pytest.raises(ValueError, match="filter 'mpc' not found; available: .*'oracle_fixed'"):
         EpisodeSpec(OBSTACLES, filter="mpc")
+    with pytest.raises(ValueError, match="policy 'wtw' not found; available: .*'agile'"):
+        EpisodeSpec(OBSTACLES, policy="wtw")
     with pytest.raises(ValueError, match="needs the exported model"):
         run_episode(EpisodeSpec(OBSTACLES, filter="ocr", timeout=0.1))
 

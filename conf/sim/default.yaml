@@ -1,0 +1,14 @@
+# @package benchmark
+# The benchmark's settings (sim.settings.BenchmarkSpec); experiment files override benchmark.*.
+onnx: ${paths.artifacts}/export/ocr_vn.onnx
+output_dir: ${paths.artifacts}/sim
+difficulties: [easy, medium, hard]
+planners: [PS, NVE, HMN]
+policies: [agile, smooth]
+filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, oracle_fixed, cbf]
+trials: 8          # scenes per difficulty; each runs every controller and filter
+timeout: 60.0      # s
+seed: 0
+workers: 2         # joblib processes, one per core
+deltas: null       # [m, ...]: run ocr and ocr_no_de at each level (one exported file); null: calibrated
+saved_scenes: 1    # per difficulty, the first scenes whose trajectories are saved for the figures

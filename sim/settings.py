@@ -1,0 +1,122 @@
+"""The benchmark's settings as one typed, frozen value (like ``data.settings.GenerationSpec``).
+
+``BenchmarkSpec.from_config`` reads the ``benchmark`` node of ``conf/sim.yaml`` (the ``conf/sim``
+group) and ``filter.objective``; every name is checked against its registry, so a typo fails
+before any episode runs, with the available names.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from ocr_vn.utils import check_integer
+from sim.conditions import DIFFICULTIES, Condition
+from sim.episode import EpisodeSpec
+from sim.filters import FILTERS, filter_kind
+from sim.planners import PLANNERS
+from sim.policies import POLICIES
+
+# bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator)
+ROW_FORMAT = 2
+
+
+@dataclass(frozen=True)
+class BenchmarkSpec:
+    """One benchmark: which scenes, controllers and filters, and where the results go.
+
+    Attributes:
+        onnx: the exported model (read when a filter needs it).
+        output_dir: the benchmark's folder (trials, oracle grids, trajectories, report).
+        difficulties: names of ``sim.conditions.DIFFICULTIES``.
+        planners, policies, filters: names of their registries.
+        trials: scenes per difficulty; each runs every controller and filter.
+        timeout: s per episode.
+        seed: the scenes' seed.
+        workers: joblib processes.
+        deltas: levels (m) to run the delta-taking filters at (``ocr``, ``ocr_no_de``), one
+            episode each; None: the calibrated level only.
+        objective: the filter QP's objective among safe twists (``filter.objective``).
+        saved_scenes: per difficulty, the first scenes whose trajectories are saved (for figures).
+    """
+
+    onnx: str
+    output_dir: str
+    difficulties: tuple[str, ...] = tuple(DIFFICULTIES)
+    planners: tuple[str, ...] = ("PS", "NVE", "HMN")
+    policies: tuple[str, ...] = ("agile", "smooth")
+    filters: tuple[str, ...] = ("none", "ocr", "ocr_no_de", "ocr_no_cal", "oracle", "oracle_fixed", "cbf")
+    trials: int = 8
+    timeout: float = 60.0
+    seed: int = 0
+    workers: int = 2
+    deltas: tuple[float, ...] | None = None
+    objective: str = "paper"
+    saved_scenes: int = 1
+
+    def __post_init__(self) -> None:
+        for name, registry in (
+            ("difficulties", DIFFICULTIES),
+            ("planners", PLANNERS),
+            ("policies", POLICIES),
+            ("filters", FILTERS),
+        ):
+            values = tuple(getattr(self, name))
+            unknown = [v for v in values if v not in registry]
+            if unknown or not values:
+                raise ValueError(
+                    f"benchmark.{name}: {unknown or values} not found; available: {sorted(registry)}"
+                )
+            object.__setattr__(self, name, values)
+        check_integer("benchmark.trials", self.trials)
+        check_integer("benchmark.workers", self.workers)
+        check_integer("benchmark.saved_scenes", self.saved_scenes, least=0)
+        if not self.timeout > 0:
+            raise ValueError(f"benchmark.timeout must be a positive time in s, got {self.timeout}")
+        if self.deltas is not None:
+            deltas = tuple(float(d) for d in self.deltas)
+            if not deltas or not all(math.isfinite(d) for d in deltas):
+                raise ValueError(
+                    f"benchmark.deltas must be finite levels in m (or null), got {list(self.deltas)}"
+                )
+            object.__setattr__(self, "deltas", deltas)
+
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> BenchmarkSpec:
+        """The spec of a ``sim.yaml`` config (its ``benchmark`` node and ``filter.objective``)."""
+        node = cfg["benchmark"]
+        values = dict(OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
+        return cls(**values, objective=str(cfg["filter"]["objective"]))
+
+    @property
+    def needs_model(self) -> bool:
+        """Whether any filter reads the exported model."""
+        return any(filter_kind(name).needs_model for name in self.filters)
+
+    def stored(self) -> dict[str, Any]:
+        """What the trials of one output folder must agree on (JSON-ready)."""
+        values = asdict(self)
+        keys = ("seed", "timeout", "planners", "policies", "filters", "onnx", "deltas", "objective")
+        return {
+            "row_format": ROW_FORMAT,
+            **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
+        }
+
+    def episodes(self, condition: Condition, trial: int) -> Iterator[EpisodeSpec]:
+        """Every episode of one scene: controller x filter (x delta, for the filters that take one)."""
+        for planner in self.planners:
+            for policy in self.policies:
+                for name in self.filters:
+                    deltas = (
+                        self.deltas if self.deltas is not None and filter_kind(name).takes_delta else (None,)
+                    )
+                    for delta in deltas:
+                        yield EpisodeSpec(
+                            condition.obstacles, payload=condition.payload, friction=condition.friction,
+                            planner=planner, policy=policy, filter=name, timeout=self.timeout, seed=trial,
+                            objective=self.objective, delta=delta,
+                        )  # fmt: skip
