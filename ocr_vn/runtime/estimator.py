@@ -85,6 +85,7 @@ class DisturbanceEstimator:
         self._twists = np.empty((2, 2 * self.k))
         self._estimates = np.empty((2, self.phi))  # rows: ||(dx, dy)||, dtheta (order is irrelevant)
         self._headings = np.empty(self.k)
+        self._lo, self._hi = self.bound_lo.tolist(), self.bound_hi.tolist()
         self._cut = int(round(self.phi * (1 - middle_fraction) / 2))
         if self.phi <= 2 * self._cut:
             self._cut = 0
@@ -126,14 +127,14 @@ class DisturbanceEstimator:
         if self._num_estimates < self.phi:
             return BoundEstimate(self.bound_hi.copy(), self.bound_hi.copy(), False, False)
         raw = self._bound()
-        bound = np.minimum(np.maximum(raw, self.bound_lo), self.bound_hi)
-        return BoundEstimate(bound, raw, bool(np.any(bound != raw)), True)
+        bound = [min(max(r, lo), hi) for r, lo, hi in zip(raw, self._lo, self._hi, strict=True)]
+        return BoundEstimate(np.array(bound), np.array(raw), bound != raw, True)
 
     def _one_estimate(self) -> tuple[float, float, float]:
         """d = (x_now - x_pred) / (eta k) from the Euler rollout of the recorded twists."""
         k, eta = self.k, self.eta
-        now = self._states[(self._num_states - 1) % (k + 1)]
-        start = self._states[self._num_states % (k + 1)]  # the slot the next pose overwrites
+        now_x, now_y, now_theta = self._states[(self._num_states - 1) % (k + 1)].tolist()
+        start_x, start_y, start_theta = self._states[self._num_states % (k + 1)].tolist()  # k steps back
         first = self._num_twists % k
         v, w = self._twists[:, first : first + k]  # the last k, oldest first
         # theta before each step: theta_0 + eta * (w_0 + ... + w_{j-1})
@@ -141,18 +142,22 @@ class DisturbanceEstimator:
         headings[0] = 0.0
         np.cumsum(w[:-1], out=headings[1:])
         headings *= eta
-        headings += start[2]
-        predicted_x = start[0] + eta * float(v @ np.cos(headings))
-        predicted_y = start[1] + eta * float(v @ np.sin(headings))
-        predicted_theta = start[2] + eta * float(w.sum())
-        dtheta = (float(now[2]) - predicted_theta + math.pi) % (2 * math.pi) - math.pi
+        headings += start_theta
+        predicted_x = start_x + eta * float(v @ np.cos(headings))
+        predicted_y = start_y + eta * float(v @ np.sin(headings))
+        predicted_theta = start_theta + eta * float(w.sum())
+        dtheta = (now_theta - predicted_theta + math.pi) % (2 * math.pi) - math.pi
         scale = eta * k
-        return (float(now[0]) - predicted_x) / scale, (float(now[1]) - predicted_y) / scale, dtheta / scale
+        return (now_x - predicted_x) / scale, (now_y - predicted_y) / scale, dtheta / scale
 
-    def _bound(self) -> np.ndarray:
-        """|mean| + b std of the middle fraction of each row of the window's estimates (2,)."""
+    def _bound(self) -> list[float]:
+        """|mean| + b std of the middle fraction of each row of the window's estimates, [xy, theta]."""
         middle = np.sort(self._estimates, axis=1)[:, self._cut : self.phi - self._cut]
-        mean = middle.sum(axis=1) / middle.shape[1]
+        count = middle.shape[1]
+        mean = middle.sum(axis=1) / count
         spread = middle - mean[:, None]
-        std = np.sqrt((spread * spread).sum(axis=1) / middle.shape[1])
-        return np.abs(mean) + self.std_factor * std
+        variance = (spread * spread).sum(axis=1) / count
+        return [
+            abs(m) + self.std_factor * math.sqrt(var)
+            for m, var in zip(mean.tolist(), variance.tolist(), strict=True)
+        ]

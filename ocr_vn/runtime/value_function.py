@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -85,6 +86,10 @@ class ValueFunction:
     Use ``ValueFunction.load(path)``. Attributes: ``spec`` (the deployment contract: LiDAR,
     control box, trained disturbance ranges, robot radius, query region, calibration), ``delta``
     (m, None when uncalibrated), ``metadata`` (every entry, checksums included).
+
+    A single query (the control loop's case) runs through ONNX Runtime's I/O binding on
+    preallocated float32 buffers, so it allocates nothing but its outputs' copies; one object is
+    therefore not to be called from two threads at once (give each thread its own).
     """
 
     def __init__(self, session: ort.InferenceSession, metadata: dict[str, Any]):
@@ -94,6 +99,21 @@ class ValueFunction:
         self.delta: float | None = self.spec.delta
         self._bound_lo = np.asarray(self.spec.disturbance_lo)
         self._bound_hi = np.asarray(self.spec.disturbance_hi)
+        widths = (3, 2, self.spec.lidar.num_rays)
+        self._inputs = tuple(np.zeros((1, width), dtype=np.float32) for width in widths)
+        self._outputs = (np.zeros(1, dtype=np.float32), np.zeros((1, 3), dtype=np.float32))
+        self._binding = session.io_binding()
+        for name, buffer in zip(INPUTS, self._inputs, strict=True):
+            self._binding.bind_ortvalue_input(name, ort.OrtValue.ortvalue_from_numpy(buffer))
+        for name, buffer in zip(OUTPUTS, self._outputs, strict=True):
+            self._binding.bind_ortvalue_output(name, ort.OrtValue.ortvalue_from_numpy(buffer))
+        # the fast path's range checks, in float32 as the general path makes them
+        lidar = self.spec.lidar
+        self._lidar_range = (np.float32(lidar.min_range - 1e-6), np.float32(lidar.max_range + 1e-6))
+        self._bound_range = (
+            (self._bound_lo - 1e-6).astype(np.float32).tolist(),
+            (self._bound_hi + 1e-6).astype(np.float32).tolist(),
+        )
 
     @classmethod
     def load(cls, path: Path | str, allow_uncalibrated: bool = False, threads: int = 1) -> ValueFunction:
@@ -131,6 +151,10 @@ class ValueFunction:
                 trained range, or LiDAR readings outside [min_range, max_range].
         """
         single = np.ndim(state) == 1
+        if single and self._bound_single(state, disturbance_bound, lidar):
+            self._session.run_with_iobinding(self._binding)
+            value, grad = self._outputs
+            return value[0], grad[0].copy()
         widths = (3, 2, self.spec.lidar.num_rays)
         arrays = [
             _validated(name, value, width)
@@ -155,6 +179,36 @@ class ValueFunction:
             )
         value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
         return (value[0], grad[0]) if single else (value, grad)
+
+    def _bound_single(self, state, disturbance_bound, lidar) -> bool:
+        """Copies one query into the bound buffers and says whether it is valid.
+
+        The general path's checks on the same float32 values, in fewer calls; False (also for
+        inputs this path does not take: lists, integer arrays) sends the query down the general
+        path, which raises the error that names the problem or evaluates it.
+        """
+        values = (state, disturbance_bound, lidar)
+        for value, buffer in zip(values, self._inputs, strict=True):
+            if not (
+                isinstance(value, np.ndarray) and value.dtype.kind == "f" and value.shape == buffer.shape[1:]
+            ):
+                return False
+        state_buffer, bound_buffer, lidar_buffer = self._inputs
+        state_buffer[0] = state
+        bound_buffer[0] = disturbance_bound
+        lidar_buffer[0] = lidar
+        # the float32 values as Python floats (exact), compared with float32 limits
+        x, y, theta = state_buffer[0].tolist()
+        bound = bound_buffer[0].tolist()
+        lo, hi = self._bound_range
+        # a NaN fails every comparison and an infinity every range, so these also check finiteness
+        return bool(
+            math.isfinite(x + y + theta)
+            and lo[0] <= bound[0] <= hi[0]
+            and lo[1] <= bound[1] <= hi[1]
+            and lidar_buffer.min() >= self._lidar_range[0]
+            and lidar_buffer.max() <= self._lidar_range[1]
+        )
 
 
 def _validated(name: str, value: np.ndarray, width: int) -> np.ndarray:
