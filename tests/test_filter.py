@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,17 @@ import torch
 
 from data.datamodule import GridPairDataModule
 from export.graph import export_onnx
-from ocr_vn.runtime import MODES, DisturbanceEstimator, SafetyFilter, ValueFunction
+from ocr_vn.runtime import (
+    MODES,
+    OBJECTIVES,
+    DisturbanceEstimator,
+    SafetyFilter,
+    StallDetector,
+    TieBreak,
+    ValueFunction,
+    solve_filter_qp,
+)
+from ocr_vn.runtime.filter import DEFAULT_WEIGHTS
 from ocr_vn.runtime.value_function import encode_metadata
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
 from ocr_vn.spec import CalibrationSpec, DeploymentSpec
@@ -161,3 +172,200 @@ def test_front_cone_ignores_what_is_behind(fitted) -> None:
     front = np.abs(bearings) <= np.pi / 4
     np.testing.assert_array_equal(cleaned[front], np.clip(near.scan[front], 0.2, 10.0))
     np.testing.assert_array_equal(cleaned[~front], 10.0)
+
+
+def test_single_queries_take_the_bound_buffers_and_agree_with_the_batch_path(fitted) -> None:
+    value_function, far, near = fitted
+    rng = np.random.default_rng(0)
+    previous = None
+    for case in (far, near):
+        for _ in range(20):
+            state = case.state.astype(np.float64) + rng.normal(0, 0.1, 3)
+            bound = rng.uniform(value_function.spec.disturbance_lo, value_function.spec.disturbance_hi)
+            scan = case.scan.astype(np.float64)
+            value, grad = value_function(state, bound, scan)
+            batch_value, batch_grad = value_function(state[None], bound[None], scan[None])
+            assert value == batch_value[0] and grad.shape == (3,)
+            np.testing.assert_array_equal(grad, batch_grad[0])
+            if previous is not None:  # an earlier result is not overwritten by the buffers
+                np.testing.assert_array_equal(previous[1], previous[2])
+            previous = (grad, grad, grad.copy())
+    state, bound, scan = far.state.astype(np.float64), np.zeros(2), far.scan.astype(np.float64)
+    with pytest.raises(ValueError, match="state holds NaN"):
+        value_function(np.array([np.nan, 0.0, 0.0]), bound, scan)
+    with pytest.raises(ValueError, match="outside the trained range"):
+        value_function(state, np.array([5.0, 0.0]), scan)
+    bad_scan = scan.copy()
+    bad_scan[3] = 50.0
+    with pytest.raises(ValueError, match="lidar reading 50.0 m lies outside"):
+        value_function(state, bound, bad_scan)
+    bad_scan[3] = np.inf
+    with pytest.raises(ValueError, match="lidar holds NaN"):
+        value_function(state, bound, bad_scan)
+
+
+def test_a_clean_scan_takes_the_fast_path_with_the_same_result(fitted) -> None:
+    value_function, far, _ = fitted
+    for cone in (None, np.pi / 2):
+        safety = SafetyFilter(value_function, mode="ocr_no_de", front_cone=cone)
+        scan = np.clip(far.scan.astype(np.float64), 0.2, 10.0)
+        cleaned, count = safety.clean_scan(scan)
+        expected, expected_count = safety.clean_scan(list(scan))  # a list takes the general path
+        np.testing.assert_array_equal(cleaned, expected)
+        assert count == expected_count == 0 and cleaned is not scan
+
+
+@dataclass
+class StubValueFunction:
+    """A value function whose V and dV/dx_r the test sets: the filter's decisions by hand."""
+
+    value: float
+    grad: np.ndarray
+    spec: DeploymentSpec = field(default_factory=DeploymentSpec)
+    delta: float = 0.0
+
+    def __call__(self, state, disturbance_bound, lidar) -> tuple[np.float32, np.ndarray]:
+        return np.float32(self.value), np.asarray(self.grad, dtype=np.float32)
+
+
+HEAD_ON = np.array([-1.0, 0.0, 0.0])  # facing +x, the value falls straight ahead
+OPEN_SCAN = np.full(100, 10.0)
+BOX = (np.array([0.0, -2.0]), np.array([2.0, 2.0]))
+
+
+def constraint_holds(grad, theta, bound, twist, slack) -> bool:
+    a = np.array([grad[0] * np.cos(theta) + grad[1] * np.sin(theta), grad[2]])
+    c = bound[0] * np.hypot(grad[0], grad[1]) + bound[1] * abs(grad[2])
+    return a @ twist + slack >= c - 1e-9
+
+
+@pytest.mark.parametrize("objective", OBJECTIVES)
+def test_every_objective_solves_the_same_constraint_exactly(objective: str) -> None:
+    grad = np.array([-0.8, 0.3, 0.4], dtype=np.float32).astype(np.float64)
+    safety = SafetyFilter(StubValueFunction(-0.1, grad), mode="ocr_no_de", objective=objective)
+    nominal, state = np.array([1.5, -0.3]), np.array([0.0, 0.0, 0.2])
+    twist, record = safety(nominal, state, OPEN_SCAN)
+    assert record.active and record.turn == 0 and not record.blocked  # not head-on: no tie-break
+    weights = None if objective == "paper" else DEFAULT_WEIGHTS
+    expected, slack = solve_filter_qp(nominal, grad, 0.2, np.zeros(2), *BOX, weights=weights)
+    np.testing.assert_array_equal(twist, expected)
+    assert record.slack == float(slack) and constraint_holds(grad, 0.2, np.zeros(2), twist, record.slack)
+
+
+def test_the_weighted_objective_turns_where_the_paper_brakes() -> None:
+    grad = np.array([-1.0, 0.0, 0.5])
+    twists = {
+        objective: SafetyFilter(StubValueFunction(-0.1, grad), mode="ocr_no_de", objective=objective)(
+            np.array([1.5, 0.0]), np.zeros(3), OPEN_SCAN
+        )[0]
+        for objective in ("paper", "weighted")
+    }
+    assert twists["weighted"][0] > twists["paper"][0] + 0.5  # keeps more speed
+    assert twists["weighted"][1] > twists["paper"][1] + 0.5  # by turning left, where V rises
+
+
+def turning_filter(grad, value=-0.1, **tie_break) -> tuple[SafetyFilter, StubValueFunction]:
+    stub = StubValueFunction(value, np.asarray(grad, dtype=np.float64))
+    return SafetyFilter(stub, mode="ocr_no_de", objective="turn", tie_break=TieBreak(**tie_break)), stub
+
+
+def scan_blocked_on(side: int) -> np.ndarray:
+    """An open scan with obstacles at 0.5 m in the front quarter on the left (+1) or right (-1)."""
+    bearings = np.linspace(-np.pi, np.pi, 100, endpoint=False)
+    scan = OPEN_SCAN.copy()
+    scan[(side * bearings > 0.2) & (side * bearings < np.pi / 2)] = 0.5
+    return scan
+
+
+def test_tie_break_turns_towards_larger_dv_dtheta_then_the_free_side() -> None:
+    nominal = np.array([1.5, 0.0])
+    for g3, side in ((0.25, 1), (-0.25, -1)):  # float32-exact, as the network returns them
+        safety, _ = turning_filter([-1.0, 0.0, g3])
+        twist, record = safety(nominal, np.zeros(3), OPEN_SCAN)
+        assert record.turn == side and np.sign(twist[1]) == side
+        target = np.array([1.5, side * safety.tie_break.turn_rate])
+        expected, slack = solve_filter_qp(
+            target, np.array([-1.0, 0.0, g3]), 0.0, np.zeros(2), *BOX, weights=DEFAULT_WEIGHTS
+        )
+        np.testing.assert_array_equal(twist, expected)
+        assert constraint_holds([-1.0, 0.0, g3], 0.0, np.zeros(2), twist, record.slack)
+    # dV/dtheta about zero: the freer side of the scan decides; a symmetric scan turns left
+    safety, _ = turning_filter(HEAD_ON)
+    assert safety(nominal, np.zeros(3), scan_blocked_on(1))[1].turn == -1
+    safety, _ = turning_filter(HEAD_ON)
+    assert safety(nominal, np.zeros(3), scan_blocked_on(-1))[1].turn == 1
+    safety, _ = turning_filter(HEAD_ON)
+    assert safety(nominal, np.zeros(3), OPEN_SCAN)[1].turn == 1
+    # side="scan" asks the scan first
+    safety, _ = turning_filter([-1.0, 0.0, 0.25], side="scan")
+    assert safety(nominal, np.zeros(3), scan_blocked_on(1))[1].turn == -1
+    safety, _ = turning_filter([-1.0, 0.0, 0.25], side="gradient")
+    assert safety(nominal, np.zeros(3), scan_blocked_on(1))[1].turn == 1
+
+
+def test_the_free_side_is_taken_relative_to_the_current_heading() -> None:
+    safety, _ = turning_filter(HEAD_ON)
+    # obstacles at scan bearings 0.2 to pi/2: the front-left quarter while the robot still faces
+    # the scan's heading, its front-right one once it has turned 90 degrees left
+    assert safety.free_side(scan_blocked_on(1), 0.0) == -1
+    assert safety.free_side(scan_blocked_on(1), np.pi / 2) == 1
+
+
+def test_tie_break_holds_its_side_while_active_and_only_head_on() -> None:
+    safety, stub = turning_filter([-1.0, 0.0, 0.25])
+    nominal = np.array([1.5, 0.0])
+    assert safety(nominal, np.zeros(3), OPEN_SCAN)[1].turn == 1
+    stub.grad = np.array([-1.0, 0.0, -0.25])  # the gradient now prefers the right: it keeps left
+    assert safety(nominal, np.zeros(3), OPEN_SCAN)[1].turn == 1
+    stub.value = 1.0  # the filter lets the nominal through: the held side is forgotten
+    twist, record = safety(nominal, np.zeros(3), OPEN_SCAN)
+    assert not record.active and record.turn == 0
+    np.testing.assert_array_equal(twist, nominal)
+    stub.value = -0.1
+    assert safety(nominal, np.zeros(3), OPEN_SCAN)[1].turn == -1
+    # 60 degrees off head-on is outside the default 30 degree cone: the weighted QP alone
+    oblique = np.array([-math.cos(math.pi / 3), math.sin(math.pi / 3), 0.0], dtype=np.float32).astype(float)
+    safety, _ = turning_filter(oblique)
+    twist, record = safety(nominal, np.zeros(3), OPEN_SCAN)
+    assert record.turn == 0
+    np.testing.assert_array_equal(
+        twist, solve_filter_qp(nominal, oblique, 0.0, np.zeros(2), *BOX, weights=DEFAULT_WEIGHTS)[0]
+    )
+
+
+def test_the_stall_detector_says_blocked_after_its_steps() -> None:
+    stub = StubValueFunction(-0.1, HEAD_ON)
+    safety = SafetyFilter(stub, mode="ocr_no_de", stall=StallDetector(steps=3))
+    drive = np.array([1.5, 0.0])
+    blocked = [safety(drive, np.zeros(3), OPEN_SCAN)[1].blocked for _ in range(4)]
+    assert blocked == [False, False, True, True]  # the paper objective brakes to v = 0 and waits
+    # a nominal that does not ask to drive is not blocked, and the count starts again
+    assert not safety(np.array([0.3, 0.0]), np.zeros(3), OPEN_SCAN)[1].blocked
+    assert not safety(drive, np.zeros(3), OPEN_SCAN)[1].blocked
+    stub.value = 1.0  # passing the nominal resets it too
+    assert not safety(drive, np.zeros(3), OPEN_SCAN)[1].blocked
+    stub.value = -0.1
+    assert [safety(drive, np.zeros(3), OPEN_SCAN)[1].blocked for _ in range(3)] == [False, False, True]
+    # a filter that keeps the robot moving is not blocked: the value falls only when turning
+    stub.grad = np.array([0.0, 0.0, -1.0])
+    assert not any(safety(np.array([1.5, 1.0]), np.zeros(3), OPEN_SCAN)[1].blocked for _ in range(5))
+
+
+def test_bad_objective_options_raise() -> None:
+    stub = StubValueFunction(0.0, HEAD_ON)
+    with pytest.raises(ValueError, match=r"available objectives: \('paper', 'weighted', 'turn'\)"):
+        SafetyFilter(stub, objective="cbf")
+    with pytest.raises(ValueError, match="objective 'paper' is the unweighted eq. 16"):
+        SafetyFilter(stub, objective="paper", weights=(2.0, 1.0))
+    with pytest.raises(ValueError, match=r"got \[1.0, -1.0\]"):
+        SafetyFilter(stub, objective="weighted", weights=(1.0, -1.0))
+    with pytest.raises(ValueError, match="has no tie-break"):
+        SafetyFilter(stub, objective="weighted", tie_break=TieBreak())
+    with pytest.raises(ValueError, match=r"available: \('gradient', 'scan'\)"):
+        TieBreak(side="random")
+    with pytest.raises(ValueError, match="turn_rate"):
+        TieBreak(turn_rate=0.0)
+    with pytest.raises(ValueError, match="stall steps must be an integer >= 1, got 0"):
+        StallDetector(steps=0)
+    with pytest.raises(ValueError, match="stall speeds"):
+        StallDetector(speed=1.0, nominal_speed=0.5)

@@ -1,17 +1,27 @@
 """Robot-side runtime (numpy and onnxruntime only): value-network wrapper, estimator, QP, filter."""
 
 from ocr_vn.runtime.estimator import BoundEstimate, DisturbanceEstimator
-from ocr_vn.runtime.filter import MODES, FilterRecord, SafetyFilter
+from ocr_vn.runtime.filter import (
+    MODES,
+    OBJECTIVES,
+    FilterRecord,
+    SafetyFilter,
+    StallDetector,
+    TieBreak,
+)
 from ocr_vn.runtime.qp import solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import MetadataError, ValueFunction
 
 __all__ = [
     "MODES",
+    "OBJECTIVES",
     "BoundEstimate",
     "DisturbanceEstimator",
     "FilterRecord",
     "MetadataError",
     "SafetyFilter",
+    "StallDetector",
+    "TieBreak",
     "ValueFunction",
     "solve_filter_qp",
     "tie_break_nominal",

@@ -5,6 +5,26 @@ passes the nominal twist when V_psi > delta and otherwise returns the exact solu
 eq. 16 (``solve_filter_qp``). Modes: ``ocr`` (estimated disturbance bound, calibrated delta),
 ``ocr_no_de`` (bound fixed at zero), ``ocr_no_cal`` (delta = 0).
 
+Objectives (``OBJECTIVES``): which of the safe twists the QP picks. The constraint of eq. 16,
+and so the safety argument, is the same for all of them.
+
+- ``paper``: the nearest safe twist, ||omega - omega_nom||^2 (eq. 16 as published).
+- ``weighted``: k_v (v - v_nom)^2 + k_w (w - w_nom)^2 with k_v > k_w by default
+  (``DEFAULT_WEIGHTS``), so the filter turns before it brakes. A minimum-deviation QP in front of
+  an obstacle mostly brakes, and its solutions have stable equilibria on the boundary of the safe
+  set (Reis, Aguiar and Tabuada 2021, "Control Barrier Function based Quadratic Programs
+  Introduce Undesirable Asymptotically Stable Equilibria"): the robot stops and the nominal
+  planner keeps asking to drive on.
+- ``turn``: ``weighted`` plus a tie-break (``TieBreak``, ``tie_break_nominal``). Head-on, dV/dtheta
+  is about zero, so turning does not help the constraint and no weight makes the QP turn: where
+  the nominal drives nearly straight into the constraint, the QP is solved for the nominal with a
+  turn to one side, chosen by the sign of dV/dtheta or by the freer side of the scan, and kept
+  until the filter lets the nominal through again (so it does not dither between sides).
+
+Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
+the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
+planner can react (replan, back off) instead of waiting.
+
 Sensor faults never stop the control loop. A NaN, infinite or negative reading is not a miss (a
 ray that hits nothing already reads the maximum range): it is read as the minimum range, so the
 filter intervenes rather than trusts it. A scan of the wrong length, or one older than
@@ -13,15 +33,78 @@ filter intervenes rather than trusts it. A scan of the wrong length, or one olde
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ocr_vn.runtime.estimator import DisturbanceEstimator
-from ocr_vn.runtime.qp import solve_filter_qp
+from ocr_vn.runtime.qp import check_weights, solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import ValueFunction
 
 MODES = ("ocr", "ocr_no_de", "ocr_no_cal")
+OBJECTIVES = ("paper", "weighted", "turn")
+TURN_SIDES = ("gradient", "scan")
+DEFAULT_WEIGHTS = (10.0, 1.0)  # (k_v (m/s)^-2, k_w (rad/s)^-2): a v change costs 10 times a w change
+
+
+@dataclass(frozen=True)
+class TieBreak:
+    """The ``turn`` objective's tie-break (see ``ocr_vn.runtime.qp.tie_break_nominal``).
+
+    Attributes:
+        opposed_angle: rad; it fires when the nominal's planar motion lies within this angle of
+            -(dV/dx, dV/dy) and the nominal violates the constraint.
+        turn_rate: rad/s, the least turn rate the modified nominal asks for (the QP may give less).
+        side: which rule picks the side first: ``gradient`` (the sign of dV/dtheta, the turn that
+            raises V) or ``scan`` (the front quarter, left or right of the heading, with the
+            larger mean range); the other decides when the first cannot, then left.
+        gradient_tolerance: m/rad; |dV/dtheta| at or below it expresses no preference.
+        scan_tolerance: m; mean ranges of the two quarters closer than this express none.
+    """
+
+    opposed_angle: float = math.pi / 6
+    turn_rate: float = math.pi / 4
+    side: str = "gradient"
+    gradient_tolerance: float = 1e-2
+    scan_tolerance: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.side not in TURN_SIDES:
+            raise ValueError(f"tie-break side {self.side!r} not found; available: {TURN_SIDES}")
+        if not 0 <= self.opposed_angle <= math.pi / 2:
+            raise ValueError(f"opposed_angle must lie in [0, pi/2] rad, got {self.opposed_angle}")
+        if not self.turn_rate > 0:
+            raise ValueError(f"turn_rate must be positive (rad/s), got {self.turn_rate}")
+        if not (self.gradient_tolerance >= 0 and self.scan_tolerance >= 0):
+            raise ValueError(
+                f"tolerances must be >= 0, got gradient_tolerance={self.gradient_tolerance}, "
+                f"scan_tolerance={self.scan_tolerance}"
+            )
+
+
+@dataclass(frozen=True)
+class StallDetector:
+    """When a record says ``blocked`` (the measure of issue 14's stall tables, at the filter).
+
+    Attributes:
+        steps: consecutive control steps the condition must hold (50 = 1 s at 50 Hz).
+        speed: m/s; the filtered v is under it...
+        nominal_speed: m/s; ...while the nominal v is above it, and the QP is active.
+    """
+
+    steps: int = 50
+    speed: float = 0.05
+    nominal_speed: float = 0.5
+
+    def __post_init__(self) -> None:
+        if isinstance(self.steps, bool) or int(self.steps) != self.steps or self.steps < 1:
+            raise ValueError(f"stall steps must be an integer >= 1, got {self.steps}")
+        if not 0 <= self.speed <= self.nominal_speed:
+            raise ValueError(
+                f"stall speeds must satisfy 0 <= speed <= nominal_speed (m/s), got {self.speed} "
+                f"and {self.nominal_speed}"
+            )
 
 
 @dataclass(frozen=True)
@@ -36,6 +119,8 @@ class FilterRecord:
         slack: the QP's slack (0 when inactive).
         faulty_rays: readings treated as faults at this step (all of them for a bad or stale scan).
         bound_clipped: whether the estimator clipped the bound to the trained range.
+        turn: the tie-break's side at this step: +1 left, -1 right, 0 when it did not fire.
+        blocked: the stall detector's verdict (see ``StallDetector``).
     """
 
     value: float
@@ -45,6 +130,8 @@ class FilterRecord:
     slack: float
     faulty_rays: int
     bound_clipped: bool
+    turn: int
+    blocked: bool
 
 
 @dataclass
@@ -71,6 +158,10 @@ class SafetyFilter:
         max_scan_age: scans older than this (s) count as stale.
         delta: the level to compare V_psi with (m); None uses the calibrated one (a delta sweep
             overrides it; mode ``ocr_no_cal`` always uses 0).
+        objective: one of ``OBJECTIVES`` (see the module); ``paper`` is eq. 16 as published.
+        weights: (k_v, k_w) of ``weighted`` and ``turn``; None is ``DEFAULT_WEIGHTS``.
+        tie_break: the ``turn`` objective's settings; None is ``TieBreak()``.
+        stall: when records say ``blocked``; None is ``StallDetector()``.
     """
 
     def __init__(
@@ -82,27 +173,64 @@ class SafetyFilter:
         front_cone: float | None = None,
         max_scan_age: float = 0.5,
         delta: float | None = None,
+        objective: str = "paper",
+        weights: tuple[float, float] | None = None,
+        tie_break: TieBreak | None = None,
+        stall: StallDetector | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
         if mode != "ocr_no_cal" and delta is None and value_function.delta is None:
             raise ValueError(f"mode {mode!r} needs a calibrated model (delta); use mode 'ocr_no_cal'")
+        if objective not in OBJECTIVES:
+            raise ValueError(f"filter objective {objective!r} not found; available objectives: {OBJECTIVES}")
+        if objective == "paper" and weights is not None:
+            raise ValueError(
+                f"objective 'paper' is the unweighted eq. 16 and takes no weights (got {weights}); "
+                "use objective 'weighted' or 'turn'"
+            )
+        if objective != "turn" and tie_break is not None:
+            raise ValueError(f"objective {objective!r} has no tie-break (got {tie_break}); use 'turn'")
         self.value_function = value_function
         self.mode = mode
         self.estimator = estimator
         self.slack_weight = slack_weight
         self.max_scan_age = max_scan_age
         self.delta = 0.0 if mode == "ocr_no_cal" else float(value_function.delta if delta is None else delta)
+        self.objective = objective
+        self.weights = (
+            None if objective == "paper" else check_weights(DEFAULT_WEIGHTS if weights is None else weights)
+        )
+        self.tie_break = (tie_break or TieBreak()) if objective == "turn" else None
+        self.stall = stall or StallDetector()
         self.lidar = value_function.spec.lidar
         self._box_lo, self._box_hi = value_function.spec.control.lo, value_function.spec.control.hi
         self._bound_lo = np.asarray(value_function.spec.disturbance_lo)
         self._bound_hi = np.asarray(value_function.spec.disturbance_hi)
-        self._masked = None if front_cone is None else np.abs(self.lidar.bearings()) > front_cone / 2
+        self._bearings = self.lidar.bearings()
+        self._masked = None if front_cone is None else np.abs(self._bearings) > front_cone / 2
+        self._zero_bound = np.clip(np.zeros(2), self._bound_lo, self._bound_hi)
+        self._turn = 0  # the side the tie-break holds to while the QP stays active
+        self._stalled = 0  # consecutive steps of the stall condition
         self.faults = FaultCounts()
 
     def clean_scan(self, scan: np.ndarray, age: float = 0.0) -> tuple[np.ndarray, int]:
         """The scan as the network should read it (num_rays,), and how many readings were faults."""
         lidar = self.lidar
+        if (
+            isinstance(scan, np.ndarray)
+            and scan.dtype == np.float64
+            and scan.shape == (lidar.num_rays,)
+            and age <= self.max_scan_age
+            # a NaN fails both comparisons, so this also checks finiteness
+            and scan.min() >= lidar.min_range
+            and scan.max() <= lidar.max_range
+        ):
+            # the usual scan: nothing to replace or clip
+            cleaned = scan.copy()
+            if self._masked is not None:
+                cleaned[self._masked] = lidar.max_range
+            return cleaned, 0
         scan = np.asarray(scan, dtype=np.float64)
         if scan.shape != (lidar.num_rays,):
             self.faults.wrong_length_scans += 1
@@ -123,11 +251,38 @@ class SafetyFilter:
     ) -> tuple[np.ndarray, bool]:
         """The bound for this step: zero (ocr_no_de), the estimator's, or the trained maximum."""
         if self.mode == "ocr_no_de":
-            return np.clip(np.zeros(2), self._bound_lo, self._bound_hi), False
+            return self._zero_bound.copy(), False
         if self.estimator is None or pose is None:
             return self._bound_hi.copy(), False
         estimate = self.estimator.update(pose, applied_twist)
         return estimate.bound, estimate.clipped
+
+    def free_side(self, scan: np.ndarray, heading: float) -> int:
+        """+1 when the front-left quarter of ``scan`` is freer than the front-right, -1 for the
+        reverse, 0 when their mean ranges differ by at most the tie-break's ``scan_tolerance``.
+
+        Args:
+            scan: (num_rays,) cleaned ranges (m), bearings in the scan's frame.
+            heading: the robot's heading in the scan's frame (rad), theta_r.
+        """
+        relative = (self._bearings - heading + math.pi) % (2 * math.pi) - math.pi
+        left = scan[(relative > 0) & (relative <= math.pi / 2)]
+        right = scan[(relative < 0) & (relative >= -math.pi / 2)]
+        difference = float(left.mean() - right.mean()) if left.size and right.size else 0.0
+        tolerance = self.tie_break.scan_tolerance if self.tie_break is not None else 0.0
+        return 0 if abs(difference) <= tolerance else (1 if difference > 0 else -1)
+
+    def _turn_side(self, grad: np.ndarray, scan: np.ndarray, heading: float) -> int:
+        """The tie-break's side: the held one, else the first rule that decides, else left."""
+        if self._turn:
+            return self._turn
+        g3 = float(grad[2])
+        by_gradient = 0 if abs(g3) <= self.tie_break.gradient_tolerance else (1 if g3 > 0 else -1)
+        by_scan = self.free_side(scan, heading)
+        first, second = (
+            (by_gradient, by_scan) if self.tie_break.side == "gradient" else (by_scan, by_gradient)
+        )
+        return first or second or 1
 
     def __call__(
         self,
@@ -164,9 +319,25 @@ class SafetyFilter:
         value = float(value)
         self.faults.steps += 1
         if value > self.delta:
-            return nominal, FilterRecord(value, self.delta, bound, False, 0.0, faulty, clipped)
-        twist, slack = solve_filter_qp(
-            nominal, grad, relative_state[2], bound, self._box_lo, self._box_hi, self.slack_weight
-        )
+            self._turn = self._stalled = 0
+            record = FilterRecord(value, self.delta, bound, False, 0.0, faulty, clipped, 0, False)
+            return nominal, record
+        target, turn = nominal, 0
+        if self.tie_break is not None:
+            turned, fires = tie_break_nominal(
+                nominal, grad, relative_state[2], bound, 1,
+                self.tie_break.turn_rate, self.tie_break.opposed_angle,
+            )  # fmt: skip
+            if fires:  # the side is looked up only here: it reads the scan
+                turn = self._turn = self._turn_side(grad, cleaned, float(relative_state[2]))
+                target = np.array([turned[0], turn * turned[1]])
+        theta = relative_state[2]
+        box = (self._box_lo, self._box_hi)
+        twist, slack = solve_filter_qp(target, grad, theta, bound, *box, self.slack_weight, self.weights)
         self.faults.interventions += 1
-        return twist, FilterRecord(value, self.delta, bound, True, float(slack), faulty, clipped)
+        stalled = twist[0] < self.stall.speed and nominal[0] > self.stall.nominal_speed
+        self._stalled = self._stalled + 1 if stalled else 0
+        blocked = self._stalled >= self.stall.steps
+        return twist, FilterRecord(
+            value, self.delta, bound, True, float(slack), faulty, clipped, turn, blocked
+        )
