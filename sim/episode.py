@@ -110,7 +110,8 @@ class EpisodeSpec:
 
 @dataclass(frozen=True)
 class Step:
-    """One control step (the fields of ``EpisodeResult``, for one step; see there)."""
+    """One control step: the fields of ``EpisodeResult`` for one step (see there), and ``scan_age``
+    (s, how old the scan the filter read was)."""
 
     pose: np.ndarray
     nominal: np.ndarray
@@ -120,6 +121,7 @@ class Step:
     speed: float
     scan: np.ndarray
     scan_pose: np.ndarray
+    scan_age: float
     record: FilterRecord | None
     outcome: str | None
 
@@ -171,13 +173,9 @@ class Episode:
             self._scan, self._scan_pose, self._scan_index = self.lidar.scan(), pose, self.index
         if nominal is None:
             nominal = self.planner(pose, self._scan)
+        age = (self.index - self._scan_index) * spec.control_period
         observation = Observation(
-            to_origin_frame(pose, self._scan_pose),
-            self._scan,
-            (self.index - self._scan_index) * spec.control_period,
-            pose,
-            true_pose,
-            self._previous,
+            to_origin_frame(pose, self._scan_pose), self._scan, age, pose, true_pose, self._previous
         )
         records = len(self.filter.records)
         twist, active = self.filter(np.asarray(nominal, dtype=float), observation)
@@ -199,6 +197,7 @@ class Episode:
             speed=float(np.hypot(*scene.velocity[:2])),
             scan=self._scan,
             scan_pose=self._scan_pose,
+            scan_age=age,
             record=self.filter.records[-1] if len(self.filter.records) > records else None,
             outcome=outcome,
         )

@@ -12,6 +12,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from sim.go1 import Go1Scene
+from sim.locomotion import Go1Controller
 from sim.robot import TRACKERS, Tracker
 from sim.scene import Scene, SceneSpec
 
@@ -37,8 +39,11 @@ def _disc_tracker(name: str) -> LowLevelPolicy:
     return LowLevelPolicy(Scene.build, controller)
 
 
-POLICIES: dict[str, LowLevelPolicy] = {name: _disc_tracker(name) for name in TRACKERS}
-# the legged robot: "go1": LowLevelPolicy(sim.go1.Go1Scene.build, sim.locomotion.Go1Controller)
+POLICIES: dict[str, LowLevelPolicy] = {
+    **{name: _disc_tracker(name) for name in TRACKERS},
+    # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`
+    "go1": LowLevelPolicy(Go1Scene.build, Go1Controller),
+}
 
 
 def policy(name: str) -> LowLevelPolicy:

@@ -1,0 +1,95 @@
+"""Every registered planner x policy x filter runs a short episode (shapes, finiteness, determinism)."""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calibration.__main__ import calibrate
+from export.__main__ import export
+from ocr_vn.runtime import ValueFunction
+from sim.episode import OUTCOMES, Episode, EpisodeResult, EpisodeSpec, run_episode
+from sim.filters import FILTERS
+from sim.oracle import OracleGrids
+from sim.planners import PLANNERS
+from sim.policies import POLICIES
+
+# close in front of a pillar, so that every filter has something to decide within the episode
+PILLAR = np.array([[0.0, 0.0, 0.8]])
+START = (-1.6, 0.0, 0.0)
+STEP_ARRAYS = ("poses", "nominal", "applied", "active", "clearance", "speed", "scans", "scan_poses")
+
+
+@pytest.fixture(scope="module")
+def value_function(compose_config, smoke_artifacts: Path) -> ValueFunction:
+    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
+        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+    return ValueFunction.load(smoke_artifacts / "export" / "ocr_vn.onnx")
+
+
+@pytest.fixture(scope="module")
+def grids() -> OracleGrids:
+    """One cache for the module: the oracles' grids of the pillar are solved once, not per case."""
+    return OracleGrids()
+
+
+def needs_go1(policy: str) -> None:
+    if policy == "go1" and importlib.util.find_spec("mujoco_playground") is None:
+        pytest.skip("the Go1 model needs `pip install --no-deps playground==0.2.0`")
+
+
+@pytest.mark.parametrize("filter_name", list(FILTERS))
+@pytest.mark.parametrize("policy", list(POLICIES))
+@pytest.mark.parametrize("planner", list(PLANNERS))
+def test_every_combination_runs_a_short_deterministic_episode(
+    planner: str, policy: str, filter_name: str, value_function: ValueFunction, grids: OracleGrids
+) -> None:
+    needs_go1(policy)
+    spec = EpisodeSpec(PILLAR, planner=planner, policy=policy, filter=filter_name, start=START, timeout=0.6)
+    first, second = run_episode(spec, value_function, grids), run_episode(spec, value_function, grids)
+    steps = len(first.poses)
+    assert first.outcome in OUTCOMES and 0 < steps <= 30
+    rays = value_function.spec.lidar.num_rays
+    shapes = {"poses": (3,), "nominal": (2,), "applied": (2,), "active": (), "clearance": (), "speed": ()}
+    shapes |= {"scans": (rays,), "scan_poses": (3,)}
+    for name in STEP_ARRAYS:
+        array = getattr(first, name)
+        assert array.shape == (steps, *shapes[name]), name
+        assert np.all(np.isfinite(array)), name
+        np.testing.assert_array_equal(array, getattr(second, name), err_msg=name)
+    assert first.active.dtype == bool and (first.outcome, first.duration) == (second.outcome, second.duration)
+    box = value_function.spec.control
+    assert np.all(first.applied >= box.lo - 1e-9) and np.all(first.applied <= box.hi + 1e-9)
+    if filter_name in ("none", "cbf"):
+        assert first.records == [] and first.delta is None
+    else:
+        assert len(first.records) == steps and first.delta is not None
+        np.testing.assert_array_equal([r.active for r in first.records], first.active)
+        assert all(np.isfinite(r.value) and r.bound.shape == (2,) for r in first.records)
+        assert [r.value for r in first.records] == [r.value for r in second.records]
+    if filter_name == "none":
+        np.testing.assert_array_equal(first.applied, first.nominal)
+    assert set(first.metrics) >= {"v_bar", "r_bar", "q_bar", "stall", "first_intervention", "deviation"}
+
+
+def test_the_step_function_takes_a_given_nominal_and_reports_the_scan_age(value_function) -> None:
+    spec = EpisodeSpec(PILLAR, planner="PS", filter="ocr", start=START)
+    episode = Episode(spec, value_function)
+    assert episode.lidar.spec == value_function.spec.lidar  # the model's sensor, not the default
+    command = np.array([0.7, -0.3])
+    steps = [episode.step(command) for _ in range(6)]
+    assert all(np.array_equal(s.nominal, command) for s in steps)  # the planner is not asked
+    # a scan every 0.1 s = 5 control steps: the scan is held, and the filter sees its age
+    assert [s.scan_pose.tolist() == steps[0].scan_pose.tolist() for s in steps] == [True] * 5 + [False]
+    np.testing.assert_allclose([s.scan_age for s in steps], [0.0, 0.02, 0.04, 0.06, 0.08, 0.0])
+
+
+def test_the_result_fields_are_documented() -> None:
+    documented = EpisodeResult.__doc__
+    for field in fields(EpisodeResult):
+        assert f"{field.name}:" in documented, field.name
