@@ -1,23 +1,37 @@
-"""Benchmark of the robot-side filter (issue "Robot-side runtime").
+"""Benchmark of the robot-side filter (issue "Robot-side runtime"; issue 14 item 5).
 
-- ``solve_filter_qp``: one robot, and per robot in a batch of 1,000;
+- ``solve_filter_qp``: one robot, and per robot in a batch of 1,000, for the paper objective
+  and the weighted one;
 - the whole filter step at batch 1 (ONNX Runtime value and gradient, estimator, QP), with the
-  QP active every step (the worst case);
-- beside it, the common alternative: torch autograd for the gradient and a cvxpy QP built anew
+  QP active every step (the worst case), on the deployed model and on the paper-size one
+  (4 x 512), for each objective (``paper``, ``weighted``, ``turn``);
+- beside each, the common alternative: torch autograd for the gradient and a cvxpy QP built anew
   each step, and the ratio.
 
 Usage: ``python bench/bench_filter.py [--model artifacts/export/ocr_vn.onnx] [--checkpoint
-artifacts/model/best.ckpt]``; both come from ``make train``; cvxpy from ``pip install -e ".[bench]"``.
+artifacts/model/best.ckpt]``; both come from ``make train``. Without them the benchmark exports
+randomly initialised networks of the default size (``conf/model/siren.yaml``, 3 x 256) and of
+the paper's: latency depends on the sizes, not on the weights. cvxpy comes from
+``pip install -e ".[bench]"``.
 """
 
 from __future__ import annotations
+
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import torch
 from timing import latency, model_arguments, timed
 
-from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction, solve_filter_qp
+from ocr_vn.siren import OCRValueNetwork, network_kwargs
+from ocr_vn.spec import CalibrationSpec, DeploymentSpec
+
+DEFAULT_SIZE = (3, 256)  # depth, width of conf/model/siren.yaml
+PAPER_SIZE = (4, 512)
+NOMINAL = np.array([2.0, 0.5])
+STATE = np.array([0.05, 0.0, 0.1])
 
 
 def cvxpy_step(net, state, dbar, scan, nominal, lo, hi, slack_weight):
@@ -41,6 +55,55 @@ def cvxpy_step(net, state, dbar, scan, nominal, lo, hi, slack_weight):
     return omega.value
 
 
+def random_model(depth: int, width: int, folder: Path) -> tuple[Path, OCRValueNetwork]:
+    """A randomly initialised network of this size, exported with a placeholder calibration."""
+    import onnx
+
+    from export.graph import export_onnx
+    from ocr_vn.runtime.value_function import encode_metadata
+
+    spec = DeploymentSpec()
+    torch.manual_seed(0)
+    net = OCRValueNetwork(width=width, depth=depth, **network_kwargs(spec)).eval()
+    path = folder / f"random_{depth}x{width}.onnx"
+    export_onnx(net, path)
+    model = onnx.load(str(path))
+    calibration = CalibrationSpec("paper", "uniform_free", 1, 1e-12, 0.01, 0.0, 0.1, ((0.01, 0.0),))
+    values = {
+        "spec": spec.with_calibration(calibration).to_dict(),
+        "checkpoint_sha256": "random weights (bench/bench_filter.py)",
+        "train_config_sha256": None,
+    }
+    for key, value in encode_metadata(values).items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.save(model, str(path))
+    return path, net
+
+
+def filter_step_timing(path: Path, repeats: int, objective: str = "paper") -> tuple[np.ndarray, dict]:
+    """Seconds per whole filter step (repeats,), and the inputs the alternative should see."""
+    vf = ValueFunction.load(path, threads=1)
+    estimator = DisturbanceEstimator(0.02, vf.spec.disturbance_lo, vf.spec.disturbance_hi)
+    safety = SafetyFilter(vf, estimator=estimator, objective=objective)
+    scan = np.full(vf.spec.lidar.num_rays, vf.spec.lidar.max_range)
+    scan[40:60] = 0.5  # an obstacle just ahead
+    pose, twist = np.zeros(3), None
+    for _ in range(estimator.k + estimator.phi + 1):  # fill the estimator's history first
+        twist, _ = safety(np.array([1.0, 0.0]), np.zeros(3), scan, pose=pose, applied_twist=twist)
+        pose = pose + 0.02 * np.array([twist[0] * np.cos(pose[2]), twist[0] * np.sin(pose[2]), twist[1]])
+    # a delta above any value makes the QP run at every step: the worst case for latency
+    safety.delta = np.inf
+    applied = np.array([1.0, 0.0])
+
+    def step() -> None:
+        safety(NOMINAL, STATE, scan, pose=pose, applied_twist=applied)
+
+    seconds = timed(step, repeats)
+    bound = safety.disturbance_bound(pose, applied)[0]
+    box = (vf.spec.control.lo, vf.spec.control.hi)
+    return seconds, {"scan": scan, "bound": bound, "box": box}
+
+
 def main() -> None:
     args = model_arguments(__doc__.splitlines()[0])
 
@@ -53,44 +116,57 @@ def main() -> None:
         rng.uniform(-np.pi, np.pi, n),
         rng.uniform([0, 0], [1, 2], (n, 2)),
     )
-    index = iter(range(10**9))
+    for name, weights in (("paper", None), ("weighted (10, 1)", (10.0, 1.0))):
+        index = iter(range(10**9))
 
-    def one() -> None:
-        i = next(index) % n
-        solve_filter_qp(nominal[i], grad[i], theta[i], dbar[i], lo, hi)
+        def one(weights=weights, index=index) -> None:
+            i = next(index) % n
+            solve_filter_qp(nominal[i], grad[i], theta[i], dbar[i], lo, hi, weights=weights)
 
-    print(f"  solve_filter_qp, one robot:            {latency(timed(one, args.repeats * 5))}")
-    batch = timed(lambda: solve_filter_qp(nominal, grad, theta, dbar, lo, hi), 200)
-    print(f"  solve_filter_qp, batch of {n}: {np.median(batch) / n * 1e6:6.2f} us per robot")
+        single = latency(timed(one, args.repeats * 5))
+        batch = timed(lambda w=weights: solve_filter_qp(nominal, grad, theta, dbar, lo, hi, weights=w), 100)
+        print(
+            f"  solve_filter_qp {name:16s}: one robot {single}; "
+            f"batch of {n}: {np.median(batch) / n * 1e6:5.2f} us per robot"
+        )
 
-    vf = ValueFunction.load(args.model, threads=1)
-    estimator = DisturbanceEstimator(0.02, vf.spec.disturbance_lo, vf.spec.disturbance_hi)
-    safety = SafetyFilter(vf, estimator=estimator)
-    scan = np.full(vf.spec.lidar.num_rays, vf.spec.lidar.max_range)
-    scan[40:60] = 0.5  # an obstacle just ahead
-    pose, twist = np.zeros(3), None
-    for _ in range(estimator.k + estimator.phi + 1):  # fill the estimator's history first
-        twist, _ = safety(np.array([1.0, 0.0]), np.zeros(3), scan, pose=pose, applied_twist=twist)
-        pose = pose + 0.02 * np.array([twist[0] * np.cos(pose[2]), twist[0] * np.sin(pose[2]), twist[1]])
-    # a delta above any value makes the QP run at every step: the worst case for latency
-    safety.delta = np.inf
-    state = np.array([0.05, 0.0, 0.1])
-
-    def filter_step() -> None:
-        safety(np.array([2.0, 0.5]), state, scan, pose=pose, applied_twist=np.array([1.0, 0.0]))
-
-    ours = timed(filter_step, args.repeats)
-    print(f"  filter step at batch 1 (network + estimator + QP): {latency(ours)}")
     try:
         import cvxpy  # noqa: F401
     except ImportError:
+        cvxpy = None
         print('  (cvxpy not installed: pip install -e ".[bench]" for the comparison)')
-        return
-    net = load_network(args.checkpoint).net
-    bound = safety.disturbance_bound(pose, np.array([1.0, 0.0]))[0]
-    theirs = timed(lambda: cvxpy_step(net, state, bound, scan, np.array([2.0, 0.5]), lo, hi, 1e3), 100)
-    print(f"  autograd + cvxpy QP built each step:               {latency(theirs)}")
-    print(f"  ratio (alternative / ours, medians): {np.median(theirs) / np.median(ours):.0f}x")
+    with tempfile.TemporaryDirectory() as folder:
+        models = []
+        if args.model.is_file() and args.checkpoint.is_file():
+            from ocr_vn.checkpoint import load_network
+
+            models.append(("deployed model", args.model, load_network(args.checkpoint).net))
+        else:
+            print(f"  ({args.model} or {args.checkpoint} missing: random networks of the same sizes)")
+            models.append(
+                (f"default {DEFAULT_SIZE[0]} x {DEFAULT_SIZE[1]}",)
+                + random_model(*DEFAULT_SIZE, Path(folder))
+            )
+        models.append((f"paper {PAPER_SIZE[0]} x {PAPER_SIZE[1]}",) + random_model(*PAPER_SIZE, Path(folder)))
+        for name, path, net in models:
+            ours, inputs = filter_step_timing(path, args.repeats)
+            print(f"  {name}: filter step at batch 1 (network + estimator + QP): {latency(ours)}")
+            for objective in ("weighted", "turn"):
+                seconds, _ = filter_step_timing(path, args.repeats, objective=objective)
+                print(f"  {name}: same, objective={objective!r}: {latency(seconds)}")
+            if cvxpy is None:
+                continue
+            lo, hi = inputs["box"]
+            theirs = timed(
+                lambda net=net, inputs=inputs, lo=lo, hi=hi: cvxpy_step(
+                    net, STATE, inputs["bound"], inputs["scan"], NOMINAL, lo, hi, 1e3
+                ),
+                100,
+            )
+            print(f"  {name}: autograd + cvxpy QP built each step:               {latency(theirs)}")
+            print(
+                f"  {name}: ratio (alternative / ours, medians): {np.median(theirs) / np.median(ours):.0f}x"
+            )
 
 
 if __name__ == "__main__":

@@ -196,6 +196,17 @@ def test_tie_break_turns_to_the_given_side_only_when_head_on_and_violating() -> 
     assert fires.all()
 
 
+def test_tie_break_single_robot_path_matches_the_batch() -> None:
+    omega_nom, grad, theta, dbar = random_instances(5000, seed=8)
+    side = np.random.default_rng(8).choice([-1, 1], 5000)
+    batch, batch_fires = tie_break_nominal(omega_nom, grad, theta, dbar, side, 0.7, np.pi / 4)
+    assert 100 < batch_fires.sum() < 4900
+    for i in range(5000):
+        one, fires = tie_break_nominal(omega_nom[i], grad[i], theta[i], dbar[i], int(side[i]), 0.7, np.pi / 4)
+        assert bool(fires) == batch_fires[i]
+        np.testing.assert_array_equal(one, batch[i])
+
+
 def test_tie_break_then_the_qp_escapes_the_head_on_standstill() -> None:
     # dV/dtheta = 0: the constraint only limits v, so every objective brakes to v = 0 and keeps
     # w at the nominal's ~0 (the equilibrium); with the tie-break it brakes while turning

@@ -58,7 +58,7 @@ def solve_filter_qp(
     """
     if not slack_weight > 0:
         raise ValueError(f"slack_weight must be positive, got {slack_weight}")
-    k = _weights(weights)
+    k = check_weights(weights)
     single = _single_robot(omega_nom, grad, theta, dbar)
     if single is not None:
         # one robot: plain floats avoid numpy's per-call overhead (a control loop's case)
@@ -112,7 +112,7 @@ def solve_halfspace_qp(
     lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
     a, c, omega_nom = np.broadcast_arrays(a, c[..., None], omega_nom)
     c = c[..., 0]
-    b = a / (2 * np.array(_weights(weights)))  # d omega / d mu where omega is free
+    b = a / (2 * np.array(check_weights(weights)))  # d omega / d mu where omega is free
 
     def residual(mu: np.ndarray) -> np.ndarray:
         omega = np.clip(omega_nom[..., None, :] + mu[..., None] * b[..., None, :], lo, hi)
@@ -174,6 +174,17 @@ def tie_break_nominal(
         raise ValueError(f"turn_rate must be positive (rad/s), got {turn_rate}")
     if not 0 <= opposed_angle <= math.pi / 2:
         raise ValueError(f"opposed_angle must lie in [0, pi/2] rad, got {opposed_angle}")
+    single = _single_robot(omega_nom, grad, theta, dbar)
+    if single is not None and np.ndim(side) == 0:
+        if abs(side) != 1:
+            raise ValueError(f"side must be +1 (left) or -1 (right), got {side}")
+        (v, w), grad, theta, (dbar_xy, dbar_theta) = single
+        g1, g2, g3 = grad
+        a0, planar = g1 * math.cos(theta) + g2 * math.sin(theta), math.hypot(g1, g2)
+        opposed = v != 0 and planar > 0 and math.copysign(1.0, v) * a0 <= -math.cos(opposed_angle) * planar
+        fires = opposed and a0 * v + g3 * w < dbar_xy * planar + dbar_theta * abs(g3)
+        turned = side * max(abs(w), turn_rate) if fires else w
+        return np.array([v, turned]), np.array(fires)
     omega_nom = np.asarray(omega_nom, dtype=np.float64)
     grad, dbar = np.asarray(grad, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
     side = np.asarray(side, dtype=np.float64)
@@ -189,10 +200,12 @@ def tie_break_nominal(
     return np.stack([v, turned], axis=-1), fires
 
 
-def _weights(weights) -> tuple[float, float]:
+def check_weights(weights: tuple[float, float] | np.ndarray | None) -> tuple[float, float]:
+    """(k_v, k_w) as floats ((1, 1) for None), or a ValueError naming the bad ones."""
     if weights is None:
         return (1.0, 1.0)
-    k = tuple(float(x) for x in np.ravel(weights))
+    # a tuple (how the filter passes them) skips the conversion to an array
+    k = tuple(map(float, weights)) if isinstance(weights, tuple) else tuple(map(float, np.ravel(weights)))
     if len(k) != 2 or not all(math.isfinite(x) and x > 0 for x in k):
         raise ValueError(f"weights must be two finite positive costs (k_v, k_w), got {list(k)}")
     return k
