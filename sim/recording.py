@@ -1,0 +1,401 @@
+"""An episode's log as an MCAP file for Foxglove (issue 16): every control step, scrubbable.
+
+``write_log(spec, result, path)`` writes one MCAP file (zstd-compressed chunks) of JSON messages
+with JSON Schemas; open it with Foxglove (app.foxglove.dev or the desktop app: "Open local
+file"), read it in Python with ``mcap.reader.make_reader``, or inspect it with the ``mcap`` CLI.
+Foxglove's 3D panel draws the ``foxglove.*`` schemas; its Plot panel plots any numeric field of
+the others by path (``/control.applied.v``, ``/filter.value``).
+
+The log needs the ``log`` extra (``pip install -e '.[log]'``: the pure-Python ``mcap`` package,
+about 20 kB); nothing here runs unless ``write_log`` is called.
+
+Time: each message's log and publish time, and its ``timestamp``, is the step's sim time
+``k * control_period`` from 0 (Foxglove shows it as seconds after 1970-01-01). Frame ``world``
+is the arena's (x, y in the floor, z up); ``base_link`` is the robot's disc centre at height 0.
+
+Topics (one message per control step k = 0 .. T-1 unless said otherwise):
+
+- ``/scene`` (``foxglove.SceneUpdate``, once at t = 0): the obstacles as grey cylinders
+  (diameter 2r, height 0.3 m), the walls as cubes, the goal as a translucent gold disc of
+  ``goal_radius``; all in ``world``, m.
+- ``/tf`` (``foxglove.FrameTransform``): ``world`` -> ``base_link``, the true pose (m, yaw as a
+  quaternion about z).
+- ``/robot/pose`` (``foxglove.PoseInFrame``, frame ``world``): the same true pose; Foxglove can
+  draw its history as the path.
+- ``/lidar/points`` (``foxglove.PointCloud``, frame ``world``): the latest scan at step k, one point
+  per ray at the sensor's position (the scan's pose estimate with the LiDAR's mounting offset)
+  plus the reading along the ray's bearing; packed little-endian float32 fields ``x``, ``y``,
+  ``z`` (m; z is the LiDAR height), ``range`` (m) and ``hit`` (1 where the ray hit an obstacle,
+  0 where it read ``max_range``); 20 bytes per point.
+- ``/control`` (``ocr.Control``): ``step``; ``t`` (s); ``pose`` {x m, y m, yaw rad} (true);
+  ``scan_pose`` {x m, y m, yaw rad} (the estimate the latest scan was taken at);
+  ``nominal`` and ``applied`` {v m/s, w rad/s}; ``active`` (bool, the filter replaced the
+  nominal twist); ``clearance`` (m, the disc's distance to the nearest obstacle after the step);
+  ``speed`` (m/s, planar speed after the step).
+- ``/filter`` (``ocr.FilterRecord``, only for filters that keep records: the OCR modes and the
+  oracles): ``step``; ``t`` (s); ``value`` (m, V_psi at x_r, or the exact V for an oracle);
+  ``delta`` (m, the level it is compared with); ``bound`` {xy m/s, theta rad/s} (the disturbance
+  bound fed to the network and the QP); ``active`` (bool); ``slack`` (the QP's slack, 0 when
+  inactive); ``bound_clipped`` (bool); ``faulty_rays`` (count); ``turn`` (+1 left, -1 right, 0);
+  ``blocked`` (bool); and ``gradient`` [3] (dV/dx_r in 1, 1, m/rad) where the record carries one
+  (today's ``FilterRecord`` does not).
+
+The file's metadata record ``episode`` holds the spec and the outcome as strings (JSON for
+arrays): planner, policy, filter, obstacles, start, goal, goal_radius, control_period,
+scan_period, seed, outcome, duration, delta.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ocr_vn.spec import LidarSpec
+from ocr_vn.utils import atomic_write
+from sim.scene import HEIGHT
+
+if TYPE_CHECKING:
+    from sim.episode import EpisodeResult, EpisodeSpec
+
+LIDAR_Z = HEIGHT / 2  # m, the height of the disc scene's rays (``Scene.lidar_height``)
+INSTALL_HINT = "pip install -e '.[log]' (or: pip install 'mcap>=1.2')"
+_FLOAT32 = 7  # foxglove.NumericType
+_POINT_FIELDS = ("x", "y", "z", "range", "hit")
+
+
+def scan_points(scans: np.ndarray, scan_poses: np.ndarray, lidar: LidarSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The world position of every reading and whether it hit something.
+
+    Args:
+        scans: (..., num_rays) ranges (m), misses reading ``lidar.max_range``.
+        scan_poses: (..., 3) the pose (m, m, rad) each scan was taken at.
+        lidar: the sensor (bearings, mounting offset, max range).
+
+    Returns:
+        (..., num_rays, 2) the end points (x, y) in m in the world frame, and (..., num_rays) bool,
+        True where the ray hit an obstacle before ``max_range``.
+    """
+    scans, scan_poses = np.asarray(scans, dtype=np.float64), np.asarray(scan_poses, dtype=np.float64)
+    if scans.shape[-1] != lidar.num_rays or scan_poses.shape[-1] != 3:
+        raise ValueError(
+            f"expected scans (..., {lidar.num_rays}) and scan poses (..., 3), got {scans.shape} and "
+            f"{scan_poses.shape}"
+        )
+    sensor = lidar.sensor_positions(scan_poses)[..., None, :]
+    angles = scan_poses[..., 2:3] + lidar.bearings()
+    points = sensor + scans[..., None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    return points, scans < lidar.max_range
+
+
+def _time(nanoseconds: int) -> dict[str, int]:
+    return {"sec": nanoseconds // 1_000_000_000, "nsec": nanoseconds % 1_000_000_000}
+
+
+def _object(title: str, **properties: Any) -> dict[str, Any]:
+    return {"title": title, "type": "object", "properties": properties}
+
+
+_NUMBER, _INTEGER, _BOOLEAN, _STRING = ({"type": t} for t in ("number", "integer", "boolean", "string"))
+_TIME = _object("time", sec=_INTEGER, nsec=_INTEGER)
+_VECTOR3 = _object("foxglove.Vector3", x=_NUMBER, y=_NUMBER, z=_NUMBER)
+_QUATERNION = _object("foxglove.Quaternion", x=_NUMBER, y=_NUMBER, z=_NUMBER, w=_NUMBER)
+_POSE = _object("foxglove.Pose", position=_VECTOR3, orientation=_QUATERNION)
+_COLOR = _object("foxglove.Color", r=_NUMBER, g=_NUMBER, b=_NUMBER, a=_NUMBER)
+_PLANAR = _object("ocr.PlanarPose", x=_NUMBER, y=_NUMBER, yaw=_NUMBER)
+_TWIST = _object("ocr.Twist", v=_NUMBER, w=_NUMBER)
+_SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.SceneUpdate": _object(
+        "foxglove.SceneUpdate",
+        entities={
+            "type": "array",
+            "items": _object(
+                "foxglove.SceneEntity",
+                timestamp=_TIME,
+                frame_id=_STRING,
+                id=_STRING,
+                frame_locked=_BOOLEAN,
+                cubes={
+                    "type": "array",
+                    "items": _object("foxglove.CubePrimitive", pose=_POSE, size=_VECTOR3, color=_COLOR),
+                },
+                cylinders={
+                    "type": "array",
+                    "items": _object(
+                        "foxglove.CylinderPrimitive",
+                        pose=_POSE,
+                        size=_VECTOR3,
+                        bottom_scale=_NUMBER,
+                        top_scale=_NUMBER,
+                        color=_COLOR,
+                    ),
+                },
+            ),
+        },
+    ),
+    "foxglove.FrameTransform": _object(
+        "foxglove.FrameTransform",
+        timestamp=_TIME,
+        parent_frame_id=_STRING,
+        child_frame_id=_STRING,
+        translation=_VECTOR3,
+        rotation=_QUATERNION,
+    ),
+    "foxglove.PoseInFrame": _object("foxglove.PoseInFrame", timestamp=_TIME, frame_id=_STRING, pose=_POSE),
+    "foxglove.PointCloud": _object(
+        "foxglove.PointCloud",
+        timestamp=_TIME,
+        frame_id=_STRING,
+        pose=_POSE,
+        point_stride=_INTEGER,
+        fields={
+            "type": "array",
+            "items": _object("foxglove.PackedElementField", name=_STRING, offset=_INTEGER, type=_INTEGER),
+        },
+        data={"type": "string", "contentEncoding": "base64"},
+    ),
+    "ocr.Control": _object(
+        "ocr.Control",
+        step=_INTEGER,
+        t=_NUMBER,
+        pose=_PLANAR,
+        scan_pose=_PLANAR,
+        nominal=_TWIST,
+        applied=_TWIST,
+        active=_BOOLEAN,
+        clearance=_NUMBER,
+        speed=_NUMBER,
+    ),
+    "ocr.FilterRecord": _object(
+        "ocr.FilterRecord",
+        step=_INTEGER,
+        t=_NUMBER,
+        value=_NUMBER,
+        delta=_NUMBER,
+        bound=_object("ocr.Bound", xy=_NUMBER, theta=_NUMBER),
+        active=_BOOLEAN,
+        slack=_NUMBER,
+        bound_clipped=_BOOLEAN,
+        faulty_rays=_INTEGER,
+        turn=_INTEGER,
+        blocked=_BOOLEAN,
+        gradient={"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3},
+    ),
+}
+TOPICS: dict[str, str] = {
+    "/scene": "foxglove.SceneUpdate",
+    "/tf": "foxglove.FrameTransform",
+    "/robot/pose": "foxglove.PoseInFrame",
+    "/lidar/points": "foxglove.PointCloud",
+    "/control": "ocr.Control",
+    "/filter": "ocr.FilterRecord",
+}
+
+
+def _yaw_pose(x: float, y: float, z: float, yaw: float) -> dict[str, dict[str, float]]:
+    return {
+        "position": {"x": x, "y": y, "z": z},
+        "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)},
+    }
+
+
+def _scene_update(spec: EpisodeSpec) -> dict[str, Any]:
+    """The static scene: obstacles, walls and the goal (all in ``world``, m)."""
+    grey, gold = {"r": 0.55, "g": 0.55, "b": 0.6, "a": 1.0}, {"r": 1.0, "g": 0.75, "b": 0.0, "a": 0.5}
+    cylinders = [
+        {
+            "pose": _yaw_pose(cx, cy, HEIGHT / 2, 0.0),
+            "size": {"x": 2 * r, "y": 2 * r, "z": HEIGHT},
+            "bottom_scale": 1.0,
+            "top_scale": 1.0,
+            "color": grey,
+        }
+        for cx, cy, r in np.asarray(spec.obstacles, dtype=float).reshape(-1, 3).tolist()
+    ]
+    goal_diameter = 2 * float(spec.goal_radius)
+    cylinders.append(
+        {
+            "pose": _yaw_pose(float(spec.goal[0]), float(spec.goal[1]), 0.005, 0.0),
+            "size": {"x": goal_diameter, "y": goal_diameter, "z": 0.01},
+            "bottom_scale": 1.0,
+            "top_scale": 1.0,
+            "color": gold,
+        }
+    )
+    cubes = []
+    if spec.walls is not None:
+        a, t = float(spec.walls), 0.05  # as ``sim.scene.scene_xml``: inner half-size, half-thickness
+        for px, py, sx, sy in (
+            (a + t, 0.0, t, a + 2 * t),
+            (-a - t, 0.0, t, a + 2 * t),
+            (0.0, a + t, a, t),
+            (0.0, -a - t, a, t),
+        ):
+            cubes.append(
+                {
+                    "pose": _yaw_pose(px, py, HEIGHT / 2, 0.0),
+                    "size": {"x": 2 * sx, "y": 2 * sy, "z": HEIGHT},
+                    "color": {"r": 0.6, "g": 0.5, "b": 0.4, "a": 1.0},
+                }
+            )
+    entity = {"timestamp": _time(0), "frame_id": "world", "id": "arena", "frame_locked": False}
+    return {"entities": [{**entity, "cylinders": cylinders, "cubes": cubes}]}
+
+
+def _record_message(record: Any, step: int, t: float) -> dict[str, Any]:
+    message = {
+        "step": step,
+        "t": t,
+        "value": float(record.value),
+        "delta": float(record.delta),
+        "bound": {"xy": float(record.bound[0]), "theta": float(record.bound[1])},
+        "active": bool(record.active),
+        "slack": float(record.slack),
+        "bound_clipped": bool(record.bound_clipped),
+        "faulty_rays": int(record.faulty_rays),
+        "turn": int(record.turn),
+        "blocked": bool(record.blocked),
+    }
+    gradient = getattr(record, "gradient", None)  # logged as soon as ``FilterRecord`` carries it
+    if gradient is not None:
+        message["gradient"] = [float(g) for g in np.asarray(gradient).reshape(3)]
+    return message
+
+
+def _planar(pose: np.ndarray) -> dict[str, float]:
+    return {"x": float(pose[0]), "y": float(pose[1]), "yaw": float(pose[2])}
+
+
+def write_log(
+    spec: EpisodeSpec, result: EpisodeResult, path: Path | str, lidar: LidarSpec | None = None
+) -> Path:
+    """Writes the episode's MCAP log (the topics of the module docstring), atomically.
+
+    Args:
+        spec: the episode.
+        result: its ``EpisodeResult`` (T steps; ``records`` empty or of length T).
+        path: the ``.mcap`` file to write (its folder is created).
+        lidar: the sensor the scans came from (the model's ``ValueFunction.spec.lidar``); None:
+            the contract's default ``LidarSpec()``.
+
+    Returns:
+        ``path``.
+
+    Raises:
+        ImportError: without the ``mcap`` package, naming the pip command.
+        ValueError: when the result's arrays disagree in length or with the LiDAR.
+    """
+    try:
+        from mcap.writer import Writer
+    except ImportError as err:
+        raise ImportError(f"write_log needs the mcap package: {INSTALL_HINT}") from err
+    lidar = LidarSpec() if lidar is None else lidar
+    steps = len(result.poses)
+    lengths = {
+        name: len(getattr(result, name))
+        for name in ("nominal", "applied", "active", "clearance", "speed", "scans", "scan_poses")
+    }
+    if any(n != steps for n in lengths.values()) or len(result.records) not in (0, steps):
+        raise ValueError(
+            f"every per-step field must have the {steps} steps of result.poses (records: 0 or {steps}), "
+            f"got {lengths} and {len(result.records)} records"
+        )
+    points, hits = scan_points(result.scans, result.scan_poses, lidar)
+    clouds = np.empty((steps, lidar.num_rays, len(_POINT_FIELDS)), dtype="<f4")
+    clouds[..., :2], clouds[..., 2], clouds[..., 3], clouds[..., 4] = points, LIDAR_Z, result.scans, hits
+    point_fields = [{"name": n, "offset": 4 * i, "type": _FLOAT32} for i, n in enumerate(_POINT_FIELDS)]
+    identity = _yaw_pose(0.0, 0.0, 0.0, 0.0)
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as stream:
+            writer = Writer(stream)
+            writer.start(profile="", library="ocr-filter sim.recording")
+            schema_ids = {
+                name: writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+                for name, schema in _SCHEMAS.items()
+            }
+            channels = {
+                topic: writer.register_channel(topic, "json", schema_ids[schema])
+                for topic, schema in TOPICS.items()
+                if topic != "/filter" or result.records
+            }
+
+            def add(topic: str, nanoseconds: int, message: dict[str, Any]) -> None:
+                data = json.dumps(message).encode()
+                writer.add_message(channels[topic], nanoseconds, data, nanoseconds)
+
+            add("/scene", 0, _scene_update(spec))
+            for k in range(steps):
+                ns, t = round(k * spec.control_period * 1e9), k * spec.control_period
+                stamp, (x, y, yaw) = _time(ns), (float(v) for v in result.poses[k])
+                pose = _yaw_pose(x, y, 0.0, yaw)
+                add(
+                    "/tf",
+                    ns,
+                    {
+                        "timestamp": stamp,
+                        "parent_frame_id": "world",
+                        "child_frame_id": "base_link",
+                        "translation": pose["position"],
+                        "rotation": pose["orientation"],
+                    },
+                )
+                add("/robot/pose", ns, {"timestamp": stamp, "frame_id": "world", "pose": pose})
+                add(
+                    "/lidar/points",
+                    ns,
+                    {
+                        "timestamp": stamp,
+                        "frame_id": "world",
+                        "pose": identity,
+                        "point_stride": 4 * len(_POINT_FIELDS),
+                        "fields": point_fields,
+                        "data": base64.b64encode(clouds[k].tobytes()).decode(),
+                    },
+                )
+                nominal, applied = result.nominal[k], result.applied[k]
+                add(
+                    "/control",
+                    ns,
+                    {
+                        "step": k,
+                        "t": t,
+                        "pose": _planar(result.poses[k]),
+                        "scan_pose": _planar(result.scan_poses[k]),
+                        "nominal": {"v": float(nominal[0]), "w": float(nominal[1])},
+                        "applied": {"v": float(applied[0]), "w": float(applied[1])},
+                        "active": bool(result.active[k]),
+                        "clearance": float(result.clearance[k]),
+                        "speed": float(result.speed[k]),
+                    },
+                )
+                if result.records:
+                    add("/filter", ns, _record_message(result.records[k], k, t))
+            writer.add_metadata("episode", _metadata(spec, result))
+            writer.finish()
+
+    return atomic_write(path, write)
+
+
+def _metadata(spec: EpisodeSpec, result: EpisodeResult) -> dict[str, str]:
+    """The spec and the outcome as strings (MCAP metadata holds string pairs only)."""
+    return {
+        "planner": spec.planner,
+        "policy": spec.policy,
+        "filter": spec.filter,
+        "obstacles": json.dumps(np.asarray(spec.obstacles, dtype=float).tolist()),
+        "walls": json.dumps(spec.walls),
+        "start": json.dumps([float(v) for v in spec.start]),
+        "goal": json.dumps([float(v) for v in spec.goal]),
+        "goal_radius": repr(float(spec.goal_radius)),
+        "control_period": repr(float(spec.control_period)),
+        "scan_period": repr(float(spec.scan_period)),
+        "seed": str(spec.seed),
+        "outcome": result.outcome,
+        "duration": repr(float(result.duration)),
+        "delta": json.dumps(result.delta),
+    }
