@@ -1,7 +1,8 @@
 """Benchmark of the MuJoCo harness (issue "MuJoCo deployment harness").
 
 Simulated seconds per wall-clock second for full episodes (physics, LiDAR, planner, network and
-filter) on one core, for each filter on the same scene.
+filter) on one core, for each filter on the same scene. The oracles share one grid cache, as a
+benchmark scene does: the first episode that needs a grid pays for its solve, the rest reuse it.
 
 Usage: ``python bench/bench_sim.py [--model artifacts/export/ocr_vn.onnx]`` (``make train`` first).
 """
@@ -21,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from ocr_vn.runtime import ValueFunction  # noqa: E402
 from sim.episode import EpisodeSpec, run_episode  # noqa: E402
+from sim.oracle import OracleGrids  # noqa: E402
 from sim.scene import sample_obstacles  # noqa: E402
 
 
@@ -32,15 +34,18 @@ def main() -> None:
     print(f"machine: {platform.machine()}, Python {platform.python_version()}, one thread")
     value_function = ValueFunction.load(args.model, threads=1)
     obstacles = sample_obstacles(np.random.default_rng(0))
+    grids = OracleGrids()
     for planner in ("NVE", "PS"):
-        for name in ("none", "ocr", "cbf", "oracle"):
+        for name in ("none", "ocr", "cbf", "oracle", "oracle_fixed"):
             spec = EpisodeSpec(obstacles, planner=planner, filter=name, timeout=args.timeout)
+            solves = grids.solves
             start = time.perf_counter()
-            result = run_episode(spec, value_function)
+            result = run_episode(spec, value_function, grids)
             wall = time.perf_counter() - start
             print(
-                f"  {planner:3} + {name:7} {result.outcome:9} {result.duration:5.1f} s simulated "
-                f"in {wall:5.2f} s: {result.duration / wall:6.1f}x real time"
+                f"  {planner:3} + {name:12} {result.outcome:9} {result.duration:5.1f} s simulated "
+                f"in {wall:5.2f} s: {result.duration / wall:6.1f}x real time "
+                f"({grids.solves - solves} grid solves)"
             )
 
 

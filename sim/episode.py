@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 from data.failure import signed_distance
 from data.geometry import to_origin_frame
 from ocr_vn.runtime import FilterRecord, ValueFunction
+from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.spec import DeploymentSpec
 from sim.filters import FilterContext, Observation, filter_kind
 from sim.lidar import MujocoLidar
@@ -59,7 +60,8 @@ class EpisodeSpec:
         oracle_bound: (m/s, rad/s) the bound of ``oracle_fixed``'s exact grid.
         walls: half-size (m) of a walled square arena, or None.
         seed: for the planner's sampling and the pose noise.
-        objective: the filter QP's objective among safe twists ("paper": minimum deviation).
+        objective: the filter QP's choice among safe twists, one of ``ocr_vn.runtime.filter.OBJECTIVES``
+            ("paper": eq. 16's minimum deviation); OCR and the oracles pass it to ``SafetyFilter``.
         delta: overrides the OCR filter's calibrated level (m) where the filter takes one.
     """
 
@@ -92,6 +94,8 @@ class EpisodeSpec:
             raise ValueError(
                 f"scan_period {self.scan_period} s must be at least control_period {self.control_period} s"
             )
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"filter objective {self.objective!r} not found; available: {OBJECTIVES}")
         if self.delta is not None and not math.isfinite(self.delta):
             raise ValueError(f"delta must be a finite level in m or None, got {self.delta}")
 

@@ -58,12 +58,6 @@ class Observation:
     applied_twist: np.ndarray | None
 
 
-def objective_keyword(objective: str) -> dict[str, str]:
-    """``SafetyFilter``'s ``objective=`` keyword: omitted for the paper's objective, so that a
-    runtime without the liveness objectives still runs it."""
-    return {} if objective == "paper" else {"objective": objective}
-
-
 @dataclass(frozen=True)
 class FilterContext:
     """What a filter factory may read.
@@ -173,16 +167,15 @@ def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
     if mode == "ocr":
         estimator = DisturbanceEstimator(spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
     safety = SafetyFilter(
-        context.value_function, mode=mode, estimator=estimator, delta=spec.delta,
-        **objective_keyword(spec.objective),
-    )  # fmt: skip
+        context.value_function, mode=mode, estimator=estimator, delta=spec.delta, objective=spec.objective
+    )
     return RuntimeFilter(safety)
 
 
 def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBound) -> RuntimeFilter:
     exact = ExactValue(context.spec.obstacles, context.deployment, context.grids)
     safety = SafetyFilter(
-        exact, mode="ocr", estimator=estimator, delta=exact.delta, **objective_keyword(context.spec.objective)
+        exact, mode="ocr", estimator=estimator, delta=exact.delta, objective=context.spec.objective
     )
     return RuntimeFilter(safety, exact)
 

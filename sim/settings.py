@@ -14,6 +14,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
+from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.utils import check_integer
 from sim.conditions import DIFFICULTIES, Condition
 from sim.episode import EpisodeSpec
@@ -40,7 +41,8 @@ class BenchmarkSpec:
         workers: joblib processes.
         deltas: levels (m) to run the delta-taking filters at (``ocr``, ``ocr_no_de``), one
             episode each; None: the calibrated level only.
-        objective: the filter QP's objective among safe twists (``filter.objective``).
+        objective: the filter QP's choice among safe twists (``filter.objective``, one of
+            ``ocr_vn.runtime.filter.OBJECTIVES``).
         saved_scenes: per difficulty, the first scenes whose trajectories are saved (for figures).
     """
 
@@ -72,6 +74,8 @@ class BenchmarkSpec:
                     f"benchmark.{name}: {unknown or values} not found; available: {sorted(registry)}"
                 )
             object.__setattr__(self, name, values)
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"filter.objective {self.objective!r} not found; available: {OBJECTIVES}")
         check_integer("benchmark.trials", self.trials)
         check_integer("benchmark.workers", self.workers)
         check_integer("benchmark.saved_scenes", self.saved_scenes, least=0)

@@ -12,11 +12,14 @@ import pytest
 from calibration.__main__ import calibrate
 from export.__main__ import export
 from ocr_vn.runtime import ValueFunction
-from sim.episode import OUTCOMES, Episode, EpisodeResult, EpisodeSpec, run_episode
+from ocr_vn.runtime.filter import OBJECTIVES
+from sim.conditions import trial_condition
+from sim.episode import OUTCOMES, Episode, EpisodeResult, EpisodeSpec, episode_from_config, run_episode
 from sim.filters import FILTERS
 from sim.oracle import OracleGrids
 from sim.planners import PLANNERS
 from sim.policies import POLICIES
+from sim.settings import BenchmarkSpec
 
 # close in front of a pillar, so that every filter has something to decide within the episode
 PILLAR = np.array([[0.0, 0.0, 0.8]])
@@ -93,3 +96,23 @@ def test_the_result_fields_are_documented() -> None:
     documented = EpisodeResult.__doc__
     for field in fields(EpisodeResult):
         assert f"{field.name}:" in documented, field.name
+
+
+@pytest.mark.parametrize("objective", list(OBJECTIVES))
+def test_the_objective_reaches_the_runtime_filter_of_ocr_and_the_oracle(
+    value_function, objective: str
+) -> None:
+    for name in ("ocr", "oracle", "oracle_fixed"):
+        spec = EpisodeSpec(PILLAR, planner="NVE", filter=name, start=START, objective=objective)
+        assert Episode(spec, value_function).filter.filter.objective == objective
+    with pytest.raises(ValueError, match=r"filter objective 'lively' not found; available: \('paper'"):
+        EpisodeSpec(PILLAR, objective="lively")
+
+
+def test_the_configured_objective_reaches_every_benchmark_episode(compose_config) -> None:
+    settings = BenchmarkSpec.from_config(compose_config("sim", ["experiment=smoke", "filter.objective=turn"]))
+    condition = trial_condition(settings.seed, "hard", 0)
+    assert {spec.objective for spec in settings.episodes(condition, 0)} == {"turn"}
+    cfg = compose_config("episode", ["filter.objective=weighted", "filter.name=oracle", "filter.delta=0.5"])
+    spec = episode_from_config(cfg)
+    assert (spec.objective, spec.filter, spec.delta) == ("weighted", "oracle", 0.5)
