@@ -106,6 +106,7 @@ def filter_step_timing(path: Path, repeats: int, objective: str = "paper") -> tu
 
 def main() -> None:
     args = model_arguments(__doc__.splitlines()[0])
+    torch.set_num_threads(1)  # the alternative on one thread, as ONNX Runtime runs ours
 
     rng = np.random.default_rng(0)
     lo, hi = np.array([0.0, -2.0]), np.array([2.0, 2.0])
