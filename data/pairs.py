@@ -141,38 +141,62 @@ class PairSampler:
     def sample_origins(self, environment: PreparedEnvironment, rng: np.random.Generator) -> np.ndarray:
         """(O, 3) origin poses with |px|, |py| < ego_radius and l > 0, theta uniform.
 
-        A share ``near_fraction`` of them also has l < near_distance (uniform over that band).
+        A share ``near_fraction`` of them is drawn near the obstacles: an obstacle at random, a
+        bearing uniform around it and a clearance uniform in (0, near_distance), kept when it lies in
+        the ego square and outside every obstacle. Where the square holds too few such positions
+        (obstacles only at its edge), the rest of that share is drawn like the others.
 
         Raises:
-            ValueError: when max_tries rounds find too few such origins, naming the environment.
+            ValueError: when max_tries rounds find too few free origins, naming the environment.
         """
         count = self.spec.origins_per_environment
         near = int(round(self.spec.near_fraction * count))
-        free = self._draw_positions(environment, rng, count - near, np.inf)
-        close = self._draw_positions(environment, rng, near, self.spec.near_distance)
+        free = self._draw_free(environment, rng, count - near)
+        close = self._draw_near(environment, rng, near)
+        if len(close) < near:
+            close = np.concatenate([close, self._draw_free(environment, rng, near - len(close))])
         theta = rng.uniform(-np.pi, np.pi, size=(count, 1))
         return np.hstack([np.concatenate([free, close]), theta])
 
-    def _draw_positions(
-        self, environment: PreparedEnvironment, rng: np.random.Generator, count: int, below: float
+    def _draw_free(
+        self, environment: PreparedEnvironment, rng: np.random.Generator, count: int
     ) -> np.ndarray:
-        """(count, 2) positions in the ego square with clearance l in (0, below), by rejection."""
+        """(count, 2) positions uniform over the free part of the ego square, by rejection."""
         radius = self.spec.ego_radius
         found = np.empty((0, 2))
         if count == 0:
             return found
         for _ in range(self.spec.max_tries):
             candidates = rng.uniform(-radius, radius, size=(4 * count, 2))
-            clearance = signed_distance(candidates, environment.obstacles, self.robot_radius)
-            found = np.concatenate([found, candidates[(clearance > 0) & (clearance < below)]])[:count]
+            free = signed_distance(candidates, environment.obstacles, self.robot_radius) > 0
+            found = np.concatenate([found, candidates[free]])[:count]
             if len(found) == count:
                 return found
-        band = "" if below == np.inf else f" and clearance below sampling.near_distance={below} m"
         raise ValueError(
             f"environment {environment.index}: found only {len(found)} of {count} free origins within "
-            f"|px|, |py| < sampling.ego_radius={radius} m{band} in {self.spec.max_tries} tries; the "
-            f"obstacles cover almost all of that square"
+            f"|px|, |py| < sampling.ego_radius={radius} m in {self.spec.max_tries} tries; the obstacles "
+            f"cover almost all of that square"
         )
+
+    def _draw_near(
+        self, environment: PreparedEnvironment, rng: np.random.Generator, count: int
+    ) -> np.ndarray:
+        """Up to ``count`` positions (k, 2) with clearance in (0, near_distance) inside the ego square."""
+        obstacles = environment.obstacles
+        found = np.empty((0, 2))
+        if count == 0 or len(obstacles) == 0:
+            return found
+        for _ in range(self.spec.max_tries):
+            chosen = obstacles[rng.integers(len(obstacles), size=4 * count)]
+            bearing = rng.uniform(-np.pi, np.pi, 4 * count)
+            reach = chosen[:, 2] + self.robot_radius + self.spec.near_distance * rng.random(4 * count)
+            candidates = chosen[:, :2] + reach[:, None] * np.column_stack([np.cos(bearing), np.sin(bearing)])
+            clearance = signed_distance(candidates, obstacles, self.robot_radius)
+            keep = (clearance > 0) & np.all(np.abs(candidates) < self.spec.ego_radius, axis=1)
+            found = np.concatenate([found, candidates[keep]])[:count]
+            if len(found) == count:
+                break
+        return found
 
     def sample_states(
         self,

@@ -208,5 +208,9 @@ def test_near_origins_lie_in_the_clearance_band_and_the_rest_anywhere_free() -> 
     assert origins.shape == (200, 3) and np.all(clearance > 0)
     assert np.all(clearance[150:] < 0.6)  # the near share, drawn last
     assert np.mean(clearance[:150] >= 0.6) > 0.5  # uniform free origins are mostly farther
+    # an obstacle whose band lies outside the ego square: the near share falls back to free origins
+    outside = np.array([[4.9, 4.9, 0.1]])
+    fallback = PairSampler(GRID, 0.3, spec).sample_origins(synthetic(outside), np.random.default_rng(1))
+    assert len(fallback) == 200 and np.all(signed_distance(fallback[:, :2], outside, 0.3) > 0)
     with pytest.raises(ValueError, match="near_fraction must lie in"):
         SamplingSpec(near_fraction=1.5)
