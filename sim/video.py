@@ -28,6 +28,7 @@ Nothing here runs unless ``write_video`` is called: an episode without a video p
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -217,23 +218,21 @@ def _check_even(name: str, value: int) -> int:
     return value
 
 
-def write_video(
+def render_frames(
     spec: EpisodeSpec,
     result: EpisodeResult,
-    path: Path | str,
     camera: str = "follow",
     fps: int = 25,
     width: int = 640,
     height: int = 480,
     panel_width: int = 400,
     lidar: LidarSpec | None = None,
-) -> Path:
-    """Writes the episode's MP4 (H.264) atomically: the MuJoCo view beside the side panel.
+) -> Generator[np.ndarray, None, None]:
+    """The video's frames, one at a time (the arguments are checked before the first).
 
     Args:
         spec: the episode.
         result: its ``EpisodeResult`` (T steps).
-        path: the ``.mp4`` file to write (its folder is created).
         camera: one of ``CAMERAS``: "arena" (fixed, everything in view) or "follow" (the robot).
         fps: frames per second of sim time (the video plays in real time).
         width, height: the MuJoCo view in pixels (even numbers).
@@ -242,13 +241,12 @@ def write_video(
             the contract's default ``LidarSpec()``.
 
     Returns:
-        ``path``; the video is (height, width + panel_width) pixels, ``len(frame_steps(...))`` frames.
+        An iterator of (height, width + panel_width, 3) uint8 RGB frames, the view at columns
+        [0, width), one per ``frame_steps(T, spec.control_period, fps)``.
 
     Raises:
         ValueError: an unknown camera or a bad size; RuntimeError: no OpenGL context.
     """
-    import imageio_ffmpeg
-
     if camera not in CAMERAS:
         raise ValueError(f"camera {camera!r} not found; available: {CAMERAS}")
     fps = check_integer("fps", fps)
@@ -276,40 +274,34 @@ def write_video(
     arena = arena_view(spec, result, fovy, aspect) if camera == "arena" else None
     panel = _Panel(spec, result, panel_width, height) if panel_width else None
     trail = np.column_stack([result.poses[steps, :2], np.full(len(steps), 0.01)])
+    # a trail segment is red when the filter replaced the nominal twist at any step it spans
     filtered = [
-        bool(np.any(result.active[a : max(b, a + 1)])) for a, b in zip(steps[:-1], steps[1:], strict=True)
+        bool(result.active[a : max(b, a + 1)].any()) for a, b in zip(steps[:-1], steps[1:], strict=True)
     ]
     sphere, capsule, line = (
         mujoco.mjtGeom.mjGEOM_SPHERE,
         mujoco.mjtGeom.mjGEOM_CAPSULE,
         mujoco.mjtGeom.mjGEOM_LINE,
     )
-    goal = np.array([*spec.goal, 0.005])
+    goal, goal_size = np.array([*spec.goal, 0.005]), np.array([spec.goal_radius, 0.005, 0.0])
 
-    def write(tmp: Path) -> None:
-        frames = imageio_ffmpeg.write_frames(
-            str(tmp), (width + panel_width, height), fps=fps, macro_block_size=1, output_params=["-f", "mp4"]
-        )
-        frames.send(None)
+    def frames() -> Generator[np.ndarray, None, None]:
         try:
             for index, step in enumerate(steps):
                 scene.data.qpos[:3] = result.poses[step]
                 mujoco.mj_forward(model, scene.data)
-                lookat, distance = arena or (np.array([*result.poses[step, :2], 0.0]), FOLLOW_DISTANCE)
+                if arena is None:
+                    lookat, distance = np.array([*result.poses[step, :2], 0.0]), FOLLOW_DISTANCE
+                else:
+                    lookat, distance = arena
                 renderer.update_scene(scene.data, _camera(lookat, distance))
                 view = renderer.scene
                 view.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False  # 4/5 of a frame's software rendering
-                _add_geom(
-                    view,
-                    mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    np.array([spec.goal_radius, 0.005, 0.0]),
-                    goal,
-                    GOAL_RGBA,
-                )
+                _add_geom(view, mujoco.mjtGeom.mjGEOM_CYLINDER, goal_size, goal, GOAL_RGBA)
                 for j in range(index):
                     if np.linalg.norm(trail[j + 1] - trail[j]) > 1e-6:
-                        _add_connector(view, capsule, TRAIL_RADIUS, trail[j], trail[j + 1],
-                                       FILTERED_RGBA if filtered[j] else NOMINAL_RGBA)  # fmt: skip
+                        rgba = FILTERED_RGBA if filtered[j] else NOMINAL_RGBA
+                        _add_connector(view, capsule, TRAIL_RADIUS, trail[j], trail[j + 1], rgba)
                 origin = np.array([*sensors[step], LIDAR_Z])
                 for end, hit in zip(points[step], hits[step], strict=True):
                     end = np.array([*end, LIDAR_Z])
@@ -319,9 +311,48 @@ def write_video(
                 image = renderer.render()
                 if panel is not None:
                     image = np.concatenate([image, panel.frame(step * spec.control_period)], axis=1)
-                frames.send(np.ascontiguousarray(image))
+                yield image
         finally:
-            frames.close()
             renderer.close()
+
+    return frames()
+
+
+def write_video(
+    spec: EpisodeSpec,
+    result: EpisodeResult,
+    path: Path | str,
+    camera: str = "follow",
+    fps: int = 25,
+    width: int = 640,
+    height: int = 480,
+    panel_width: int = 400,
+    lidar: LidarSpec | None = None,
+) -> Path:
+    """Writes the episode's MP4 (H.264, yuv420p) atomically: the frames of ``render_frames``.
+
+    Args:
+        spec, result, camera, fps, width, height, panel_width, lidar: as ``render_frames``.
+        path: the ``.mp4`` file to write (its folder is created).
+
+    Returns:
+        ``path``: a video of (height, width + panel_width) pixels at ``fps``, frames streamed to
+        ffmpeg as they are rendered (memory stays at one frame).
+    """
+    import imageio_ffmpeg
+
+    frames = render_frames(spec, result, camera, fps, width, height, panel_width, lidar)
+
+    def write(tmp: Path) -> None:
+        encoder = imageio_ffmpeg.write_frames(
+            str(tmp), (width + panel_width, height), fps=fps, macro_block_size=1, output_params=["-f", "mp4"]
+        )
+        encoder.send(None)
+        try:
+            for frame in frames:
+                encoder.send(np.ascontiguousarray(frame))
+        finally:
+            encoder.close()
+            frames.close()
 
     return atomic_write(path, write)
