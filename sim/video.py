@@ -261,6 +261,7 @@ def render_frames(
     model = scene.model
     model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
     model.vis.headlight.ambient[:], model.vis.headlight.diffuse[:] = 0.35, 0.5  # even light at the edges
+    model.vis.quality.offsamples = 0  # multisampling triples software rendering; H.264 blurs the edges anyway
     try:
         renderer = mujoco.Renderer(
             model, height, width, max_geom=model.ngeom + 2 * lidar.num_rays + len(steps) + 8
