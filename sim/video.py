@@ -22,7 +22,12 @@ clearance (m); the estimated disturbance bound (dbar_xy m/s, dbar_theta rad/s); 
 applied linear (m/s) and angular (rad/s) speeds. Filters without records (``none``, ``cbf``)
 show the clearance and the twists only.
 
-Nothing here runs unless ``write_video`` is called: an episode without a video pays nothing.
+Cost: nothing unless ``write_video`` (or ``render_frames``) is called; ``run_episode`` and the
+benchmark never import this module. Rendering is in software on a machine without a GPU (EGL on
+llvmpipe), so shadows and multisampling are off for the replay: about 1 s per second of episode
+at the defaults (25 fps, 640 x 480 view plus a 400 px panel) on the 2 shared cores of the dev
+machine, 40 ms a frame, most of it ``mjr_render`` and ``mjr_readPixels``; the panel costs one
+matplotlib draw per video.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ import numpy as np
 from ocr_vn.spec import LidarSpec
 from ocr_vn.utils import atomic_write, check_integer
 from sim.recording import LIDAR_Z, scan_points
-from sim.scene import Scene
+from sim.scene import HEIGHT, Scene
 
 if TYPE_CHECKING:
     from sim.episode import EpisodeResult, EpisodeSpec
@@ -115,7 +120,14 @@ def arena_view(
     """The arena camera's ``lookat`` (3,) and distance (m): everything in view, as close as that allows.
 
     The framed points are the top and bottom corners of the bounding box of the obstacles, the
-    walls, the start, the goal disc and every pose (each grown by its radius and ``ARENA_MARGIN``).
+    walls, the start, the goal disc and every pose (each grown by its radius and ``ARENA_MARGIN``);
+    they stay within ``ARENA_FILL`` of the image's half-width and half-height.
+
+    Args:
+        spec: the episode (obstacles, walls, start, goal).
+        result: its ``EpisodeResult`` (the poses, (T, 3)).
+        fovy: the vertical field of view (deg), the model's ``vis.global_.fovy``.
+        aspect: width / height of the image.
     """
     circles = [np.asarray(spec.obstacles, dtype=float).reshape(-1, 3)]
     circles.append(np.array([[*spec.goal, spec.goal_radius], [*spec.start[:2], spec.robot_radius]]))
@@ -125,7 +137,7 @@ def arena_view(
     circles = np.concatenate(circles)
     lo = (circles[:, :2] - circles[:, 2:]).min(axis=0) - ARENA_MARGIN
     hi = (circles[:, :2] + circles[:, 2:]).max(axis=0) + ARENA_MARGIN
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (0.0, 0.3)])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (0.0, HEIGHT)])
     lookat = np.array([*(lo + hi) / 2, 0.0])
     near, far = 0.1, 1e3  # the framed points are in view from ``far``; bisect for the nearest distance
     for _ in range(60):

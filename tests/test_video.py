@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from sim.episode import EpisodeSpec, run_episode
-from sim.scene import HEIGHT
+from sim.scene import HEIGHT, Scene
 from sim.video import arena_view, frame_steps, project, render_frames, write_video
 
 WIDTH, HEIGHT_PX, PANEL = 160, 120, 120  # small frames: the machine's 2 cores render in software
 FPS = 10
+FOVY = 45.0  # deg, MuJoCo's default free-camera field of view, which the scene keeps
 OFF_PATH = np.array([[0.0, 2.0, 0.5], [2.0, -2.0, 0.6]])  # both in LiDAR range, neither on the path
 
 
@@ -49,6 +50,11 @@ def trail_pixels(view: np.ndarray) -> tuple[int, int]:
     return int(green.sum()), int(red.sum())
 
 
+def test_the_scene_keeps_the_default_field_of_view(moving) -> None:
+    spec, _ = moving
+    assert Scene.build(spec.scene_spec()).model.vis.global_.fovy == FOVY
+
+
 def test_frames_are_taken_in_sim_time() -> None:
     np.testing.assert_array_equal(frame_steps(10, 0.02, 25), [0, 2, 4, 6, 8])
     # 30 fps of 0.02 s steps: frame k shows step floor(k / 0.6), the last frame within the episode
@@ -65,9 +71,9 @@ def test_the_robot_is_in_every_frame_where_the_camera_puts_it(moving, camera: st
     assert len(frames) == len(steps) == 30
     centre = np.array([HEIGHT_PX / 2, WIDTH / 2])
     if camera == "arena":
-        lookat, distance = arena_view(spec, result, 45.0, WIDTH / HEIGHT_PX)
+        lookat, distance = arena_view(spec, result, FOVY, WIDTH / HEIGHT_PX)
         top = np.column_stack([result.poses[steps, :2], np.full(len(steps), HEIGHT)])
-        xy = project(top, lookat, distance, 45.0, WIDTH / HEIGHT_PX)
+        xy = project(top, lookat, distance, FOVY, WIDTH / HEIGHT_PX)
         expected = np.column_stack([(1 - xy[:, 1]) * HEIGHT_PX / 2, (1 + xy[:, 0]) * WIDTH / 2])
     else:
         expected = np.tile(centre, (len(steps), 1))
@@ -106,8 +112,8 @@ def test_the_goal_is_drawn_in_the_arena_view(moving) -> None:
     frame = next(render_frames(spec, result, "arena", FPS, WIDTH, HEIGHT_PX, panel_width=0))
     r, g, b = (frame[..., i].astype(int) for i in range(3))
     gold = np.argwhere((r > 180) & (g > 0.7 * r) & (b < 0.4 * r))
-    lookat, distance = arena_view(spec, result, 45.0, WIDTH / HEIGHT_PX)
-    x, y = project(np.array([[*spec.goal, 0.0]]), lookat, distance, 45.0, WIDTH / HEIGHT_PX)[0]
+    lookat, distance = arena_view(spec, result, FOVY, WIDTH / HEIGHT_PX)
+    x, y = project(np.array([[*spec.goal, 0.0]]), lookat, distance, FOVY, WIDTH / HEIGHT_PX)[0]
     assert len(gold) >= 10
     np.testing.assert_allclose(gold.mean(axis=0), [(1 - y) * HEIGHT_PX / 2, (1 + x) * WIDTH / 2], atol=4.0)
 
