@@ -32,13 +32,7 @@ def hand_made(poses, nominal, applied, active, clearance, speed, records=()) -> 
 
 
 def record(active: bool, clipped: bool) -> FilterRecord:
-    fields = dict(value=0.0, delta=0.1, bound=np.zeros(2), active=active, slack=0.0, faulty_rays=0)
-    extra = {
-        name: default
-        for name, default in (("turn", 0), ("blocked", False))
-        if name in FilterRecord.__dataclass_fields__
-    }
-    return FilterRecord(**fields, bound_clipped=clipped, **extra)
+    return FilterRecord(0.0, 0.1, np.zeros(2), active, 0.0, 0, clipped, turn=0, blocked=False)
 
 
 def test_q_bar_is_the_trials_minimum_distance_and_the_mean_over_successful_trials() -> None:
