@@ -20,7 +20,6 @@ from data.store import GridStore
 from ocr_vn.checkpoint import load_network
 from ocr_vn.module import OCRVNModule
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
-from ocr_vn.spec import SpecMismatchError
 from train import train
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,7 +113,10 @@ def test_resume_continues_the_step_count(compose_config, pair_grids: Path, tmp_p
         f"ckpt_path={last}",
         "data.lidar.mounting_offset=[0.1,0]",
     )
-    with pytest.raises(SpecMismatchError, match=r"lidar.mounting_offset: \[0.0, 0.0\] != \[0.1, 0.0\]"):
+    # the network's own config already names a changed sensor; the contract check backs it up
+    with pytest.raises(
+        ValueError, match=r"mounting_offset: checkpoint \[0.0, 0.0\], this model \[0.1, 0.0\]"
+    ):
         train(moved)
 
 
