@@ -8,7 +8,10 @@ defaults:
 task_name: episode
 onnx: ${paths.artifacts}/export/ocr_vn.onnx   # the exported filter (read by the ocr modes)
 output_dir: ${paths.artifacts}/sim/episode
-video: false          # an MP4 through mujoco.Renderer (needs an OpenGL backend)
+video:
+  enabled: false      # an MP4 with LiDAR, trail and a value panel (sim.video; needs OpenGL, e.g. MUJOCO_GL=egl)
+  camera: follow      # follow (the robot) | arena (the whole arena)
+log: false            # an MCAP log for Foxglove (sim.recording; pip install -e '.[log]')
 seed: 0               # draws the obstacles and seeds the planner
 obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (SPEC section 10)
 payload: 0.0          # kg

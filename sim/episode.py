@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import hydra
-import mujoco
 import numpy as np
 from omegaconf import DictConfig
 
@@ -36,7 +35,7 @@ from sim.lidar import MujocoLidar
 from sim.oracle import OracleGrids
 from sim.planners import planner_kind
 from sim.policies import policy
-from sim.scene import Scene, SceneSpec, sample_obstacles
+from sim.scene import SceneSpec, sample_obstacles
 
 log = logging.getLogger(__name__)
 OUTCOMES = ("success", "collision", "fall", "timeout")
@@ -339,27 +338,6 @@ def plot_episode(spec: EpisodeSpec, result: EpisodeResult, path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
-def write_video(spec: EpisodeSpec, result: EpisodeResult, path: Path, fps: int = 25) -> bool:
-    """An MP4 of the episode replayed through ``mujoco.Renderer``; False (with a log line) without OpenGL."""
-    try:
-        import imageio.v3 as iio
-
-        scene = Scene.build(spec.scene_spec())
-        renderer = mujoco.Renderer(scene.model, 360, 640)
-    except Exception as err:  # no GL context (headless without EGL/OSMesa) or no imageio
-        log.warning("no video: %s (set MUJOCO_GL=egl or osmesa where available)", err)
-        return False
-    every = max(1, round(1 / (fps * spec.control_period)))
-    frames = []
-    for pose in result.poses[::every]:
-        scene.data.qpos[:3] = pose
-        mujoco.mj_forward(scene.model, scene.data)
-        renderer.update_scene(scene.data)
-        frames.append(renderer.render())
-    iio.imwrite(path, np.stack(frames), fps=fps)
-    return True
-
-
 def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
     """The ``EpisodeSpec`` of an ``episode.yaml`` config."""
     obstacles = cfg.obstacles
@@ -381,9 +359,13 @@ def load_model(cfg: DictConfig, spec: EpisodeSpec) -> ValueFunction | None:
 
 
 def episode(cfg: DictConfig) -> EpisodeResult:
-    """Runs the configured episode and writes its figure (and video) under ``cfg.output_dir``."""
+    """Runs the configured episode and writes its figure (and, on request, its video and its MCAP
+    log) under ``cfg.output_dir``."""
     spec = episode_from_config(cfg)
-    result = run_episode(spec, load_model(cfg, spec))
+    if cfg.video.enabled and cfg.video.camera not in ("arena", "follow"):
+        raise ValueError(f"video.camera must be 'arena' or 'follow', got {cfg.video.camera!r}")
+    value_function = load_model(cfg, spec)
+    result = run_episode(spec, value_function)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     plot_episode(spec, result, out / "episode.png")
@@ -392,8 +374,16 @@ def episode(cfg: DictConfig) -> EpisodeResult:
         spec.planner, spec.policy, spec.filter, result.outcome, result.duration, result.metrics["v_bar"],
         result.metrics["r_bar"], result.metrics["q_bar"], out / "episode.png",
     )  # fmt: skip
-    if cfg.video and write_video(spec, result, out / "episode.mp4"):
-        log.info("video %s", out / "episode.mp4")
+    lidar = DeploymentSpec().lidar if value_function is None else value_function.spec.lidar
+    if cfg.video.enabled:
+        from sim.video import write_video  # matplotlib and the renderer only when asked
+
+        path = write_video(spec, result, out / "episode.mp4", camera=cfg.video.camera, lidar=lidar)
+        log.info("video %s", path)
+    if cfg.log:
+        from sim.recording import write_log
+
+        log.info("log %s (open it in Foxglove)", write_log(spec, result, out / "episode.mcap", lidar=lidar))
     return result
 
 
