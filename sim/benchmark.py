@@ -133,7 +133,7 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
         raise FileNotFoundError(f"no exported model at {settings.onnx}; run `make train`")
     out = Path(settings.output_dir)
     (out / "trials").mkdir(parents=True, exist_ok=True)
-    _check_settings(out, settings)
+    check_settings(out, settings)
     tasks = [(d, i) for d in settings.difficulties for i in range(settings.trials)]
     missing = [(d, i) for d, i in tasks if not (out / "trials" / f"{d}_{i:04d}.csv").exists()]
     log.info(
@@ -166,7 +166,7 @@ def _write_levels(path: Path, value_function: ValueFunction) -> None:
     atomic_write_text(path, json.dumps(levels, indent=2))
 
 
-def _check_settings(out: Path, settings: BenchmarkSpec) -> None:
+def check_settings(out: Path, settings: BenchmarkSpec) -> None:
     """Trials of one output folder must come from one set of settings (else they would mix)."""
     path = out / "settings.json"
     stored = settings.stored()

@@ -17,6 +17,7 @@ from export.__main__ import export
 from ocr_vn.utils import wilson_interval
 from sim.benchmark import aggregate, benchmark
 from sim.conditions import trial_condition
+from sim.replay import SEVERITY, replay
 from sim.results import read_trajectories
 from sim.settings import BenchmarkSpec
 
@@ -86,6 +87,17 @@ def test_smoke_benchmark_writes_every_output_and_pairs_trials(
         assert len(conditions) == 1  # every filter saw the same scene
     assert {(s["filter"], s["trials"]) for s in summary} == {("none", 2), ("ocr", 2), ("cbf", 2)}
     assert "| NVE/agile | ocr |" in (tmp_path / "report.md").read_text()
+    # the worst trial of a cell, replayed exactly, as a video and a log
+    chosen = ["replay.filter=ocr", "replay.worst=1", "replay.log=true", "replay.camera=arena"]
+    common = ["experiment=smoke", f"paths.artifacts={exported_smoke}", f"benchmark.output_dir={tmp_path}"]
+    replay_cfg = compose_config("replay", [*common, *chosen])
+    video, recording = replay(replay_cfg)
+    worst = min(
+        (r for r in rows if r["filter"] == "ocr"),
+        key=lambda r: (SEVERITY[r["outcome"]], float(r["q_bar"] or 0)),
+    )
+    assert video.name == f"NVE_agile_ocr_hard_{int(worst['trial']):04d}.mp4" and video.stat().st_size > 0
+    assert recording.suffix == ".mcap" and recording.stat().st_size > 0
 
 
 def test_a_resumed_run_adds_nothing_and_recomputes_only_what_is_missing(

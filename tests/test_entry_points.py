@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("generate", "train", "calibrate", "export", "episode", "sim")
+STAGES = ("generate", "train", "calibrate", "export", "episode", "sim", "replay")
 
 
 @pytest.mark.parametrize("experiment", ["smoke", "paper"])
@@ -19,7 +19,7 @@ def test_every_stage_config_composes_under_every_experiment(
     compose_config, stage: str, experiment: str
 ) -> None:
     cfg = compose_config(stage, [f"experiment={experiment}"])
-    assert cfg.task_name in (stage, "calibrate", "episode", "sim")
+    assert cfg.task_name == stage
 
 
 def test_the_pipeline_runs_from_its_entry_points_under_smoke(tmp_path: Path) -> None:

@@ -1,0 +1,95 @@
+"""``python -m sim.replay``: videos and logs of a benchmark cell's worst trials, replayed exactly.
+
+Episodes are pure functions of their spec (scene, controller, filter, seed), so the benchmark keeps
+one row per trial and this stage reruns the ``replay.worst`` worst trials of one cell
+(``replay.planner``/``replay.policy``/``replay.filter``, at ``replay.delta`` for a delta sweep)
+to write ``<difficulty>_<trial>.mp4`` and, with ``replay.log``, ``.mcap`` under
+``<benchmark.output_dir>/replay/``. Worst first: collisions and falls, then timeouts, then
+successes; within each, the smallest minimum clearance. The benchmark itself never renders, so
+it costs nothing when nobody asks.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig
+
+from ocr_vn.runtime import ValueFunction
+from ocr_vn.spec import DeploymentSpec
+from ocr_vn.utils import check_integer
+from sim.benchmark import check_settings
+from sim.conditions import trial_condition
+from sim.episode import run_episode
+from sim.results import read_csv
+from sim.settings import BenchmarkSpec
+
+log = logging.getLogger(__name__)
+SEVERITY = {"collision": 0, "fall": 0, "timeout": 1, "success": 2}
+
+
+def worst_trials(rows: list[dict[str, Any]], count: int) -> list[dict[str, Any]]:
+    """The ``count`` worst rows: by outcome (collision or fall, timeout, success), then clearance."""
+    return sorted(rows, key=lambda r: (SEVERITY.get(r["outcome"], 0), r.get("q_bar") or 0.0))[:count]
+
+
+def replay(cfg: DictConfig) -> list[Path]:
+    """Reruns the chosen cell's worst trials; returns the files written."""
+    settings, chosen = BenchmarkSpec.from_config(cfg), cfg.replay
+    count = check_integer("replay.worst", chosen.worst)
+    out = Path(settings.output_dir)
+    check_settings(out, settings)  # the trials on disk came from these settings
+    rows = read_csv(sorted((out / "trials").glob("*.csv")))
+    cell = [
+        r for r in rows
+        if (r["planner"], r["policy"], r["filter"]) == (chosen.planner, chosen.policy, chosen.filter)
+        and (chosen.delta is None or r["delta"] == chosen.delta)
+    ]  # fmt: skip
+    if not cell:
+        raise ValueError(
+            f"{out} holds no trials of {chosen.planner}/{chosen.policy} + {chosen.filter}"
+            f"{'' if chosen.delta is None else f' at delta {chosen.delta}'}; run `make sim` first"
+        )
+    value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
+    lidar = DeploymentSpec().lidar if value_function is None else value_function.spec.lidar
+    from sim.recording import write_log
+    from sim.video import write_video
+
+    written = []
+    for row in worst_trials(cell, count):
+        condition = trial_condition(settings.seed, row["difficulty"], row["trial"])
+        spec = next(
+            s for s in settings.episodes(condition, row["trial"])
+            if (s.planner, s.policy, s.filter) == (row["planner"], row["policy"], row["filter"])
+            and (s.delta is None or s.delta == row["delta"])
+        )  # fmt: skip
+        result = run_episode(spec, value_function)
+        stem = (
+            out
+            / "replay"
+            / f"{chosen.planner}_{chosen.policy}_{chosen.filter}_{row['difficulty']}_{row['trial']:04d}"
+        )
+        written.append(write_video(spec, result, stem.with_suffix(".mp4"), camera=chosen.camera, lidar=lidar))
+        if chosen.log:
+            written.append(write_log(spec, result, stem.with_suffix(".mcap"), lidar=lidar))
+        log.info(
+            "%s trial %d: %s (recorded %s), %s",
+            row["difficulty"],
+            row["trial"],
+            result.outcome,
+            row["outcome"],
+            stem,
+        )
+    return written
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="replay")
+def main(cfg: DictConfig) -> None:
+    replay(cfg)
+
+
+if __name__ == "__main__":
+    main()
