@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 
 from data.geometry import LidarSpec, to_origin_frame  # noqa: E402
 from ocr_vn.runtime import DisturbanceEstimator  # noqa: E402
-from sim.go1 import Go1Lidar, Go1Scene  # noqa: E402
+from sim.go1 import Go1Scene
+from sim.lidar import MujocoLidar  # noqa: E402
 from sim.locomotion import Go1Controller  # noqa: E402
 from sim.robot import Tracker  # noqa: E402
 from sim.scene import Scene, SceneSpec, sample_obstacles  # noqa: E402
@@ -73,7 +74,7 @@ def episode(filter_name: str, model: Path | None, timeout: float) -> tuple[str, 
         np.array([controller.max_speed, controller.max_yaw_rate]),
     )
     lidar_spec = LidarSpec()
-    lidar = Go1Lidar(scene, lidar_spec)
+    lidar = MujocoLidar(scene, lidar_spec)
     safety = make_filter(filter_name, model, lidar_spec, lo, hi)
     scan_every = round(SCAN_PERIOD / CONTROL_PERIOD)
     outcome, previous, steps = "timeout", None, 0

@@ -98,6 +98,25 @@ def write_environment(path: Path, grid: EnvironmentGrid) -> None:
     atomic_write_bytes(Path(path), buffer.getvalue())
 
 
+def read_arrays(path: Path, keys: tuple[str, ...], remedy: str = "") -> dict[str, np.ndarray]:
+    """The arrays ``keys`` of an npz file, never unpickling.
+
+    Raises:
+        CorruptFileError: the file is unreadable or truncated, or lacks a key; the message names
+            the file and ends with ``remedy`` (say, "; delete it to re-solve").
+    """
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise CorruptFileError(f"{path} lacks {missing}{remedy}")
+            return {k: data[k] for k in keys}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        if isinstance(err, CorruptFileError):
+            raise
+        raise CorruptFileError(f"{path} cannot be read: {err}{remedy}") from err
+
+
 def read_environment(path: Path, shape: tuple[int, int, int] | None = None) -> EnvironmentGrid:
     """Reads and verifies one environment file.
 
@@ -109,16 +128,7 @@ def read_environment(path: Path, shape: tuple[int, int, int] | None = None) -> E
     match = _ENV_FILE.match(path.name)
     if match is None:
         raise ValueError(f"{path} is not an environment file (expected env_NNNNNN.npz)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in _KEYS if k not in data.files]
-            if missing:
-                raise CorruptFileError(f"{path} lacks {missing}")
-            arrays = {k: data[k] for k in _KEYS}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        if isinstance(err, CorruptFileError):
-            raise
-        raise CorruptFileError(f"{path} cannot be read: {err}") from err
+    arrays = read_arrays(path, _KEYS)
     value = arrays["value"]
     if value.dtype != np.float32 or value.ndim != 3 or (shape is not None and value.shape != tuple(shape)):
         raise CorruptFileError(f"{path}: value is {value.dtype}{value.shape}, expected float32{shape}")

@@ -19,11 +19,21 @@ obstacles at exact positions (1 m tall, so that the trunk-mounted LiDAR sees the
 ``OBSTACLE_GROUP``), optional walls, the payload as extra trunk mass (mass and inertia scaled,
 then ``mj_setConst``), and a standing start at the spec's planar pose. Torques reach the motors
 through ``apply_torques``, which adds a DC motor's torque-speed line up to the joint speed limits
-of Unitree's Go1 description. ``Go1Lidar`` casts the LiDAR's rays from ``lidar_height``.
+of Unitree's Go1 description. ``sim.lidar.MujocoLidar`` casts the LiDAR's rays from ``lidar_height``.
 
 Contacts: every robot geom collides with the floor and with obstacles, never with another robot
 geom; obstacles and walls do not collide with the floor. ``in_collision`` is any contact between
 any robot geom (legs included) and an obstacle or a wall.
+
+Rays are horizontal in the trunk's yaw frame: the scan is what a gimbal-levelled sensor would
+read. A sensor bolted to the trunk tilts with it instead: at roll or pitch theta, a ray of range
+r ends r sin(theta) above or below the sensor's height, so at the trot's usual 0.03-0.06 rad a
+ray would hit the floor beyond h / sin(theta) (about 6-12 m from 0.37 m) and at the 0.15-0.2 rad
+of hard turns and stops beyond about 2 m, reading spurious short ranges, and could pass over
+obstacles lower than its own height. A real robot compensates with the IMU (discarding returns
+whose end point lies below a floor threshold, or clipping them to max_range). Here the obstacles
+are 1 m tall cylinders, so the only effect of the trunk's motion is the origin's height, which
+bobs by about 1 cm.
 """
 
 from __future__ import annotations
@@ -35,7 +45,6 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sim.lidar import MujocoLidar
 from sim.scene import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
 
 GO1_XML = "_src/locomotion/go1/xmls/go1_mjx_fullcollisions.xml"
@@ -307,32 +316,3 @@ class Go1Scene:
             geoms = np.concatenate([self.data.contact.geom1[:n], self.data.contact.geom2[:n]])
             touching = np.isin(self.foot_geoms, geoms)
         return touching
-
-
-class Go1Lidar(MujocoLidar):
-    """``sim.lidar.MujocoLidar`` with its rays at ``scene.lidar_height`` instead of the disc's mid-height.
-
-    Rays are horizontal in the trunk's yaw frame: the scan is what a gimbal-levelled sensor would
-    read. A sensor bolted to the trunk tilts with it instead: at roll or pitch theta, a ray of range
-    r ends r sin(theta) above or below the sensor's height, so at the trot's usual 0.03-0.06 rad a
-    ray would hit the floor beyond h / sin(theta) (about 6-12 m from 0.37 m) and at the 0.15-0.2 rad
-    of hard turns and stops beyond about 2 m, reading spurious short ranges, and could pass over
-    obstacles lower than its own height. A real robot compensates with the IMU (discarding returns
-    whose end point lies below a floor threshold, or clipping them to max_range). Here the obstacles
-    are 1 m tall cylinders, so the only effect of the trunk's motion is the origin's height, which
-    bobs by about 1 cm.
-    """
-
-    def scan(self, pose: np.ndarray | None = None) -> np.ndarray:
-        """(num_rays,) ranges in m from ``pose`` (default: the trunk's true planar pose)."""
-        pose = self.scene.pose if pose is None else np.asarray(pose, dtype=np.float64)
-        sensor = self.spec.sensor_positions(pose)
-        angles = pose[2] + self.spec.bearings()
-        directions = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
-        origin = np.array([sensor[0], sensor[1], self.scene.lidar_height])
-        mujoco.mj_multiRay(
-            self.scene.model, self.scene.data, origin, directions.ravel(), self._groups, True,
-            self.scene.robot_body, self._ids, self._dist, None, self.spec.num_rays, self.spec.max_range,
-        )  # fmt: skip
-        ranges = np.where(self._ids >= 0, self._dist, self.spec.max_range)
-        return np.clip(ranges, self.spec.min_range, self.spec.max_range)

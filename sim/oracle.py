@@ -22,7 +22,6 @@ import hashlib
 import io
 import json
 import math
-import zipfile
 from dataclasses import asdict
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 from data.environments import Environment
 from data.fields import in_bounds, interpolate, value_and_gradient
 from data.settings import GridSpec, SolverSpec
-from data.store import CorruptFileError, value_checksum
+from data.store import CorruptFileError, read_arrays, value_checksum
 from ocr_vn.runtime import BoundEstimate, DisturbanceEstimator
 from ocr_vn.spec import ControlBox, DeploymentSpec
 from ocr_vn.utils import atomic_write_bytes
@@ -157,16 +156,7 @@ class OracleGrids:
 
     def _read(self, path: Path, obstacles: np.ndarray, bound: np.ndarray, problem: dict) -> np.ndarray:
         """The stored value grid, verified; CorruptFileError names the file and what failed."""
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                missing = [k for k in _KEYS if k not in data.files]
-                if missing:
-                    raise CorruptFileError(f"{path} lacks {missing}; delete it to re-solve")
-                arrays = {k: data[k] for k in _KEYS}
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-            if isinstance(err, CorruptFileError):
-                raise
-            raise CorruptFileError(f"{path} cannot be read ({err}); delete it to re-solve") from err
+        arrays = read_arrays(path, _KEYS, "; delete it to re-solve")
         value = arrays["value"]
         problems = []
         if int(arrays["format"]) != FORMAT_VERSION:

@@ -18,14 +18,13 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from data.store import CorruptFileError
+from data.store import CorruptFileError, read_arrays
 from ocr_vn.utils import atomic_write, atomic_write_bytes
 
 TRIAL_FIELDS = (
@@ -130,16 +129,7 @@ def read_trajectories(path: Path) -> SceneTrajectories:
     Raises:
         CorruptFileError: the file is unreadable, lacks a key or fails its checksum.
     """
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in _TRAJECTORY_KEYS if k not in data.files]
-            if missing:
-                raise CorruptFileError(f"{path} lacks {missing}")
-            arrays = {k: data[k] for k in _TRAJECTORY_KEYS}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        if isinstance(err, CorruptFileError):
-            raise
-        raise CorruptFileError(f"{path} cannot be read: {err}") from err
+    arrays = read_arrays(path, _TRAJECTORY_KEYS)
     lengths, poses, active = arrays["lengths"], arrays["poses"], arrays["active"]
     if _checksum(poses, active, lengths) != str(arrays["sha256"]) or int(lengths.sum()) != len(poses):
         raise CorruptFileError(f"{path}: trajectory checksum mismatch")

@@ -10,7 +10,8 @@ import pytest
 
 from data.geometry import LidarSpec, render_scan
 from sim import go1
-from sim.go1 import Go1Lidar, Go1Scene
+from sim.go1 import Go1Scene
+from sim.lidar import MujocoLidar
 from sim.locomotion import Go1Controller
 from sim.scene import SceneSpec
 
@@ -111,7 +112,7 @@ def test_lidar_sees_the_obstacles_from_the_trunk() -> None:
     for _ in range(5):  # the legs, a few cm from the sensor, are never seen
         pose = np.array([*rng.uniform(-0.5, 0.5, 2), rng.uniform(-np.pi, np.pi)])
         np.testing.assert_allclose(
-            Go1Lidar(s, lidar).scan(pose), render_scan(pose, obstacles, lidar), atol=1e-6
+            MujocoLidar(s, lidar).scan(pose), render_scan(pose, obstacles, lidar), atol=1e-6
         )
 
 
