@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import hydra
@@ -143,8 +143,16 @@ class Episode:
         self, spec: EpisodeSpec, value_function: ValueFunction | None = None, grids: OracleGrids | None = None
     ):
         self.spec = spec
-        self.deployment = DeploymentSpec() if value_function is None else value_function.spec
+        deployment = DeploymentSpec() if value_function is None else value_function.spec
         low_level = policy(spec.policy)
+        box = deployment.control if low_level.box is None else low_level.box
+        if not deployment.control.contains(box):
+            raise ValueError(
+                f"policy {spec.policy!r} tracks the box v {box.v}, w {box.w}, which the model's box "
+                f"v {deployment.control.v}, w {deployment.control.w} does not contain"
+            )
+        # the planner, the filters' QP and the oracle's grid use the twists the robot really tracks
+        self.deployment = replace(deployment, control=box)
         self.scene = low_level.build_scene(spec.scene_spec())
         self.controller = low_level.make_controller(self.scene, spec.control_period)
         self.lidar = MujocoLidar(self.scene, self.deployment.lidar)

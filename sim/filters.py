@@ -64,7 +64,8 @@ class FilterContext:
 
     Attributes:
         spec: the episode (obstacles, robot radius, control period, objective, delta, oracle bound).
-        deployment: the contract (the model's, or the defaults without one): LiDAR, box, ranges.
+        deployment: the contract (the model's, or the defaults without one): LiDAR, ranges, and the
+            box the low-level policy tracks (inside the model's).
         value_function: the exported network, None without one.
         grids: the oracle's exact grids, shared by the episodes of one scene.
     """
@@ -167,8 +168,9 @@ def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
     if mode == "ocr":
         estimator = DisturbanceEstimator(spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
     safety = SafetyFilter(
-        context.value_function, mode=mode, estimator=estimator, delta=spec.delta, objective=spec.objective
-    )
+        context.value_function, mode=mode, estimator=estimator, delta=spec.delta, objective=spec.objective,
+        box=context.deployment.control,
+    )  # fmt: skip
     return RuntimeFilter(safety)
 
 

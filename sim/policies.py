@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from ocr_vn.spec import ControlBox
 from sim.go1 import Go1Scene
 from sim.locomotion import Go1Controller
 from sim.robot import TRACKERS, Tracker
@@ -26,10 +27,13 @@ class LowLevelPolicy:
         build_scene: ``SceneSpec`` -> the compiled scene the policy drives.
         make_controller: (scene, control_period s) -> an object with ``step(twist)``, where twist
             is (2,) (v m/s, w rad/s), advancing the physics by one control period.
+        box: the twists the policy really tracks, which the planner and the filter's QP are given
+            (it must lie inside the model's box); None: the model's whole box.
     """
 
     build_scene: Callable[[SceneSpec], Any]
     make_controller: Callable[[Any, float], Any]
+    box: ControlBox | None = None
 
 
 def _disc_tracker(name: str) -> LowLevelPolicy:
@@ -42,7 +46,8 @@ def _disc_tracker(name: str) -> LowLevelPolicy:
 POLICIES: dict[str, LowLevelPolicy] = {
     **{name: _disc_tracker(name) for name in TRACKERS},
     # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`
-    "go1": LowLevelPolicy(Go1Scene.build, Go1Controller),
+    # it tracks every v <= 1 m/s at every |w| <= 2 rad/s (faster only straight; sim.locomotion)
+    "go1": LowLevelPolicy(Go1Scene.build, Go1Controller, ControlBox(v=(0.0, 1.0), w=(-2.0, 2.0))),
 }
 
 

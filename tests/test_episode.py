@@ -13,6 +13,7 @@ from calibration.__main__ import calibrate
 from export.__main__ import export
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.runtime.filter import OBJECTIVES
+from ocr_vn.spec import ControlBox
 from sim.conditions import trial_condition
 from sim.episode import OUTCOMES, Episode, EpisodeResult, EpisodeSpec, episode_from_config, run_episode
 from sim.filters import FILTERS
@@ -116,3 +117,12 @@ def test_the_configured_objective_reaches_every_benchmark_episode(compose_config
     cfg = compose_config("episode", ["filter.objective=weighted", "filter.name=oracle", "filter.delta=0.5"])
     spec = episode_from_config(cfg)
     assert (spec.objective, spec.filter, spec.delta) == ("weighted", "oracle", 0.5)
+
+
+def test_the_go1_plans_and_filters_within_the_box_it_tracks() -> None:
+    needs_go1("go1")
+    spec = EpisodeSpec(PILLAR, planner="NVE", policy="go1", filter="oracle_fixed", start=START, timeout=1.0)
+    episode = Episode(spec)
+    assert episode.deployment.control == ControlBox(v=(0.0, 1.0), w=(-2.0, 2.0))
+    result = run_episode(spec, grids=OracleGrids())
+    assert result.nominal[:, 0].max() <= 1.0 and result.applied[:, 0].max() <= 1.0 + 1e-9

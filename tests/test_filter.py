@@ -26,7 +26,7 @@ from ocr_vn.runtime import (
 from ocr_vn.runtime.filter import DEFAULT_WEIGHTS
 from ocr_vn.runtime.value_function import encode_metadata
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
-from ocr_vn.spec import CalibrationSpec, DeploymentSpec
+from ocr_vn.spec import CalibrationSpec, ControlBox, DeploymentSpec
 
 
 def export_with_delta(net: OCRValueNetwork, spec: DeploymentSpec, delta: float, path: Path) -> Path:
@@ -369,3 +369,12 @@ def test_bad_objective_options_raise() -> None:
         StallDetector(steps=0)
     with pytest.raises(ValueError, match="stall speeds"):
         StallDetector(speed=1.0, nominal_speed=0.5)
+
+
+def test_the_qp_keeps_to_the_robots_box_which_must_lie_inside_the_models() -> None:
+    stub = StubValueFunction(0.0, HEAD_ON)
+    slow = ControlBox(v=(0.0, 1.0), w=(-1.0, 1.0))
+    twist, record = SafetyFilter(stub, box=slow)(np.array([2.0, 2.0]), np.zeros(3), np.full(100, 5.0))
+    assert record.active and twist[0] <= 1.0 + 1e-12 and abs(twist[1]) <= 1.0 + 1e-12
+    with pytest.raises(ValueError, match=r"the robot's box v \(0.0, 3.0\).*must lie inside"):
+        SafetyFilter(stub, box=ControlBox(v=(0.0, 3.0)))

@@ -41,6 +41,7 @@ import numpy as np
 from ocr_vn.runtime.estimator import DisturbanceEstimator
 from ocr_vn.runtime.qp import check_weights, solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import ValueFunction
+from ocr_vn.spec import ControlBox
 
 MODES = ("ocr", "ocr_no_de", "ocr_no_cal")
 OBJECTIVES = ("paper", "weighted", "turn")
@@ -156,6 +157,9 @@ class SafetyFilter:
         front_cone: full width (rad) of the cone of rays that count; readings outside it read as
             the maximum range (None: all rays).
         max_scan_age: scans older than this (s) count as stale.
+        box: the twists the robot really tracks (inside the model's box), which the QP keeps
+            to; None: the model's box. A smaller box than the values were solved for makes them
+            slightly optimistic (the robot escapes more slowly than V assumes).
         delta: the level to compare V_psi with (m); None uses the calibrated one (a delta sweep
             overrides it; mode ``ocr_no_cal`` always uses 0).
         objective: one of ``OBJECTIVES`` (see the module); ``paper`` is eq. 16 as published.
@@ -177,6 +181,7 @@ class SafetyFilter:
         weights: tuple[float, float] | None = None,
         tie_break: TieBreak | None = None,
         stall: StallDetector | None = None,
+        box: ControlBox | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
@@ -204,7 +209,13 @@ class SafetyFilter:
         self.tie_break = (tie_break or TieBreak()) if objective == "turn" else None
         self.stall = stall or StallDetector()
         self.lidar = value_function.spec.lidar
-        self._box_lo, self._box_hi = value_function.spec.control.lo, value_function.spec.control.hi
+        box = value_function.spec.control if box is None else box
+        if not value_function.spec.control.contains(box):
+            raise ValueError(
+                f"the robot's box v {box.v}, w {box.w} must lie inside the model's box "
+                f"v {value_function.spec.control.v}, w {value_function.spec.control.w}"
+            )
+        self._box_lo, self._box_hi = box.lo, box.hi
         self._bound_lo = np.asarray(value_function.spec.disturbance_lo)
         self._bound_hi = np.asarray(value_function.spec.disturbance_hi)
         self._bearings = self.lidar.bearings()
