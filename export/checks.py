@@ -1,7 +1,7 @@
 """Self-checks of an exported file against the torch network (SPEC section 8).
 
 An export that fails any of them is not written: ONNX's checker; ONNX Runtime versus torch on
-random and on real validation inputs; the exported gradient versus central finite differences
+random and on real validation inputs; the exported gradient versus one-sided finite differences
 of the exported value.
 """
 
@@ -25,7 +25,7 @@ class Tolerances:
     value: float = 1e-4
     grad: float = 1e-3
     finite_difference: float = 2e-2
-    step: float = 1e-3
+    step: float = 2e-4
 
 
 class ExportCheckError(RuntimeError):
@@ -69,17 +69,20 @@ def check_export(
         }
         if errors[f"{name}/value"] > tolerances.value or errors[f"{name}/grad"] > tolerances.grad:
             raise ExportCheckError(f"ONNX Runtime and torch disagree on the {name} inputs: {errors}")
-        fd = np.empty_like(grad)
+        # one-sided differences on both sides: the value is piecewise smooth (the clearance prior's
+        # minimum over the scan's segments has kinks), and at a point near a kink the gradient
+        # agrees with the difference that does not cross it
+        error = np.empty_like(grad)
         for axis in range(3):
             plus, minus = dict(batch), dict(batch)
             plus["state"] = batch["state"].copy()
             minus["state"] = batch["state"].copy()
             plus["state"][:, axis] += tolerances.step
             minus["state"][:, axis] -= tolerances.step
-            fd[:, axis] = (run_session(session, plus)[0] - run_session(session, minus)[0]) / (
-                2 * tolerances.step
-            )
-        errors[f"{name}/finite_difference"] = float(np.max(np.abs(fd - grad) / (1 + np.abs(grad))))
+            forward = (run_session(session, plus)[0] - value) / tolerances.step
+            backward = (value - run_session(session, minus)[0]) / tolerances.step
+            error[:, axis] = np.minimum(np.abs(forward - grad[:, axis]), np.abs(backward - grad[:, axis]))
+        errors[f"{name}/finite_difference"] = float(np.max(error / (1 + np.abs(grad))))
         if errors[f"{name}/finite_difference"] > tolerances.finite_difference:
             raise ExportCheckError(
                 f"the grad output disagrees with finite differences of the value on {name} inputs: {errors}"

@@ -14,10 +14,12 @@ import torch
 
 from calibration.__main__ import calibrate
 from export.__main__ import export
-from export.checks import ExportCheckError
+from export.checks import ExportCheckError, Tolerances, check_export
+from export.graph import export_onnx
 from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import MetadataError, ValueFunction
 from ocr_vn.runtime.value_function import encode_metadata
+from ocr_vn.siren import OCRValueNetwork
 from ocr_vn.spec import SpecError, SpecMismatchError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -227,3 +229,15 @@ def test_runtime_imports_without_torch_jax_or_mujoco(exported: dict) -> None:
     )
     assert result.returncode == 0, result.stderr
     assert "(3,)" in result.stdout
+
+
+def test_the_clearance_prior_exports_and_passes_every_self_check(tmp_path: Path) -> None:
+    torch.manual_seed(0)
+    net = OCRValueNetwork(width=32, depth=2, clearance_prior=True, mounting_offset=(0.1, 0.0)).eval()
+    export_onnx(net, tmp_path / "prior.onnx")
+    state, dbar, lidar = random_inputs(256, seed=4)
+    lidar[:, 30:50] = 10.0  # misses split the scan's polyline
+    names = ("state", "disturbance_bound", "lidar")
+    batch = {k: v.astype(np.float32) for k, v in zip(names, (state, dbar, lidar), strict=True)}
+    errors = check_export(tmp_path / "prior.onnx", net, {"random": batch}, Tolerances())
+    assert errors["random/value"] < 1e-4 and errors["random/finite_difference"] < 2e-2
