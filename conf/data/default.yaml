@@ -18,5 +18,5 @@ cache_size: 64
 seed: ${seed}
 val_seed: 1234
 max_tries: 50
-near_fraction: 0.0           # share of origins with clearance below near_distance (paper 0)
+near_fraction: 0.5           # share of origins with clearance below near_distance (paper 0)
 near_distance: 1.0           # m

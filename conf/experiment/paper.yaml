@@ -11,12 +11,17 @@ data:
   states_per_origin: 500   # 10 x 10 x 500 = 50,000 pairs per batch
   train_batches_per_epoch: 500
   num_workers: 4
+  near_fraction: 0.0       # origins uniform in free space
 model:
   net:
     width: 512
     depth: 4
+    clearance_prior: false # the paper's plain SIREN
   optimizer:
     lr: 1.0e-5
+  boundary_weight: 0.0     # the plain mean of eq. (value + gradient) errors
+  scheduler: constant
+  warmup_steps: 0
 trainer:
   max_epochs: 200
 calibration:

@@ -1,5 +1,7 @@
 # The OCR value network and its trainer (SPEC section 6). The laptop default is a smaller SIREN
-# with a larger learning rate; experiment=paper sets 4 x 512 and 1e-5.
+# that reads the scan's clearance (V = clearance - learned deficit), weights the loss near V = 0
+# and decays a larger learning rate; experiment=paper sets the paper's 4 x 512 plain SIREN, 1e-5.
+# README, "The value network at the boundary", measures each of these choices.
 _target_: ocr_vn.module.OCRVNModule
 net:
   _target_: ocr_vn.siren.OCRValueNetwork
@@ -8,15 +10,15 @@ net:
   omega_0: 30.0
   value_scale: 1.0   # m
   # V = the scan's clearance minus a learned non-negative deficit (ocr_vn/siren.py); false: the paper's plain SIREN
-  clearance_prior: false
+  clearance_prior: true
   segment_gap: 0.5   # m, consecutive LiDAR hits farther apart are not joined
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
-  lr: 1.0e-4
+  lr: 2.0e-4
 grad_weight: 1.0
-boundary_weight: 0.0   # extra loss weight near V = 0 (0: the paper's plain mean)
+boundary_weight: 4.0   # extra loss weight near V = 0 (0: the paper's plain mean)
 boundary_width: 0.3    # m
-scheduler: constant    # constant (paper) | cosine (linear warm-up, then cosine decay)
-warmup_steps: 0
+scheduler: cosine      # constant (paper) | cosine (linear warm-up, then cosine decay)
+warmup_steps: 200
 grad_method: explicit  # or autograd (double backward); see bench/bench_train.py
