@@ -129,7 +129,10 @@ def plot_value_slices(
 
 
 def _delta(row: dict[str, Any]) -> str:
-    return "n/a" if row["delta"] is None else f"{row['delta']:.3f}"
+    if row["delta"] is None:
+        # too few points for (eps, beta), or fewer unsafe points than outliers: any level bounds it
+        return "n/a" if "note" in row else "-inf (any level)"
+    return f"{row['delta']:.3f}"
 
 
 def _held_out(row: dict[str, Any]) -> str:
