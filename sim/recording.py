@@ -37,8 +37,7 @@ Topics (one message per control step k = 0 .. T-1 unless said otherwise):
   ``delta`` (m, the level it is compared with); ``bound`` {xy m/s, theta rad/s} (the disturbance
   bound fed to the network and the QP); ``active`` (bool); ``slack`` (the QP's slack, 0 when
   inactive); ``bound_clipped`` (bool); ``faulty_rays`` (count); ``turn`` (+1 left, -1 right, 0);
-  ``blocked`` (bool); and ``gradient`` [3] (dV/dx_r in 1, 1, m/rad) where the record carries one
-  (today's ``FilterRecord`` does not).
+  ``blocked`` (bool); and ``gradient`` [3] (dV/dx_r in 1, 1, m/rad).
 
 The file's metadata record ``episode`` holds the spec and the outcome as strings (JSON for
 arrays): planner, policy, filter, obstacles, start, goal, goal_radius, control_period,
@@ -260,9 +259,7 @@ def _record_message(record: Any, step: int, t: float) -> dict[str, Any]:
         "turn": int(record.turn),
         "blocked": bool(record.blocked),
     }
-    gradient = getattr(record, "gradient", None)  # logged as soon as ``FilterRecord`` carries it
-    if gradient is not None:
-        message["gradient"] = [float(g) for g in np.asarray(gradient).reshape(3)]
+    message["gradient"] = [float(g) for g in np.asarray(record.grad).reshape(3)]
     return message
 
 

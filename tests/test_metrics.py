@@ -32,7 +32,9 @@ def hand_made(poses, nominal, applied, active, clearance, speed, records=()) -> 
 
 
 def record(active: bool, clipped: bool) -> FilterRecord:
-    return FilterRecord(0.0, 0.1, np.zeros(2), active, 0.0, 0, clipped, turn=0, blocked=False)
+    return FilterRecord(
+        0.0, 0.1, np.zeros(2), active, 0.0, 0, clipped, turn=0, blocked=False, grad=np.zeros(3)
+    )
 
 
 def test_q_bar_is_the_trials_minimum_distance_and_the_mean_over_successful_trials() -> None:

@@ -82,6 +82,7 @@ def test_the_log_reads_back_with_every_step_and_the_same_numbers(oracle, tmp_pat
     np.testing.assert_array_equal([m["delta"] for m in records], [r.delta for r in result.records])
     np.testing.assert_array_equal([[m["bound"]["xy"], m["bound"]["theta"]] for m in records], result.bounds)
     np.testing.assert_array_equal([m["slack"] for m in records], [r.slack for r in result.records])
+    np.testing.assert_array_equal([m["gradient"] for m in records], [r.grad for r in result.records])
     np.testing.assert_array_equal([m["active"] for m in records], result.active)
     assert any(m["slack"] > 0 for m in records) or not any(m["active"] for m in records)
     # the true pose as a quaternion about z

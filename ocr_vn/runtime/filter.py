@@ -122,6 +122,7 @@ class FilterRecord:
         bound_clipped: whether the estimator clipped the bound to the trained range.
         turn: the tie-break's side at this step: +1 left, -1 right, 0 when it did not fire.
         blocked: the stall detector's verdict (see ``StallDetector``).
+        grad: (3,) dV_psi/dx_r at x_r (1, 1, m/rad), what the QP's constraint was built from.
     """
 
     value: float
@@ -133,6 +134,7 @@ class FilterRecord:
     bound_clipped: bool
     turn: int
     blocked: bool
+    grad: np.ndarray
 
 
 @dataclass
@@ -327,11 +329,11 @@ class SafetyFilter:
         cleaned, faulty = self.clean_scan(scan, scan_age)
         bound, clipped = self.disturbance_bound(pose, applied_twist)
         value, grad = self.value_function(relative_state, bound, cleaned)
-        value = float(value)
+        value, grad = float(value), np.array(grad, dtype=np.float64)
         self.faults.steps += 1
         if value > self.delta:
             self._turn = self._stalled = 0
-            record = FilterRecord(value, self.delta, bound, False, 0.0, faulty, clipped, 0, False)
+            record = FilterRecord(value, self.delta, bound, False, 0.0, faulty, clipped, 0, False, grad)
             return nominal, record
         target, turn = nominal, 0
         if self.tie_break is not None:
@@ -350,5 +352,5 @@ class SafetyFilter:
         self._stalled = self._stalled + 1 if stalled else 0
         blocked = self._stalled >= self.stall.steps
         return twist, FilterRecord(
-            value, self.delta, bound, True, float(slack), faulty, clipped, turn, blocked
+            value, self.delta, bound, True, float(slack), faulty, clipped, turn, blocked, grad
         )
