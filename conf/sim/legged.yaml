@@ -1,0 +1,11 @@
+# @package benchmark
+# The walking Go1 (sim.go1, sim.locomotion) under every planner: python -m sim.benchmark sim=legged.
+# A legged episode costs about 10x a disc one, so this is its own, smaller table (README).
+defaults:
+  - default
+  - _self_
+
+output_dir: ${paths.artifacts}/sim_legged
+policies: [go1]
+filters: [none, ocr, ocr_no_de, oracle, cbf]
+trials: 4          # scenes per difficulty
