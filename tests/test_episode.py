@@ -126,3 +126,17 @@ def test_the_go1_plans_and_filters_within_the_box_it_tracks() -> None:
     assert episode.deployment.control == ControlBox(v=(0.0, 1.0), w=(-2.0, 2.0))
     result = run_episode(spec, grids=OracleGrids())
     assert result.nominal[:, 0].max() <= 1.0 and result.applied[:, 0].max() <= 1.0 + 1e-9
+
+
+def test_nve_head_on_at_a_pillar_reaches_the_goal_without_contact_under_the_oracle(
+    grids: OracleGrids,
+) -> None:
+    """One pillar on the line from start to goal: the symmetric case in which a minimum-deviation
+    filter can only brake (dV/dtheta = 0); the ``turn`` objective's tie-break picks a side."""
+    for objective in ("paper", "turn"):
+        spec = EpisodeSpec(
+            np.array([[0.0, 0.0, 0.8]]), planner="NVE", filter="oracle", objective=objective, timeout=30.0
+        )
+        result = run_episode(spec, None, grids)
+        assert result.outcome == "success", objective
+        assert result.clearance.min() > 0 and result.active.any()  # the filter acted; nothing touched

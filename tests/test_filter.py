@@ -7,12 +7,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import onnx
 import pytest
 import torch
 
 from data.datamodule import GridPairDataModule
-from export.graph import export_onnx
 from ocr_vn.runtime import (
     MODES,
     OBJECTIVES,
@@ -24,24 +22,8 @@ from ocr_vn.runtime import (
     solve_filter_qp,
 )
 from ocr_vn.runtime.filter import DEFAULT_WEIGHTS
-from ocr_vn.runtime.value_function import encode_metadata
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
-from ocr_vn.spec import CalibrationSpec, ControlBox, DeploymentSpec
-
-
-def export_with_delta(net: OCRValueNetwork, spec: DeploymentSpec, delta: float, path: Path) -> Path:
-    export_onnx(net, path)
-    model = onnx.load(str(path))
-    calibration = CalibrationSpec("paper", "uniform_free", 1, 1e-12, 0.01, delta, 0.1, ((0.01, delta),))
-    values = {
-        "spec": spec.with_calibration(calibration).to_dict(),
-        "checkpoint_sha256": "test",
-        "train_config_sha256": None,
-    }
-    for key, value in encode_metadata(values).items():
-        model.metadata_props.add(key=key, value=value)
-    onnx.save(model, str(path))
-    return path
+from ocr_vn.spec import ControlBox, DeploymentSpec
 
 
 @dataclass(frozen=True)
@@ -55,7 +37,7 @@ class Case:
 
 
 @pytest.fixture(scope="module")
-def fitted(pair_grids: Path, tmp_path_factory) -> tuple[ValueFunction, Case, Case]:
+def fitted(pair_grids: Path, tmp_path_factory, export_with_delta) -> tuple[ValueFunction, Case, Case]:
     """A small network fitted for a few seconds on the smoke store and exported, with the safest and
     the least safe of a set of validation pairs, and delta halfway between their predicted values."""
     dm = GridPairDataModule(

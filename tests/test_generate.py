@@ -125,7 +125,10 @@ def test_mismatched_store_is_refused_before_solving(reference, compose_config, t
         ("solver.horizon=-1.0", "solver.horizon"),
         ("solver.convergence_window=3.0", "convergence_window"),
         ("solver.accuracy=ultra", "solver.accuracy"),
-        ("dynamics.v=[2.0,0.0]", r"control box v must be a finite \[low, high\] with low <= high, got \[2.0, 0.0\]"),
+        (
+            "dynamics.v=[2.0,0.0]",
+            r"control box v must be a finite \[low, high\] with low <= high, got \[2.0, 0.0\]",
+        ),
         ("num_train=-1", "num_train"),
         ("num_shards=0", "num_shards"),
         ("shard=2", "shard must be an integer in"),
