@@ -150,7 +150,8 @@ def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -
         "# Calibration of the OCR value network",
         "",
         f"N = {summary['num_points']:,} points ({summary['distribution']}) within "
-        f"{summary['calib_radius']} m of origins in {summary['num_environments']} validation environments; beta = {summary['beta']:g}; "
+        f"{summary['calib_radius']} m of origins in {summary['num_environments']} validation environments; "
+        f"beta = {summary['beta']:g}; "
         f"{summary['unsafe_fraction']:.1%} of them unsafe (V <= 0). Held-out check: "
         f"{summary['holdout_points']:,} independent points of the same distribution.",
         "",

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from data.settings import GenerationSpec
-from ocr_vn.utils import atomic_write_bytes
+from ocr_vn.utils import atomic_write_bytes, flatten
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
@@ -161,21 +161,11 @@ def make_manifest(
     }
 
 
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out = {}
-    for key, value in d.items():
-        if isinstance(value, Mapping):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def manifest_differences(stored: Mapping[str, Any], wanted: Mapping[str, Any]) -> list[str]:
     """Human-readable differences between two manifests, ignoring informational keys."""
     ignored = _INFORMATIONAL + _RESIZABLE
-    a = {k: v for k, v in _flatten(stored).items() if k.split(".")[0] not in ignored}
-    b = {k: v for k, v in _flatten(wanted).items() if k.split(".")[0] not in ignored}
+    a = {k: v for k, v in flatten(stored).items() if k.split(".")[0] not in ignored}
+    b = {k: v for k, v in flatten(wanted).items() if k.split(".")[0] not in ignored}
     # JSON turns tuples into lists; compare through the same round trip
     a, b = json.loads(json.dumps(a)), json.loads(json.dumps(b))
     return [

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ocr_vn.utils import check_integer
+from ocr_vn.utils import check_integer, flatten
 
 VERSION = 1
 # the calibration statistics of SPEC section 7 (calibration.score=); each bounds its own event
@@ -208,7 +208,8 @@ class DeploymentSpec:
             raise SpecError(f"{source} has no deployment contract version: it predates ocr_vn.spec; {redo}")
         if values["version"] != VERSION:
             raise SpecError(
-                f"{source} has deployment contract version {values['version']}, this code reads {VERSION}; {redo}"
+                f"{source} has deployment contract version {values['version']}, this code reads "
+                f"{VERSION}; {redo}"
             )
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
@@ -231,7 +232,7 @@ class DeploymentSpec:
 
     def differences(self, other: DeploymentSpec, calibration: bool = False) -> list[str]:
         """``field: this != other`` for every differing field (flattened; calibration only on request)."""
-        mine, theirs = _flatten(self.to_dict()), _flatten(other.to_dict())
+        mine, theirs = flatten(self.to_dict()), flatten(other.to_dict())
         keys = sorted(set(mine) | set(theirs))
         if not calibration:
             keys = [k for k in keys if not k.startswith("calibration")]
@@ -252,13 +253,3 @@ def _lists(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_lists(v) for v in value]
     return value
-
-
-def _flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    flat: dict[str, Any] = {}
-    for key, value in values.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
