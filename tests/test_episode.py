@@ -140,3 +140,19 @@ def test_nve_head_on_at_a_pillar_reaches_the_goal_without_contact_under_the_orac
         result = run_episode(spec, None, grids)
         assert result.outcome == "success", objective
         assert result.clearance.min() > 0 and result.active.any()  # the filter acted; nothing touched
+
+
+@pytest.mark.slow
+def test_the_go1_walks_into_an_obstacle_on_its_path_and_the_oracle_stops_it(grids: OracleGrids) -> None:
+    needs_go1("go1")
+    outcomes = {}
+    for name in ("none", "oracle"):
+        spec = EpisodeSpec(
+            np.array([[-2.0, 0.0, 0.5]]), planner="NVE", policy="go1", filter=name, start=(-4.5, 0.0, 0.0),
+            timeout=6.0,
+        )  # fmt: skip
+        result = run_episode(spec, grids=grids)
+        outcomes[name] = result.outcome
+        if name == "oracle":
+            assert result.clearance.min() > 0.3  # it slowed and turned well before the obstacle
+    assert outcomes == {"none": "collision", "oracle": "timeout"}
