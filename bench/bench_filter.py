@@ -26,7 +26,7 @@ from timing import latency, model_arguments, timed
 
 from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction, solve_filter_qp
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
-from ocr_vn.spec import CalibrationSpec, DeploymentSpec
+from ocr_vn.spec import DeploymentSpec
 
 DEFAULT_SIZE = (3, 256)  # depth, width of conf/model/siren.yaml
 PAPER_SIZE = (4, 512)
@@ -57,26 +57,12 @@ def cvxpy_step(net, state, dbar, scan, nominal, lo, hi, slack_weight):
 
 def random_model(depth: int, width: int, folder: Path) -> tuple[Path, OCRValueNetwork]:
     """A randomly initialised network of this size, exported with a placeholder calibration."""
-    import onnx
-
-    from export.graph import export_onnx
-    from ocr_vn.runtime.value_function import encode_metadata
+    from export.graph import export_at_level
 
     spec = DeploymentSpec()
     torch.manual_seed(0)
     net = OCRValueNetwork(width=width, depth=depth, **network_kwargs(spec)).eval()
-    path = folder / f"random_{depth}x{width}.onnx"
-    export_onnx(net, path)
-    model = onnx.load(str(path))
-    calibration = CalibrationSpec("paper", "uniform_free", 1, 1e-12, 0.01, 0.0, 0.1, ((0.01, 0.0),))
-    values = {
-        "spec": spec.with_calibration(calibration).to_dict(),
-        "checkpoint_sha256": "random weights (bench/bench_filter.py)",
-        "train_config_sha256": None,
-    }
-    for key, value in encode_metadata(values).items():
-        model.metadata_props.add(key=key, value=value)
-    onnx.save(model, str(path))
+    path = export_at_level(net, spec, 0.0, folder / f"random_{depth}x{width}.onnx", "random weights (bench)")
     return path, net
 
 

@@ -15,6 +15,7 @@ from torch import nn
 
 from ocr_vn.runtime.value_function import INPUTS, OUTPUTS
 from ocr_vn.siren import OCRValueNetwork
+from ocr_vn.spec import CalibrationSpec, DeploymentSpec
 
 OPSET = 17
 
@@ -51,3 +52,30 @@ def export_onnx(net: OCRValueNetwork, path: Path, opset: int = OPSET) -> None:
             dynamo=False,
             external_data=False,
         )
+
+
+def export_at_level(
+    net: OCRValueNetwork, spec: DeploymentSpec, delta: float, path: Path, source: str
+) -> Path:
+    """Writes ``net`` with the metadata the runtime needs, its level set to ``delta`` (m) by fiat.
+
+    For benchmarks and tests that deploy a network without a calibration run; ``source`` says where
+    the weights came from (recorded as the checkpoint's checksum). ``python -m export`` is the way
+    to deploy a trained network.
+    """
+    import onnx
+
+    from ocr_vn.runtime.value_function import encode_metadata
+
+    export_onnx(net, path)
+    model = onnx.load(str(path))
+    calibration = CalibrationSpec("paper", "by fiat", 1, 1e-12, 0.01, delta, 0.1, ((0.01, delta),))
+    values = {
+        "spec": spec.with_calibration(calibration).to_dict(),
+        "checkpoint_sha256": source,
+        "train_config_sha256": None,
+    }
+    for key, value in encode_metadata(values).items():
+        model.metadata_props.add(key=key, value=value)
+    onnx.save(model, str(path))
+    return path

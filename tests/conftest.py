@@ -47,30 +47,3 @@ def smoke_artifacts(pair_grids: Path, compose_config, tmp_path_factory) -> Path:
     overrides = ["experiment=smoke", f"paths.artifacts={artifacts}", f"paths.output_dir={run}", "logger=csv"]
     train(compose_config("train", overrides))
     return artifacts
-
-
-@pytest.fixture(scope="session")
-def export_with_delta() -> Callable[..., Path]:
-    """export_with_delta(net, spec, delta, path) -> an ONNX file the runtime loads, calibrated at
-    ``delta`` (m) by fiat: for tests that need a deployed network without a calibration run."""
-    import onnx
-
-    from export.graph import export_onnx
-    from ocr_vn.runtime.value_function import encode_metadata
-    from ocr_vn.spec import CalibrationSpec
-
-    def export(net, spec, delta: float, path: Path) -> Path:
-        export_onnx(net, path)
-        model = onnx.load(str(path))
-        calibration = CalibrationSpec("paper", "uniform_free", 1, 1e-12, 0.01, delta, 0.1, ((0.01, delta),))
-        values = {
-            "spec": spec.with_calibration(calibration).to_dict(),
-            "checkpoint_sha256": "test",
-            "train_config_sha256": None,
-        }
-        for key, value in encode_metadata(values).items():
-            model.metadata_props.add(key=key, value=value)
-        onnx.save(model, str(path))
-        return path
-
-    return export

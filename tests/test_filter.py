@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from data.datamodule import GridPairDataModule
+from export.graph import export_at_level
 from ocr_vn.runtime import (
     MODES,
     OBJECTIVES,
@@ -37,7 +38,7 @@ class Case:
 
 
 @pytest.fixture(scope="module")
-def fitted(pair_grids: Path, tmp_path_factory, export_with_delta) -> tuple[ValueFunction, Case, Case]:
+def fitted(pair_grids: Path, tmp_path_factory) -> tuple[ValueFunction, Case, Case]:
     """A small network fitted for a few seconds on the smoke store and exported, with the safest and
     the least safe of a set of validation pairs, and delta halfway between their predicted values."""
     dm = GridPairDataModule(
@@ -72,7 +73,7 @@ def fitted(pair_grids: Path, tmp_path_factory, export_with_delta) -> tuple[Value
         f"the fitted network must rank the pairs as the grid does: {predicted}"
     )
     path = tmp_path_factory.mktemp("filter") / "model.onnx"
-    vf = ValueFunction.load(export_with_delta(net, dm.deployment_spec, sum(predicted) / 2, path))
+    vf = ValueFunction.load(export_at_level(net, dm.deployment_spec, sum(predicted) / 2, path, "test"))
     return vf, cases[0], cases[1]
 
 
