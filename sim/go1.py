@@ -45,6 +45,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ocr_vn.utils import wrap_angle
 from sim.scene import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
 
 GO1_XML = "_src/locomotion/go1/xmls/go1_mjx_fullcollisions.xml"
@@ -163,7 +164,7 @@ def yaw_of(quat: np.ndarray) -> float:
     """The yaw (rad, in [-pi, pi)) of a unit quaternion (w, x, y, z)."""
     w, x, y, z = quat
     yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return float((yaw + np.pi) % (2 * np.pi) - np.pi)
+    return float(wrap_angle(float(yaw)))
 
 
 @dataclass

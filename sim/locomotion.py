@@ -43,6 +43,7 @@ import mujoco
 import numpy as np
 from scipy.optimize import nnls
 
+from ocr_vn.utils import wrap_angle
 from sim.go1 import FOOT_RADIUS, Go1Scene
 
 GRAVITY = 9.81
@@ -105,10 +106,6 @@ def _skew(r: np.ndarray) -> np.ndarray:
 def _clip(x: float, bound: float) -> float:
     """x clipped to [-bound, bound] (bound >= 0)."""
     return min(max(x, -bound), bound)
-
-
-def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 class Go1Controller:
@@ -263,9 +260,9 @@ class Go1Controller:
         if distance > 0.1:
             error_xy *= 0.1 / distance
             self._ref_xy = pos[:2] + error_xy
-        self._ref_yaw = _wrap(self._ref_yaw + w_cmd * dt)
-        yaw_error = _clip(_wrap(self._ref_yaw - yaw), 0.2)
-        self._ref_yaw = _wrap(yaw + yaw_error)
+        self._ref_yaw = wrap_angle(self._ref_yaw + w_cmd * dt)
+        yaw_error = _clip(wrap_angle(self._ref_yaw - yaw), 0.2)
+        self._ref_yaw = wrap_angle(yaw + yaw_error)
         pos_error = np.array([error_xy[0], error_xy[1], g.height - pos[2]])
         # plus the centripetal acceleration of the commanded arc, w x v, as a feedforward
         accel = self._kp_pos * pos_error + self._kd_pos * (vel_cmd - vel)

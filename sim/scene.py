@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ocr_vn.utils import wrap_angle
+
 GO1_MASS = 12.0  # kg, a Go1-like body
 HEIGHT = 0.3  # m, the robot's and the obstacles' cylinder height
 OBSTACLE_GROUP, ROBOT_GROUP = 1, 2
@@ -139,7 +141,7 @@ class Scene:
     def pose(self) -> np.ndarray:
         """(3,) the robot's true pose (x m, y m, yaw rad wrapped to [-pi, pi))."""
         x, y, yaw = self.data.qpos[:3]
-        return np.array([x, y, (yaw + np.pi) % (2 * np.pi) - np.pi])
+        return np.array([x, y, wrap_angle(yaw)])
 
     @property
     def velocity(self) -> np.ndarray:

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ocr_vn.utils import wrap_angle
+
 
 @dataclass(frozen=True)
 class BoundEstimate:
@@ -146,7 +148,7 @@ class DisturbanceEstimator:
         predicted_x = start_x + eta * float(v @ np.cos(headings))
         predicted_y = start_y + eta * float(v @ np.sin(headings))
         predicted_theta = start_theta + eta * float(w.sum())
-        dtheta = (now_theta - predicted_theta + math.pi) % (2 * math.pi) - math.pi
+        dtheta = wrap_angle(now_theta - predicted_theta)
         scale = eta * k
         return (now_x - predicted_x) / scale, (now_y - predicted_y) / scale, dtheta / scale
 

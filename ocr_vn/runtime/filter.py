@@ -42,6 +42,7 @@ from ocr_vn.runtime.estimator import DisturbanceEstimator
 from ocr_vn.runtime.qp import check_weights, solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import ControlBox
+from ocr_vn.utils import wrap_angle
 
 MODES = ("ocr", "ocr_no_de", "ocr_no_cal")
 OBJECTIVES = ("paper", "weighted", "turn")
@@ -278,7 +279,7 @@ class SafetyFilter:
             scan: (num_rays,) cleaned ranges (m), bearings in the scan's frame.
             heading: the robot's heading in the scan's frame (rad), theta_r.
         """
-        relative = (self._bearings - heading + math.pi) % (2 * math.pi) - math.pi
+        relative = wrap_angle(self._bearings - heading)
         left = scan[(relative > 0) & (relative <= math.pi / 2)]
         right = scan[(relative < 0) & (relative >= -math.pi / 2)]
         difference = float(left.mean() - right.mean()) if left.size and right.size else 0.0
