@@ -2,7 +2,9 @@
 
 Plain numpy functions over leading batch shapes: angle wrapping, frame changes into the frame of
 an origin pose, the exact 2-D LiDAR renderer for circular obstacles, and the visibility test of
-points against a scan. Positions in m, angles in rad, poses (px, py, theta).
+points against a scan. Positions in m, angles in rad, poses (px, py, theta). The rotation, the
+change into an origin's frame and the angle wrap live in ``ocr_vn.utils`` (the robot side uses
+them too) and are re-exported here.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ocr_vn.spec import LidarSpec
-from ocr_vn.utils import wrap_angle
+from ocr_vn.utils import rotate, to_origin_frame, wrap_angle
 
 __all__ = [
     "LidarSpec",
@@ -24,22 +26,6 @@ __all__ = [
     "visible",
     "wrap_angle",
 ]
-
-
-def rotate(vectors: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """R(angle) @ v for vectors (..., 2) and angles broadcastable to (...)."""
-    c, s = np.cos(angle), np.sin(angle)
-    x, y = vectors[..., 0], vectors[..., 1]
-    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
-
-
-def to_origin_frame(states: np.ndarray, origins: np.ndarray) -> np.ndarray:
-    """World states (..., 3) in the frame of origin poses (..., 3).
-
-    p_r = R(-theta_o) (p - p_o), theta_r = wrap(theta - theta_o).
-    """
-    position = rotate(states[..., :2] - origins[..., :2], -origins[..., 2])
-    return np.concatenate([position, wrap_angle(states[..., 2] - origins[..., 2])[..., None]], axis=-1)
 
 
 def from_origin_frame(relative: np.ndarray, origins: np.ndarray) -> np.ndarray:

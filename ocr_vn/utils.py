@@ -18,6 +18,22 @@ def wrap_angle(theta: Any) -> Any:
     return (np.asarray(theta) + np.pi) % (2 * np.pi) - np.pi
 
 
+def rotate(vectors: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """R(angle) @ v for vectors (..., 2) and angles broadcastable to (...)."""
+    c, s = np.cos(angle), np.sin(angle)
+    x, y = vectors[..., 0], vectors[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+def to_origin_frame(states: np.ndarray, origins: np.ndarray) -> np.ndarray:
+    """World states (..., 3) in the frame of origin poses (..., 3).
+
+    p_r = R(-theta_o) (p - p_o), theta_r = wrap(theta - theta_o).
+    """
+    position = rotate(states[..., :2] - origins[..., :2], -origins[..., 2])
+    return np.concatenate([position, wrap_angle(states[..., 2] - origins[..., 2])[..., None]], axis=-1)
+
+
 def check_integer(name: str, value: Any, least: int = 1) -> int:
     """``value`` as an int, or a ValueError naming ``name`` when it is not an integer >= ``least``."""
     if isinstance(value, bool) or not isinstance(value, int | np.integer | float) or int(value) != value:
