@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# the CPU build of torch first, so nothing below pulls a CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,log]"
+	$(PY) -m pip install --quiet -e ".[dev,log,robot]"
 	$(PY) -m pip install --quiet --no-deps playground==0.2.0
 	touch $(STAMP)
 
