@@ -47,3 +47,17 @@ def smoke_artifacts(pair_grids: Path, compose_config, tmp_path_factory) -> Path:
     overrides = ["experiment=smoke", f"paths.artifacts={artifacts}", f"paths.output_dir={run}", "logger=csv"]
     train(compose_config("train", overrides))
     return artifacts
+
+
+@pytest.fixture(scope="session")
+def smoke_model(smoke_artifacts: Path, compose_config) -> Path:
+    """``smoke_artifacts``'s model calibrated and exported: the path of its ``ocr_vn.onnx``."""
+    from calibration.__main__ import calibrate
+    from export.__main__ import export
+
+    path = smoke_artifacts / "export" / "ocr_vn.onnx"
+    if not path.is_file():
+        overrides = ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]
+        calibrate(compose_config("calibrate", overrides))
+        export(compose_config("export", overrides))
+    return path

@@ -1,0 +1,92 @@
+"""``python -m ocr_node --model artifacts/export/ocr_vn.onnx``: the safety filter as an LCM process.
+
+Subscribes LIDAR_SCAN (``scan_t``), ROBOT_STATE (``pose_t``) and NOMINAL_COMMAND (``twist_t``),
+publishes SAFE_COMMAND (``twist_t``) and SAFETY_STATUS (``status_t``) at the control rate (see
+``ocr_node.loop``). Every name, limit and the filter's settings are options; ``--help`` lists them.
+Stamps are microseconds on the robot's clock, which the node reads as ``time.time()``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+import lcm
+
+from ocr_node.loop import Channels, NodeLoop
+from ocr_node.node import CONTROL_RATE, Limits, SafetyNode
+from ocr_vn.runtime import MODES, OBJECTIVES, MetadataError, ValueFunction
+from ocr_vn.spec import ControlBox
+
+log = logging.getLogger("ocr_node")
+
+
+def add_node_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of the node itself: model, filter, rate, limits, channels."""
+    parser.add_argument("--model", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
+    parser.add_argument("--rate", type=float, default=CONTROL_RATE, help="Hz, the control rate")
+    parser.add_argument("--mode", choices=MODES, default="ocr")
+    parser.add_argument("--objective", choices=OBJECTIVES, default="paper")
+    parser.add_argument("--delta", type=float, help="m, overrides the calibrated level")
+    parser.add_argument(
+        "--box", type=float, nargs=4, metavar=("V_MIN", "V_MAX", "W_MIN", "W_MAX"),
+        help="the twists the robot tracks (m/s, rad/s), inside the model's; default the model's",
+    )  # fmt: skip
+    defaults = Limits()
+    for name, help_text in (
+        ("scan", "s, an older scan stops the robot"),
+        ("pose", "s, an older pose stops the robot"),
+        ("nominal", "s, an older nominal twist reads as zero"),
+        ("future", "s, a stamp further ahead of the node's clock counts as stale"),
+    ):
+        parser.add_argument(f"--max-{name}-age", type=float, default=getattr(defaults, name), help=help_text)
+    for name, default in vars(Channels()).items():
+        parser.add_argument(f"--{name}-channel", default=default)
+
+
+def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
+    """The node and channel names of parsed options; exits with a clear message on a bad model."""
+    if not args.rate > 0:
+        sys.exit(f"--rate must be positive (Hz), got {args.rate}")
+    try:
+        value_function = ValueFunction.load(args.model)
+        box = None if args.box is None else ControlBox(v=tuple(args.box[:2]), w=tuple(args.box[2:]))
+        limits = Limits(args.max_scan_age, args.max_pose_age, args.max_nominal_age, args.max_future_age)
+        node = SafetyNode.from_model(
+            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits
+        )
+    except (FileNotFoundError, MetadataError, ValueError) as err:
+        sys.exit(f"ocr_node: {err}")
+    channels = Channels(*(getattr(args, f"{name}_channel") for name in vars(Channels())))
+    lidar = node.lidar
+    log.info(
+        "model %s: %d rays from -pi, ranges [%g, %g] m, sensor at %s m; delta %.4f m; box v %s, w %s; "
+        "%.0f Hz; limits %s",
+        args.model, lidar.num_rays, lidar.min_range, lidar.max_range, lidar.mounting_offset,
+        node.filter.delta, node.box.v, node.box.w, args.rate, node.limits,
+    )  # fmt: skip
+    return node, channels
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_node_arguments(parser)
+    parser.add_argument("--lcm-url", default="", help="LCM provider (default: LCM's, udpm multicast)")
+    parser.add_argument("--duration", type=float, help="s to run (default: until interrupted)")
+    parser.add_argument("--log-level", default="INFO")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    node, channels = node_of(args)
+    loop = NodeLoop(node, lcm.LCM(args.lcm_url), channels=channels)
+    log.info("listening on %s, %s, %s", channels.scan, channels.pose, channels.nominal)
+    try:
+        loop.spin(args.duration)
+    except KeyboardInterrupt:
+        pass
+    log.info("%d steps, %d scans refused", loop.steps, node.rejected_scans)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,130 @@
+"""The robot's side of the node's channels, and a filter that puts the node into a MuJoCo episode.
+
+``RobotLink`` publishes what a robot's drivers publish (the scan, the pose estimate, the nominal
+twist) and collects what the node returns. ``NodeFilter`` is a filter of ``sim.episode`` (called
+with the nominal twist and the step's observation: scan, its age, pose) that goes through a node
+over LCM, stamping each step with the episode's time; it imports nothing of ``sim``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import lcm
+import numpy as np
+
+from ocr_node.loop import Channels
+from ocr_node.node import record_of
+from ocr_node.ocr_lcm import pose_t, scan_t, status_t, twist_t
+from ocr_vn.runtime import FilterRecord
+from ocr_vn.spec import LidarSpec
+
+
+def scan_message(utime: int, ranges: np.ndarray, lidar: LidarSpec) -> scan_t:
+    """A ``scan_t`` of ``ranges`` (num_rays,) m in the layout of ``lidar`` (the contract's)."""
+    bearings = lidar.bearings()
+    scan = scan_t()
+    scan.utime = utime
+    scan.angle_min, scan.angle_increment = float(bearings[0]), float(bearings[1] - bearings[0])
+    scan.range_min, scan.range_max = lidar.min_range, lidar.max_range
+    scan.sensor_offset = list(lidar.mounting_offset)
+    scan.ranges = np.asarray(ranges, dtype=np.float64).tolist()
+    scan.num_ranges = len(scan.ranges)
+    return scan
+
+
+def pose_message(utime: int, pose: np.ndarray) -> pose_t:
+    """A ``pose_t`` of ``pose`` (3,): x m, y m, theta rad."""
+    message = pose_t()
+    message.utime = utime
+    message.x, message.y, message.theta = (float(v) for v in pose)
+    return message
+
+
+def twist_message(utime: int, twist: np.ndarray) -> twist_t:
+    """A ``twist_t`` of ``twist`` (2,): v m/s, w rad/s."""
+    message = twist_t()
+    message.utime = utime
+    message.v, message.w = float(twist[0]), float(twist[1])
+    return message
+
+
+class RobotLink:
+    """Publishes a robot's inputs to the node on ``lc`` and collects its outputs.
+
+    Args:
+        lc: the LCM object the node listens on (memq:// when both live in one process).
+        lidar: the layout the scans are sent in.
+        channels: the channel names.
+    """
+
+    def __init__(self, lc: lcm.LCM, lidar: LidarSpec, channels: Channels | None = None):
+        self.lc, self.lidar = lc, lidar
+        self.channels = channels or Channels()
+        self.twists: dict[int, twist_t] = {}
+        self.statuses: dict[int, status_t] = {}
+        lc.subscribe(self.channels.safe, lambda _, data: self._keep(self.twists, twist_t.decode(data)))
+        lc.subscribe(self.channels.status, lambda _, data: self._keep(self.statuses, status_t.decode(data)))
+
+    @staticmethod
+    def _keep(store: dict, message: twist_t | status_t) -> None:
+        store[message.utime] = message
+
+    def send_scan(self, utime: int, ranges: np.ndarray) -> None:
+        self.lc.publish(self.channels.scan, scan_message(utime, ranges, self.lidar).encode())
+
+    def send_pose(self, utime: int, pose: np.ndarray) -> None:
+        self.lc.publish(self.channels.pose, pose_message(utime, pose).encode())
+
+    def send_nominal(self, utime: int, nominal: np.ndarray) -> None:
+        self.lc.publish(self.channels.nominal, twist_message(utime, nominal).encode())
+
+    def wait(self, utime: int, timeout: float = 1.0) -> tuple[twist_t, status_t]:
+        """The node's twist and status of the step at ``utime``, handling LCM until both came.
+
+        Raises:
+            TimeoutError: nothing for ``timeout`` seconds (no node listening, or it died).
+        """
+        while utime not in self.twists or utime not in self.statuses:
+            if self.lc.handle_timeout(round(timeout * 1000)) <= 0:
+                raise TimeoutError(f"no safe twist for the step at {utime} us within {timeout} s")
+        return self.twists.pop(utime), self.statuses.pop(utime)
+
+
+@dataclass
+class NodeFilter:
+    """A ``sim.episode`` filter through a node: sends the pose estimate, each new scan and the
+    nominal twist, applies the safe twist. Step i is stamped i * control_period (the scan at its
+    capture time, from its age), so the node's time is the episode's.
+
+    Attributes:
+        link: the robot's side of the node's channels.
+        control_period: s, the episode's.
+        delta: the node's level (m), as the episode reports it.
+        records: the ``FilterRecord`` of every step, from the node's status.
+        statuses: the node's status of every step.
+    """
+
+    link: RobotLink
+    control_period: float
+    delta: float | None
+    records: list[FilterRecord] = field(default_factory=list)
+    statuses: list[status_t] = field(default_factory=list)
+    _scan: np.ndarray | None = None
+
+    @property
+    def now(self) -> int:
+        """The current step's stamp (microseconds)."""
+        return round(len(self.statuses) * self.control_period * 1e6)
+
+    def __call__(self, nominal: np.ndarray, observation) -> tuple[np.ndarray, bool]:
+        now = self.now
+        if observation.scan is not self._scan:  # the episode takes a new scan array at each scan
+            self._scan = observation.scan
+            self.link.send_scan(now - round(observation.scan_age * 1e6), observation.scan)
+        self.link.send_nominal(now, nominal)
+        self.link.send_pose(now, observation.pose)
+        twist, status = self.link.wait(now)
+        self.statuses.append(status)
+        self.records.append(record_of(status))
+        return np.array([twist.v, twist.w]), status.active

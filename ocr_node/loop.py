@@ -1,0 +1,185 @@
+"""The safety node on LCM: subscriptions, the control-rate schedule and the watchdog.
+
+``NodeLoop`` subscribes ``SafetyNode``'s inputs on one LCM object and publishes the safe twist and
+the status on another (the same one on a robot; a different one when replaying a log, since LCM's
+file provider only reads). Steps are due one control period apart, and a step runs when a pose
+arrives at most a quarter period before its due time (the state estimator paces the loop; a faster
+one is decimated to the control rate), so the safe twist leaves within the step's compute time of
+the pose's arrival. When no pose has come half a period after the due time, a watchdog step runs,
+and then one every period: the node keeps publishing at the control rate, so each fail-safe
+engages within a control period of its limit even when every input has stopped.
+
+Time is microseconds. ``clock`` gives the node's time (the robot's wall clock by default: inputs
+must be stamped on the same, synchronised clock); with ``clock=None`` the node's time is the
+latest stamp it has received, which makes a replay of a log at any speed behave as the live run
+did: watchdog steps then run at their deadlines as the stamps pass them.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import lcm
+
+from ocr_node.node import STOPS, SafetyNode
+from ocr_node.ocr_lcm import pose_t, scan_t, twist_t
+
+log = logging.getLogger(__name__)
+EARLY = 0.25  # control periods before its due time that a pose still makes a step
+LATE = 0.5  # control periods after its due time that the watchdog steps without a pose
+
+
+@dataclass(frozen=True)
+class Channels:
+    """The LCM channel names (the paper's code's by default)."""
+
+    scan: str = "LIDAR_SCAN"
+    pose: str = "ROBOT_STATE"
+    nominal: str = "NOMINAL_COMMAND"
+    safe: str = "SAFE_COMMAND"
+    status: str = "SAFETY_STATUS"
+
+
+class Publisher(Protocol):
+    """Where the node's outputs go: an ``lcm.LCM``, or a collector (``ocr_node.replay.Outputs``)."""
+
+    def publish(self, channel: str, data: bytes) -> None: ...
+
+
+def wall_clock() -> int:
+    """Microseconds since the epoch: the usual LCM ``utime``."""
+    return time.time_ns() // 1000
+
+
+class NodeLoop:
+    """Runs a ``SafetyNode`` on LCM (see the module docstring).
+
+    Args:
+        node: the node's core.
+        lc: where the inputs arrive.
+        out: where the safe twist and the status go (None: ``lc``).
+        channels: the channel names.
+        clock: the node's time in microseconds; None: the latest input stamp (replays).
+    """
+
+    def __init__(
+        self,
+        node: SafetyNode,
+        lc: lcm.LCM,
+        out: Publisher | None = None,
+        channels: Channels | None = None,
+        clock: Callable[[], int] | None = wall_clock,
+    ):
+        self.node, self.lc, self.out = node, lc, lc if out is None else out
+        self.channels = channels or Channels()
+        self.clock = clock
+        self.period = round(node.control_period * 1e6)
+        self._early, self._late = round(EARLY * self.period), round(LATE * self.period)
+        self.steps = 0
+        self._latest: int | None = None  # the latest input stamp (the time when clock is None)
+        self._due: int | None = None  # when the next step is due
+        self._reported: dict[str, Any] = {}  # the last problem logged per source
+        self._subscriptions = [
+            lc.subscribe(self.channels.scan, self._on_scan),
+            lc.subscribe(self.channels.pose, self._on_pose),
+            lc.subscribe(self.channels.nominal, self._on_nominal),
+        ]
+
+    def spin(self, duration: float | None = None) -> None:
+        """Handles inputs and runs the watchdog until ``duration`` seconds of the node's clock pass
+        (None: forever). Needs a clock."""
+        if self.clock is None:
+            raise ValueError("spin needs a clock; replay a log with replay()")
+        start = self.clock()
+        self._due = start if self._due is None else self._due
+        end = None if duration is None else start + round(duration * 1e6)
+        while end is None or self.clock() < end:
+            wait = self._due + self._late - self.clock()
+            if end is not None:
+                wait = min(wait, end - self.clock())
+            self.lc.handle_timeout(max(0, wait // 1000))
+            self._watchdog(self.clock())
+
+    def replay(self) -> int:
+        """Handles every message of a log file provider until its end; returns the steps taken."""
+        while True:
+            try:
+                self.lc.handle()
+            except OSError:  # the file provider's end of the log
+                return self.steps
+
+    def close(self) -> None:
+        """Stops listening (the LCM objects stay the caller's)."""
+        for subscription in self._subscriptions:
+            self.lc.unsubscribe(subscription)
+        self._subscriptions = []
+
+    def _arrived(self, stamp: int | None) -> int:
+        """Advances message time to ``stamp`` (running the watchdog steps it passes); the node's time."""
+        if self.clock is not None:
+            now = self.clock()
+        else:
+            if stamp is not None:
+                self._latest = stamp if self._latest is None else max(self._latest, stamp)
+            now = self._latest if self._latest is not None else 0
+        if self._due is None:
+            self._due = now
+        self._watchdog(now)
+        return now
+
+    def _watchdog(self, now: int) -> None:
+        """Steps for each watchdog time passed (in message time at that time itself, live at ``now``)."""
+        while self._due is not None and now >= self._due + self._late:
+            stamp = self._due + self._late if self.clock is None else now
+            self._step(stamp)
+            self._due = stamp + self.period - self._late  # the next watchdog step a period later
+
+    def _step(self, now: int) -> None:
+        twist, status = self.node.step(now)
+        self.out.publish(self.channels.safe, twist.encode())
+        self.out.publish(self.channels.status, status.encode())
+        self.steps += 1
+        stops = status.faults & STOPS
+        self._report("stop", stops or None, logging.WARNING, status.reason)
+
+    def _on_scan(self, channel: str, data: bytes) -> None:
+        scan = _decode(scan_t, data)
+        self._arrived(None if scan is None else scan.utime)
+        self._report("scan", self.node.receive_scan(scan), logging.ERROR)
+
+    def _on_nominal(self, channel: str, data: bytes) -> None:
+        nominal = _decode(twist_t, data)
+        self._arrived(None if nominal is None else nominal.utime)
+        self._report("nominal", self.node.receive_nominal(nominal), logging.WARNING)
+
+    def _on_pose(self, channel: str, data: bytes) -> None:
+        pose = _decode(pose_t, data)
+        now = self._arrived(None if pose is None else pose.utime)
+        self._report("pose", self.node.receive_pose(pose), logging.WARNING)
+        if now >= self._due - self._early:
+            self._step(now)
+            # on schedule, the next step is a period after this one's due time; late, after now
+            self._due = self._due + self.period if now <= self._due + self._early else now + self.period
+
+    def _report(self, source: str, problem: Any, level: int, message: str | None = None) -> None:
+        """Logs ``message`` (default: ``problem``) when the problem of ``source`` starts, changes or ends."""
+        previous = self._reported.get(source)
+        if problem != previous:
+            if problem is not None:
+                log.log(level, "%s: %s", source, problem if message is None else message)
+            elif previous is not None:
+                log.info("%s: recovered", source)
+            self._reported[source] = problem
+
+
+def _decode(kind: Any, data: bytes) -> Any:
+    """``kind.decode(data)``, or None for bytes that are not a ``kind`` (another type, truncated)."""
+    try:
+        return kind.decode(data)
+    except (ValueError, struct.error):
+        return None
