@@ -68,7 +68,7 @@ def test_the_committed_bindings_are_what_lcm_gen_writes(tmp_path: Path) -> None:
 
 def test_the_node_imports_neither_torch_nor_jax_nor_mujoco() -> None:
     code = (
-        "import sys; import ocr_node.__main__, ocr_node.link; "
+        "import sys; import ocr_node.__main__, ocr_node.replay, ocr_node.link; "
         "print(sorted({'torch', 'jax', 'mujoco', 'sim', 'data', 'hydra', 'lightning'} & set(sys.modules)))"
     )
     result = subprocess.run(
