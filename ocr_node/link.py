@@ -79,16 +79,24 @@ class RobotLink:
     def send_nominal(self, utime: int, nominal: np.ndarray) -> None:
         self.lc.publish(self.channels.nominal, twist_message(utime, nominal).encode())
 
-    def wait(self, utime: int, timeout: float = 1.0) -> tuple[twist_t, status_t]:
-        """The node's twist and status of the step at ``utime``, handling LCM until both came.
+    def wait(self, after: int, timeout: float = 1.0) -> tuple[twist_t, status_t]:
+        """The node's first twist and status stamped at or after ``after`` (us), handling LCM until
+        both came; older ones are dropped.
 
         Raises:
             TimeoutError: nothing for ``timeout`` seconds (no node listening, or it died).
         """
-        while utime not in self.twists or utime not in self.statuses:
+        while True:
+            steps = [utime for utime in self.twists if utime >= after and utime in self.statuses]
+            if steps:
+                utime = min(steps)
+                twist, status = self.twists[utime], self.statuses[utime]
+                for store in (self.twists, self.statuses):
+                    for old in [u for u in store if u <= utime]:
+                        del store[old]
+                return twist, status
             if self.lc.handle_timeout(round(timeout * 1000)) <= 0:
-                raise TimeoutError(f"no safe twist for the step at {utime} us within {timeout} s")
-        return self.twists.pop(utime), self.statuses.pop(utime)
+                raise TimeoutError(f"no safe twist stamped at or after {after} us within {timeout} s")
 
 
 @dataclass

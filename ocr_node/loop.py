@@ -2,12 +2,14 @@
 
 ``NodeLoop`` subscribes ``SafetyNode``'s inputs on one LCM object and publishes the safe twist and
 the status on another (the same one on a robot; a different one when replaying a log, since LCM's
-file provider only reads). Steps are due one control period apart, and a step runs when a pose
-arrives at most a quarter period before its due time (the state estimator paces the loop; a faster
-one is decimated to the control rate), so the safe twist leaves within the step's compute time of
-the pose's arrival. When no pose has come half a period after the due time, a watchdog step runs,
-and then one every period: the node keeps publishing at the control rate, so each fail-safe
-engages within a control period of its limit even when every input has stopped.
+file provider only reads). A pose makes a step (the state estimator paces the loop), so the safe
+twist leaves within the step's compute time of the pose's arrival. Steps are due one control
+period apart in the poses' own stamps: a pose stamped up to a quarter period before the due time
+makes a step, and the next is due a period later (a faster estimator is decimated to the control
+rate; delivery jitter does not matter, the stamps are the estimator's). When no step has run for
+1.5 control periods, a watchdog step runs, and then one every period: the node keeps publishing at
+the control rate, so each fail-safe engages within a control period of its limit even when every
+input has stopped.
 
 Time is microseconds. ``clock`` gives the node's time (the robot's wall clock by default: inputs
 must be stamped on the same, synchronised clock); with ``clock=None`` the node's time is the
@@ -30,8 +32,9 @@ from ocr_node.node import STOPS, SafetyNode
 from ocr_node.ocr_lcm import pose_t, scan_t, twist_t
 
 log = logging.getLogger(__name__)
-EARLY = 0.25  # control periods before its due time that a pose still makes a step
-LATE = 0.5  # control periods after its due time that the watchdog steps without a pose
+EARLY = 0.25  # control periods before its due time that a pose's stamp still makes a step
+LATE = 0.5  # control periods after its due time that a pose's stamp keeps the schedule
+WATCHDOG = 1.5  # control periods without a step before the node steps on its own
 
 
 @dataclass(frozen=True)
@@ -82,7 +85,8 @@ class NodeLoop:
         self._early, self._late = round(EARLY * self.period), round(LATE * self.period)
         self.steps = 0
         self._latest: int | None = None  # the latest input stamp (the time when clock is None)
-        self._due: int | None = None  # when the next step is due
+        self._due: int | None = None  # the pose stamp the next step is due at
+        self._watchdog_at: int | None = None  # the node's time of the next watchdog step
         self._reported: dict[str, Any] = {}  # the last problem logged per source
         self._subscriptions = [
             lc.subscribe(self.channels.scan, self._on_scan),
@@ -96,10 +100,11 @@ class NodeLoop:
         if self.clock is None:
             raise ValueError("spin needs a clock; replay a log with replay()")
         start = self.clock()
-        self._due = start if self._due is None else self._due
+        if self._watchdog_at is None:
+            self._watchdog_at = start + self.period
         end = None if duration is None else start + round(duration * 1e6)
         while end is None or self.clock() < end:
-            wait = self._due + self._late - self.clock()
+            wait = self._watchdog_at - self.clock()
             if end is not None:
                 wait = min(wait, end - self.clock())
             self.lc.handle_timeout(max(0, wait // 1000))
@@ -127,23 +132,22 @@ class NodeLoop:
             if stamp is not None:
                 self._latest = stamp if self._latest is None else max(self._latest, stamp)
             now = self._latest if self._latest is not None else 0
-        if self._due is None:
-            self._due = now
+        if self._watchdog_at is None:
+            self._watchdog_at = now + self.period
         self._watchdog(now)
         return now
 
     def _watchdog(self, now: int) -> None:
         """Steps for each watchdog time passed (in message time at that time itself, live at ``now``)."""
-        while self._due is not None and now >= self._due + self._late:
-            stamp = self._due + self._late if self.clock is None else now
-            self._step(stamp)
-            self._due = stamp + self.period - self._late  # the next watchdog step a period later
+        while self._watchdog_at is not None and now >= self._watchdog_at:
+            self._step(self._watchdog_at if self.clock is None else now, self.period)
 
-    def _step(self, now: int) -> None:
+    def _step(self, now: int, watchdog_after: int) -> None:
         twist, status = self.node.step(now)
         self.out.publish(self.channels.safe, twist.encode())
         self.out.publish(self.channels.status, status.encode())
         self.steps += 1
+        self._watchdog_at = now + watchdog_after
         stops = status.faults & STOPS
         self._report("stop", stops or None, logging.WARNING, status.reason)
 
@@ -161,10 +165,11 @@ class NodeLoop:
         pose = _decode(pose_t, data)
         now = self._arrived(None if pose is None else pose.utime)
         self._report("pose", self.node.receive_pose(pose), logging.WARNING)
-        if now >= self._due - self._early:
-            self._step(now)
-            # on schedule, the next step is a period after this one's due time; late, after now
-            self._due = self._due + self.period if now <= self._due + self._early else now + self.period
+        if pose is not None and (self._due is None or pose.utime >= self._due - self._early):
+            self._step(now, round(WATCHDOG * self.period))
+            # on schedule, the next step is due a period after this one's due time; else a period on
+            on_time = self._due is not None and pose.utime < self._due + self._late
+            self._due = self._due + self.period if on_time else pose.utime + self.period
 
     def _report(self, source: str, problem: Any, level: int, message: str | None = None) -> None:
         """Logs ``message`` (default: ``problem``) when the problem of ``source`` starts, changes or ends."""
