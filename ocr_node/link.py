@@ -9,15 +9,17 @@ over LCM, stamping each step with the episode's time; it imports nothing of ``si
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import lcm
 import numpy as np
 
-from ocr_node.loop import Channels
-from ocr_node.node import record_of
+from ocr_node.loop import Channels, NodeLoop
+from ocr_node.node import SafetyNode, record_of
 from ocr_node.ocr_lcm import pose_t, scan_t, status_t, twist_t
-from ocr_vn.runtime import FilterRecord
-from ocr_vn.spec import LidarSpec
+from ocr_node.replay import EventRecorder
+from ocr_vn.runtime import FilterRecord, ValueFunction
+from ocr_vn.spec import ControlBox, LidarSpec
 
 
 def scan_message(utime: int, ranges: np.ndarray, lidar: LidarSpec) -> scan_t:
@@ -111,6 +113,7 @@ class NodeFilter:
         delta: the node's level (m), as the episode reports it.
         records: the ``FilterRecord`` of every step, from the node's status.
         statuses: the node's status of every step.
+        recorder: the event log of the link's LCM object, if one is written (``close`` ends it).
     """
 
     link: RobotLink
@@ -118,6 +121,7 @@ class NodeFilter:
     delta: float | None
     records: list[FilterRecord] = field(default_factory=list)
     statuses: list[status_t] = field(default_factory=list)
+    recorder: EventRecorder | None = None
     _scan: np.ndarray | None = None
 
     @property
@@ -136,3 +140,28 @@ class NodeFilter:
         self.statuses.append(status)
         self.records.append(record_of(status))
         return np.array([twist.v, twist.w]), status.active
+
+    def close(self) -> None:
+        """Ends the event log, if one is written."""
+        if self.recorder is not None:
+            self.recorder.close()
+
+
+def in_process_filter(
+    value_function: ValueFunction,
+    control_period: float,
+    objective: str = "paper",
+    delta: float | None = None,
+    box: ControlBox | None = None,
+    link: type[RobotLink] = RobotLink,
+    record: Path | str | None = None,
+) -> NodeFilter:
+    """A ``NodeFilter`` whose node (the ``ocr`` mode of the runtime filter) runs in this process on
+    memq://, in message time (the episode's); ``record`` writes every message to an event log."""
+    lc = lcm.LCM("memq://")
+    node = SafetyNode.from_model(value_function, control_period, "ocr", objective, delta, box)
+    NodeLoop(node, lc, clock=None)
+    node_filter = NodeFilter(link(lc, value_function.spec.lidar), control_period, node.filter.delta)
+    if record is not None:
+        node_filter.recorder = EventRecorder(lc, record, lambda: node_filter.now)
+    return node_filter

@@ -16,11 +16,10 @@ import lcm
 import numpy as np
 import pytest
 
-from ocr_node.link import NodeFilter, RobotLink
-from ocr_node.loop import NodeLoop
+from ocr_node.link import NodeFilter, RobotLink, in_process_filter
 from ocr_node.node import Limits, SafetyNode
 from ocr_node.ocr_lcm import status_t
-from ocr_node.replay import EventRecorder, read_scans, replay_log
+from ocr_node.replay import read_scans, replay_log
 from ocr_vn.runtime import ValueFunction
 from sim.episode import EpisodeSpec, run_episode
 from sim.filters import FILTERS, FilterKind
@@ -44,26 +43,27 @@ class DroppingLink(RobotLink):
             super().send_scan(utime, ranges)
 
 
-def register_node_filter(monkeypatch, record: Path | None = None, link=RobotLink) -> list:
+def register_node_filter(monkeypatch, record: Path | None = None, link=RobotLink) -> list[NodeFilter]:
     """Registers filter ``ocr_node``: the runtime's ``ocr`` filter, in a node behind memq://.
 
-    ``record`` writes every message of the episode to an event log. Returns the (filter,
-    recorder or None) pairs built.
+    ``record`` writes every message of the episode to an event log. Returns the filters built.
     """
-    built: list[tuple[NodeFilter, EventRecorder | None]] = []
+    built: list[NodeFilter] = []
 
     def build(context) -> NodeFilter:
         spec = context.spec
-        lc = lcm.LCM("memq://")
-        node = SafetyNode.from_model(
-            context.value_function, spec.control_period, "ocr", spec.objective, spec.delta,
-            context.deployment.control,
-        )  # fmt: skip
-        NodeLoop(node, lc, clock=None)
-        node_filter = NodeFilter(link(lc, context.deployment.lidar), spec.control_period, node.filter.delta)
-        recorder = None if record is None else EventRecorder(lc, record, lambda: node_filter.now)
-        built.append((node_filter, recorder))
-        return node_filter
+        built.append(
+            in_process_filter(
+                context.value_function,
+                spec.control_period,
+                spec.objective,
+                spec.delta,
+                context.deployment.control,
+                link,
+                record,
+            )  # fmt: skip
+        )
+        return built[-1]
 
     monkeypatch.setitem(FILTERS, "ocr_node", FilterKind(build, needs_model=True, takes_delta=True))
     return built
@@ -108,8 +108,8 @@ def test_a_recorded_episode_replays_to_its_commands_and_its_dropout_stops_it(
     built = register_node_filter(monkeypatch, record=log, link=DroppingLink)
     spec = EpisodeSpec(PILLAR, planner="NVE", filter="ocr_node", start=FAR, timeout=3.0)
     result = run_episode(spec, value_function)
-    ((node_filter, recorder),) = built
-    recorder.close()
+    (node_filter,) = built
+    node_filter.close()
     recorded = [e.data for e in lcm.EventLog(str(log)) if e.channel == "SAFE_COMMAND"]
     assert len(recorded) == len(result.applied) == len(node_filter.statuses)
     outputs = replay_log(log, SafetyNode.from_model(value_function, spec.control_period))
