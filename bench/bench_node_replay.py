@@ -37,9 +37,10 @@ from sim.filters import FILTERS, FilterKind
 
 APPEAR, STAY = 1.5, 3.0  # s
 RADIUS = 0.3  # m, the pedestrian's
-DISTANCES = (1.0, 1.5, 2.0, 3.0)  # m ahead of the robot's centre
+DISTANCES = (1.0, 1.5, 2.0, 3.0)  # m ahead of the robot's centre when it steps in
 CONDITIONS = {"easy": (0.0, 1.0), "slippery": (1.0, 0.6)}  # payload kg, friction
 NEAR = 3.5  # m
+STOP_SPEED = 0.1  # m/s: the robot's body (a trotting Go1 sways) counts as halted under it
 FAR_AWAY = np.array([[0.0, 30.0, 0.1]])  # an episode needs an obstacle: this one no scan reaches
 
 
@@ -96,11 +97,18 @@ def trial(vf: ValueFunction, policy: str, condition: str, distance: float, folde
     steps = np.arange(len(result.poses)) * spec.control_period
     present = (steps >= APPEAR) & (steps < APPEAR + STAY)
     gaps = np.hypot(*(result.poses[present, :2] - pedestrian.circle[0, :2]).T) - RADIUS - spec.robot_radius
+    # the robot's own stop (physics): its planar speed after a step under STOP_SPEED
+    halted = np.flatnonzero(present & (result.speed <= STOP_SPEED))
+    halt = halted[0] if halted.size else None
+    first_step = int(np.argmax(present))
+    path = np.hypot(*np.diff(result.poses[first_step : (halt or first_step) + 2, :2], axis=0).T).sum()
     return {
         "policy": policy, "condition": condition, "distance": distance, "outcome": result.outcome,
         "stop": figures.time_to_stop, "intervene": figures.time_to_intervene,
         "resume": figures.time_to_resume,
         "false": figures.false_stops, "fail_safe": figures.fail_safe_stops, "clearance": float(gaps.min()),
+        "halt": [math.nan if halt is None else (halt + 1) * spec.control_period - APPEAR],
+        "travelled": float(path) if halt is not None else math.nan,
     }  # fmt: skip
 
 
@@ -119,7 +127,10 @@ def main() -> None:
     print(
         f"model {args.model} (delta {vf.delta:.3f} m); pedestrian at {APPEAR} s for {STAY} s, near {NEAR} m"
     )
-    print("  policy condition  D m   outcome   intervene   stop    resume  false  clearance m  fail-safe")
+    print(
+        "  policy condition  D m   outcome  intervene  stop cmd  resume  robot halted  after m  false"
+        "  clearance m  fail-safe"
+    )
     rows = []
     with tempfile.TemporaryDirectory() as folder:
         for policy in policies:
@@ -130,9 +141,10 @@ def main() -> None:
                     times = "".join(f"{first(row[name]):7.2f} s" for name in ("intervene", "stop", "resume"))
                     print(
                         f"  {policy:6s} {condition:9s} {distance:4.1f}  {row['outcome']:8s} {times}"
-                        f"  {row['false']:4d}  {row['clearance']:10.2f}   {row['fail_safe'] or '-'}"
+                        f"  {first(row['halt']):9.2f} s  {row['travelled']:6.2f}  {row['false']:4d}"
+                        f"  {row['clearance']:10.2f}   {row['fail_safe'] or '-'}"
                     )
-    for name in ("intervene", "stop", "resume"):
+    for name in ("intervene", "stop", "resume", "halt"):
         values = np.array([first(r[name]) for r in rows])
         done = values[~np.isnan(values)]
         spread = f"median {np.median(done):.2f} s, max {done.max():.2f} s" if done.size else "none"
