@@ -1,4 +1,4 @@
-# python -m sim.episode: one MuJoCo episode with a planner, a low-level policy and a filter.
+# python -m sim.apps.episode (and sim.apps.teleop): one MuJoCo episode with a planner, a low-level policy and a filter.
 defaults:
   - paths: default
   - hydra: default
@@ -17,7 +17,7 @@ obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (SP
 payload: 0.0          # kg
 friction: 1.0
 planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)
-policy: agile         # agile | smooth (sim.policies.POLICIES)
+policy: agile         # agile | smooth (sim.robots.POLICIES)
 filter:
   name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf
   objective: paper    # the filter QP's choice among safe twists (SafetyFilter's objective)

@@ -1,4 +1,4 @@
-# python -m sim.replay: videos (and MCAP logs) of one benchmark cell's worst trials, rerun exactly.
+# python -m sim.benchmark.replay: videos (and MCAP logs) of one benchmark cell's worst trials, rerun exactly.
 defaults:
   - paths: default
   - sim: default          # the benchmark whose trials are replayed (conf/sim/default.yaml)

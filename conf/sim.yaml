@@ -2,7 +2,7 @@
 # Sized to finish in about 15 minutes on 2 CPU cores; experiment=paper runs 100 trials per cell.
 defaults:
   - paths: default
-  - sim: default          # conf/sim/default.yaml, placed at benchmark.* (sim.settings.BenchmarkSpec)
+  - sim: default          # conf/sim/default.yaml, placed at benchmark.* (sim.benchmark.spec.BenchmarkSpec)
   - hydra: default
   - _self_
   - experiment: null

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
-from sim.results import read_csv
+from sim.benchmark.results import read_csv
 
 OUTCOMES = ("success", "collision", "timeout")
 MARKED = {"paper": "o", "conditional": "s", "clipped": "^", "joint": "v"}

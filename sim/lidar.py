@@ -1,7 +1,8 @@
 """The simulated LiDAR: ``mujoco.mj_multiRay`` from the sensor, against obstacles only (SPEC section 10).
 
 The rays leave at ``scene.lidar_height``, so one sensor serves every scene that has one (the disc's
-mid-height in ``sim.scene``, the trunk's top plate in ``sim.go1``).
+mid-height in ``sim.robots.disc``, the trunk's top plate in ``sim.robots.go1``). ``scan_points``
+turns recorded scans back into world points, for the video and the log.
 """
 
 from __future__ import annotations
@@ -9,8 +10,9 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from data.geometry import LidarSpec
-from sim.scene import OBSTACLE_GROUP, Scene
+from ocr_vn.spec import LidarSpec
+from sim.arena import OBSTACLE_GROUP
+from sim.types import Scene
 
 
 class MujocoLidar:
@@ -41,3 +43,27 @@ class MujocoLidar:
         )  # fmt: skip
         ranges = np.where(self._ids >= 0, self._dist, self.spec.max_range)
         return np.clip(ranges, self.spec.min_range, self.spec.max_range)
+
+
+def scan_points(scans: np.ndarray, scan_poses: np.ndarray, lidar: LidarSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The world position of every reading and whether it hit something.
+
+    Args:
+        scans: (..., num_rays) ranges (m), misses reading ``lidar.max_range``.
+        scan_poses: (..., 3) the pose (m, m, rad) each scan was taken at.
+        lidar: the sensor (bearings, mounting offset, max range).
+
+    Returns:
+        (..., num_rays, 2) the end points (x, y) in m in the world frame, and (..., num_rays) bool,
+        True where the ray hit an obstacle before ``max_range``.
+    """
+    scans, scan_poses = np.asarray(scans, dtype=np.float64), np.asarray(scan_poses, dtype=np.float64)
+    if scans.shape[-1] != lidar.num_rays or scan_poses.shape[-1] != 3:
+        raise ValueError(
+            f"expected scans (..., {lidar.num_rays}) and scan poses (..., 3), got {scans.shape} and "
+            f"{scan_poses.shape}"
+        )
+    sensor = lidar.sensor_positions(scan_poses)[..., None, :]
+    angles = scan_poses[..., 2:3] + lidar.bearings()
+    points = sensor + scans[..., None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    return points, scans < lidar.max_range

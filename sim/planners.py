@@ -18,15 +18,12 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ocr_vn.spec import ControlBox, DeploymentSpec, LidarSpec
 from ocr_vn.utils import wrap_angle
-
-if TYPE_CHECKING:
-    from sim.episode import EpisodeSpec
+from sim.types import EpisodeSpec, Planner
 
 
 def steer(
@@ -181,11 +178,11 @@ class PlannerKind:
     """A registered planner.
 
     Attributes:
-        build: (episode spec, deployment contract) -> a planner, called as planner(pose, scan).
+        build: (episode spec, deployment contract) -> a ``sim.types.Planner``.
         has_goal: whether it seeks the goal (its success rate means something).
     """
 
-    build: Callable[[EpisodeSpec, DeploymentSpec], Any]
+    build: Callable[[EpisodeSpec, DeploymentSpec], Planner]
     has_goal: bool = True
 
 

@@ -11,15 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import sim.benchmark
+import sim.benchmark.runner
 from calibration.__main__ import calibrate
 from export.__main__ import export
 from ocr_vn.utils import wilson_interval
-from sim.benchmark import aggregate, benchmark
-from sim.conditions import trial_condition
-from sim.replay import SEVERITY, replay
-from sim.results import read_trajectories
-from sim.settings import BenchmarkSpec
+from sim.benchmark.conditions import trial_condition
+from sim.benchmark.replay import SEVERITY, replay
+from sim.benchmark.results import read_trajectories
+from sim.benchmark.runner import aggregate, benchmark
+from sim.benchmark.spec import BenchmarkSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -36,13 +36,13 @@ def exported_smoke(compose_config, smoke_artifacts: Path) -> Path:
 def episode_counter(monkeypatch) -> list:
     """The specs of the episodes the benchmark runs (in this process: the smoke run has one worker)."""
     specs = []
-    real = sim.benchmark.run_episode
+    real = sim.benchmark.runner.run_episode
 
     def counting(spec, *args, **kwargs):
         specs.append(spec)
         return real(spec, *args, **kwargs)
 
-    monkeypatch.setattr(sim.benchmark, "run_episode", counting)
+    monkeypatch.setattr(sim.benchmark.runner, "run_episode", counting)
     return specs
 
 
@@ -231,7 +231,7 @@ def test_the_episode_entry_point_runs_under_the_smoke_experiment(
     exported_smoke: Path, tmp_path: Path
 ) -> None:
     done = run_entry_point(
-        "sim.episode", "experiment=smoke", f"paths.artifacts={exported_smoke}", f"output_dir={tmp_path}",
+        "sim.apps.episode", "experiment=smoke", f"paths.artifacts={exported_smoke}", f"output_dir={tmp_path}",
         f"hydra.run.dir={tmp_path / 'run'}", "planner=NVE", "filter.name=ocr", "timeout=1.0",
         "video.enabled=true", "video.camera=arena", "log=true",
     )  # fmt: skip
@@ -254,7 +254,7 @@ def test_the_benchmark_entry_point_runs_under_the_smoke_experiment(
 
 @pytest.mark.parametrize("experiment", ["smoke", "paper"])
 def test_the_sim_entry_points_compose_under_every_experiment(compose_config, experiment: str) -> None:
-    from sim.episode import episode_from_config
+    from sim.apps.episode import episode_from_config
 
     spec = episode_from_config(compose_config("episode", [f"experiment={experiment}"]))
     assert spec.filter == "ocr" and spec.objective == "paper"

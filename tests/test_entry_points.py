@@ -46,7 +46,7 @@ def test_the_pipeline_runs_from_its_entry_points_under_smoke(tmp_path: Path) -> 
 
 
 def test_the_legged_benchmark_option_composes(compose_config) -> None:
-    from sim.settings import BenchmarkSpec
+    from sim.benchmark.spec import BenchmarkSpec
 
     settings = BenchmarkSpec.from_config(compose_config("sim", ["sim=legged"]))
     assert settings.policies == ("go1",) and settings.output_dir.endswith("sim_legged")

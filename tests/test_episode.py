@@ -14,13 +14,15 @@ from export.__main__ import export
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.spec import ControlBox
-from sim.conditions import trial_condition
-from sim.episode import OUTCOMES, Episode, EpisodeResult, EpisodeSpec, episode_from_config, run_episode
+from sim.apps.episode import episode_from_config
+from sim.benchmark.conditions import trial_condition
+from sim.benchmark.spec import BenchmarkSpec
+from sim.episode import Episode, run_episode
 from sim.filters import FILTERS
-from sim.oracle import OracleGrids
+from sim.filters.grids import OracleGrids
 from sim.planners import PLANNERS
-from sim.policies import POLICIES
-from sim.settings import BenchmarkSpec
+from sim.robots import POLICIES
+from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
 
 # close in front of a pillar, so that every filter has something to decide within the episode
 PILLAR = np.array([[0.0, 0.0, 0.8]])
@@ -105,7 +107,7 @@ def test_the_objective_reaches_the_runtime_filter_of_ocr_and_the_oracle(
 ) -> None:
     for name in ("ocr", "oracle", "oracle_fixed"):
         spec = EpisodeSpec(PILLAR, planner="NVE", filter=name, start=START, objective=objective)
-        assert Episode(spec, value_function).filter.filter.objective == objective
+        assert Episode(spec, value_function).filter.safety.objective.name == objective
     with pytest.raises(ValueError, match=r"filter objective 'lively' not found; available: \('paper'"):
         EpisodeSpec(PILLAR, objective="lively")
 

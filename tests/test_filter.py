@@ -16,6 +16,7 @@ from ocr_vn.runtime import (
     MODES,
     OBJECTIVES,
     DisturbanceEstimator,
+    Objective,
     SafetyFilter,
     StallDetector,
     TieBreak,
@@ -249,7 +250,8 @@ def test_the_weighted_objective_turns_where_the_paper_brakes() -> None:
 
 def turning_filter(grad, value=-0.1, **tie_break) -> tuple[SafetyFilter, StubValueFunction]:
     stub = StubValueFunction(value, np.asarray(grad, dtype=np.float64))
-    return SafetyFilter(stub, mode="ocr_no_de", objective="turn", tie_break=TieBreak(**tie_break)), stub
+    objective = Objective(DEFAULT_WEIGHTS, TieBreak(**tie_break))
+    return SafetyFilter(stub, mode="ocr_no_de", objective=objective), stub
 
 
 def scan_blocked_on(side: int) -> np.ndarray:
@@ -338,12 +340,8 @@ def test_bad_objective_options_raise() -> None:
     stub = StubValueFunction(0.0, HEAD_ON)
     with pytest.raises(ValueError, match=r"available objectives: \('paper', 'weighted', 'turn'\)"):
         SafetyFilter(stub, objective="cbf")
-    with pytest.raises(ValueError, match="objective 'paper' is the unweighted eq. 16"):
-        SafetyFilter(stub, objective="paper", weights=(2.0, 1.0))
     with pytest.raises(ValueError, match=r"got \[1.0, -1.0\]"):
-        SafetyFilter(stub, objective="weighted", weights=(1.0, -1.0))
-    with pytest.raises(ValueError, match="has no tie-break"):
-        SafetyFilter(stub, objective="weighted", tie_break=TieBreak())
+        SafetyFilter(stub, objective=Objective(weights=(1.0, -1.0)))
     with pytest.raises(ValueError, match=r"available: \('gradient', 'scan'\)"):
         TieBreak(side="random")
     with pytest.raises(ValueError, match="turn_rate"):
@@ -361,3 +359,15 @@ def test_the_qp_keeps_to_the_robots_box_which_must_lie_inside_the_models() -> No
     assert record.active and twist[0] <= 1.0 + 1e-12 and abs(twist[1]) <= 1.0 + 1e-12
     with pytest.raises(ValueError, match=r"the robot's box v \(0.0, 3.0\).*must lie inside"):
         SafetyFilter(stub, box=ControlBox(v=(0.0, 3.0)))
+
+
+def test_an_objective_is_one_value_named_by_what_it_holds() -> None:
+    """``Objective.named`` gives each name's defaults; a value's name follows its weights and tie-break."""
+    assert Objective.named("paper") == Objective() and Objective().name == "paper"
+    assert Objective.named("weighted") == Objective(DEFAULT_WEIGHTS)
+    assert Objective.named("turn") == Objective(DEFAULT_WEIGHTS, TieBreak())
+    assert [Objective.named(n).name for n in ("paper", "weighted", "turn")] == ["paper", "weighted", "turn"]
+    assert Objective(tie_break=TieBreak()).name == "turn"  # the tie-break on the unweighted QP
+    stub = StubValueFunction(-0.1, HEAD_ON)
+    safety = SafetyFilter(stub, mode="ocr_no_de", objective="weighted")
+    assert safety.objective == Objective(DEFAULT_WEIGHTS) and safety.tie_break is None

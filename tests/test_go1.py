@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from data.geometry import LidarSpec, render_scan
-from sim import go1
-from sim.go1 import Go1Scene
+from sim.arena import SceneSpec
 from sim.lidar import MujocoLidar
-from sim.locomotion import Go1Controller
-from sim.scene import SceneSpec
+from sim.robots.go1 import model as go1
+from sim.robots.go1.model import Go1Scene
+from sim.robots.go1.trot import Go1Controller
 
 # located, never imported (importing it needs jax, brax and flax)
 pytestmark = pytest.mark.skipif(
@@ -26,7 +26,7 @@ NO_OBSTACLES = np.zeros((0, 3))
 
 def scene(obstacles: np.ndarray = NO_OBSTACLES, **kwargs) -> Go1Scene:
     kwargs.setdefault("start", (0.0, 0.0, 0.0))
-    return Go1Scene.build(SceneSpec(obstacles, **kwargs))
+    return Go1Scene.build(SceneSpec(obstacles, obstacle_height=go1.OBSTACLE_HEIGHT, **kwargs))
 
 
 def drive(controller: Go1Controller, twist, seconds: float) -> None:

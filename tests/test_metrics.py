@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from ocr_vn.runtime import FilterRecord
-from sim.benchmark import aggregate
-from sim.episode import EpisodeResult, episode_metrics
+from sim.benchmark.runner import aggregate
+from sim.episode import episode_metrics
+from sim.types import EpisodeResult
 
 PERIOD = 0.02
 

@@ -11,8 +11,10 @@ import pytest
 from data.store import CorruptFileError
 from ocr_vn.runtime import DisturbanceEstimator
 from ocr_vn.spec import ControlBox, DeploymentSpec
-from sim.episode import EpisodeSpec, run_episode
-from sim.oracle import ExactValue, OracleGrids, lattice, lattice_bound
+from sim.episode import run_episode
+from sim.filters.grids import OracleGrids
+from sim.filters.oracle import ExactValue, lattice, lattice_bound
+from sim.types import EpisodeSpec
 
 PILLAR = np.array([[0.0, 0.0, 0.8]])
 

@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from ocr_vn.spec import LidarSpec
-from sim.episode import EpisodeSpec, run_episode
-from sim.recording import TOPICS, scan_points, write_log
+from sim.episode import run_episode
+from sim.lidar import scan_points
+from sim.types import EpisodeSpec
+from sim.viz.log import TOPICS, write_log
 
 OBSTACLES = np.array([[0.0, 0.0, 0.8], [1.5, 1.8, 0.4]])
 

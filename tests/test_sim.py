@@ -9,17 +9,18 @@ import pytest
 from data.failure import signed_distance
 from data.geometry import LidarSpec, render_scan
 from ocr_vn.spec import ControlBox
-from sim.episode import EpisodeSpec, run_episode
+from sim.arena import SceneSpec
+from sim.episode import Episode, run_episode
 from sim.lidar import MujocoLidar
 from sim.planners import NaiveGoalSeeker, OccupancyGrid, PredictiveSampling
-from sim.robot import TRACKERS, Tracker
-from sim.scene import Scene, SceneSpec
+from sim.robots.disc import TRACKERS, DiscScene, Tracker
+from sim.types import EpisodeSpec
 
 OBSTACLES = np.array([[0.0, 0.0, 0.8], [2.0, 1.5, 0.5], [-2.2, -1.3, 0.35]])
 BOX = ControlBox()
 
 
-def place(scene: Scene, pose) -> None:
+def place(scene: DiscScene, pose) -> None:
     scene.data.qpos[:3] = pose
     scene.data.qvel[:] = 0
     mujoco.mj_forward(scene.model, scene.data)
@@ -29,7 +30,7 @@ def place(scene: Scene, pose) -> None:
 def test_lidar_matches_analytic_ray_circle_distances(offset) -> None:
     rng = np.random.default_rng(0)
     obstacles = np.hstack([rng.uniform(-4, 4, (8, 2)), rng.uniform(0.1, 1.0, (8, 1))])
-    scene = Scene.build(SceneSpec(obstacles))
+    scene = DiscScene.build(SceneSpec(obstacles))
     lidar = LidarSpec(mounting_offset=offset)
     sensor = MujocoLidar(scene, lidar)
     for _ in range(10):
@@ -40,7 +41,7 @@ def test_lidar_matches_analytic_ray_circle_distances(offset) -> None:
 
 
 def test_mujoco_contact_agrees_with_geometry() -> None:
-    scene = Scene.build(SceneSpec(OBSTACLES))
+    scene = DiscScene.build(SceneSpec(OBSTACLES))
     rng = np.random.default_rng(1)
     checked = 0
     for _ in range(300):
@@ -54,7 +55,7 @@ def test_mujoco_contact_agrees_with_geometry() -> None:
     assert checked > 250
 
 
-def run_straight(scene: Scene, tracker: str = "agile", accelerate: int = 100, brake: int = 200) -> float:
+def run_straight(scene: DiscScene, tracker: str = "agile", accelerate: int = 100, brake: int = 200) -> float:
     """Drives at 2 m/s, then commands a stop; returns the braking distance (m)."""
     control = Tracker(scene, tracker, 0.02)
     for _ in range(accelerate):
@@ -65,8 +66,8 @@ def run_straight(scene: Scene, tracker: str = "agile", accelerate: int = 100, br
     return scene.pose[0] - start
 
 
-def free_scene(**kwargs) -> Scene:
-    return Scene.build(SceneSpec(np.zeros((0, 3)), start=(0.0, 0.0, 0.0), **kwargs))
+def free_scene(**kwargs) -> DiscScene:
+    return DiscScene.build(SceneSpec(np.zeros((0, 3)), start=(0.0, 0.0, 0.0), **kwargs))
 
 
 def test_braking_distance_grows_as_friction_falls() -> None:
@@ -171,18 +172,19 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
 
 
 def test_bad_episode_settings() -> None:
+    """Unknown names fail when the episode is built, before a step runs, with the available names."""
     with pytest.raises(ValueError, match="planner 'RRT' not found"):
-        EpisodeSpec(OBSTACLES, planner="RRT")
+        Episode(EpisodeSpec(OBSTACLES, planner="RRT"))
     with pytest.raises(ValueError, match="filter 'mpc' not found; available: .*'oracle_fixed'"):
-        EpisodeSpec(OBSTACLES, filter="mpc")
+        Episode(EpisodeSpec(OBSTACLES, filter="mpc"))
     with pytest.raises(ValueError, match="policy 'wtw' not found; available: .*'agile'"):
-        EpisodeSpec(OBSTACLES, policy="wtw")
+        Episode(EpisodeSpec(OBSTACLES, policy="wtw"))
     with pytest.raises(ValueError, match="needs the exported model"):
         run_episode(EpisodeSpec(OBSTACLES, filter="ocr", timeout=0.1))
 
 
 def test_walls_close_the_arena_for_lidar_and_contacts() -> None:
-    scene = Scene.build(SceneSpec(np.zeros((0, 3)), start=(0.0, 0.0, 0.0), walls=3.0))
+    scene = DiscScene.build(SceneSpec(np.zeros((0, 3)), start=(0.0, 0.0, 0.0), walls=3.0))
     scan = MujocoLidar(scene, LidarSpec()).scan()
     bearings = LidarSpec().bearings()
     # a square of half-size 3 m seen from its centre: 3 / max(|cos|, |sin|) along each ray

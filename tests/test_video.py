@@ -9,9 +9,12 @@ import imageio.v3 as iio
 import numpy as np
 import pytest
 
-from sim.episode import EpisodeSpec, run_episode
-from sim.scene import HEIGHT, Scene
-from sim.video import arena_view, frame_steps, project, render_frames, write_video
+from sim.arena import DISC_HEIGHT as HEIGHT
+from sim.arena import SceneSpec
+from sim.episode import run_episode
+from sim.robots.disc import DiscScene
+from sim.types import EpisodeSpec
+from sim.viz.video import arena_view, frame_steps, project, render_frames, write_video
 
 WIDTH, HEIGHT_PX, PANEL = 160, 120, 120  # small frames: the machine's 2 cores render in software
 FPS = 10
@@ -52,7 +55,7 @@ def trail_pixels(view: np.ndarray) -> tuple[int, int]:
 
 def test_the_scene_keeps_the_default_field_of_view(moving) -> None:
     spec, _ = moving
-    assert Scene.build(spec.scene_spec()).model.vis.global_.fovy == FOVY
+    assert DiscScene.build(SceneSpec(spec.obstacles)).model.vis.global_.fovy == FOVY
 
 
 def test_frames_are_taken_in_sim_time() -> None:
@@ -161,7 +164,7 @@ def test_bad_arguments_name_the_value(moving) -> None:
 def test_importing_the_writers_loads_no_renderer_panel_or_log_library() -> None:
     """Off costs nothing: the modules load their heavy parts only when a video or a log is made."""
     code = (
-        "import sys, sim.video, sim.recording; "
+        "import sys, sim.viz.video, sim.viz.log; "
         "print([m for m in ('matplotlib', 'imageio_ffmpeg', 'mcap') if m in sys.modules])"
     )
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

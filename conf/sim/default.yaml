@@ -1,5 +1,5 @@
 # @package benchmark
-# The benchmark's settings (sim.settings.BenchmarkSpec); experiment files override benchmark.*.
+# The benchmark's settings (sim.benchmark.spec.BenchmarkSpec); experiment files override benchmark.*.
 onnx: ${paths.artifacts}/export/ocr_vn.onnx
 output_dir: ${paths.artifacts}/sim
 difficulties: [easy, medium, hard]

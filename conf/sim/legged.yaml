@@ -1,5 +1,5 @@
 # @package benchmark
-# The walking Go1 (sim.go1, sim.locomotion) under every planner: python -m sim.benchmark sim=legged.
+# The walking Go1 (sim.robots.go1: model, trot) under every planner: python -m sim.benchmark sim=legged.
 # A legged episode costs about 10x a disc one, so this is its own, smaller table (README).
 defaults:
   - default

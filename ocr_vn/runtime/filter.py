@@ -86,6 +86,40 @@ class TieBreak:
 
 
 @dataclass(frozen=True)
+class Objective:
+    """Which of the safe twists the QP picks (module docstring); eq. 16's constraint is the same for all.
+
+    Attributes:
+        weights: (k_v, k_w) of the deviation cost k_v (v - v_nom)^2 + k_w (w - w_nom)^2; None is
+            eq. 16's unweighted ||omega - omega_nom||^2.
+        tie_break: turn to one side where the nominal drives head-on into the constraint; None: never.
+    """
+
+    weights: tuple[float, float] | None = None
+    tie_break: TieBreak | None = None
+
+    def __post_init__(self) -> None:
+        if self.weights is not None:
+            object.__setattr__(self, "weights", check_weights(tuple(self.weights)))
+
+    @property
+    def name(self) -> str:
+        """``paper``, ``weighted`` or ``turn`` (the tie-break's objective, weighted or not)."""
+        return "turn" if self.tie_break is not None else ("paper" if self.weights is None else "weighted")
+
+    @classmethod
+    def named(cls, name: str) -> Objective:
+        """The objective of ``OBJECTIVES`` called ``name``, with the default weights and tie-break."""
+        if name not in OBJECTIVES:
+            raise ValueError(f"filter objective {name!r} not found; available objectives: {OBJECTIVES}")
+        return {
+            "paper": cls(),
+            "weighted": cls(DEFAULT_WEIGHTS),
+            "turn": cls(DEFAULT_WEIGHTS, TieBreak()),
+        }[name]
+
+
+@dataclass(frozen=True)
 class StallDetector:
     """When a record says ``blocked`` (the measure of issue 14's stall tables, at the filter).
 
@@ -165,9 +199,8 @@ class SafetyFilter:
             slightly optimistic (the robot escapes more slowly than V assumes).
         delta: the level to compare V_psi with (m); None uses the calibrated one (a delta sweep
             overrides it; mode ``ocr_no_cal`` always uses 0).
-        objective: one of ``OBJECTIVES`` (see the module); ``paper`` is eq. 16 as published.
-        weights: (k_v, k_w) of ``weighted`` and ``turn``; None is ``DEFAULT_WEIGHTS``.
-        tie_break: the ``turn`` objective's settings; None is ``TieBreak()``.
+        objective: an ``Objective``, or the name of one of ``OBJECTIVES`` with its defaults
+            (``Objective.named``); ``paper`` is eq. 16 as published.
         stall: when records say ``blocked``; None is ``StallDetector()``.
     """
 
@@ -180,9 +213,7 @@ class SafetyFilter:
         front_cone: float | None = None,
         max_scan_age: float = 0.5,
         delta: float | None = None,
-        objective: str = "paper",
-        weights: tuple[float, float] | None = None,
-        tie_break: TieBreak | None = None,
+        objective: Objective | str = "paper",
         stall: StallDetector | None = None,
         box: ControlBox | None = None,
     ):
@@ -190,26 +221,14 @@ class SafetyFilter:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
         if mode != "ocr_no_cal" and delta is None and value_function.delta is None:
             raise ValueError(f"mode {mode!r} needs a calibrated model (delta); use mode 'ocr_no_cal'")
-        if objective not in OBJECTIVES:
-            raise ValueError(f"filter objective {objective!r} not found; available objectives: {OBJECTIVES}")
-        if objective == "paper" and weights is not None:
-            raise ValueError(
-                f"objective 'paper' is the unweighted eq. 16 and takes no weights (got {weights}); "
-                "use objective 'weighted' or 'turn'"
-            )
-        if objective != "turn" and tie_break is not None:
-            raise ValueError(f"objective {objective!r} has no tie-break (got {tie_break}); use 'turn'")
         self.value_function = value_function
         self.mode = mode
         self.estimator = estimator
         self.slack_weight = slack_weight
         self.max_scan_age = max_scan_age
         self.delta = 0.0 if mode == "ocr_no_cal" else float(value_function.delta if delta is None else delta)
-        self.objective = objective
-        self.weights = (
-            None if objective == "paper" else check_weights(DEFAULT_WEIGHTS if weights is None else weights)
-        )
-        self.tie_break = (tie_break or TieBreak()) if objective == "turn" else None
+        self.objective = Objective.named(objective) if isinstance(objective, str) else objective
+        self.weights, self.tie_break = self.objective.weights, self.objective.tie_break
         self.stall = stall or StallDetector()
         self.lidar = value_function.spec.lidar
         box = value_function.spec.control if box is None else box
@@ -334,8 +353,10 @@ class SafetyFilter:
         self.faults.steps += 1
         if value > self.delta:
             self._turn = self._stalled = 0
-            record = FilterRecord(value, self.delta, bound, False, 0.0, faulty, clipped, 0, False, grad)
-            return nominal, record
+            return nominal, FilterRecord(
+                value=value, delta=self.delta, bound=bound, active=False, slack=0.0, faulty_rays=faulty,
+                bound_clipped=clipped, turn=0, blocked=False, grad=grad,
+            )  # fmt: skip
         target, turn = nominal, 0
         if self.tie_break is not None:
             turned, fires = tie_break_nominal(
@@ -353,5 +374,6 @@ class SafetyFilter:
         self._stalled = self._stalled + 1 if stalled else 0
         blocked = self._stalled >= self.stall.steps
         return twist, FilterRecord(
-            value, self.delta, bound, True, float(slack), faulty, clipped, turn, blocked, grad
-        )
+            value=value, delta=self.delta, bound=bound, active=True, slack=float(slack), faulty_rays=faulty,
+            bound_clipped=clipped, turn=turn, blocked=blocked, grad=grad,
+        )  # fmt: skip

@@ -1,4 +1,4 @@
-"""A Unitree Go1 in the MuJoCo scene: the legged counterpart of ``sim.scene.Scene`` (issue 15).
+"""A Unitree Go1 in the MuJoCo scene: the legged counterpart of ``sim.robots.disc.DiscScene`` (issue 15).
 
 The robot is Google DeepMind's MuJoCo Playground Go1 (``go1_mjx_fullcollisions.xml`` from the
 ``playground`` wheel, Apache-2.0), with its real kinematics, masses, inertias, joint ranges, joint
@@ -6,7 +6,7 @@ damping and friction, and primitive collision geoms on every link. The wheel doe
 visual meshes it points to, so the file is loaded through ``mujoco.MjSpec``, its mesh geoms and
 mesh assets are deleted, and its position servos are replaced by torque motors with the same force
 limits (23.7 N m at abduction and hip, 35.55 N m at the knee) for the torque-level controller of
-``sim.locomotion``. Install the model source with::
+``sim.robots.go1.trot``. Install the model source with::
 
     pip install --no-deps playground==0.2.0
 
@@ -15,11 +15,12 @@ warp-lang, 1.6 GB, none of which is needed here. The package is located with
 ``importlib.util.find_spec`` and never imported.)
 
 The scene adds what the file lacks: a floor and feet with the condition's friction, cylindrical
-obstacles at exact positions (1 m tall, so that the trunk-mounted LiDAR sees them; geom group
-``OBSTACLE_GROUP``), optional walls, the payload as extra trunk mass (mass and inertia scaled,
-then ``mj_setConst``), and a standing start at the spec's planar pose. Torques reach the motors
-through ``apply_torques``, which adds a DC motor's torque-speed line up to the joint speed limits
-of Unitree's Go1 description. ``sim.lidar.MujocoLidar`` casts the LiDAR's rays from ``lidar_height``.
+obstacles at exact positions (``SceneSpec.obstacle_height`` tall, 1 m in the Go1's arena, so that
+the trunk-mounted LiDAR sees them; geom group ``OBSTACLE_GROUP``), optional walls, the payload as
+extra trunk mass (mass and inertia scaled, then ``mj_setConst``), and a standing start at the spec's
+planar pose. Torques reach the motors through ``apply_torques``, which adds a DC motor's torque-
+speed line up to the joint speed limits of Unitree's Go1 description. ``sim.lidar.MujocoLidar``
+casts the LiDAR's rays from ``lidar_height``.
 
 Contacts: every robot geom collides with the floor and with obstacles, never with another robot
 geom; obstacles and walls do not collide with the floor. ``in_collision`` is any contact between
@@ -46,7 +47,7 @@ import mujoco
 import numpy as np
 
 from ocr_vn.utils import wrap_angle
-from sim.scene import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
+from sim.arena import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
 
 GO1_XML = "_src/locomotion/go1/xmls/go1_mjx_fullcollisions.xml"
 INSTALL = "pip install --no-deps playground==0.2.0"
@@ -58,11 +59,13 @@ TORQUE_LIMITS = np.array([23.7, 23.7, 35.55] * 4)  # N m
 SPEED_LIMITS = np.array([30.1, 30.1, 20.06] * 4)  # rad/s
 STAND_JOINTS = np.array([0.0, 0.9, -1.8] * 4)  # rad, abduction, hip, knee of every leg
 FOOT_RADIUS = 0.023  # m, the foot spheres of the model
-OBSTACLE_HEIGHT = 1.0  # m, well above the LiDAR
+OBSTACLE_HEIGHT = 1.0  # m, the Go1 arena's obstacles (``SceneSpec.obstacle_height``), well above the LiDAR
 # The LiDAR (a Slamtec RPLiDAR A2 in the paper's hardware, section VII) sits on the trunk's top
 # plate: the trunk's collision cylinders reach 0.058 m above the trunk frame, the A2's scan plane is
 # about 0.03 m above its base. An estimate from those two numbers, not a measured mounting.
 LIDAR_MOUNT_Z = 0.09  # m above the trunk frame's origin
+STAND_HEIGHT = 0.28  # m, the trunk frame's height when standing (the trot's ``GaitSpec.height``)
+LIDAR_HEIGHT = STAND_HEIGHT + LIDAR_MOUNT_Z  # m, the scan plane when standing (``SceneSpec.lidar_height``)
 FALL_HEIGHT = 0.15  # m, trunk origin height below which the robot has fallen (standing: ~0.28)
 FALL_TILT = 0.8  # rad, angle between the trunk's z axis and the vertical past which it has fallen
 
@@ -141,23 +144,19 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
         friction=[float(scene.friction), 0.005, 0.0001], rgba=[0.85, 0.85, 0.8, 1.0],
     )  # fmt: skip
     floor.contype, floor.conaffinity = _WORLD_BITS
-    h = OBSTACLE_HEIGHT / 2
-    for i, (cx, cy, r) in enumerate(np.asarray(scene.obstacles, dtype=float).reshape(-1, 3).tolist()):
+    h = float(scene.obstacle_height) / 2
+    for i, (cx, cy, r) in enumerate(scene.circles):
         geom = world.add_geom(
             name=f"obstacle{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[cx, cy, h], size=[r, h, 0.0],
             group=OBSTACLE_GROUP, rgba=[0.55, 0.55, 0.6, 1.0],
         )  # fmt: skip
         geom.contype, geom.conaffinity = _WORLD_BITS
-    if scene.walls is not None:
-        a, t = float(scene.walls), 0.05  # inner half-size, wall half-thickness
-        for i, (px, py, sx, sy) in enumerate(
-            [(a + t, 0.0, t, a + 2 * t), (-a - t, 0.0, t, a + 2 * t), (0.0, a + t, a, t), (0.0, -a - t, a, t)]
-        ):
-            geom = world.add_geom(
-                name=f"wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[px, py, h], size=[sx, sy, h],
-                group=OBSTACLE_GROUP, rgba=[0.6, 0.5, 0.4, 1.0],
-            )  # fmt: skip
-            geom.contype, geom.conaffinity = _WORLD_BITS
+    for i, (px, py, sx, sy) in enumerate(scene.wall_boxes()):
+        geom = world.add_geom(
+            name=f"wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[px, py, h], size=[sx, sy, h],
+            group=OBSTACLE_GROUP, rgba=[0.6, 0.5, 0.4, 1.0],
+        )  # fmt: skip
+        geom.contype, geom.conaffinity = _WORLD_BITS
 
 
 def yaw_of(quat: np.ndarray) -> float:
@@ -171,7 +170,7 @@ def yaw_of(quat: np.ndarray) -> float:
 class Go1Scene:
     """A compiled Go1 scene, standing at the spec's start pose.
 
-    The interface matches ``sim.scene.Scene`` (``model``, ``data``, ``robot_body``, ``pose``,
+    The interface is ``sim.types.Scene`` (``model``, ``data``, ``robot_body``, ``pose``,
     ``in_collision``) plus what a legged robot adds (``fallen``, ``lidar_height``).
 
     Attributes:
@@ -210,10 +209,15 @@ class Go1Scene:
             spec: obstacles, payload (kg on the trunk, total mass must stay positive), friction
                 (floor and feet), start pose, walls. ``spec.timestep`` is used unless ``timestep``
                 is given.
-            timestep: physics step (s); the gait of ``sim.locomotion`` is tuned for 0.002.
+            timestep: physics step (s); the gait of ``sim.robots.go1.trot`` is tuned for 0.002.
         """
         if not spec.friction > 0:
             raise ValueError(f"friction must be positive, got {spec.friction}")
+        if not spec.obstacle_height > LIDAR_HEIGHT + 0.1:
+            raise ValueError(
+                f"obstacle_height {spec.obstacle_height} m would let the Go1's LiDAR (about {LIDAR_HEIGHT} m "
+                f"up) scan over them; the Go1 arena uses obstacle_height={OBSTACLE_HEIGHT}"
+            )
         robot = go1_spec(spec.friction, spec.timestep if timestep is None else timestep)
         _add_world(robot, spec)
         model = robot.compile()
@@ -226,9 +230,6 @@ class Go1Scene:
         model.body_mass[trunk] = base_mass + spec.payload
         data = mujoco.MjData(model)
         mujoco.mj_setConst(model, data)
-        names = [f"obstacle{i}" for i in range(len(np.asarray(spec.obstacles).reshape(-1, 3)))]
-        if spec.walls is not None:
-            names += [f"wall{i}" for i in range(4)]
         geom_id = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
         robot_geoms = np.flatnonzero(model.geom_bodyid > 0)
         scene = cls(
@@ -237,7 +238,7 @@ class Go1Scene:
             data,
             trunk,
             robot_geoms,
-            np.array([geom_id(n) for n in names], dtype=np.int64),
+            np.array([geom_id(n) for n in spec.obstacle_names()], dtype=np.int64),
             np.array([geom_id(n) for n in LEGS], dtype=np.int64),
             np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in LEGS]),
         )

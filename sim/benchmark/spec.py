@@ -16,11 +16,11 @@ from omegaconf import OmegaConf
 
 from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.utils import check_integer
-from sim.conditions import DIFFICULTIES, Condition
-from sim.episode import EpisodeSpec
+from sim.benchmark.conditions import DIFFICULTIES, Condition
 from sim.filters import FILTERS, filter_kind
 from sim.planners import PLANNERS
-from sim.policies import POLICIES
+from sim.robots import POLICIES
+from sim.types import EpisodeSpec
 
 # bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator)
 ROW_FORMAT = 2
@@ -33,7 +33,7 @@ class BenchmarkSpec:
     Attributes:
         onnx: the exported model (read when a filter needs it).
         output_dir: the benchmark's folder (trials, oracle grids, trajectories, report).
-        difficulties: names of ``sim.conditions.DIFFICULTIES``.
+        difficulties: names of ``sim.benchmark.conditions.DIFFICULTIES``.
         planners, policies, filters: names of their registries.
         trials: scenes per difficulty; each runs every controller and filter.
         timeout: s per episode.

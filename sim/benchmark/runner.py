@@ -1,16 +1,16 @@
-"""``python -m sim.benchmark``: the paper's Table III in MuJoCo (paper section VI; SPEC section 10).
+"""The benchmark's runner: the paper's Table III in MuJoCo (paper section VI; SPEC section 10).
 
 Trials run over difficulty (Table V) x controller (planner + low-level policy) x filter (x delta,
 ``benchmark.deltas``, for the filters whose level a sweep overrides). Trial i of a difficulty is
-one scene (``sim.conditions``), shared by every controller and filter. Work is split by scene: one
+one scene (``sim.benchmark.conditions``), shared by every controller and filter. Work is split by scene: one
 task runs every episode of its scene, sharing the oracle's exact grids (cached under
 ``oracle/``), saves the trajectories of the first ``saved_scenes`` scenes and writes
 ``trials/<difficulty>_<i>.csv`` last, so a rerun runs only the scenes without one and never
 duplicates one. The aggregation reads every scene file in the folder and writes ``trials.csv``,
-``summary.csv`` and the calibrated levels, and ``sim.report`` turns what is on disk into
+``summary.csv`` and the calibrated levels, and ``sim.benchmark.report`` turns what is on disk into
 ``report.md`` and the figures, so the jobs of a Hydra multirun
 (``-m hydra/launcher=joblib benchmark.difficulties=[easy],[medium],[hard]``) fill and report one
-table. The file layout is ``sim.results``'s.
+table. The file layout is ``sim.benchmark.results``'s.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 from joblib import Parallel, delayed
 from omegaconf import DictConfig
@@ -29,11 +28,9 @@ from tqdm import tqdm
 
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.utils import atomic_write_text, wilson_interval
-from sim.conditions import trial_condition
-from sim.episode import OUTCOMES, EpisodeResult, EpisodeSpec, run_episode
-from sim.oracle import OracleGrids
-from sim.report import write_report
-from sim.results import (
+from sim.benchmark.conditions import trial_condition
+from sim.benchmark.report import write_report
+from sim.benchmark.results import (
     TRIAL_FIELDS,
     SceneTrajectories,
     Trajectory,
@@ -41,7 +38,10 @@ from sim.results import (
     write_csv,
     write_trajectories,
 )
-from sim.settings import BenchmarkSpec
+from sim.benchmark.spec import BenchmarkSpec
+from sim.episode import run_episode
+from sim.filters.grids import OracleGrids
+from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
 
 log = logging.getLogger(__name__)
 SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")  # paper VI-C: over the successful trials
@@ -179,12 +179,3 @@ def check_settings(out: Path, settings: BenchmarkSpec) -> None:
             )
     else:
         atomic_write_text(path, json.dumps(stored, indent=2))
-
-
-@hydra.main(version_base="1.3", config_path="../conf", config_name="sim")
-def main(cfg: DictConfig) -> None:
-    benchmark(cfg)
-
-
-if __name__ == "__main__":
-    main()

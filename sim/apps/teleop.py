@@ -1,4 +1,4 @@
-"""``python -m sim.teleop``: drive the robot from the keyboard in the MuJoCo viewer, through the filter.
+"""``python -m sim.apps.teleop``: drive the robot from the keyboard in the MuJoCo viewer, through the filter.
 
 For a person at a screen (not run by the tests). Arrow keys: up and down change the speed by
 0.25 m/s, left and right the turn rate by 0.5 rad/s; space stops. The filter (``filter.name=ocr``
@@ -7,7 +7,7 @@ prints when it does. Each control period is one ``sim.episode.Episode.step`` wit
 command as the nominal twist: the benchmark's step, with the loaded model's LiDAR and control
 box and the scan's real age.
 
-    python -m sim.teleop filter.name=ocr seed=3
+    python -m sim.apps.teleop filter.name=ocr seed=3
 """
 
 from __future__ import annotations
@@ -19,12 +19,13 @@ import mujoco.viewer
 import numpy as np
 from omegaconf import DictConfig
 
-from sim.episode import Episode, episode_from_config, load_model
+from sim.apps.episode import episode_from_config, load_model
+from sim.episode import Episode
 
 KEY_UP, KEY_DOWN, KEY_LEFT, KEY_RIGHT, KEY_SPACE = 265, 264, 263, 262, 32
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="episode")
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="episode")
 def main(cfg: DictConfig) -> None:
     spec = episode_from_config(cfg)
     episode = Episode(spec, load_model(cfg, spec))

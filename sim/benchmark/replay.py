@@ -1,4 +1,4 @@
-"""``python -m sim.replay``: videos and logs of a benchmark cell's worst trials, replayed exactly.
+"""``python -m sim.benchmark.replay``: videos and logs of a benchmark cell's worst trials, replayed exactly.
 
 Episodes are pure functions of their spec (scene, controller, filter, seed), so the benchmark keeps
 one row per trial and this stage reruns the ``replay.worst`` worst trials of one cell
@@ -21,11 +21,13 @@ from omegaconf import DictConfig
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.spec import DeploymentSpec
 from ocr_vn.utils import check_integer
-from sim.benchmark import check_settings
-from sim.conditions import trial_condition
+from sim.benchmark.conditions import trial_condition
+from sim.benchmark.results import read_csv
+from sim.benchmark.runner import check_settings
+from sim.benchmark.spec import BenchmarkSpec
 from sim.episode import run_episode
-from sim.results import read_csv
-from sim.settings import BenchmarkSpec
+from sim.viz.log import write_log
+from sim.viz.video import write_video
 
 log = logging.getLogger(__name__)
 SEVERITY = {"collision": 0, "fall": 0, "timeout": 1, "success": 2}
@@ -55,9 +57,6 @@ def replay(cfg: DictConfig) -> list[Path]:
         )
     value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
     lidar = DeploymentSpec().lidar if value_function is None else value_function.spec.lidar
-    from sim.recording import write_log
-    from sim.video import write_video
-
     written = []
     for row in worst_trials(cell, count):
         condition = trial_condition(settings.seed, row["difficulty"], row["trial"])
@@ -86,7 +85,7 @@ def replay(cfg: DictConfig) -> list[Path]:
     return written
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="replay")
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="replay")
 def main(cfg: DictConfig) -> None:
     replay(cfg)
 

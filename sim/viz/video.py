@@ -1,6 +1,7 @@
 """An episode's video (issue 16): the MuJoCo replay beside a panel of what the filter saw and decided.
 
-``write_video(spec, result, path)`` rebuilds the episode's scene (``Scene.build``), replays the
+``write_video(spec, result, path)`` rebuilds the episode's arena (``DiscScene.build`` of the
+robot's ``SceneSpec``, so the Go1's 1 m obstacles and its LiDAR height are drawn), replays the
 true poses and renders each frame off-screen with ``mujoco.Renderer`` (``MUJOCO_GL=egl``, set by
 ``sim/__init__``, or osmesa); frames are taken every 1/fps s of sim time, so the video plays in
 real time. Markers are MuJoCo geoms added to the renderer's scene (``mjv_initGeom``,
@@ -34,19 +35,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from ocr_vn.spec import LidarSpec
 from ocr_vn.utils import atomic_write, check_integer
-from sim.recording import LIDAR_Z, scan_points
-from sim.scene import HEIGHT, Scene
-
-if TYPE_CHECKING:
-    from sim.episode import EpisodeResult, EpisodeSpec
+from sim.arena import SceneSpec
+from sim.lidar import scan_points
+from sim.robots import policy_kind
+from sim.robots.disc import DiscScene
+from sim.types import EpisodeResult, EpisodeSpec
 
 CAMERAS = ("arena", "follow")
 NOMINAL_RGBA = np.array([0.1, 0.7, 0.2, 1.0], dtype=np.float32)
@@ -137,7 +138,8 @@ def arena_view(
     circles = np.concatenate(circles)
     lo = (circles[:, :2] - circles[:, 2:]).min(axis=0) - ARENA_MARGIN
     hi = (circles[:, :2] + circles[:, 2:]).max(axis=0) + ARENA_MARGIN
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (0.0, HEIGHT)])
+    top = float(policy_kind(spec.policy).arena(spec).obstacle_height)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (0.0, top)])
     lookat = np.array([*(lo + hi) / 2, 0.0])
     near, far = 0.1, 1e3  # the framed points are in view from ``far``; bisect for the nearest distance
     for _ in range(60):
@@ -230,6 +232,87 @@ def _check_even(name: str, value: int) -> int:
     return value
 
 
+@dataclass(frozen=True)
+class _Markers:
+    """What is drawn over the replayed scene: the goal, the trail and the latest scan's rays.
+
+    Attributes:
+        goal, goal_size: the goal disc's centre (3,) and MuJoCo cylinder size (3,), m.
+        trail: (F, 3) the robot's position at each frame, just above the floor.
+        filtered: (F - 1,) whether the filter replaced the nominal twist within each trail segment.
+        sensors: (T, 2) the sensor's position at each step's scan (m).
+        points, hits: (T, num_rays, 2) the rays' end points (m) and (T, num_rays) whether they hit.
+        lidar_height: m, the scan plane the rays are drawn at (the robot's at rest).
+    """
+
+    goal: np.ndarray
+    goal_size: np.ndarray
+    trail: np.ndarray
+    filtered: list[bool]
+    sensors: np.ndarray
+    points: np.ndarray
+    hits: np.ndarray
+    lidar_height: float
+
+    @classmethod
+    def of(
+        cls, spec: EpisodeSpec, result: EpisodeResult, steps: np.ndarray, lidar: LidarSpec, arena: SceneSpec
+    ) -> _Markers:
+        points, hits = scan_points(result.scans, result.scan_poses, lidar)
+        return cls(
+            goal=np.array([*spec.goal, 0.005]),
+            goal_size=np.array([spec.goal_radius, 0.005, 0.0]),
+            trail=np.column_stack([result.poses[steps, :2], np.full(len(steps), 0.01)]),
+            # a trail segment is red when the filter replaced the nominal twist at any step it spans
+            filtered=[
+                bool(result.active[a : max(b, a + 1)].any())
+                for a, b in zip(steps[:-1], steps[1:], strict=True)
+            ],
+            sensors=lidar.sensor_positions(result.scan_poses),
+            points=points,
+            hits=hits,
+            lidar_height=float(arena.lidar_height),
+        )
+
+    def draw(self, view: mujoco.MjvScene, index: int, step: int) -> None:
+        """Adds frame ``index``'s markers (the scan of control step ``step``) to ``view``."""
+        _add_geom(view, mujoco.mjtGeom.mjGEOM_CYLINDER, self.goal_size, self.goal, GOAL_RGBA)
+        for j in range(index):
+            if np.linalg.norm(self.trail[j + 1] - self.trail[j]) > 1e-6:
+                rgba = FILTERED_RGBA if self.filtered[j] else NOMINAL_RGBA
+                _add_connector(
+                    view, mujoco.mjtGeom.mjGEOM_CAPSULE, TRAIL_RADIUS, self.trail[j], self.trail[j + 1], rgba
+                )
+        origin = np.array([*self.sensors[step], self.lidar_height])
+        for end, hit in zip(self.points[step], self.hits[step], strict=True):
+            end = np.array([*end, self.lidar_height])
+            _add_connector(
+                view, mujoco.mjtGeom.mjGEOM_LINE, RAY_WIDTH, origin, end, HIT_RGBA if hit else MISS_RGBA
+            )
+            if hit:
+                _add_geom(view, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, HIT_RADIUS), end, HIT_RGBA)
+
+
+def _replay_scene(arena: SceneSpec, width: int, height: int) -> DiscScene:
+    """The arena with the robot as a disc, lit evenly for software rendering at ``width`` x ``height``."""
+    scene = DiscScene.build(arena)
+    model = scene.model
+    model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
+    model.vis.headlight.ambient[:], model.vis.headlight.diffuse[:] = 0.35, 0.5  # even light at the edges
+    model.vis.quality.offsamples = 0  # multisampling triples software rendering; H.264 blurs the edges anyway
+    return scene
+
+
+def _renderer(model: mujoco.MjModel, width: int, height: int, max_geom: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(model, height, width, max_geom=max_geom)
+    except Exception as err:  # no GL context: headless without EGL or OSMesa
+        raise RuntimeError(
+            f"no OpenGL context for off-screen rendering ({err}); set MUJOCO_GL=egl or osmesa before "
+            "mujoco is imported"
+        ) from err
+
+
 def render_frames(
     spec: EpisodeSpec,
     result: EpisodeResult,
@@ -243,7 +326,7 @@ def render_frames(
     """The video's frames, one at a time (the arguments are checked before the first).
 
     Args:
-        spec: the episode.
+        spec: the episode (its robot's arena gives the obstacles' and the LiDAR's heights).
         result: its ``EpisodeResult`` (T steps).
         camera: one of ``CAMERAS``: "arena" (fixed, everything in view) or "follow" (the robot).
         fps: frames per second of sim time (the video plays in real time).
@@ -266,61 +349,26 @@ def render_frames(
     if panel_width != 0:
         panel_width = _check_even("panel_width", panel_width)
     lidar = LidarSpec() if lidar is None else lidar
+    arena = policy_kind(spec.policy).arena(spec)
     steps = frame_steps(len(result.poses), spec.control_period, fps)
-    sensors = lidar.sensor_positions(result.scan_poses)
-    points, hits = scan_points(result.scans, result.scan_poses, lidar)
-    scene = Scene.build(spec.scene_spec())
-    model = scene.model
-    model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
-    model.vis.headlight.ambient[:], model.vis.headlight.diffuse[:] = 0.35, 0.5  # even light at the edges
-    model.vis.quality.offsamples = 0  # multisampling triples software rendering; H.264 blurs the edges anyway
-    try:
-        renderer = mujoco.Renderer(
-            model, height, width, max_geom=model.ngeom + 2 * lidar.num_rays + len(steps) + 8
-        )
-    except Exception as err:  # no GL context: headless without EGL or OSMesa
-        raise RuntimeError(
-            f"no OpenGL context for off-screen rendering ({err}); set MUJOCO_GL=egl or osmesa before "
-            "mujoco is imported"
-        ) from err
-    fovy, aspect = float(model.vis.global_.fovy), width / height
-    arena = arena_view(spec, result, fovy, aspect) if camera == "arena" else None
+    markers = _Markers.of(spec, result, steps, lidar, arena)
+    scene = _replay_scene(arena, width, height)
+    renderer = _renderer(scene.model, width, height, scene.model.ngeom + 2 * lidar.num_rays + len(steps) + 8)
+    fovy, aspect = float(scene.model.vis.global_.fovy), width / height
+    fixed = arena_view(spec, result, fovy, aspect) if camera == "arena" else None
     panel = _Panel(spec, result, panel_width, height) if panel_width else None
-    trail = np.column_stack([result.poses[steps, :2], np.full(len(steps), 0.01)])
-    # a trail segment is red when the filter replaced the nominal twist at any step it spans
-    filtered = [
-        bool(result.active[a : max(b, a + 1)].any()) for a, b in zip(steps[:-1], steps[1:], strict=True)
-    ]
-    sphere, capsule, line = (
-        mujoco.mjtGeom.mjGEOM_SPHERE,
-        mujoco.mjtGeom.mjGEOM_CAPSULE,
-        mujoco.mjtGeom.mjGEOM_LINE,
-    )
-    goal, goal_size = np.array([*spec.goal, 0.005]), np.array([spec.goal_radius, 0.005, 0.0])
 
     def frames() -> Generator[np.ndarray, None, None]:
         try:
             for index, step in enumerate(steps):
                 scene.data.qpos[:3] = result.poses[step]
-                mujoco.mj_forward(model, scene.data)
-                if arena is None:
-                    lookat, distance = np.array([*result.poses[step, :2], 0.0]), FOLLOW_DISTANCE
-                else:
-                    lookat, distance = arena
+                mujoco.mj_forward(scene.model, scene.data)
+                lookat, distance = (
+                    (np.array([*result.poses[step, :2], 0.0]), FOLLOW_DISTANCE) if fixed is None else fixed
+                )
                 renderer.update_scene(scene.data, _camera(lookat, distance))
-                view = renderer.scene
-                view.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False  # 4/5 of a frame's software rendering
-                _add_geom(view, mujoco.mjtGeom.mjGEOM_CYLINDER, goal_size, goal, GOAL_RGBA)
-                for j in range(index):
-                    if np.linalg.norm(trail[j + 1] - trail[j]) > 1e-6:
-                        rgba = FILTERED_RGBA if filtered[j] else NOMINAL_RGBA
-                        _add_connector(view, capsule, TRAIL_RADIUS, trail[j], trail[j + 1], rgba)
-                origin = np.array([*sensors[step], LIDAR_Z])
-                for end, hit in zip(points[step], hits[step], strict=True):
-                    end = np.array([*end, LIDAR_Z])
-                    _add_connector(view, line, RAY_WIDTH, origin, end, HIT_RGBA if hit else MISS_RGBA)
-                    if hit:
-                        _add_geom(view, sphere, np.full(3, HIT_RADIUS), end, HIT_RGBA)
+                renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False  # 4/5 of a frame's rendering
+                markers.draw(renderer.scene, index, step)
                 image = renderer.render()
                 if panel is not None:
                     image = np.concatenate([image, panel.frame(step * spec.control_period)], axis=1)

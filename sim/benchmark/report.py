@@ -1,7 +1,7 @@
 """The benchmark's report, from what the benchmark wrote: tables per difficulty (as Table VI) and figures.
 
 Reads ``settings.json``, ``trials.csv``, ``summary.csv``, ``calibration_levels.json`` and the saved
-trajectories of a benchmark folder (``sim.results``); runs no episode. Goal-seeking controllers
+trajectories of a benchmark folder (``sim.benchmark.results``); runs no episode. Goal-seeking controllers
 get the paper's Table III columns; HMN, which has no goal, gets its collision rate, the time to
 the first intervention and the mean ||u - u_nom|| while the filter is active instead of success.
 """
@@ -18,10 +18,10 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from ocr_vn.utils import atomic_write_text
-from sim.conditions import DIFFICULTIES
+from sim.benchmark.conditions import DIFFICULTIES
+from sim.benchmark.results import SceneTrajectories, read_csv, read_trajectories
 from sim.filters import filter_kind
 from sim.planners import planner_kind
-from sim.results import SceneTrajectories, read_csv, read_trajectories
 
 
 def _percent(entry: dict[str, Any], outcome: str) -> str:

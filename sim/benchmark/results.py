@@ -1,11 +1,11 @@
-"""The benchmark's files, written by ``sim.benchmark`` and read by ``sim.report``.
+"""The benchmark's files, written by ``sim.benchmark.runner`` and read by ``sim.benchmark.report``.
 
 Layout of the benchmark folder:
 
 - ``settings.json``: ``BenchmarkSpec.stored()`` of the run that made the trials.
 - ``trials/<difficulty>_<iiii>.csv``: one row per episode of one scene (``TRIAL_FIELDS``).
 - ``trajectories/<difficulty>_<iiii>.npz``: the saved scenes' episodes (``write_trajectories``).
-- ``oracle/<key>.npz``: the oracle's exact grids (``sim.oracle``).
+- ``oracle/<key>.npz``: the oracle's exact grids (``sim.filters.grids``).
 - ``trials.csv``, ``summary.csv``, ``calibration_levels.json``: the aggregation's inputs to the
   report; ``report.md`` and the figures.
 

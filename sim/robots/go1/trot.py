@@ -43,8 +43,9 @@ import mujoco
 import numpy as np
 from scipy.optimize import nnls
 
+from ocr_vn.spec import ControlBox
 from ocr_vn.utils import wrap_angle
-from sim.go1 import FOOT_RADIUS, Go1Scene
+from sim.robots.go1.model import FOOT_RADIUS, STAND_HEIGHT, Go1Scene
 
 GRAVITY = 9.81
 HIP_OFFSETS = np.array(  # (4, 3) m, nominal foot positions under the hips in the trunk frame
@@ -77,7 +78,7 @@ class GaitSpec:
     """
 
     period: float = 0.3
-    height: float = 0.28
+    height: float = STAND_HEIGHT
     swing_height: float = 0.08
     mu: float = 0.4
     v_max: float = 2.0
@@ -96,6 +97,14 @@ class GaitSpec:
     kd_pos: tuple[float, float, float] = (8.0, 8.0, 20.0)
     kp_rot: tuple[float, float, float] = (250.0, 250.0, 40.0)
     kd_rot: tuple[float, float, float] = (25.0, 25.0, 12.0)
+
+
+def tracked_box(gait: GaitSpec) -> ControlBox:
+    """The twists the trot tracks everywhere: |w| <= w_max, and v up to the speed at which a turn at
+    w_max stays within ``lateral_accel`` (2 / 2 = 1 m/s by default); faster only straight."""
+    return ControlBox(
+        v=(gait.v_min, min(gait.v_max, gait.lateral_accel / gait.w_max)), w=(-gait.w_max, gait.w_max)
+    )
 
 
 def _skew(r: np.ndarray) -> np.ndarray:

@@ -16,17 +16,17 @@ is the arena's (x, y in the floor, z up); ``base_link`` is the robot's disc cent
 Topics (one message per control step k = 0 .. T-1 unless said otherwise):
 
 - ``/scene`` (``foxglove.SceneUpdate``, once at t = 0): the obstacles as grey cylinders
-  (diameter 2r, height 0.3 m), the walls as cubes, the goal as a translucent gold disc of
-  ``goal_radius``; all in ``world``, m.
+  (diameter 2r, the arena's ``obstacle_height``: 0.3 m for the disc, 1 m for the Go1), the walls
+  as cubes, the goal as a translucent gold disc of ``goal_radius``; all in ``world``, m.
 - ``/tf`` (``foxglove.FrameTransform``): ``world`` -> ``base_link``, the true pose (m, yaw as a
   quaternion about z).
 - ``/robot/pose`` (``foxglove.PoseInFrame``, frame ``world``): the same true pose; Foxglove can
   draw its history as the path.
 - ``/lidar/points`` (``foxglove.PointCloud``, frame ``world``): the latest scan at step k, one point
-  per ray at the sensor's position (the scan's pose estimate with the LiDAR's mounting offset)
-  plus the reading along the ray's bearing; packed little-endian float32 fields ``x``, ``y``,
-  ``z`` (m; z is the LiDAR height), ``range`` (m) and ``hit`` (1 where the ray hit an obstacle,
-  0 where it read ``max_range``); 20 bytes per point.
+  per ray at the sensor's position (the scan's pose estimate with the LiDAR's mounting offset) plus
+  the reading along the ray's bearing; packed little-endian float32 fields ``x``, ``y``, ``z`` (m; z
+  is the robot's LiDAR height at rest, ``SceneSpec.lidar_height``), ``range`` (m) and ``hit`` (1
+  where the ray hit an obstacle, 0 where it read ``max_range``); 20 bytes per point.
 - ``/control`` (``ocr.Control``): ``step``; ``t`` (s); ``pose`` {x m, y m, yaw rad} (true);
   ``scan_pose`` {x m, y m, yaw rad} (the estimate the latest scan was taken at);
   ``nominal`` and ``applied`` {v m/s, w rad/s}; ``active`` (bool, the filter replaced the
@@ -41,7 +41,7 @@ Topics (one message per control step k = 0 .. T-1 unless said otherwise):
 
 The file's metadata record ``episode`` holds the spec and the outcome as strings (JSON for
 arrays): planner, policy, filter, obstacles, start, goal, goal_radius, control_period,
-scan_period, seed, outcome, duration, delta.
+scan_period, seed, outcome, duration, delta, obstacle_height, lidar_height.
 """
 
 from __future__ import annotations
@@ -50,45 +50,20 @@ import base64
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ocr_vn.spec import LidarSpec
 from ocr_vn.utils import atomic_write
-from sim.scene import HEIGHT
+from sim.arena import SceneSpec
+from sim.lidar import scan_points
+from sim.robots import policy_kind
+from sim.types import EpisodeResult, EpisodeSpec
 
-if TYPE_CHECKING:
-    from sim.episode import EpisodeResult, EpisodeSpec
-
-LIDAR_Z = HEIGHT / 2  # m, the height of the disc scene's rays (``Scene.lidar_height``)
 INSTALL_HINT = "pip install -e '.[log]' (or: pip install 'mcap>=1.2')"
 _FLOAT32 = 7  # foxglove.NumericType
 _POINT_FIELDS = ("x", "y", "z", "range", "hit")
-
-
-def scan_points(scans: np.ndarray, scan_poses: np.ndarray, lidar: LidarSpec) -> tuple[np.ndarray, np.ndarray]:
-    """The world position of every reading and whether it hit something.
-
-    Args:
-        scans: (..., num_rays) ranges (m), misses reading ``lidar.max_range``.
-        scan_poses: (..., 3) the pose (m, m, rad) each scan was taken at.
-        lidar: the sensor (bearings, mounting offset, max range).
-
-    Returns:
-        (..., num_rays, 2) the end points (x, y) in m in the world frame, and (..., num_rays) bool,
-        True where the ray hit an obstacle before ``max_range``.
-    """
-    scans, scan_poses = np.asarray(scans, dtype=np.float64), np.asarray(scan_poses, dtype=np.float64)
-    if scans.shape[-1] != lidar.num_rays or scan_poses.shape[-1] != 3:
-        raise ValueError(
-            f"expected scans (..., {lidar.num_rays}) and scan poses (..., 3), got {scans.shape} and "
-            f"{scan_poses.shape}"
-        )
-    sensor = lidar.sensor_positions(scan_poses)[..., None, :]
-    angles = scan_poses[..., 2:3] + lidar.bearings()
-    points = sensor + scans[..., None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
-    return points, scans < lidar.max_range
 
 
 def _time(nanoseconds: int) -> dict[str, int]:
@@ -202,45 +177,31 @@ def _yaw_pose(x: float, y: float, z: float, yaw: float) -> dict[str, dict[str, f
     }
 
 
-def _scene_update(spec: EpisodeSpec) -> dict[str, Any]:
-    """The static scene: obstacles, walls and the goal (all in ``world``, m)."""
+def _scene_update(spec: EpisodeSpec, arena: SceneSpec) -> dict[str, Any]:
+    """The static scene: obstacles and walls at the arena's height, and the goal (all in ``world``, m)."""
     grey, gold = {"r": 0.55, "g": 0.55, "b": 0.6, "a": 1.0}, {"r": 1.0, "g": 0.75, "b": 0.0, "a": 0.5}
-    cylinders = [
-        {
-            "pose": _yaw_pose(cx, cy, HEIGHT / 2, 0.0),
-            "size": {"x": 2 * r, "y": 2 * r, "z": HEIGHT},
+    height = float(arena.obstacle_height)
+
+    def cylinder(x: float, y: float, z: float, diameter: float, tall: float, color: dict) -> dict[str, Any]:
+        return {
+            "pose": _yaw_pose(x, y, z, 0.0),
+            "size": {"x": diameter, "y": diameter, "z": tall},
             "bottom_scale": 1.0,
             "top_scale": 1.0,
-            "color": grey,
+            "color": color,
         }
-        for cx, cy, r in np.asarray(spec.obstacles, dtype=float).reshape(-1, 3).tolist()
-    ]
+
+    cylinders = [cylinder(cx, cy, height / 2, 2 * r, height, grey) for cx, cy, r in arena.circles]
     goal_diameter = 2 * float(spec.goal_radius)
-    cylinders.append(
+    cylinders.append(cylinder(float(spec.goal[0]), float(spec.goal[1]), 0.005, goal_diameter, 0.01, gold))
+    cubes = [
         {
-            "pose": _yaw_pose(float(spec.goal[0]), float(spec.goal[1]), 0.005, 0.0),
-            "size": {"x": goal_diameter, "y": goal_diameter, "z": 0.01},
-            "bottom_scale": 1.0,
-            "top_scale": 1.0,
-            "color": gold,
+            "pose": _yaw_pose(px, py, height / 2, 0.0),
+            "size": {"x": 2 * sx, "y": 2 * sy, "z": height},
+            "color": {"r": 0.6, "g": 0.5, "b": 0.4, "a": 1.0},
         }
-    )
-    cubes = []
-    if spec.walls is not None:
-        a, t = float(spec.walls), 0.05  # as ``sim.scene.scene_xml``: inner half-size, half-thickness
-        for px, py, sx, sy in (
-            (a + t, 0.0, t, a + 2 * t),
-            (-a - t, 0.0, t, a + 2 * t),
-            (0.0, a + t, a, t),
-            (0.0, -a - t, a, t),
-        ):
-            cubes.append(
-                {
-                    "pose": _yaw_pose(px, py, HEIGHT / 2, 0.0),
-                    "size": {"x": 2 * sx, "y": 2 * sy, "z": HEIGHT},
-                    "color": {"r": 0.6, "g": 0.5, "b": 0.4, "a": 1.0},
-                }
-            )
+        for px, py, sx, sy in arena.wall_boxes()
+    ]
     entity = {"timestamp": _time(0), "frame_id": "world", "id": "arena", "frame_locked": False}
     return {"entities": [{**entity, "cylinders": cylinders, "cubes": cubes}]}
 
@@ -267,13 +228,76 @@ def _planar(pose: np.ndarray) -> dict[str, float]:
     return {"x": float(pose[0]), "y": float(pose[1]), "yaw": float(pose[2])}
 
 
+def _check_lengths(result: EpisodeResult) -> None:
+    """A ValueError unless every per-step field has the steps of ``result.poses``."""
+    steps = len(result.poses)
+    lengths = {
+        name: len(getattr(result, name))
+        for name in ("nominal", "applied", "active", "clearance", "speed", "scans", "scan_poses")
+    }
+    if any(n != steps for n in lengths.values()) or len(result.records) not in (0, steps):
+        raise ValueError(
+            f"every per-step field must have the {steps} steps of result.poses (records: 0 or {steps}), "
+            f"got {lengths} and {len(result.records)} records"
+        )
+
+
+def _point_clouds(result: EpisodeResult, lidar: LidarSpec, height: float) -> list[dict[str, Any]]:
+    """One ``foxglove.PointCloud`` body per step (without its timestamp): the latest scan in ``world``."""
+    points, hits = scan_points(result.scans, result.scan_poses, lidar)
+    clouds = np.empty((len(result.poses), lidar.num_rays, len(_POINT_FIELDS)), dtype="<f4")
+    clouds[..., :2], clouds[..., 2], clouds[..., 3], clouds[..., 4] = points, height, result.scans, hits
+    point_fields = [{"name": n, "offset": 4 * i, "type": _FLOAT32} for i, n in enumerate(_POINT_FIELDS)]
+    return [
+        {
+            "frame_id": "world",
+            "pose": _yaw_pose(0.0, 0.0, 0.0, 0.0),
+            "point_stride": 4 * len(_POINT_FIELDS),
+            "fields": point_fields,
+            "data": base64.b64encode(cloud.tobytes()).decode(),
+        }
+        for cloud in clouds
+    ]
+
+
+def _step_messages(result: EpisodeResult, k: int, t: float, stamp: dict[str, int]) -> dict[str, dict]:
+    """The messages of step ``k`` on ``/tf``, ``/robot/pose``, ``/control`` and (with records) ``/filter``."""
+    x, y, yaw = (float(v) for v in result.poses[k])
+    pose = _yaw_pose(x, y, 0.0, yaw)
+    nominal, applied = result.nominal[k], result.applied[k]
+    messages = {
+        "/tf": {
+            "timestamp": stamp,
+            "parent_frame_id": "world",
+            "child_frame_id": "base_link",
+            "translation": pose["position"],
+            "rotation": pose["orientation"],
+        },
+        "/robot/pose": {"timestamp": stamp, "frame_id": "world", "pose": pose},
+        "/control": {
+            "step": k,
+            "t": t,
+            "pose": _planar(result.poses[k]),
+            "scan_pose": _planar(result.scan_poses[k]),
+            "nominal": {"v": float(nominal[0]), "w": float(nominal[1])},
+            "applied": {"v": float(applied[0]), "w": float(applied[1])},
+            "active": bool(result.active[k]),
+            "clearance": float(result.clearance[k]),
+            "speed": float(result.speed[k]),
+        },
+    }
+    if result.records:
+        messages["/filter"] = _record_message(result.records[k], k, t)
+    return messages
+
+
 def write_log(
     spec: EpisodeSpec, result: EpisodeResult, path: Path | str, lidar: LidarSpec | None = None
 ) -> Path:
     """Writes the episode's MCAP log (the topics of the module docstring), atomically.
 
     Args:
-        spec: the episode.
+        spec: the episode (its robot's arena gives the obstacles' and the LiDAR's heights).
         result: its ``EpisodeResult`` (T steps; ``records`` empty or of length T).
         path: the ``.mcap`` file to write (its folder is created).
         lidar: the sensor the scans came from (the model's ``ValueFunction.spec.lidar``); None:
@@ -291,26 +315,14 @@ def write_log(
     except ImportError as err:
         raise ImportError(f"write_log needs the mcap package: {INSTALL_HINT}") from err
     lidar = LidarSpec() if lidar is None else lidar
-    steps = len(result.poses)
-    lengths = {
-        name: len(getattr(result, name))
-        for name in ("nominal", "applied", "active", "clearance", "speed", "scans", "scan_poses")
-    }
-    if any(n != steps for n in lengths.values()) or len(result.records) not in (0, steps):
-        raise ValueError(
-            f"every per-step field must have the {steps} steps of result.poses (records: 0 or {steps}), "
-            f"got {lengths} and {len(result.records)} records"
-        )
-    points, hits = scan_points(result.scans, result.scan_poses, lidar)
-    clouds = np.empty((steps, lidar.num_rays, len(_POINT_FIELDS)), dtype="<f4")
-    clouds[..., :2], clouds[..., 2], clouds[..., 3], clouds[..., 4] = points, LIDAR_Z, result.scans, hits
-    point_fields = [{"name": n, "offset": 4 * i, "type": _FLOAT32} for i, n in enumerate(_POINT_FIELDS)]
-    identity = _yaw_pose(0.0, 0.0, 0.0, 0.0)
+    _check_lengths(result)
+    arena = policy_kind(spec.policy).arena(spec)
+    clouds = _point_clouds(result, lidar, float(arena.lidar_height))
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
             writer = Writer(stream)
-            writer.start(profile="", library="ocr-filter sim.recording")
+            writer.start(profile="", library="ocr-filter sim.viz.log")
             schema_ids = {
                 name: writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
                 for name, schema in _SCHEMAS.items()
@@ -322,63 +334,26 @@ def write_log(
             }
 
             def add(topic: str, nanoseconds: int, message: dict[str, Any]) -> None:
-                data = json.dumps(message).encode()
-                writer.add_message(channels[topic], nanoseconds, data, nanoseconds)
+                writer.add_message(channels[topic], nanoseconds, json.dumps(message).encode(), nanoseconds)
 
-            add("/scene", 0, _scene_update(spec))
-            for k in range(steps):
+            add("/scene", 0, _scene_update(spec, arena))
+            for k in range(len(result.poses)):
                 ns, t = round(k * spec.control_period * 1e9), k * spec.control_period
-                stamp, (x, y, yaw) = _time(ns), (float(v) for v in result.poses[k])
-                pose = _yaw_pose(x, y, 0.0, yaw)
-                add(
-                    "/tf",
-                    ns,
-                    {
-                        "timestamp": stamp,
-                        "parent_frame_id": "world",
-                        "child_frame_id": "base_link",
-                        "translation": pose["position"],
-                        "rotation": pose["orientation"],
-                    },
-                )
-                add("/robot/pose", ns, {"timestamp": stamp, "frame_id": "world", "pose": pose})
-                add(
-                    "/lidar/points",
-                    ns,
-                    {
-                        "timestamp": stamp,
-                        "frame_id": "world",
-                        "pose": identity,
-                        "point_stride": 4 * len(_POINT_FIELDS),
-                        "fields": point_fields,
-                        "data": base64.b64encode(clouds[k].tobytes()).decode(),
-                    },
-                )
-                nominal, applied = result.nominal[k], result.applied[k]
-                add(
-                    "/control",
-                    ns,
-                    {
-                        "step": k,
-                        "t": t,
-                        "pose": _planar(result.poses[k]),
-                        "scan_pose": _planar(result.scan_poses[k]),
-                        "nominal": {"v": float(nominal[0]), "w": float(nominal[1])},
-                        "applied": {"v": float(applied[0]), "w": float(applied[1])},
-                        "active": bool(result.active[k]),
-                        "clearance": float(result.clearance[k]),
-                        "speed": float(result.speed[k]),
-                    },
-                )
-                if result.records:
-                    add("/filter", ns, _record_message(result.records[k], k, t))
-            writer.add_metadata("episode", _metadata(spec, result))
+                stamp = _time(ns)
+                messages = _step_messages(result, k, t, stamp)
+                for topic in ("/tf", "/robot/pose"):
+                    add(topic, ns, messages[topic])
+                add("/lidar/points", ns, {"timestamp": stamp, **clouds[k]})
+                for topic in ("/control", "/filter"):
+                    if topic in messages:
+                        add(topic, ns, messages[topic])
+            writer.add_metadata("episode", _metadata(spec, result, arena))
             writer.finish()
 
     return atomic_write(path, write)
 
 
-def _metadata(spec: EpisodeSpec, result: EpisodeResult) -> dict[str, str]:
+def _metadata(spec: EpisodeSpec, result: EpisodeResult, arena: SceneSpec) -> dict[str, str]:
     """The spec and the outcome as strings (MCAP metadata holds string pairs only)."""
     return {
         "planner": spec.planner,
@@ -395,4 +370,6 @@ def _metadata(spec: EpisodeSpec, result: EpisodeResult) -> dict[str, str]:
         "outcome": result.outcome,
         "duration": repr(float(result.duration)),
         "delta": json.dumps(result.delta),
+        "obstacle_height": repr(float(arena.obstacle_height)),
+        "lidar_height": repr(float(arena.lidar_height)),
     }

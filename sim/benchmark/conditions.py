@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.scene import sample_obstacles
+from sim.arena import sample_obstacles
 
 # paper Table V: payload (kg) and friction ranges, each a union of intervals
 DIFFICULTIES: dict[str, dict[str, list[tuple[float, float]]]] = {

@@ -1,0 +1,92 @@
+"""The arena every robot runs in (SPEC section 10): obstacles, walls, heights, and how scenes are drawn.
+
+``SceneSpec`` is what a scene is built from, whatever the robot: the circles, the optional walls,
+the floor's friction, the payload, the start pose, the physics step and the two heights that
+drawings need (the obstacles' and the LiDAR's). The robots' own builders (``sim.robots.disc``,
+``sim.robots.go1``) turn it into MuJoCo models; the video and the log read its heights, so a
+Go1 episode is drawn with its 1 m obstacles and its LiDAR at trunk height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+OBSTACLE_GROUP, ROBOT_GROUP = 1, 2  # MuJoCo geom groups: the LiDAR sees only OBSTACLE_GROUP
+WALL_THICKNESS = 0.1  # m
+DISC_HEIGHT = 0.3  # m, the disc robot's and its obstacles' cylinder height
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """One scene.
+
+    Attributes:
+        obstacles: (n, 3) circles (cx, cy, r) in m.
+        robot_radius: m, the disc of the failure function and the clearance.
+        payload: kg added to the robot's mass (may be negative, as in the paper's Table V).
+        friction: the floor's friction coefficient mu.
+        start: (3,) initial pose (m, m, rad).
+        timestep: physics step (s).
+        walls: half-size (m) of a square arena closed by walls, or None for an open floor.
+        obstacle_height: m, the height of the obstacle cylinders and walls.
+        lidar_height: m, the LiDAR's scan plane at rest (a legged robot's bobs with its trunk).
+    """
+
+    obstacles: np.ndarray
+    robot_radius: float = 0.3
+    payload: float = 0.0
+    friction: float = 1.0
+    start: tuple[float, float, float] = (-5.0, 0.0, 0.0)
+    timestep: float = 0.002
+    walls: float | None = None
+    obstacle_height: float = DISC_HEIGHT
+    lidar_height: float = DISC_HEIGHT / 2
+
+    @property
+    def circles(self) -> list[list[float]]:
+        """The obstacles as a list of [cx, cy, r] (m), floats."""
+        return np.asarray(self.obstacles, dtype=float).reshape(-1, 3).tolist()
+
+    def wall_boxes(self) -> list[tuple[float, float, float, float]]:
+        """The walls as boxes (centre x, centre y, half-size x, half-size y), m; empty without walls.
+
+        The inner faces lie at +-``walls``; each wall is ``WALL_THICKNESS`` thick and the east and
+        west walls reach over the corners.
+        """
+        if self.walls is None:
+            return []
+        a, t = float(self.walls), WALL_THICKNESS / 2
+        east, west = (a + t, 0.0, t, a + 2 * t), (-a - t, 0.0, t, a + 2 * t)
+        return [east, west, (0.0, a + t, a, t), (0.0, -a - t, a, t)]
+
+    def obstacle_names(self) -> list[str]:
+        """The MuJoCo geom names of the obstacles and walls, as every scene builder writes them."""
+        names = [f"obstacle{i}" for i in range(len(self.circles))]
+        return names + [f"wall{i}" for i in range(len(self.wall_boxes()))]
+
+
+def sample_obstacles(
+    rng: np.random.Generator,
+    count: int = 4,
+    center_range: float = 2.0,
+    radius_range: tuple[float, float] = (0.1, 1.0),
+    min_gap: float = 0.8,
+    max_tries: int = 1000,
+) -> np.ndarray:
+    """(count, 3) circles with centres uniform in [-c, c]^2 and radii uniform (SPEC section 10).
+
+    Any two circles keep ``min_gap`` m between their surfaces (by rejection), so that a robot of
+    0.3 m radius can pass between them and a path to the goal exists.
+    """
+    circles: list[np.ndarray] = []
+    for _ in range(max_tries):
+        candidate = np.array([*rng.uniform(-center_range, center_range, 2), rng.uniform(*radius_range)])
+        if all(np.hypot(*(candidate[:2] - c[:2])) - candidate[2] - c[2] >= min_gap for c in circles):
+            circles.append(candidate)
+            if len(circles) == count:
+                return np.array(circles)
+    raise ValueError(
+        f"could not place {count} obstacles {min_gap} m apart in [-{center_range}, {center_range}]^2"
+    )

@@ -1,0 +1,120 @@
+"""The filters an episode can run (paper section VI), as a registry of name -> factory.
+
+Every filter is a ``sim.types.Filter``: it maps a nominal twist and what the robot observes at
+one control step (``sim.types.Observation``) to a ``sim.types.Decision``: the twist it applies,
+whether it intervened and the step's ``FilterRecord`` (None where it keeps none); it names the
+level it compares the value with (``delta``, None where it has none).
+
+- ``none``: passes the nominal twist.
+- ``ocr``, ``ocr_no_de``, ``ocr_no_cal``: ``ocr_vn.runtime.SafetyFilter`` on the exported network.
+- ``oracle``: the same ``SafetyFilter`` (estimator, objective, QP) on the exact value of the
+  scene's true obstacles queried at the true pose instead of the network (``sim.filters.oracle``),
+  with V > 0.1 m passing the nominal and the estimator's bound rounded up to a 3 x 3 lattice over
+  the trained range (each lattice point's grid solved once per scene): oracle versus ocr is the
+  learning error alone. It is the only filter given the true pose, at construction.
+- ``oracle_fixed``: the oracle at one fixed bound (``EpisodeSpec.oracle_bound``): oracle_fixed
+  versus oracle is the estimator's value.
+- ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``).
+
+Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from ocr_vn.runtime import DisturbanceEstimator, Objective, SafetyFilter, ValueFunction
+from ocr_vn.spec import DeploymentSpec
+from sim.filters.cbf import BarrierFilter
+from sim.filters.grids import OracleGrids
+from sim.filters.oracle import ExactValue, FixedBound, LatticeEstimator
+from sim.filters.runtime import NoFilter, OracleFilter, RuntimeFilter
+from sim.types import EpisodeSpec, Filter
+
+
+@dataclass(frozen=True)
+class FilterContext:
+    """What a filter factory may read.
+
+    Attributes:
+        spec: the episode (obstacles, robot radius, control period, objective, delta, oracle bound).
+        deployment: the contract (the model's, or the defaults without one): LiDAR, ranges, and the
+            box the low-level policy tracks (inside the model's).
+        value_function: the exported network, None without one.
+        grids: the oracle's exact grids, shared by the episodes of one scene.
+        true_pose: () -> (3,) the simulator's true pose now; only the oracle's factory reads it.
+    """
+
+    spec: EpisodeSpec
+    deployment: DeploymentSpec
+    value_function: ValueFunction | None
+    grids: OracleGrids
+    true_pose: Callable[[], np.ndarray]
+
+
+@dataclass(frozen=True)
+class FilterKind:
+    """A registered filter.
+
+    Attributes:
+        build: ``FilterContext`` -> the filter.
+        needs_model: whether it reads the exported network.
+        takes_delta: whether ``EpisodeSpec.delta`` (a delta sweep) changes its level.
+    """
+
+    build: Callable[[FilterContext], Filter]
+    needs_model: bool = False
+    takes_delta: bool = False
+
+
+def _estimator(context: FilterContext) -> DisturbanceEstimator:
+    """OCR's disturbance estimator over the contract's trained ranges, at the control rate."""
+    ranges = context.deployment
+    return DisturbanceEstimator(context.spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
+
+
+def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
+    if context.value_function is None:
+        raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
+    estimator = _estimator(context) if mode == "ocr" else None
+    safety = SafetyFilter(
+        context.value_function, mode=mode, estimator=estimator, delta=context.spec.delta,
+        objective=Objective.named(context.spec.objective), box=context.deployment.control,
+    )  # fmt: skip
+    return RuntimeFilter(safety)
+
+
+def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBound) -> OracleFilter:
+    exact = ExactValue(context.spec.obstacles, context.deployment, context.grids)
+    objective = Objective.named(context.spec.objective)
+    safety = SafetyFilter(exact, mode="ocr", estimator=estimator, delta=exact.delta, objective=objective)
+    return OracleFilter(safety, exact, context.true_pose)
+
+
+def _cbf(context: FilterContext) -> BarrierFilter:
+    box = context.deployment.control
+    return BarrierFilter(context.deployment.lidar.bearings(), context.spec.robot_radius, box.lo, box.hi)
+
+
+FILTERS: dict[str, FilterKind] = {
+    "none": FilterKind(lambda context: NoFilter()),
+    "ocr": FilterKind(partial(_ocr, mode="ocr"), needs_model=True, takes_delta=True),
+    "ocr_no_de": FilterKind(partial(_ocr, mode="ocr_no_de"), needs_model=True, takes_delta=True),
+    "ocr_no_cal": FilterKind(partial(_ocr, mode="ocr_no_cal"), needs_model=True),
+    "oracle": FilterKind(lambda context: _oracle_filter(context, LatticeEstimator(_estimator(context)))),
+    "oracle_fixed": FilterKind(
+        lambda context: _oracle_filter(context, FixedBound(np.asarray(context.spec.oracle_bound)))
+    ),
+    "cbf": FilterKind(_cbf),
+}
+
+
+def filter_kind(name: str) -> FilterKind:
+    """The filter registered as ``name``; a ValueError lists the available ones."""
+    if name not in FILTERS:
+        raise ValueError(f"filter {name!r} not found; available: {sorted(FILTERS)}")
+    return FILTERS[name]

@@ -1,0 +1,73 @@
+"""The robots an episode can run: name -> the scene it needs, the low-level policy that drives it
+and the twists that policy really tracks.
+
+A policy brings its own scene builder, so a robot with another body (the legged Go1 of
+``sim.robots.go1``) plugs in beside the disc trackers of ``sim.robots.disc`` as one more entry.
+Scenes are ``sim.types.Scene``s and controllers ``sim.types.LowLevelPolicy``s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocr_vn.spec import ControlBox
+from sim.arena import SceneSpec
+from sim.robots import disc
+from sim.robots.go1 import model as go1
+from sim.robots.go1.trot import GaitSpec, Go1Controller, tracked_box
+from sim.types import EpisodeSpec, LowLevelPolicy, Scene
+
+
+@dataclass(frozen=True)
+class PolicyKind:
+    """One registered low-level policy and its robot.
+
+    Attributes:
+        build_scene: ``SceneSpec`` -> the compiled scene the policy drives.
+        make_controller: (scene, control_period s) -> the controller, ``step(twist)`` once per
+            control period.
+        box: the twists the policy really tracks, which the planner and the filter's QP are given
+            (it must lie inside the model's box); None: the model's whole box.
+        obstacle_height: m, the height of this robot's arena's obstacles.
+        lidar_height: m, its LiDAR's scan plane at rest.
+    """
+
+    build_scene: Callable[[SceneSpec], Scene]
+    make_controller: Callable[[Scene, float], LowLevelPolicy]
+    box: ControlBox | None
+    obstacle_height: float
+    lidar_height: float
+
+    def arena(self, spec: EpisodeSpec) -> SceneSpec:
+        """The scene of episode ``spec`` for this robot (its obstacles' and LiDAR's heights)."""
+        return SceneSpec(
+            obstacles=np.asarray(spec.obstacles, dtype=float), robot_radius=spec.robot_radius,
+            payload=spec.payload, friction=spec.friction, start=spec.start, timestep=spec.sim_dt,
+            walls=spec.walls, obstacle_height=self.obstacle_height, lidar_height=self.lidar_height,
+        )  # fmt: skip
+
+
+def _disc_tracker(name: str) -> PolicyKind:
+    def controller(scene: disc.DiscScene, control_period: float) -> disc.Tracker:
+        return disc.Tracker(scene, name, control_period)
+
+    return PolicyKind(disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT)
+
+
+POLICIES: dict[str, PolicyKind] = {
+    **{name: _disc_tracker(name) for name in disc.TRACKERS},
+    # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`
+    "go1": PolicyKind(
+        go1.Go1Scene.build, Go1Controller, tracked_box(GaitSpec()), go1.OBSTACLE_HEIGHT, go1.LIDAR_HEIGHT
+    ),
+}
+
+
+def policy_kind(name: str) -> PolicyKind:
+    """The policy registered as ``name``; a ValueError lists the available ones."""
+    if name not in POLICIES:
+        raise ValueError(f"policy {name!r} not found; available: {sorted(POLICIES)}")
+    return POLICIES[name]

@@ -1,0 +1,214 @@
+"""The disc robot (SPEC section 10): a cylinder on planar joints and its low-level trackers.
+
+The robot is a disc of the robot radius on planar joints (x, y, yaw); obstacles are static
+cylinders at exact positions (the MJCF is written with full float precision: six decimals already
+give 1e-4 m LiDAR errors on grazing rays). The robot collides only with obstacles: the floor is
+drawn, and its friction enters the tracker's traction limit rather than a contact model.
+
+The trackers push the robot's planar velocity towards the commanded one (v along the heading,
+no sideways velocity) with a force tuned for the nominal mass ``DISC_MASS``, limited by traction,
+|F| <= mu m g, and by what the legs can deliver, |F| <= 1.2 m_nominal g; the yaw rate likewise
+with a torque limited by those forces times the radius. Low friction therefore makes the robot
+slide on when it brakes and drift outwards when it turns; a payload makes it respond and stop more
+slowly, since the gains and the leg limit do not know about it. This is the unmodelled part of the
+dynamics that the filter's disturbance estimate has to absorb.
+
+Two characters, so that "one filter for any controller" is tried on more than one:
+``agile`` (high gain, follows commands at once) and ``smooth`` (a first-order lag on the command
+before a gentler gain, like a damped locomotion policy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ocr_vn.utils import wrap_angle
+from sim.arena import DISC_HEIGHT, OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
+
+DISC_MASS = 12.0  # kg, the disc robot's nominal mass (about a Go1's)
+LIDAR_HEIGHT = DISC_HEIGHT / 2  # m, the disc's LiDAR sits at its mid-height
+
+
+def disc_mass(spec: SceneSpec) -> float:
+    """kg, the disc's mass with the spec's payload."""
+    return DISC_MASS + spec.payload
+
+
+def scene_xml(spec: SceneSpec) -> str:
+    """The MJCF of ``spec``; numbers written with repr() so that nothing is rounded."""
+    mass = disc_mass(spec)
+    if mass <= 0:
+        raise ValueError(f"robot mass {DISC_MASS} + payload {spec.payload} kg must be positive")
+    if not spec.friction > 0:
+        raise ValueError(f"friction must be positive, got {spec.friction}")
+    r, h, o = float(spec.robot_radius), DISC_HEIGHT / 2, float(spec.obstacle_height) / 2
+    obstacles = "\n".join(
+        f'    <geom name="obstacle{i}" type="cylinder" pos="{cx!r} {cy!r} {o!r}" size="{rad!r} {o!r}" '
+        f'group="{OBSTACLE_GROUP}" contype="2" conaffinity="1" rgba="0.55 0.55 0.6 1"/>'
+        for i, (cx, cy, rad) in enumerate(spec.circles)
+    )
+    walls = "\n".join(
+        f'    <geom name="wall{i}" type="box" pos="{px!r} {py!r} {o!r}" size="{sx!r} {sy!r} {o!r}" '
+        f'group="{OBSTACLE_GROUP}" contype="2" conaffinity="1" rgba="0.6 0.5 0.4 1"/>'
+        for i, (px, py, sx, sy) in enumerate(spec.wall_boxes())
+    )
+    x, y, yaw = (float(v) for v in spec.start)
+    return f"""<mujoco model="ocr_scene">
+  <option timestep="{spec.timestep!r}" gravity="0 0 0" integrator="implicitfast"/>
+  <worldbody>
+    <light pos="0 0 8" dir="0 0 -1"/>
+    <geom name="floor" type="plane" size="12 12 0.1" friction="{float(spec.friction)!r} 0.005 0.0001"
+          contype="0" conaffinity="0" rgba="0.85 0.85 0.8 1"/>
+{obstacles}
+{walls}
+    <body name="robot" pos="0 0 {h!r}">
+      <joint name="x" type="slide" axis="1 0 0" ref="0"/>
+      <joint name="y" type="slide" axis="0 1 0"/>
+      <joint name="yaw" type="hinge" axis="0 0 1"/>
+      <geom name="robot" type="cylinder" size="{r!r} {h!r}" mass="{mass!r}" group="{ROBOT_GROUP}"
+            contype="1" conaffinity="2" rgba="0.2 0.4 0.8 1"/>
+      <site name="heading" pos="{r!r} 0 {h!r}" size="0.04"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="fx" joint="x"/>
+    <motor name="fy" joint="y"/>
+    <motor name="tau" joint="yaw"/>
+  </actuator>
+  <keyframe>
+    <key name="start" qpos="{x!r} {y!r} {yaw!r}"/>
+  </keyframe>
+</mujoco>
+"""
+
+
+@dataclass
+class DiscScene:
+    """A compiled disc scene with its ids, reset to the start pose (a ``sim.types.Scene``)."""
+
+    spec: SceneSpec
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    robot_body: int
+    robot_geom: int
+    obstacle_geoms: np.ndarray
+
+    @classmethod
+    def build(cls, spec: SceneSpec) -> DiscScene:
+        model = mujoco.MjModel.from_xml_string(scene_xml(spec))
+        data = mujoco.MjData(model)
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+        mujoco.mj_forward(model, data)
+        obstacles = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in spec.obstacle_names()],
+            dtype=np.int64,
+        )
+        return cls(
+            spec,
+            model,
+            data,
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "robot"),
+            mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "robot"),
+            obstacles,
+        )
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) the robot's true pose (x m, y m, yaw rad wrapped to [-pi, pi))."""
+        x, y, yaw = self.data.qpos[:3]
+        return np.array([x, y, wrap_angle(yaw)])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(3,) world-frame (vx, vy, yaw rate)."""
+        return self.data.qvel[:3].copy()
+
+    @property
+    def lidar_height(self) -> float:
+        """z (m) of the LiDAR's ray origins: the spec's (the disc's mid-height)."""
+        return float(self.spec.lidar_height)
+
+    def fallen(self) -> bool:
+        """A disc on planar joints cannot fall (the legged scene of ``sim.robots.go1`` can)."""
+        return False
+
+    def in_collision(self) -> bool:
+        """Whether MuJoCo reports a contact between the robot and an obstacle (call after mj_forward)."""
+        contacts = self.data.contact[: self.data.ncon]
+        return any(
+            (c.geom1 == self.robot_geom and c.geom2 in self.obstacle_geoms)
+            or (c.geom2 == self.robot_geom and c.geom1 in self.obstacle_geoms)
+            for c in contacts
+        )
+
+
+GRAVITY = 9.81
+LEG_FORCE_LIMIT = 1.2 * DISC_MASS * GRAVITY  # N
+
+
+@dataclass(frozen=True)
+class TrackerSpec:
+    """A low-level policy.
+
+    Attributes:
+        gain: 1/s, how fast the velocity error is closed (before the traction limit).
+        yaw_gain: 1/s, likewise for the yaw rate.
+        lag: s, time constant of a first-order filter on the command (0: none).
+    """
+
+    gain: float
+    yaw_gain: float
+    lag: float = 0.0
+
+
+TRACKERS = {
+    "agile": TrackerSpec(gain=12.0, yaw_gain=12.0, lag=0.0),
+    "smooth": TrackerSpec(gain=5.0, yaw_gain=5.0, lag=0.25),
+}
+
+
+class Tracker:
+    """One tracker on a disc scene (a ``sim.types.LowLevelPolicy``): ``step(twist)`` per control period."""
+
+    def __init__(self, scene: DiscScene, name: str, control_period: float):
+        if name not in TRACKERS:
+            raise ValueError(f"tracker {name!r} not found; available trackers: {sorted(TRACKERS)}")
+        self.scene = scene
+        self.spec = TRACKERS[name]
+        self.control_period = control_period
+        self.substeps = max(1, round(control_period / scene.model.opt.timestep))
+        self._command = np.zeros(2)
+        self._force_limit = min(scene.spec.friction * disc_mass(scene.spec) * GRAVITY, LEG_FORCE_LIMIT)
+        self._torque_limit = self._force_limit * scene.spec.robot_radius
+        # the gains are tuned for the nominal robot: a payload is not compensated
+        self._mass = DISC_MASS
+        self._inertia = DISC_MASS * scene.spec.robot_radius**2 / 2
+
+    def step(self, twist: np.ndarray) -> None:
+        """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
+        if self.spec.lag > 0:
+            alpha = self.control_period / (self.spec.lag + self.control_period)
+            self._command = self._command + alpha * (np.asarray(twist, dtype=float) - self._command)
+        else:
+            self._command = np.asarray(twist, dtype=float)
+        model, data = self.scene.model, self.scene.data
+        v, w = self._command
+        for _ in range(self.substeps):
+            yaw = data.qpos[2]
+            desired = v * np.array([np.cos(yaw), np.sin(yaw)])
+            force = self._mass * self.spec.gain * (desired - data.qvel[:2])
+            norm = float(np.hypot(*force))
+            if norm > self._force_limit:
+                force *= self._force_limit / norm
+            torque = np.clip(
+                self._inertia * self.spec.yaw_gain * (w - data.qvel[2]),
+                -self._torque_limit,
+                self._torque_limit,
+            )
+            data.ctrl[:] = (force[0], force[1], torque)
+            mujoco.mj_step(model, data)
+        # contacts after mj_step describe the state before integration; refresh them
+        mujoco.mj_forward(model, data)

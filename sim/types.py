@@ -1,0 +1,223 @@
+"""What the harness's parts exchange: an episode's spec, a step, a result, and the interfaces of a
+scene, a low-level policy, a planner and a filter (SPEC section 10).
+
+Everything in ``sim`` imports this module and it imports nothing of ``sim`` but the arena, so the
+imports run one way: types -> robots, planners, filters -> episode -> viz, benchmark, apps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import mujoco
+import numpy as np
+
+from ocr_vn.runtime import FilterRecord
+from ocr_vn.runtime.filter import OBJECTIVES
+from sim.arena import SceneSpec
+
+OUTCOMES = ("success", "collision", "fall", "timeout")
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode: the scene's condition, the controller and the filter.
+
+    Attributes:
+        obstacles: (n, 3) circles (cx, cy, r) m.
+        payload: kg; friction: mu (paper Table V).
+        planner: a ``sim.planners.PLANNERS`` name; policy: a ``sim.robots.POLICIES`` name.
+        filter: a ``sim.filters.FILTERS`` name (the names are checked when the episode is built).
+        start: (3,) pose; goal: (2,) m; goal_radius: m; timeout: s.
+        control_period, scan_period, sim_dt: s.
+        pose_noise: standard deviation of the pose estimate's error (m, m, rad).
+        robot_radius: m, the disc of the failure function and the clearance.
+        oracle_bound: (m/s, rad/s) the bound of ``oracle_fixed``'s exact grid.
+        walls: half-size (m) of a walled square arena, or None.
+        seed: for the planner's sampling and the pose noise.
+        objective: the filter QP's choice among safe twists, one of ``ocr_vn.runtime.filter.OBJECTIVES``
+            ("paper": eq. 16's minimum deviation); OCR and the oracles pass it to ``SafetyFilter``.
+        delta: overrides the OCR filter's calibrated level (m) where the filter takes one.
+    """
+
+    obstacles: np.ndarray
+    payload: float = 0.0
+    friction: float = 1.0
+    planner: str = "NVE"
+    policy: str = "agile"
+    filter: str = "none"
+    start: tuple[float, float, float] = (-5.0, 0.0, 0.0)
+    goal: tuple[float, float] = (5.0, 0.0)
+    goal_radius: float = 0.5
+    timeout: float = 60.0
+    control_period: float = 0.02
+    scan_period: float = 0.1
+    sim_dt: float = 0.002
+    pose_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    robot_radius: float = 0.3
+    oracle_bound: tuple[float, float] = (0.3, 0.5)
+    walls: float | None = None
+    seed: int = 0
+    objective: str = "paper"
+    delta: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.scan_period < self.control_period:
+            raise ValueError(
+                f"scan_period {self.scan_period} s must be at least control_period {self.control_period} s"
+            )
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"filter objective {self.objective!r} not found; available: {OBJECTIVES}")
+        if self.delta is not None and not math.isfinite(self.delta):
+            raise ValueError(f"delta must be a finite level in m or None, got {self.delta}")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a filter may use at one control step (never the simulator's truth).
+
+    Attributes:
+        relative_state: (3,) the pose estimate relative to where the scan was taken.
+        scan: (num_rays,) the latest scan (m).
+        scan_age: s since the scan.
+        pose: (3,) the pose estimate in the world frame.
+        applied_twist: (2,) the twist applied since the previous step (None at the first).
+    """
+
+    relative_state: np.ndarray
+    scan: np.ndarray
+    scan_age: float
+    pose: np.ndarray
+    applied_twist: np.ndarray | None
+
+
+class Decision(NamedTuple):
+    """A filter's answer at one control step.
+
+    Attributes:
+        twist: (2,) the twist to apply (v m/s, w rad/s).
+        active: whether the filter replaced the nominal twist.
+        record: why, for filters that keep a ``FilterRecord`` (the OCR modes, the oracles); None
+            for the others.
+    """
+
+    twist: np.ndarray
+    active: bool
+    record: FilterRecord | None = None
+
+
+@dataclass(frozen=True)
+class Step:
+    """One control step: the fields of ``EpisodeResult`` for one step (see there), and ``scan_age``
+    (s, how old the scan the filter read was)."""
+
+    pose: np.ndarray
+    nominal: np.ndarray
+    applied: np.ndarray
+    active: bool
+    clearance: float
+    speed: float
+    scan: np.ndarray
+    scan_pose: np.ndarray
+    scan_age: float
+    record: FilterRecord | None
+    outcome: str | None
+
+
+@dataclass
+class EpisodeResult:
+    """What happened, step by step (T control steps) and in summary.
+
+    These names are what video and log writers read; keep them stable.
+
+    Attributes:
+        outcome: one of ``OUTCOMES``.
+        duration: s, T control periods.
+        poses: (T, 3) the true pose (m, m, rad) at the start of each step.
+        nominal: (T, 2) the nominal twist (v m/s, w rad/s).
+        applied: (T, 2) the filter's twist, sent to the low-level controller.
+        active: (T,) bool, whether the filter replaced the nominal twist.
+        clearance: (T,) m, the robot disc's distance to the nearest obstacle after the step.
+        speed: (T,) m/s, the planar speed after the step.
+        scans: (T, num_rays) m, the latest scan at each step.
+        scan_poses: (T, 3) the pose estimate the scan was taken at.
+        records: the filter's ``FilterRecord`` of every step (V_psi or the exact V as ``value``,
+            ``delta``, ``bound``, ``slack``, ``bound_clipped``, ...); empty for ``none`` and ``cbf``.
+        delta: m, the level the filter compared V with (None for filters without one).
+        metrics: ``sim.episode.episode_metrics``.
+    """
+
+    outcome: str
+    duration: float
+    poses: np.ndarray
+    nominal: np.ndarray
+    applied: np.ndarray
+    active: np.ndarray
+    clearance: np.ndarray
+    speed: np.ndarray
+    scans: np.ndarray
+    scan_poses: np.ndarray
+    records: list[FilterRecord] = field(default_factory=list)
+    delta: float | None = None
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def bounds(self) -> np.ndarray | None:
+        """(T, 2) the disturbance bounds the filter used (None for filters without records)."""
+        return np.array([r.bound for r in self.records]) if self.records else None
+
+
+class Scene(Protocol):
+    """A compiled MuJoCo scene of one robot in one arena (``sim.robots``)."""
+
+    spec: SceneSpec
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    robot_body: int  # the body the LiDAR's rays ignore
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) the true planar pose (x m, y m, yaw rad in [-pi, pi))."""
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """(3,) world-frame (vx m/s, vy m/s, yaw rate rad/s)."""
+
+    @property
+    def lidar_height(self) -> float:
+        """z (m) of the LiDAR's ray origins now."""
+
+    def in_collision(self) -> bool:
+        """Whether the robot touches an obstacle or a wall."""
+
+    def fallen(self) -> bool:
+        """Whether a legged robot has fallen (never for the disc)."""
+
+
+class LowLevelPolicy(Protocol):
+    """Follows a twist command through the robot's actuators."""
+
+    def step(self, twist: np.ndarray) -> None:
+        """Follows ``twist`` (2,) (v m/s, w rad/s) for one control period of physics."""
+
+
+class Planner(Protocol):
+    """A nominal controller: it knows nothing of the filter (``sim.planners``)."""
+
+    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+        """(2,) the nominal twist (v m/s, w rad/s) from the pose estimate (3,) and the latest scan."""
+
+
+class Filter(Protocol):
+    """A safety filter (``sim.filters``).
+
+    Attributes:
+        delta: m, the level it compares the value with (None for filters without one).
+    """
+
+    delta: float | None
+
+    def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
+        """The decision for the nominal twist (2,) given what the robot observes."""
