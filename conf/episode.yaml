@@ -9,15 +9,15 @@ task_name: episode
 onnx: ${paths.artifacts}/export/ocr_vn.onnx   # the exported filter (read by the ocr modes)
 output_dir: ${paths.artifacts}/sim/episode
 video:
-  enabled: false      # an MP4 with LiDAR, trail and a value panel (sim.video; needs OpenGL, e.g. MUJOCO_GL=egl)
+  enabled: false      # an MP4 with LiDAR, trail and a value panel (sim.viz.video; needs OpenGL, e.g. MUJOCO_GL=egl)
   camera: follow      # follow (the robot) | arena (the whole arena)
-log: false            # an MCAP log for Foxglove (sim.recording; pip install -e '.[log]')
+log: false            # an MCAP log for Foxglove (sim.viz.log; pip install -e '.[log]')
 seed: 0               # draws the obstacles and seeds the planner
 obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (SPEC section 10)
 payload: 0.0          # kg
 friction: 1.0
 planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)
-policy: agile         # agile | smooth (sim.robots.POLICIES)
+policy: agile         # agile | smooth | go1 (sim.robots.POLICIES)
 filter:
   name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf
   objective: paper    # the filter QP's choice among safe twists (SafetyFilter's objective)
