@@ -21,9 +21,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ocr_vn.runtime import ValueFunction  # noqa: E402
-from sim.episode import EpisodeSpec, run_episode  # noqa: E402
-from sim.oracle import OracleGrids  # noqa: E402
-from sim.scene import sample_obstacles  # noqa: E402
+from sim.arena import sample_obstacles  # noqa: E402
+from sim.episode import run_episode  # noqa: E402
+from sim.filters.grids import OracleGrids  # noqa: E402
+from sim.types import EpisodeSpec  # noqa: E402
 
 
 def main() -> None:

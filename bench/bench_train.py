@@ -68,13 +68,19 @@ def main() -> None:
     parser.add_argument("--grids", type=Path, default=Path("artifacts/grids"))
     parser.add_argument("--width", type=int, default=512)
     parser.add_argument("--depth", type=int, default=4)
+    parser.add_argument("--environments", type=int, default=10, help="E per batch (E x 10 x S pairs)")
     parser.add_argument("--states", type=int, default=500, help="S per origin (10 x 10 x S pairs)")
     parser.add_argument("--steps", type=int, default=3)
     parser.add_argument("--fit-batches", type=int, default=20)
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args()
 
-    datamodule = GridPairDataModule(args.grids, states_per_origin=args.states, num_workers=args.workers)
+    datamodule = GridPairDataModule(
+        args.grids,
+        environments_per_batch=args.environments,
+        states_per_origin=args.states,
+        num_workers=args.workers,
+    )
     datamodule.setup("fit")
     kwargs = network_kwargs(datamodule.deployment_spec)
     store = GridStore(args.grids / "train")
@@ -83,7 +89,7 @@ def main() -> None:
     batch = collate(
         [
             sampler.sample(PreparedEnvironment.from_grid(store.load(i), store.spec.grid), rng)
-            for i in range(10)
+            for i in range(args.environments)
         ]
     )
     pairs = len(batch["value"])

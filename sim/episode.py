@@ -72,6 +72,12 @@ class Episode:
         self._scan_every = max(1, round(spec.scan_period / spec.control_period))
         self._previous: np.ndarray | None = None
 
+    def _clearance(self, xy: np.ndarray) -> float:
+        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena)."""
+        if len(self.spec.obstacles) == 0:
+            return float("inf")
+        return float(signed_distance(xy, self.spec.obstacles, self.spec.robot_radius))
+
     def step(self, nominal: np.ndarray | None = None) -> Step:
         """Advances one control period.
 
@@ -108,7 +114,7 @@ class Episode:
             nominal=nominal,
             applied=np.asarray(twist, dtype=float),
             active=bool(active),
-            clearance=float(signed_distance(scene.pose[:2], spec.obstacles, spec.robot_radius)),
+            clearance=self._clearance(scene.pose[:2]),
             speed=float(np.hypot(*scene.velocity[:2])),
             scan=self._scan,
             scan_pose=self._scan_pose,

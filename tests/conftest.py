@@ -47,3 +47,15 @@ def smoke_artifacts(pair_grids: Path, compose_config, tmp_path_factory) -> Path:
     overrides = ["experiment=smoke", f"paths.artifacts={artifacts}", f"paths.output_dir={run}", "logger=csv"]
     train(compose_config("train", overrides))
     return artifacts
+
+
+@pytest.fixture(scope="session")
+def exported_smoke(compose_config, smoke_artifacts: Path) -> Path:
+    """``smoke_artifacts`` calibrated and exported: ``export/ocr_vn.onnx`` beside ``model/best.ckpt``."""
+    from calibration.__main__ import calibrate
+    from export.__main__ import export
+
+    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
+        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+    return smoke_artifacts

@@ -12,8 +12,6 @@ import numpy as np
 import pytest
 
 import sim.benchmark.runner
-from calibration.__main__ import calibrate
-from export.__main__ import export
 from ocr_vn.utils import wilson_interval
 from sim.benchmark.conditions import trial_condition
 from sim.benchmark.replay import SEVERITY, replay
@@ -22,14 +20,6 @@ from sim.benchmark.runner import aggregate, benchmark
 from sim.benchmark.spec import BenchmarkSpec
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def exported_smoke(compose_config, smoke_artifacts: Path) -> Path:
-    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
-        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-    return smoke_artifacts
 
 
 @pytest.fixture
