@@ -133,8 +133,11 @@ def test_the_go1_plans_and_filters_within_the_box_it_tracks() -> None:
 def test_nve_head_on_at_a_pillar_reaches_the_goal_without_contact_under_the_oracle(
     grids: OracleGrids,
 ) -> None:
-    """One pillar on the line from start to goal: the symmetric case in which a minimum-deviation
-    filter can only brake (dV/dtheta = 0); the ``turn`` objective's tie-break picks a side."""
+    """One pillar on the line from start to goal: where the filter first acts dV/dtheta = 0, so the
+    ``paper`` objective brakes the robot almost to a stop (0.001 m/s) and turns it aside only as a
+    round-off asymmetry grows (w from -0.001 to -0.4 rad/s over ten steps): the symmetric stop is
+    an unstable equilibrium here, not a deadlock. The ``turn`` objective's tie-break turns at once.
+    Both reach the goal without contact."""
     for objective in ("paper", "turn"):
         spec = EpisodeSpec(
             np.array([[0.0, 0.0, 0.8]]), planner="NVE", filter="oracle", objective=objective, timeout=30.0
