@@ -67,7 +67,8 @@ class OCRValueNetwork(nn.Module):
         value_scale: V = value_scale * (network output) + value_offset, in m (with the clearance
             prior: the deficit's scale).
         value_offset: m (unused with the clearance prior).
-        clearance_prior: V = the scan's clearance minus a learned non-negative deficit.
+        clearance_prior: V = the scan's clearance minus a learned non-negative deficit (the default,
+            as conf/model/siren.yaml); False is the paper's plain SIREN.
         robot_radius: m, subtracted from the scan's distance (clearance prior).
         mounting_offset: (x, y) of the sensor in the scan origin's frame, m (clearance prior).
         segment_gap: m, consecutive hits farther apart than this are not joined (clearance prior).
@@ -85,7 +86,7 @@ class OCRValueNetwork(nn.Module):
         lidar_range: Sequence[float] = (0.2, 10.0),
         value_scale: float = 1.0,
         value_offset: float = 0.0,
-        clearance_prior: bool = False,
+        clearance_prior: bool = True,
         robot_radius: float = 0.3,
         mounting_offset: Sequence[float] = (0.0, 0.0),
         segment_gap: float = 0.5,

@@ -24,7 +24,11 @@ def inputs(batch: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch
 def test_explicit_gradient_equals_autograd(width: int, depth: int, value_scale: float) -> None:
     torch.manual_seed(width)
     net = OCRValueNetwork(
-        width=width, depth=depth, value_scale=value_scale, state_scale=(0.8, 1.2, math.pi)
+        width=width,
+        depth=depth,
+        value_scale=value_scale,
+        state_scale=(0.8, 1.2, math.pi),
+        clearance_prior=False,
     ).double()
     state, dbar, lidar = (x.double() for x in inputs(64))
     value, grad = net.value_and_grad(state, dbar, lidar)
@@ -36,7 +40,7 @@ def test_explicit_gradient_equals_autograd(width: int, depth: int, value_scale: 
 
 def test_explicit_gradient_trains_like_double_backward() -> None:
     torch.manual_seed(0)
-    net = OCRValueNetwork(width=48, depth=3).double()
+    net = OCRValueNetwork(width=48, depth=3, clearance_prior=False).double()
     state, dbar, lidar = (x.double() for x in inputs(32, seed=1))
     target = torch.randn(32, 3, dtype=torch.float64)
 
@@ -55,13 +59,19 @@ def test_explicit_gradient_trains_like_double_backward() -> None:
 
 
 def test_inputs_are_physical_units_and_the_normalisation_is_in_the_state_dict() -> None:
-    net = OCRValueNetwork(width=16, depth=2, disturbance_bound_lo=(0.0, 0.0), disturbance_bound_hi=(1.0, 2.0))
+    net = OCRValueNetwork(
+        width=16,
+        depth=2,
+        disturbance_bound_lo=(0.0, 0.0),
+        disturbance_bound_hi=(1.0, 2.0),
+        clearance_prior=False,
+    )
     keys = set(net.state_dict())
     assert {"input_center", "input_scale", "value_scale", "value_offset"} <= keys
     # a scan at mid-range, a mid-range disturbance and a zero state normalise to zeros
     x = net._inputs(torch.zeros(1, 3), torch.tensor([[0.5, 1.0]]), torch.full((1, 100), 5.1))
     torch.testing.assert_close(x, torch.zeros(1, 105))
-    doubled = OCRValueNetwork(width=16, depth=2, value_scale=2.0, value_offset=0.5)
+    doubled = OCRValueNetwork(width=16, depth=2, value_scale=2.0, value_offset=0.5, clearance_prior=False)
     doubled.load_state_dict(
         {**net.state_dict(), "value_scale": torch.tensor(2.0), "value_offset": torch.tensor(0.5)}
     )
@@ -70,7 +80,7 @@ def test_inputs_are_physical_units_and_the_normalisation_is_in_the_state_dict() 
 
 
 def test_siren_initialisation_bounds() -> None:
-    net = OCRValueNetwork(width=256, depth=3, omega_0=30.0)
+    net = OCRValueNetwork(width=256, depth=3, omega_0=30.0, clearance_prior=False)
     assert net.layers[0].linear.weight.abs().max() <= 1 / 105
     assert net.layers[0].linear.weight.abs().max() > 0.9 / 105
     bound = math.sqrt(6 / 256) / 30
@@ -116,3 +126,8 @@ def test_clearance_of_a_wall_scan_is_the_distance_to_the_wall() -> None:
     torch.testing.assert_close(
         grad, torch.tensor([[-1.0, 0.0, 0.0]] * 3, dtype=torch.float64), rtol=0, atol=1e-6
     )
+
+
+def test_the_networks_default_is_the_projects_clearance_prior() -> None:
+    """``OCRValueNetwork()`` is the default model's kind (conf/model/siren.yaml), not the plain SIREN."""
+    assert OCRValueNetwork(width=8, depth=1).config["clearance_prior"] is True
