@@ -9,8 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.__main__ import calibrate
-from export.__main__ import export
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.spec import ControlBox
@@ -31,11 +29,8 @@ STEP_ARRAYS = ("poses", "nominal", "applied", "active", "clearance", "speed", "s
 
 
 @pytest.fixture(scope="module")
-def value_function(compose_config, smoke_artifacts: Path) -> ValueFunction:
-    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
-        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-    return ValueFunction.load(smoke_artifacts / "export" / "ocr_vn.onnx")
+def value_function(exported_smoke: Path) -> ValueFunction:
+    return ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx")
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +88,22 @@ def test_the_step_function_takes_a_given_nominal_and_reports_the_scan_age(value_
     # a scan every 0.1 s = 5 control steps: the scan is held, and the filter sees its age
     assert [s.scan_pose.tolist() == steps[0].scan_pose.tolist() for s in steps] == [True] * 5 + [False]
     np.testing.assert_allclose([s.scan_age for s in steps], [0.0, 0.02, 0.04, 0.06, 0.08, 0.0])
+
+
+def test_each_ablation_removes_one_thing(value_function) -> None:
+    """OCR\\DE drops the estimator (bound zero), OCR\\C the calibration (delta zero) and keeps the
+    estimator, as SPEC section 9 and the paper's Table III define them; OCR keeps both."""
+    safety = {
+        name: Episode(EpisodeSpec(PILLAR, filter=name, start=START), value_function).filter.safety
+        for name in ("ocr", "ocr_no_de", "ocr_no_cal")
+    }
+    assert safety["ocr"].estimator is not None and safety["ocr"].delta == value_function.delta
+    assert safety["ocr_no_de"].estimator is None and safety["ocr_no_de"].delta == value_function.delta
+    assert safety["ocr_no_cal"].estimator is not None and safety["ocr_no_cal"].delta == 0.0
+    far = EpisodeSpec(PILLAR, filter="ocr_no_cal", start=(-5.0, 0.0, 0.0), timeout=5.0)
+    bounds = run_episode(far, value_function).bounds
+    # once the estimator is ready: its bound, not the trained maximum (what OCR\\C had before)
+    assert np.all(bounds[-10:] < np.asarray(value_function.spec.disturbance_hi))
 
 
 def test_the_result_fields_are_documented() -> None:

@@ -6,7 +6,8 @@ whether it intervened and the step's ``FilterRecord`` (None where it keeps none)
 level it compares the value with (``delta``, None where it has none).
 
 - ``none``: passes the nominal twist.
-- ``ocr``, ``ocr_no_de``, ``ocr_no_cal``: ``ocr_vn.runtime.SafetyFilter`` on the exported network.
+- ``ocr``, ``ocr_no_de``, ``ocr_no_cal``: ``ocr_vn.runtime.SafetyFilter`` on the exported network;
+  ``ocr_no_de`` sets the bound to zero, ``ocr_no_cal`` the level to zero (with the estimator).
 - ``oracle``: the same ``SafetyFilter`` (estimator, objective, QP) on the exact value of the
   scene's true obstacles queried at the true pose instead of the network (``sim.filters.oracle``),
   with V > 0.1 m passing the nominal and the estimator's bound rounded up to a 3 x 3 lattice over
@@ -80,7 +81,8 @@ def _estimator(context: FilterContext) -> DisturbanceEstimator:
 def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
     if context.value_function is None:
         raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
-    estimator = _estimator(context) if mode == "ocr" else None
+    # OCR\C (paper Table III, SPEC section 9) removes the calibration alone: it keeps the estimator
+    estimator = None if mode == "ocr_no_de" else _estimator(context)
     safety = SafetyFilter(
         context.value_function, mode=mode, estimator=estimator, delta=context.spec.delta,
         objective=Objective.named(context.spec.objective), box=context.deployment.control,
