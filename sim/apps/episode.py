@@ -1,6 +1,6 @@
 """``python -m sim.apps.episode``: one configured episode, its figure and, on request, its video and log.
 
-    python -m sim.apps.episode planner=NVE filter.name=ocr video.enabled=true log=true
+python -m sim.apps.episode planner=NVE filter.name=ocr video.enabled=true log=true
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """``python -m sim.benchmark``: the paper's Table III in MuJoCo (``sim.benchmark.runner``), resumable.
 
-    python -m sim.benchmark                      # make sim: the disc table
-    python -m sim.benchmark sim=legged           # the Go1's table
-    python -m sim.benchmark -m hydra/launcher=joblib 'benchmark.difficulties=[easy],[medium],[hard]'
+python -m sim.benchmark                      # make sim: the disc table
+python -m sim.benchmark sim=legged           # the Go1's table
+python -m sim.benchmark -m hydra/launcher=joblib 'benchmark.difficulties=[easy],[medium],[hard]'
 """
 
 from __future__ import annotations
