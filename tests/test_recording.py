@@ -1,4 +1,4 @@
-"""The episode log (sim.recording): real episodes written to MCAP and read back with mcap's reader."""
+"""The episode log (sim.viz.log): real episodes written to MCAP and read back with mcap's reader."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import pytest
 from ocr_vn.spec import LidarSpec
 from sim.episode import run_episode
 from sim.lidar import scan_points
+from sim.robots.go1.model import LIDAR_HEIGHT, OBSTACLE_HEIGHT
 from sim.types import EpisodeSpec
 from sim.viz.log import TOPICS, write_log
 
@@ -134,6 +135,21 @@ def test_scene_and_metadata_describe_the_episode(oracle, tmp_path) -> None:
     assert metadata.name == "episode"
     assert metadata.metadata["outcome"] == result.outcome and metadata.metadata["filter"] == "oracle_fixed"
     np.testing.assert_array_equal(json.loads(metadata.metadata["obstacles"]), OBSTACLES)
+
+
+def test_the_go1s_log_draws_its_own_obstacles_and_lidar_height(tmp_path) -> None:
+    """Heights come from the robot's arena: 1 m obstacles and a LiDAR at trunk height for the Go1."""
+    pytest.importorskip("mcap", reason="the log's extra: pip install -e '.[log]'")
+    pytest.importorskip("mujoco_playground", reason="the Go1 model: pip install --no-deps playground==0.2.0")
+    spec = EpisodeSpec(OBSTACLES, policy="go1", start=(-2.5, 0.0, 0.0), timeout=0.1)
+    messages = read(write_log(spec, run_episode(spec), tmp_path / "go1.mcap"))
+    (_, scene), *_ = messages["/scene"]
+    heights = {c["size"]["z"] for c in scene["entities"][0]["cylinders"][: len(OBSTACLES)]}
+    assert heights == {OBSTACLE_HEIGHT}
+    _, cloud = messages["/lidar/points"][0]
+    z = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 5)[:, 2]
+    np.testing.assert_allclose(z, LIDAR_HEIGHT, rtol=1e-6)
+    assert LIDAR_HEIGHT > 0.3  # above the disc's 0.15 m, which the log drew before
 
 
 def test_a_filter_without_records_logs_no_filter_topic(tmp_path) -> None:

@@ -43,7 +43,7 @@ import numpy as np
 
 from ocr_vn.spec import LidarSpec
 from ocr_vn.utils import atomic_write, check_integer
-from sim.arena import SceneSpec
+from sim.arena import WALL_THICKNESS, SceneSpec
 from sim.lidar import scan_points
 from sim.robots import policy_kind
 from sim.robots.disc import DiscScene
@@ -134,7 +134,7 @@ def arena_view(
     circles.append(np.array([[*spec.goal, spec.goal_radius], [*spec.start[:2], spec.robot_radius]]))
     circles.append(np.column_stack([result.poses[:, :2], np.full(len(result.poses), spec.robot_radius)]))
     if spec.walls is not None:
-        circles.append(np.array([[0.0, 0.0, float(spec.walls) + 0.1]]))  # the walls' outer half-size
+        circles.append(np.array([[0.0, 0.0, float(spec.walls) + WALL_THICKNESS]]))  # outer half-size
     circles = np.concatenate(circles)
     lo = (circles[:, :2] - circles[:, 2:]).min(axis=0) - ARENA_MARGIN
     hi = (circles[:, :2] + circles[:, 2:]).max(axis=0) + ARENA_MARGIN
