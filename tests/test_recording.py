@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import importlib.util
 import json
 import math
 import sys
@@ -140,7 +141,8 @@ def test_scene_and_metadata_describe_the_episode(oracle, tmp_path) -> None:
 def test_the_go1s_log_draws_its_own_obstacles_and_lidar_height(tmp_path) -> None:
     """Heights come from the robot's arena: 1 m obstacles and a LiDAR at trunk height for the Go1."""
     pytest.importorskip("mcap", reason="the log's extra: pip install -e '.[log]'")
-    pytest.importorskip("mujoco_playground", reason="the Go1 model: pip install --no-deps playground==0.2.0")
+    if importlib.util.find_spec("mujoco_playground") is None:  # located, never imported (sim.robots.go1)
+        pytest.skip("the Go1 model: pip install --no-deps playground==0.2.0")
     spec = EpisodeSpec(OBSTACLES, policy="go1", start=(-2.5, 0.0, 0.0), timeout=0.1)
     messages = read(write_log(spec, run_episode(spec), tmp_path / "go1.mcap"))
     (_, scene), *_ = messages["/scene"]
