@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# the CPU build of torch first, so nothing below pulls a CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,log]"
+	$(PY) -m pip install --quiet -e ".[dev,log,bench]"
 	$(PY) -m pip install --quiet --no-deps playground==0.2.0
 	touch $(STAMP)
 
@@ -50,7 +50,6 @@ test-full: $(STAMP) ## every test, the slow ones included
 	$(PY) -m pytest -q
 
 bench: data ## run every benchmark under bench/ (after `make train`) and print its figures
-	$(PY) -m pip install --quiet -e ".[bench]"
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 lint: $(STAMP) ## ruff check and format check
