@@ -50,14 +50,18 @@ def smoke_artifacts(pair_grids: Path, compose_config, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def smoke_model(smoke_artifacts: Path, compose_config) -> Path:
-    """``smoke_artifacts``'s model calibrated and exported: the path of its ``ocr_vn.onnx``."""
+def exported_smoke(compose_config, smoke_artifacts: Path) -> Path:
+    """``smoke_artifacts`` calibrated and exported: ``export/ocr_vn.onnx`` beside ``model/best.ckpt``."""
     from calibration.__main__ import calibrate
     from export.__main__ import export
 
-    path = smoke_artifacts / "export" / "ocr_vn.onnx"
-    if not path.is_file():
-        overrides = ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]
-        calibrate(compose_config("calibrate", overrides))
-        export(compose_config("export", overrides))
-    return path
+    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
+        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
+    return smoke_artifacts
+
+
+@pytest.fixture(scope="session")
+def smoke_model(exported_smoke: Path) -> Path:
+    """The exported smoke model: ``exported_smoke``'s ``export/ocr_vn.onnx``."""
+    return exported_smoke / "export" / "ocr_vn.onnx"

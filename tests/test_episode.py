@@ -9,18 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.__main__ import calibrate
-from export.__main__ import export
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.spec import ControlBox
-from sim.conditions import trial_condition
-from sim.episode import OUTCOMES, Episode, EpisodeResult, EpisodeSpec, episode_from_config, run_episode
+from sim.apps.episode import episode_from_config
+from sim.benchmark.conditions import trial_condition
+from sim.benchmark.spec import BenchmarkSpec
+from sim.episode import Episode, run_episode
 from sim.filters import FILTERS
-from sim.oracle import OracleGrids
+from sim.filters.grids import OracleGrids
 from sim.planners import PLANNERS
-from sim.policies import POLICIES
-from sim.settings import BenchmarkSpec
+from sim.robots import POLICIES
+from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
 
 # close in front of a pillar, so that every filter has something to decide within the episode
 PILLAR = np.array([[0.0, 0.0, 0.8]])
@@ -29,11 +29,8 @@ STEP_ARRAYS = ("poses", "nominal", "applied", "active", "clearance", "speed", "s
 
 
 @pytest.fixture(scope="module")
-def value_function(compose_config, smoke_artifacts: Path) -> ValueFunction:
-    if not (smoke_artifacts / "export" / "ocr_vn.onnx").is_file():
-        calibrate(compose_config("calibrate", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-        export(compose_config("export", ["experiment=smoke", f"paths.artifacts={smoke_artifacts}"]))
-    return ValueFunction.load(smoke_artifacts / "export" / "ocr_vn.onnx")
+def value_function(exported_smoke: Path) -> ValueFunction:
+    return ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx")
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +90,22 @@ def test_the_step_function_takes_a_given_nominal_and_reports_the_scan_age(value_
     np.testing.assert_allclose([s.scan_age for s in steps], [0.0, 0.02, 0.04, 0.06, 0.08, 0.0])
 
 
+def test_each_ablation_removes_one_thing(value_function) -> None:
+    """OCR\\DE drops the estimator (bound zero), OCR\\C the calibration (delta zero) and keeps the
+    estimator, as SPEC section 9 and the paper's Table III define them; OCR keeps both."""
+    safety = {
+        name: Episode(EpisodeSpec(PILLAR, filter=name, start=START), value_function).filter.safety
+        for name in ("ocr", "ocr_no_de", "ocr_no_cal")
+    }
+    assert safety["ocr"].estimator is not None and safety["ocr"].delta == value_function.delta
+    assert safety["ocr_no_de"].estimator is None and safety["ocr_no_de"].delta == value_function.delta
+    assert safety["ocr_no_cal"].estimator is not None and safety["ocr_no_cal"].delta == 0.0
+    far = EpisodeSpec(PILLAR, filter="ocr_no_cal", start=(-5.0, 0.0, 0.0), timeout=5.0)
+    bounds = run_episode(far, value_function).bounds
+    # once the estimator is ready: its bound, not the trained maximum (what OCR\\C had before)
+    assert np.all(bounds[-10:] < np.asarray(value_function.spec.disturbance_hi))
+
+
 def test_the_result_fields_are_documented() -> None:
     documented = EpisodeResult.__doc__
     for field in fields(EpisodeResult):
@@ -105,7 +118,7 @@ def test_the_objective_reaches_the_runtime_filter_of_ocr_and_the_oracle(
 ) -> None:
     for name in ("ocr", "oracle", "oracle_fixed"):
         spec = EpisodeSpec(PILLAR, planner="NVE", filter=name, start=START, objective=objective)
-        assert Episode(spec, value_function).filter.filter.objective == objective
+        assert Episode(spec, value_function).filter.safety.objective.name == objective
     with pytest.raises(ValueError, match=r"filter objective 'lively' not found; available: \('paper'"):
         EpisodeSpec(PILLAR, objective="lively")
 
@@ -131,8 +144,11 @@ def test_the_go1_plans_and_filters_within_the_box_it_tracks() -> None:
 def test_nve_head_on_at_a_pillar_reaches_the_goal_without_contact_under_the_oracle(
     grids: OracleGrids,
 ) -> None:
-    """One pillar on the line from start to goal: the symmetric case in which a minimum-deviation
-    filter can only brake (dV/dtheta = 0); the ``turn`` objective's tie-break picks a side."""
+    """One pillar on the line from start to goal: where the filter first acts dV/dtheta = 0, so the
+    ``paper`` objective brakes the robot almost to a stop (0.001 m/s) and turns it aside only as a
+    round-off asymmetry grows (w from -0.001 to -0.4 rad/s over ten steps): the symmetric stop is
+    an unstable equilibrium here, not a deadlock. The ``turn`` objective's tie-break turns at once.
+    Both reach the goal without contact."""
     for objective in ("paper", "turn"):
         spec = EpisodeSpec(
             np.array([[0.0, 0.0, 0.8]]), planner="NVE", filter="oracle", objective=objective, timeout=30.0
