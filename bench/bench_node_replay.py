@@ -12,7 +12,8 @@ reading within 90 degrees of the heading is under 3.5 m; a stop is v <= 0.05 m/s
 asks for more). The sampling unit of every figure is the trial.
 
 Usage: ``python bench/bench_node_replay.py [--model artifacts/export/ocr_vn.onnx]``; the model
-comes from ``make train`` (a random network's figures would mean nothing).
+comes from ``make train`` (a random network's figures would mean nothing). ``--policies``,
+``--conditions``, ``--distances`` and ``--timeout`` shrink the set of trials.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import math
+import platform
 import tempfile
 from dataclasses import replace
 from pathlib import Path
@@ -32,8 +34,9 @@ from ocr_node.link import NodeFilter, in_process_filter
 from ocr_node.node import SafetyNode
 from ocr_node.replay import read_scans, replay_figures, replay_log
 from ocr_vn.runtime import ValueFunction
-from sim.episode import EpisodeSpec, run_episode
+from sim.episode import run_episode
 from sim.filters import FILTERS, FilterKind
+from sim.types import EpisodeSpec
 
 APPEAR, STAY = 1.5, 3.0  # s
 RADIUS = 0.3  # m, the pedestrian's
@@ -49,28 +52,32 @@ class Pedestrian:
 
     def __init__(self, inner: NodeFilter, distance: float, context):
         self.inner, self.distance, self.box = inner, distance, context.deployment.control
+        self.true_pose = context.true_pose  # the world's truth: where the pedestrian is drawn from
         self.lidar, self.period = context.deployment.lidar, context.spec.control_period
-        self.records, self.delta = inner.records, inner.delta
+        self.delta = inner.delta
         self.circle: np.ndarray | None = None
         self._index, self._raw, self._drawn = 0, None, None
 
-    def __call__(self, nominal: np.ndarray, observation) -> tuple[np.ndarray, bool]:
+    def __call__(self, nominal: np.ndarray, observation):
         t = self._index * self.period
         self._index += 1
+        true_pose = self.true_pose()
         if self.circle is None and t >= APPEAR:
-            x, y, theta = observation.true_pose
+            x, y, theta = true_pose
             self.circle = np.array(
                 [[x + self.distance * math.cos(theta), y + self.distance * math.sin(theta), RADIUS]]
             )
         if observation.scan is not self._raw:  # a new scan, taken at the true pose of this step
             self._raw = self._drawn = observation.scan
             if self.circle is not None and t < APPEAR + STAY:
-                drawn = render_scan(observation.true_pose, self.circle, self.lidar)
+                drawn = render_scan(true_pose, self.circle, self.lidar)
                 self._drawn = np.minimum(observation.scan, drawn)
         return self.inner(nominal, replace(observation, scan=self._drawn))
 
 
-def trial(vf: ValueFunction, policy: str, condition: str, distance: float, folder: Path) -> dict:
+def trial(
+    vf: ValueFunction, policy: str, condition: str, distance: float, timeout: float, folder: Path
+) -> dict:
     log = folder / f"{policy}_{condition}_{distance}.lcmlog"
     built: list[Pedestrian] = []
 
@@ -84,7 +91,7 @@ def trial(vf: ValueFunction, policy: str, condition: str, distance: float, folde
 
     FILTERS["ocr_node"] = FilterKind(build, needs_model=True)
     payload, friction = CONDITIONS[condition]
-    spec = EpisodeSpec(FAR_AWAY, payload, friction, "NVE", policy, "ocr_node", timeout=15.0)
+    spec = EpisodeSpec(FAR_AWAY, payload, friction, "NVE", policy, "ocr_node", timeout=timeout)
     result = run_episode(spec, vf)
     (pedestrian,) = built
     pedestrian.inner.close()
@@ -119,24 +126,29 @@ def first(values: list[float]) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
+    go1 = ["go1"] if importlib.util.find_spec("mujoco_playground") else []
+    parser.add_argument("--policies", nargs="+", default=["agile", *go1])
+    parser.add_argument("--conditions", nargs="+", choices=list(CONDITIONS), default=list(CONDITIONS))
+    parser.add_argument("--distances", nargs="+", type=float, default=list(DISTANCES), help="m")
+    parser.add_argument("--timeout", type=float, default=15.0, help="s per episode")
     args = parser.parse_args()
     if not args.model.is_file():
         raise SystemExit(f"no model at {args.model}: run `make train` first")
     vf = ValueFunction.load(args.model, threads=1)
-    policies = ["agile"] + (["go1"] if importlib.util.find_spec("mujoco_playground") else [])
     print(
-        f"model {args.model} (delta {vf.delta:.3f} m); pedestrian at {APPEAR} s for {STAY} s, near {NEAR} m"
+        f"machine: {platform.machine()}, Python {platform.python_version()}, one thread; model {args.model}"
     )
+    print(f"delta {vf.delta:.3f} m; pedestrian at {APPEAR} s for {STAY} s; in view under {NEAR} m")
     print(
         "  policy condition  D m   outcome  intervene  stop cmd  resume  robot halted  after m  false"
         "  clearance m  fail-safe"
     )
     rows = []
     with tempfile.TemporaryDirectory() as folder:
-        for policy in policies:
-            for condition in CONDITIONS:
-                for distance in DISTANCES:
-                    row = trial(vf, policy, condition, distance, Path(folder))
+        for policy in args.policies:
+            for condition in args.conditions:
+                for distance in args.distances:
+                    row = trial(vf, policy, condition, distance, args.timeout, Path(folder))
                     rows.append(row)
                     times = "".join(f"{first(row[name]):7.2f} s" for name in ("intervene", "stop", "resume"))
                     print(

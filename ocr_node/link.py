@@ -1,9 +1,10 @@
 """The robot's side of the node's channels, and a filter that puts the node into a MuJoCo episode.
 
 ``RobotLink`` publishes what a robot's drivers publish (the scan, the pose estimate, the nominal
-twist) and collects what the node returns. ``NodeFilter`` is a filter of ``sim.episode`` (called
-with the nominal twist and the step's observation: scan, its age, pose) that goes through a node
-over LCM, stamping each step with the episode's time; it imports nothing of ``sim``.
+twist) and collects what the node returns. ``NodeFilter`` is a ``sim.types.Filter`` (called with
+the nominal twist and the step's observation: scan, its age, pose; answering a decision's twist,
+active and record) that goes through a node over LCM, stamping each step with the episode's time;
+it imports nothing of ``sim``, so the robot side stays free of MuJoCo.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from ocr_node.loop import Channels, NodeLoop
 from ocr_node.node import SafetyNode, record_of
 from ocr_node.ocr_lcm import pose_t, scan_t, status_t, twist_t
 from ocr_node.replay import EventRecorder
-from ocr_vn.runtime import FilterRecord, ValueFunction
+from ocr_vn.runtime import FilterRecord, Objective, ValueFunction
 from ocr_vn.spec import ControlBox, LidarSpec
 
 
@@ -111,7 +112,6 @@ class NodeFilter:
         link: the robot's side of the node's channels.
         control_period: s, the episode's.
         delta: the node's level (m), as the episode reports it.
-        records: the ``FilterRecord`` of every step, from the node's status.
         statuses: the node's status of every step.
         recorder: the event log of the link's LCM object, if one is written (``close`` ends it).
     """
@@ -119,7 +119,6 @@ class NodeFilter:
     link: RobotLink
     control_period: float
     delta: float | None
-    records: list[FilterRecord] = field(default_factory=list)
     statuses: list[status_t] = field(default_factory=list)
     recorder: EventRecorder | None = None
     _scan: np.ndarray | None = None
@@ -129,7 +128,8 @@ class NodeFilter:
         """The current step's stamp (microseconds)."""
         return round(len(self.statuses) * self.control_period * 1e6)
 
-    def __call__(self, nominal: np.ndarray, observation) -> tuple[np.ndarray, bool]:
+    def __call__(self, nominal: np.ndarray, observation) -> tuple[np.ndarray, bool, FilterRecord]:
+        """The fields of a ``sim.types.Decision``: the node's twist (2,), active, its record."""
         now = self.now
         if observation.scan is not self._scan:  # the episode takes a new scan array at each scan
             self._scan = observation.scan
@@ -138,8 +138,7 @@ class NodeFilter:
         self.link.send_pose(now, observation.pose)
         twist, status = self.link.wait(now)
         self.statuses.append(status)
-        self.records.append(record_of(status))
-        return np.array([twist.v, twist.w]), status.active
+        return np.array([twist.v, twist.w]), status.active, record_of(status)
 
     def close(self) -> None:
         """Ends the event log, if one is written."""
@@ -150,7 +149,7 @@ class NodeFilter:
 def in_process_filter(
     value_function: ValueFunction,
     control_period: float,
-    objective: str = "paper",
+    objective: Objective | str = "paper",
     delta: float | None = None,
     box: ControlBox | None = None,
     link: type[RobotLink] = RobotLink,

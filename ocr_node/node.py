@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocr_node.ocr_lcm import pose_t, scan_t, status_t, twist_t
-from ocr_vn.runtime import DisturbanceEstimator, FilterRecord, SafetyFilter, ValueFunction
+from ocr_vn.runtime import DisturbanceEstimator, FilterRecord, Objective, SafetyFilter, ValueFunction
 from ocr_vn.spec import ControlBox, LidarSpec
 from ocr_vn.utils import to_origin_frame, wrap_angle
 
@@ -130,7 +130,7 @@ class SafetyNode:
         value_function: ValueFunction,
         control_period: float = 1 / CONTROL_RATE,
         mode: str = "ocr",
-        objective: str = "paper",
+        objective: Objective | str = "paper",
         delta: float | None = None,
         box: ControlBox | None = None,
         limits: Limits | None = None,
@@ -138,12 +138,13 @@ class SafetyNode:
         """The node of an exported model, its filter built as the episodes build theirs.
 
         ``box`` is the twists the robot tracks (inside the model's; None: the model's), ``delta``
-        overrides the calibrated level, ``mode`` and ``objective`` are ``SafetyFilter``'s.
+        overrides the calibrated level, ``mode`` and ``objective`` (an ``Objective`` or its name)
+        are ``SafetyFilter``'s.
         """
         spec = value_function.spec
         box = spec.control if box is None else box
-        estimator = None
-        if mode == "ocr":
+        estimator = None  # ocr_no_de fixes the bound at zero; ocr_no_cal keeps the estimator
+        if mode != "ocr_no_de":
             estimator = DisturbanceEstimator(control_period, spec.disturbance_lo, spec.disturbance_hi)
         safety = SafetyFilter(
             value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box
@@ -337,6 +338,7 @@ def _fill_record(
 def record_of(status: status_t) -> FilterRecord:
     """The ``FilterRecord`` a status carries (for consumers that read the runtime's records)."""
     return FilterRecord(
-        status.value, status.delta, np.array(status.bound), status.active, status.slack,
-        status.faulty_rays, status.bound_clipped, status.turn, status.blocked, np.array(status.grad),
+        value=status.value, delta=status.delta, bound=np.array(status.bound), active=status.active,
+        slack=status.slack, faulty_rays=status.faulty_rays, bound_clipped=status.bound_clipped,
+        turn=status.turn, blocked=status.blocked, grad=np.array(status.grad),
     )  # fmt: skip

@@ -28,6 +28,10 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
             *model, "--timeout", "0.5", "--skip-box", "--script-scale", "0.05",
             "--figure", str(tmp / "go1.png"),
         ],
+        "bench_node.py": [*model, "--repeats", "20"],
+        "bench_node_replay.py": [
+            *model, "--policies", "agile", "--conditions", "easy", "--distances", "1.5", "--timeout", "2.5",
+        ],
         "bench_pairs.py": [
             *grids, "--batches", "2", "--environments", "2", "--origins", "2", "--states", "10",
         ],

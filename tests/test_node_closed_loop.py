@@ -2,8 +2,9 @@
 
 The node enters an episode as one more filter (``sim.filters.FILTERS``, registered here for the
 test): ``ocr_node.link.NodeFilter`` publishes the episode's pose estimate, scans and nominal twist
-and applies the node's safe twist. The sim API used: ``EpisodeSpec``, ``run_episode`` and the
-filter registry with its ``FilterKind`` and ``FilterContext`` (spec, deployment, value function).
+and applies the node's safe twist. The sim API used: ``sim.types.EpisodeSpec``,
+``sim.episode.run_episode`` and the filter registry with its ``FilterKind`` and
+``FilterContext`` (spec, deployment, value function).
 """
 
 from __future__ import annotations
@@ -21,8 +22,9 @@ from ocr_node.node import Limits, SafetyNode
 from ocr_node.ocr_lcm import status_t
 from ocr_node.replay import read_scans, replay_log
 from ocr_vn.runtime import ValueFunction
-from sim.episode import EpisodeSpec, run_episode
+from sim.episode import run_episode
 from sim.filters import FILTERS, FilterKind
+from sim.types import EpisodeSpec
 
 PILLAR = np.array([[0.0, 0.0, 0.8]])  # head-on ahead of the start: the filter has to act
 START = (-1.6, 0.0, 0.0)
