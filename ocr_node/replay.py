@@ -8,13 +8,15 @@ so the node steps as it did live) and collects what it publishes.
 
 ``replay_figures`` measures a replay as a collision monitor's replays are measured. An obstacle is
 *in view* at a step when the latest scan has a reading under ``near`` within ``front`` of the
-heading; it *appears* at the first such scan and *clears* at the first scan after without one.
-A *stop* is a run of steps whose safe v is at most ``stop_speed`` while the nominal asks for more.
+heading; it *appears* at the first such scan and *clears* at the first scan after without one
+(it left, or the robot got past it). A *stop* is a run of steps whose safe v is at most
+``stop_speed`` while the nominal asks for more.
 
 - time to stop: from an appearance (the scan's stamp) to the first safe twist with
   v <= ``stop_speed`` (NaN when the robot did not stop before it cleared);
 - time to intervene: from an appearance to the first step that changed the nominal twist;
-- time to resume: from a clearance to the first step that passes the nominal twist again;
+- time to resume: from a clearance to the first step that passes the nominal twist again (the
+  filter inactive, no fail-safe);
 - false stops: stops by the filter (no fail-safe) that began with no obstacle in view;
 - fail-safe stops: stops whose status says a fail-safe stopped the robot, by reason.
 """
@@ -167,7 +169,7 @@ def replay_figures(
         if pending_intervene is not None and changed:
             intervene.append((twist.utime - pending_intervene) * 1e-6)
             pending_intervene = None
-        if pending_resume is not None and not changed and asked:
+        if pending_resume is not None and not changed:
             resume.append((twist.utime - pending_resume) * 1e-6)
             pending_resume = None
     for pending, times in ((pending_stop, stops), (pending_intervene, intervene), (pending_resume, resume)):
