@@ -10,7 +10,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("data", "ocr_vn", "calibration", "export", "sim")
+PACKAGES = ("data", "ocr_vn", "calibration", "export", "sim", "ocr_node")
 # sim/'s rooms, lowest first: a module may import its own room and the rooms before it, never after
 SIM_ROOMS = (
     ("sim.arena", "sim.types"),
