@@ -41,7 +41,7 @@ def measure(preset: str, num_environments: int, rounds: int) -> dict:
     from data.solve import BRTSolver, make_hj_grid
 
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
-        overrides = [f"num_train={num_environments + 1}", "num_val=0"]
+        overrides = [f"num_train={num_environments + 1}", "num_val=0", "num_calib=0", "num_test=0"]
         cfg = compose("generate", EXPERIMENT[preset] + overrides)
     spec = GenerationSpec.from_config(cfg)
     grid = make_hj_grid(spec.grid)

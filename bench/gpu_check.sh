@@ -27,7 +27,7 @@ python3 -c "import jax, torch; print('jax', jax.__version__, jax.devices()); pri
 
 # 1. 24 + 4 environments of the paper store (100 x 100 x 60, very_high) on the GPU; prints s/env
 start=$(date +%s)
-python3 -m data.generate experiment=paper paths.artifacts="$OUT/artifacts" num_train=24 num_val=4 2>&1 \
+python3 -m data.generate experiment=paper paths.artifacts="$OUT/artifacts" num_train=24 num_val=4 num_calib=0 num_test=0 2>&1 \
     | tail -n 3 | tee "$OUT/generate.txt"
 echo "generate wall: $(( $(date +%s) - start )) s for 28 environments" | tee -a "$OUT/generate.txt"
 

@@ -12,9 +12,13 @@ defaults:
 
 task_name: generate
 seed: 0
-# environments per split; the default set takes about 3 minutes on 2 CPU cores (about 0.55 s/env)
+# environments per split, each read by one stage: train (fitting), val (model selection),
+# calib (calibration), test (the held-out check of the calibration, read by nothing else);
+# the default set takes about 8 minutes on 2 CPU cores (about 0.6 s/env)
 num_train: 300
 num_val: 50
+num_calib: 400
+num_test: 200
 # this process solves indices shard, shard + num_shards, ... of each split
 shard: 0
 num_shards: 1

@@ -8,7 +8,9 @@ import numpy as np
 
 from data.settings import EnvironmentRanges
 
-SPLITS = ("train", "val")
+# one reader each: train (fitting), val (model selection), calib (calibration), test (the held-out
+# check that no other stage reads); a split's position is its seed code, so new ones go last
+SPLITS = ("train", "val", "calib", "test")
 
 
 @dataclass(frozen=True)
@@ -28,7 +30,7 @@ def sample_environment(ranges: EnvironmentRanges, seed: int, split: str, index: 
     """Draws environment ``index`` of ``split``; the same arguments always give the same environment.
 
     The random stream is seeded by (seed, split code, index), so environments can be generated
-    alone, in any order, and train and val streams never coincide.
+    alone, in any order, and the streams of two splits never coincide.
     """
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, got {split!r}")

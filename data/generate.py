@@ -1,5 +1,8 @@
 """``python -m data.generate``: fill the grid store with solved environments (SPEC sections 3-4).
 
+Every split of ``data.environments.SPLITS`` (train, val, calib, test) gets ``num_<split>``
+environments.
+
 Each environment is a pure function of (seed, split, index), so the work splits into shards
 (``shard=i num_shards=n``, indices i, i + n, ...) that never overlap and can run as a Hydra
 multirun. A rerun skips every valid file and regenerates missing, partial or corrupt ones; a
@@ -123,7 +126,7 @@ def generate(cfg: DictConfig) -> GenerationSummary:
         data.store.ManifestMismatchError: the store was written by a different configuration.
     """
     spec = GenerationSpec.from_config(cfg)
-    counts = {"train": _count(cfg, "num_train"), "val": _count(cfg, "num_val")}
+    counts = {split: _count(cfg, f"num_{split}") for split in SPLITS}
     _check_sharding(cfg.shard, cfg.num_shards)
     root = Path(cfg.paths.grids)
     versions = package_versions()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from data.environments import sample_environment
+from data.environments import SPLITS, sample_environment
 from data.generate import generate, shard_indices
 from data.settings import EnvironmentRanges
 from data.store import GridStore, ManifestMismatchError
@@ -30,15 +31,17 @@ def reference(tmp_path_factory, compose_config) -> tuple[Path, dict[str, bytes]]
     """A complete smoke store, generated once for the module."""
     artifacts = tmp_path_factory.mktemp("reference")
     summary = generate(smoke(compose_config, artifacts))
-    assert (summary.written, summary.skipped, summary.regenerated) == (6, 0, 0)
+    assert (summary.written, summary.skipped, summary.regenerated) == (11, 0, 0)
     return artifacts, store_bytes(artifacts)
 
 
 def test_store_layout_and_contents(reference) -> None:
     artifacts, files = reference
-    assert sorted(files) == [f"grids/train/env_{i:06d}.npz" for i in range(4)] + [
-        f"grids/val/env_{i:06d}.npz" for i in range(2)
-    ]
+    counts = {"calib": 3, "test": 2, "train": 4, "val": 2}
+    assert sorted(files) == [f"grids/{s}/env_{i:06d}.npz" for s, n in counts.items() for i in range(n)]
+    for split, count in counts.items():
+        manifest = GridStore.open(artifacts, split).manifest
+        assert (manifest["split"], manifest["num_environments"]) == (split, count)
     store = GridStore.open(artifacts, "train")
     assert store.complete and len(store) == 4
     assert store.manifest["grid"]["shape"] == [21, 21, 12]
@@ -65,22 +68,34 @@ def test_resume_replaces_missing_and_truncated_files(reference, compose_config, 
     truncated = tmp_path / "grids/val/env_000000.npz"
     truncated.write_bytes(truncated.read_bytes()[:1000])
     summary = generate(smoke(compose_config, tmp_path))
-    assert (summary.written, summary.regenerated, summary.skipped) == (2, 1, 4)
+    assert (summary.written, summary.regenerated, summary.skipped) == (2, 1, 9)
     assert store_bytes(tmp_path) == files
     again = generate(smoke(compose_config, tmp_path))
-    assert (again.written, again.skipped) == (0, 6)
+    assert (again.written, again.skipped) == (0, 11)
 
 
 def test_store_grows_and_shrinks_with_the_counts(reference, compose_config, tmp_path: Path) -> None:
     _, files = reference
     generate(smoke(compose_config, tmp_path))
     grown = generate(smoke(compose_config, tmp_path, "num_train=6"))
-    assert (grown.written, grown.skipped) == (2, 6)
+    assert (grown.written, grown.skipped) == (2, 11)
     assert len(GridStore.open(tmp_path, "train")) == 6
     generate(smoke(compose_config, tmp_path, "num_train=3"))
     shrunk = GridStore.open(tmp_path, "train")
     assert shrunk.indices == [0, 1, 2] and shrunk.complete
     assert {k: v for k, v in store_bytes(tmp_path).items() if k in files} == files
+
+
+def test_a_store_of_train_and_val_alone_gains_the_new_splits_and_keeps_its_files(
+    reference, compose_config, tmp_path: Path
+) -> None:
+    _, files = reference
+    generate(smoke(compose_config, tmp_path))
+    for split in ("calib", "test"):  # a store written before these splits existed
+        shutil.rmtree(tmp_path / "grids" / split)
+    summary = generate(smoke(compose_config, tmp_path))
+    assert (summary.written, summary.skipped) == (5, 6)
+    assert store_bytes(tmp_path) == files
 
 
 def test_shards_fill_one_store_without_overlap(reference, compose_config, tmp_path: Path) -> None:
@@ -90,15 +105,32 @@ def test_shards_fill_one_store_without_overlap(reference, compose_config, tmp_pa
     )
     first = generate(smoke(compose_config, tmp_path, "shard=0", "num_shards=2"))
     second = generate(smoke(compose_config, tmp_path, "shard=1", "num_shards=2"))
-    assert first.written + second.written == 6 and second.skipped == 0
+    assert first.written + second.written == 11 and second.skipped == 0
     assert store_bytes(tmp_path) == files
 
 
-def test_train_and_val_never_share_an_environment() -> None:
+def test_no_two_splits_share_an_environment() -> None:
     ranges = EnvironmentRanges()
-    train = {sample_environment(ranges, 0, "train", i).obstacles.tobytes() for i in range(50)}
-    val = {sample_environment(ranges, 0, "val", i).obstacles.tobytes() for i in range(50)}
-    assert len(train) == 50 and not train & val
+    drawn = {
+        split: {sample_environment(ranges, 0, split, i).obstacles.tobytes() for i in range(50)}
+        for split in SPLITS
+    }
+    assert set(SPLITS) == {"train", "val", "calib", "test"}
+    for a in SPLITS:
+        assert len(drawn[a]) == 50
+        for b in SPLITS:
+            assert a == b or not drawn[a] & drawn[b]
+
+
+def test_adding_splits_left_the_train_and_val_environments_as_they_were() -> None:
+    # validation environment 20 of the default seed, one obstacle of radius 0.11 m (README,
+    # calibration), as every store written before the calib and test splits holds it
+    env = sample_environment(EnvironmentRanges(), 0, "val", 20)
+    np.testing.assert_allclose(env.obstacles, [[-0.996, 3.7916, 0.1126]], atol=1e-4)
+    np.testing.assert_allclose(env.disturbance_bound, [0.4917, 1.3239], atol=1e-4)
+    first = sample_environment(EnvironmentRanges(), 0, "train", 0)
+    assert len(first.obstacles) == 9
+    np.testing.assert_allclose(first.obstacles[0], [-2.3021, -4.5903, 0.4804], atol=1e-4)
 
 
 def test_mismatched_store_is_refused_before_solving(reference, compose_config, tmp_path: Path) -> None:

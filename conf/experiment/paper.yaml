@@ -1,5 +1,6 @@
 # @package _global_
-# The paper's sizes (meant for a GPU): 1,000 + 100 environments on (100, 100, 60) at very_high.
+# The paper's sizes (meant for a GPU): 1,000 + 100 environments on (100, 100, 60) at very_high
+# (plus 1,000 to calibrate on and 500 to test the calibration on).
 # One file sets the sizes of every stage; each stage reads only its own keys.
 grid:
   shape: [100, 100, 60]
@@ -7,6 +8,8 @@ solver:
   accuracy: very_high
 num_train: 1000
 num_val: 100
+num_calib: 1000
+num_test: 500
 data:
   states_per_origin: 500   # 10 x 10 x 500 = 50,000 pairs per batch
   train_batches_per_epoch: 500

@@ -7,6 +7,8 @@ solver:
   accuracy: low
 num_train: 4
 num_val: 2
+num_calib: 3
+num_test: 2
 data:
   environments_per_batch: 2
   origins_per_environment: 3
