@@ -16,9 +16,9 @@ from omegaconf import DictConfig
 from data.pairs import GridCache, PairSampler, SamplingSpec
 from data.store import GridStore
 from export.checks import Tolerances, check_export
-from export.graph import export_onnx
+from export.graph import export_onnx, seal
 from ocr_vn.checkpoint import TrainedNetwork, file_sha256, load_network
-from ocr_vn.runtime.value_function import ValueFunction, encode_metadata
+from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import CalibrationSpec, DeploymentSpec
 from ocr_vn.utils import atomic_write
 
@@ -121,9 +121,8 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     def write(tmp: Path) -> None:
         export_onnx(trained.net, tmp, opset=settings.opset)
         model = onnx.load(str(tmp))
-        for key, value in encode_metadata(metadata).items():
-            model.metadata_props.add(key=key, value=value)
         model.producer_name = "ocr-filter"
+        seal(model, metadata)
         onnx.save(model, str(tmp))
         inputs = check_inputs(trained, settings.grids, settings.check_points, cfg.seed)
         errors.update(check_export(tmp, trained.net, inputs, Tolerances(**settings.tolerances)))

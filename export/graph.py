@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Any
 
+import onnx
 import torch
 from torch import nn
 
-from ocr_vn.runtime.value_function import INPUTS, OUTPUTS
+from ocr_vn.runtime.value_function import INPUTS, OUTPUTS, SEAL, encode_metadata, graph_checksum
 from ocr_vn.siren import OCRValueNetwork
 from ocr_vn.spec import CalibrationSpec, DeploymentSpec
 
@@ -54,6 +56,18 @@ def export_onnx(net: OCRValueNetwork, path: Path, opset: int = OPSET) -> None:
         )
 
 
+def seal(model: onnx.ModelProto, values: dict[str, Any]) -> None:
+    """Adds the OCR metadata ``values`` to ``model`` with the seal of its graph and weights.
+
+    The seal is taken over the model as it is now, so set every other field first.
+    """
+    if len(model.metadata_props):
+        raise ValueError("seal a model without metadata properties: it already has some")
+    sealed = {**values, SEAL: graph_checksum(model.SerializeToString())}
+    for key, value in encode_metadata(sealed).items():
+        model.metadata_props.add(key=key, value=value)
+
+
 def export_at_level(
     net: OCRValueNetwork, spec: DeploymentSpec, delta: float, path: Path, source: str
 ) -> Path:
@@ -63,10 +77,6 @@ def export_at_level(
     the weights came from (recorded as the checkpoint's checksum). ``python -m export`` is the way
     to deploy a trained network.
     """
-    import onnx
-
-    from ocr_vn.runtime.value_function import encode_metadata
-
     export_onnx(net, path)
     model = onnx.load(str(path))
     calibration = CalibrationSpec("paper", "by fiat", 1, 1e-12, 0.01, delta, 0.1, ((0.01, delta),))
@@ -75,7 +85,6 @@ def export_at_level(
         "checkpoint_sha256": source,
         "train_config_sha256": None,
     }
-    for key, value in encode_metadata(values).items():
-        model.metadata_props.add(key=key, value=value)
+    seal(model, values)
     onnx.save(model, str(path))
     return path

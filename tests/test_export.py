@@ -11,6 +11,7 @@ import numpy as np
 import onnx
 import pytest
 import torch
+from onnx import numpy_helper
 
 from calibration.__main__ import calibrate
 from export.__main__ import export
@@ -18,7 +19,7 @@ from export.checks import ExportCheckError, Tolerances, check_export
 from export.graph import export_onnx
 from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import MetadataError, ValueFunction
-from ocr_vn.runtime.value_function import encode_metadata
+from ocr_vn.runtime.value_function import encode_metadata, graph_checksum
 from ocr_vn.siren import OCRValueNetwork
 from ocr_vn.spec import SpecError, SpecMismatchError
 
@@ -140,6 +141,47 @@ def test_tampered_or_missing_metadata_is_refused(exported: dict, tmp_path: Path)
         ValueFunction.load(bare)
 
 
+def changed_weight(source: Path, target: Path) -> Path:
+    """``source`` with one weight of its first matrix moved by 1e-3, the metadata left as it was."""
+    model = onnx.load(str(source))
+    initializer = next(i for i in model.graph.initializer if len(i.dims) == 2)
+    weights = numpy_helper.to_array(initializer).copy()
+    weights.flat[0] += 1e-3
+    initializer.CopyFrom(numpy_helper.from_array(weights, initializer.name))
+    onnx.save(model, str(target))
+    return target
+
+
+def test_a_changed_weight_or_graph_is_refused(exported: dict, tmp_path: Path) -> None:
+    with pytest.raises(MetadataError, match="graph or its weights do not match.*altered after export"):
+        ValueFunction.load(changed_weight(exported["path"], tmp_path / "weight.onnx"))
+    # another network's graph under this file's metadata (and so its delta)
+    other = OCRValueNetwork(width=32, depth=2)
+    export_onnx(other, tmp_path / "other.onnx")
+    graft = onnx.load(str(tmp_path / "other.onnx"))
+    graft.metadata_props.extend(onnx.load(str(exported["path"])).metadata_props)
+    onnx.save(graft, str(tmp_path / "graft.onnx"))
+    with pytest.raises(MetadataError, match="graph or its weights do not match"):
+        ValueFunction.load(tmp_path / "graft.onnx")
+    # the seal covers the model, not its metadata: a rewritten copy of the same entries loads
+    same = rewrite_metadata(exported["path"], tmp_path / "same.onnx", lambda e: e)
+    assert ValueFunction.load(same).delta == ValueFunction.load(exported["path"]).delta
+
+
+def test_graph_checksum_reads_the_wire_format_as_onnx_writes_it(exported: dict) -> None:
+    model = onnx.load(str(exported["path"]))
+    sealed = model.SerializeToString()
+    del model.metadata_props[:]
+    assert graph_checksum(model.SerializeToString()) == graph_checksum(sealed)
+    assert graph_checksum(sealed) == json.loads(
+        next(p.value for p in onnx.load(str(exported["path"])).metadata_props if p.key == "ocr.graph_sha256")
+    )
+    model.graph.node[0].name += "x"  # a change anywhere outside the metadata changes it
+    assert graph_checksum(model.SerializeToString()) != graph_checksum(sealed)
+    with pytest.raises(MetadataError, match="not a valid ONNX file"):
+        graph_checksum(sealed[:-7])
+
+
 def test_files_and_checkpoints_without_a_contract_version_are_refused(
     exported: dict, smoke_artifacts: Path, tmp_path: Path
 ) -> None:
@@ -151,6 +193,15 @@ def test_files_and_checkpoints_without_a_contract_version_are_refused(
     old = rewrite_metadata(exported["path"], tmp_path / "old.onnx", old_format)
     with pytest.raises(MetadataError, match="no deployment contract version.*make calibrate export"):
         ValueFunction.load(old)
+
+    def unsealed(entries: dict) -> dict:  # a file exported before the weights were sealed
+        values = {k[4:]: json.loads(v) for k, v in entries.items() if k != "ocr.metadata_sha256"}
+        del values["graph_sha256"]
+        return encode_metadata(values)
+
+    bare = rewrite_metadata(exported["path"], tmp_path / "unsealed.onnx", unsealed)
+    with pytest.raises(MetadataError, match=r"lacks \['graph_sha256'\]"):
+        ValueFunction.load(bare)
     checkpoint = torch.load(smoke_artifacts / "model" / "best.ckpt", weights_only=True)
     del checkpoint["deployment_spec"]
     torch.save(checkpoint, tmp_path / "old.ckpt")
@@ -217,7 +268,8 @@ def test_a_failing_self_check_writes_nothing(
 def test_runtime_imports_without_torch_jax_or_mujoco(exported: dict) -> None:
     script = (
         "import sys\n"
-        "for name in ('torch', 'jax', 'mujoco', 'lightning', 'hydra'): sys.modules[name] = None\n"
+        "for name in ('torch', 'jax', 'mujoco', 'lightning', 'hydra', 'onnx', 'google.protobuf'):\n"
+        "    sys.modules[name] = None\n"
         "import numpy as np\n"
         "from ocr_vn.runtime import ValueFunction\n"
         f"vf = ValueFunction.load({str(exported['path'])!r})\n"

@@ -1,9 +1,16 @@
 """The deployed value network on the robot: ONNX Runtime, numpy, and the metadata that travels with it.
 
 ``ValueFunction.load(path)`` opens an exported ``ocr_vn.onnx`` (SPEC section 8), checks its
-metadata (present, untampered, of this contract's version, calibrated unless asked otherwise),
-and evaluates V and dV/dx_r on validated inputs in physical units. The metadata's ``spec`` entry
-is the deployment contract (``ocr_vn.spec.DeploymentSpec``).
+metadata (present, untampered, of this contract's version, calibrated unless asked otherwise)
+and its graph and weights against the seal the metadata carries, and evaluates V and dV/dx_r on
+validated inputs in physical units. The metadata's ``spec`` entry is the deployment contract
+(``ocr_vn.spec.DeploymentSpec``).
+
+The seal (``ocr.graph_sha256``) is the SHA-256 of every top-level field of the serialized ONNX
+model but its metadata properties: the graph (nodes and initializers, so every weight), the
+opset, the IR version and the producer. It is read from the wire format directly (a few lines
+below), so the runtime needs neither the ``onnx`` package nor protobuf. It is a checksum, not a
+signature: it catches a file altered or mixed up after export, not a forger who recomputes it.
 """
 
 from __future__ import annotations
@@ -23,7 +30,9 @@ INPUTS = ("state", "disturbance_bound", "lidar")
 OUTPUTS = ("value", "grad")
 METADATA_PREFIX = "ocr."
 CHECKSUM_KEY = "ocr.metadata_sha256"
-REQUIRED = ("spec", "checkpoint_sha256", "train_config_sha256")
+SEAL = "graph_sha256"  # the metadata entry (ocr.graph_sha256) that seals the graph and weights
+REQUIRED = ("spec", "checkpoint_sha256", "train_config_sha256", SEAL)
+METADATA_FIELD = 14  # ModelProto.metadata_props, the one top-level field the seal leaves out
 
 
 class MetadataError(ValueError):
@@ -34,6 +43,48 @@ def metadata_checksum(entries: dict[str, str]) -> str:
     """SHA-256 over the sorted ``ocr.*`` entries other than the checksum itself."""
     payload = json.dumps({k: v for k, v in sorted(entries.items()) if k != CHECKSUM_KEY}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()
+
+
+def _varint(data: bytes, pos: int) -> tuple[int, int]:
+    """The protobuf varint at ``data[pos:]`` and the position after it."""
+    value = shift = 0
+    while pos < len(data) and shift < 64:
+        byte = data[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        if byte < 0x80:
+            return value, pos
+        shift += 7
+    raise MetadataError(f"the model is not a valid ONNX file: a malformed field at byte {pos}")
+
+
+def graph_checksum(model: bytes) -> str:
+    """SHA-256 over the serialized ONNX model's top-level fields, in file order, except its
+    metadata properties (field 14): the graph with every weight, the opset and the rest.
+
+    Raises:
+        MetadataError: the bytes are not a protobuf message.
+    """
+    digest = hashlib.sha256()
+    pos = 0
+    while pos < len(model):
+        start = pos
+        tag, pos = _varint(model, pos)
+        wire = tag & 7
+        if wire == 0:
+            _, pos = _varint(model, pos)
+        elif wire == 2:
+            length, pos = _varint(model, pos)
+            pos += length
+        elif wire in (1, 5):
+            pos += 8 if wire == 1 else 4
+        else:
+            raise MetadataError(f"the model is not a valid ONNX file: wire type {wire} at byte {start}")
+        if pos > len(model):
+            raise MetadataError(f"the model is not a valid ONNX file: truncated at byte {start}")
+        if tag >> 3 != METADATA_FIELD:
+            digest.update(model[start:pos])
+    return digest.hexdigest()
 
 
 def encode_metadata(values: dict[str, Any]) -> dict[str, str]:
@@ -119,23 +170,32 @@ class ValueFunction:
     def load(cls, path: Path | str, allow_uncalibrated: bool = False, threads: int = 1) -> ValueFunction:
         """Opens an exported model on the CPU with ``threads`` intra-op threads.
 
+        The session is built from the very bytes whose seal was checked.
+
         Raises:
             FileNotFoundError: no file at ``path``.
-            MetadataError: missing, altered or uncalibrated metadata (see ``decode_metadata``).
+            MetadataError: missing, altered or uncalibrated metadata (see ``decode_metadata``), or
+                a graph or weights that do not match the metadata's seal.
         """
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"no exported model at {path}; run `make export`")
+        model = path.read_bytes()
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
-        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
         names = ([i.name for i in session.get_inputs()], [o.name for o in session.get_outputs()])
         if names != (list(INPUTS), list(OUTPUTS)):
             raise MetadataError(
                 f"{path} has inputs {names[0]} and outputs {names[1]}, expected {INPUTS} -> {OUTPUTS}"
             )
         metadata = decode_metadata(session.get_modelmeta().custom_metadata_map, allow_uncalibrated)
+        if graph_checksum(model) != metadata[SEAL]:
+            raise MetadataError(
+                f"{path}: the graph or its weights do not match the checksum sealed in the metadata "
+                f"({METADATA_PREFIX}{SEAL}): the model was altered after export; export it again"
+            )
         return cls(session, metadata)
 
     def __call__(
