@@ -1,9 +1,11 @@
 """``python -m calibration``: calibrate the trained value network (paper Theorem 1, SPEC section 7).
 
-Draws N points from ``calibration.distribution``, computes every statistic of
-``calibration.statistics`` for each eps, checks each on held-out points, and deploys the level
-of ``calibration.score`` at ``calibration.deployed_eps``. Writes ``calibration.json``,
-``report.md`` and the figures under ``calibration.output_dir``.
+Draws N independent points (each its own environment, origin, scan and state) from the calib
+split under ``calibration.distribution``, computes every statistic of ``calibration.statistics``
+for each eps with a bootstrap over the calibration environments, checks each on the test split
+(environments that no stage fitted, selected or calibrated on), and deploys the level of
+``calibration.score`` at ``calibration.deployed_eps``. Writes ``calibration.json``, ``report.md``
+and the figures under ``calibration.output_dir``.
 """
 
 from __future__ import annotations
@@ -20,16 +22,26 @@ from omegaconf import DictConfig
 
 from calibration.conformal import outlier_count, smallest_sample_size
 from calibration.report import plot_predicted_vs_true, plot_scores, plot_value_slices, write_report
-from calibration.scoring import Scores, score
-from calibration.statistics import GUARANTEES, held_out_check, levels, statistic
+from calibration.scoring import Scores, equal_counts, independent_counts, score
+from calibration.statistics import (
+    GUARANTEES,
+    bootstrap_levels,
+    held_out_check,
+    levels,
+    members,
+    percentile_interval,
+    statistic,
+)
 from data.failure import signed_distance
 from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
-from data.store import MANIFEST, GridStore
-from ocr_vn.checkpoint import file_sha256, load_network
+from data.store import MANIFEST, GridStore, manifest_differences
+from ocr_vn.checkpoint import TrainedNetwork, file_sha256, load_network
 from ocr_vn.spec import SCORES, CalibrationSpec
 from ocr_vn.utils import atomic_write_text, check_integer
 
 log = logging.getLogger(__name__)
+# how the calibration's origins are placed: name -> share of origins near obstacles
+DISTRIBUTIONS = {"uniform_free": 0.0, "near_obstacles": 1.0}
 
 
 def _check_settings(cfg: DictConfig) -> tuple[list[float], float]:
@@ -44,25 +56,66 @@ def _check_settings(cfg: DictConfig) -> tuple[list[float], float]:
     for e in eps:  # before scoring: a too-small N is known from the settings alone
         if num_points < smallest_sample_size(e, beta):
             outlier_count(num_points, e, beta)  # raises, naming the smallest N
+    if cfg.score not in SCORES:
+        raise ValueError(f"calibration.score={cfg.score!r} not found; available: {SCORES}")
+    if cfg.distribution not in DISTRIBUTIONS:
+        raise ValueError(
+            f"calibration.distribution={cfg.distribution!r} not found; available: {sorted(DISTRIBUTIONS)}"
+        )
+    check_integer("calibration.test_points_per_environment", cfg.test_points_per_environment)
+    check_integer("calibration.bootstrap_reps", cfg.bootstrap_reps)
+    if not 0 < float(cfg.delta_coverage) < 1:
+        raise ValueError(f"calibration.delta_coverage must lie in (0, 1), got {cfg.delta_coverage}")
     return eps, beta
-
-
-DISTRIBUTIONS = {"uniform_free": 0.0, "near_obstacles": 1.0}  # name -> share of origins near obstacles
 
 
 def _finite(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
 
 
+def _open_splits(settings: DictConfig, trained: TrainedNetwork) -> tuple[GridStore, GridStore]:
+    """The calib and test splits, checked against each other and against the checkpoint's contract."""
+    calib, test = (GridStore(Path(settings.grids) / split) for split in ("calib", "test"))
+    for store in (calib, test):
+        if len(store) == 0 or not store.complete:
+            raise ValueError(
+                f"the split at {store.root} holds {len(store)} of its {store.manifest['num_environments']} "
+                f"environments; run `make data`"
+            )
+        data_spec = store.spec.deployment_spec(trained.spec.lidar, trained.spec.query_radius)
+        trained.spec.require_match(data_spec, f"the checkpoint {trained.path}", f"the store {store.root}")
+    differences = manifest_differences({**calib.manifest, "split": ""}, {**test.manifest, "split": ""})
+    if differences:
+        raise ValueError(
+            f"the calib and test splits of {settings.grids} come from different configurations: "
+            + "; ".join(differences)
+        )
+    return calib, test
+
+
+def _concentration(samples: np.ndarray, labels: np.ndarray, delta: float) -> dict[str, int]:
+    """How many environments hold the samples above delta, and how many the largest one holds."""
+    above = labels[samples > delta]
+    if len(above) == 0:
+        return {"above": 0, "environments": 0, "largest": 0}
+    _, counts = np.unique(above, return_counts=True)
+    return {"above": len(above), "environments": len(counts), "largest": int(counts.max())}
+
+
 def _tabulate(
-    scores: Scores, held_out: Scores, eps: list[float], beta: float, clip: float
-) -> dict[str, dict[str, Any]]:
-    """Every statistic's levels for each eps, with its held-out event frequency."""
+    scores: Scores, test: Scores, calib_environments: np.ndarray, test_environments: np.ndarray,
+    eps: list[float], beta: float, settings: DictConfig,
+) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Every statistic's levels for each eps, with their bootstrap interval over the calibration
+    environments and the test split's event frequency."""
+    clip, reps, seed = float(settings.clip), int(settings.bootstrap_reps), int(settings.bootstrap_seed)
     table = {}
     for name in SCORES:
         samples = statistic(name, scores.predicted, scores.true, clip)
+        labels = scores.environment[members(name, scores.true)]
+        resampled = bootstrap_levels(samples, labels, calib_environments, eps, beta, reps, seed)
         rows = []
-        for e in eps:
+        for j, e in enumerate(eps):
             try:
                 (level,) = levels(samples, [e], beta)
             except ValueError as err:  # this statistic's N is too small for (eps, beta)
@@ -70,13 +123,25 @@ def _tabulate(
                     {"eps": e, "num_points": len(samples), "k": None, "delta": None, "note": str(err)}
                 )
                 continue
-            check = held_out_check(name, held_out.predicted, held_out.true, level, clip)
-            lo, hi = check.interval
+            lo, hi = percentile_interval(resampled[:, j], float(settings.delta_coverage))
+            # None: no resample was large enough; a bound of None inside: minus infinity
+            interval = None if np.isnan(lo) else [_finite(lo), _finite(hi)]
+            check = held_out_check(
+                name, test.predicted, test.true, test.environment, test_environments, level, clip,
+                reps, seed,
+            )  # fmt: skip
             rows.append(
                 {
                     "eps": e, "num_points": level.num_points, "k": level.k, "delta": _finite(level.delta),
-                    "held_out": {"events": check.events, "points": check.points, "rate": check.rate,
-                                 "lo": lo, "hi": hi},
+                    "interval": interval,
+                    "bootstrap_failed": int(np.isnan(resampled[:, j]).sum()),
+                    "concentration": _concentration(samples, labels, level.delta),
+                    "held_out": {
+                        "events": check.events, "points": check.points, "rate": check.rate,
+                        "lo": check.interval[0], "hi": check.interval[1],
+                        "environments": check.environments,
+                        "environments_with_events": check.environments_with_events,
+                    },
                 }
             )  # fmt: skip
         table[name] = {"num_points": len(samples), "guarantee": GUARANTEES[name], "levels": rows}
@@ -84,46 +149,33 @@ def _tabulate(
 
 
 def calibrate(cfg: DictConfig) -> dict[str, Any]:
-    """Scores the validation split, tabulates every statistic for each eps and checks each on
-    held-out points; returns the summary (the deployed level under ``deployed``)."""
+    """Scores the calib split, tabulates every statistic for each eps with its bootstrap interval,
+    checks each on the test split; returns the summary (the deployed level under ``deployed``)."""
     settings = cfg.calibration
     eps, beta = _check_settings(settings)
-    if settings.score not in SCORES:
-        raise ValueError(f"calibration.score={settings.score!r} not found; available: {SCORES}")
-    if settings.distribution not in DISTRIBUTIONS:
-        raise ValueError(
-            f"calibration.distribution={settings.distribution!r} not found; "
-            f"available: {sorted(DISTRIBUTIONS)}"
-        )
-    check_integer("calibration.holdout_points", settings.holdout_points)
     trained = load_network(settings.checkpoint)
-    store = GridStore(Path(settings.grids) / "val")
-    data_spec = store.spec.deployment_spec(trained.spec.lidar, trained.spec.query_radius)
-    trained.spec.require_match(
-        data_spec, f"the checkpoint {trained.path}", f"the validation store {store.root}"
-    )
     if trained.spec.lidar.num_rays != trained.net.config["num_rays"]:
         raise ValueError(
             f"num_rays: spec {trained.spec.lidar.num_rays}, network {trained.net.config['num_rays']}"
         )
+    calib, test = _open_splits(settings, trained)
     sampling = SamplingSpec(
-        origins_per_environment=settings.origins_per_environment,
-        states_per_origin=settings.states_per_origin,
         rel_radius=settings.calib_radius,
         lidar=trained.spec.lidar,
         near_fraction=DISTRIBUTIONS[settings.distribution],
         near_distance=settings.near_distance,
     )
+    chunk = settings.chunk_points
     scores = score(
-        trained.net, store, sampling, settings.num_points, seed=cfg.seed, chunk_points=settings.chunk_points
-    )
-    # independent draws of the same distribution (another seed), never used to choose delta
-    held_out = score(
-        trained.net, store, sampling, settings.holdout_points, seed=cfg.seed + 1,
-        chunk_points=settings.chunk_points,
+        trained.net, calib, sampling, independent_counts(calib, settings.num_points, cfg.seed), cfg.seed,
+        chunk, desc="scoring calib",
     )  # fmt: skip
-    clip = float(settings.clip)
-    table = _tabulate(scores, held_out, eps, beta, clip)
+    test_scores = score(
+        trained.net, test, sampling, equal_counts(test, settings.test_points_per_environment), cfg.seed,
+        chunk, desc="scoring test",
+    )  # fmt: skip
+    calib_environments, test_environments = np.asarray(calib.indices), np.asarray(test.indices)
+    table = _tabulate(scores, test_scores, calib_environments, test_environments, eps, beta, settings)
     chosen = table[settings.score]
     deployed = next(row for row in chosen["levels"] if row["eps"] == float(settings.deployed_eps))
     if deployed["delta"] is None:
@@ -140,17 +192,24 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
         delta=deployed["delta"],
         calib_radius=settings.calib_radius,
         levels=tuple((row["eps"], row["delta"]) for row in chosen["levels"] if row["delta"] is not None),
+        num_environments=len(calib),
+        interval=tuple(interval) if (interval := deployed["interval"]) and None not in interval else None,
     )
     true, predicted = scores.true, scores.predicted
     near = (true > -0.3) & (true < 0.5)
     summary = {
         "num_points": settings.num_points,
-        "holdout_points": settings.holdout_points,
         "beta": beta,
         "calib_radius": settings.calib_radius,
         "distribution": settings.distribution,
-        "clip": clip,
-        "num_environments": len(store),
+        "clip": float(settings.clip),
+        "num_environments": len(calib),
+        "test": {
+            "num_environments": len(test),
+            "points_per_environment": settings.test_points_per_environment,
+            "num_points": len(test_scores),
+        },
+        "bootstrap": {"reps": settings.bootstrap_reps, "delta_coverage": settings.delta_coverage},
         "statistics": table,
         "deployed": asdict(calibration),
         "spec": trained.spec.to_dict(),
@@ -162,7 +221,8 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
         "score_max": float(np.max(scores.scores)),
         "model": str(trained.path),
         "model_sha256": trained.sha256,
-        "data_manifest_sha256": file_sha256(store.root / MANIFEST),
+        "data_manifest_sha256": file_sha256(calib.root / MANIFEST),
+        "test_manifest_sha256": file_sha256(test.root / MANIFEST),
         "seed": cfg.seed,
     }
 
@@ -173,26 +233,39 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
         "Predicted versus true value": "predicted_vs_true.png",
         "Value and gradient around one origin": "value_slices.png",
     }
-    plot_scores(scores, table, clip, out / figures["Calibration statistics"])
+    plot_scores(scores, table, float(settings.clip), out / figures["Calibration statistics"])
     plot_predicted_vs_true(scores, out / figures["Predicted versus true value"])
-    environment = PreparedEnvironment.from_grid(store.load(store.indices[0]), store.spec.grid)
-    sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, sampling)
+    environment = PreparedEnvironment.from_grid(calib.load(calib.indices[0]), calib.spec.grid)
+    sampler = PairSampler(calib.spec.grid, calib.spec.environments.robot_radius, sampling)
     # of a few free origins, the one closest to an obstacle shows the most of the value's shape
     origins = sampler.sample_origins(environment, np.random.default_rng(cfg.seed))
     origin = origins[np.argmin(signed_distance(origins[:, :2], environment.obstacles, 0.0))]
     plot_value_slices(
-        trained.net, environment, store.spec.grid, trained.spec.lidar, origin, trained.spec.query_radius,
+        trained.net, environment, calib.spec.grid, trained.spec.lidar, origin, trained.spec.query_radius,
         out / figures["Value and gradient around one origin"],
     )  # fmt: skip
     write_report(summary, figures, out / "report.md")
     atomic_write_text(out / "calibration.json", json.dumps(summary, indent=2) + "\n")
+    coverage = f"{float(settings.delta_coverage):.0%}"
     for name, entry in table.items():
         for row in entry["levels"]:
-            delta = "   n/a  " if row["delta"] is None else f"{row['delta']:8.4f}"
-            log.info("%-12s eps %-6g N %-8d delta %s m", name, row["eps"], row["num_points"], delta)
+            delta = (
+                f"{row['delta']:8.4f}"
+                if row["delta"] is not None
+                else "   n/a  "
+                if "note" in row
+                else "    -inf"
+            )
+            interval = row.get("interval") or ["n/a", "n/a"]
+            spread = ", ".join(f"{v:6.3f}" if isinstance(v, float) else f"{v or '-inf':>6}" for v in interval)
+            log.info(
+                "%-12s eps %-6g N %-8d delta %s m  %s interval [%s] m",
+                name, row["eps"], row["num_points"], delta, coverage, spread,
+            )  # fmt: skip
     log.info(
-        "deployed delta %.4f m (%s score, eps %g, N %d); near-boundary MAE %s m; report: %s",
-        calibration.delta, calibration.score, calibration.eps, calibration.num_points,
+        "deployed delta %.4f m (%s score, eps %g, N %d of %d environments); near-boundary MAE %s m; "
+        "report: %s",
+        calibration.delta, calibration.score, calibration.eps, calibration.num_points, len(calib),
         f"{summary['near_boundary_mae']:.3f}" if summary["near_boundary_mae"] is not None else "n/a",
         out / "report.md",
     )  # fmt: skip

@@ -135,33 +135,59 @@ def _delta(row: dict[str, Any]) -> str:
     return f"{row['delta']:.3f}"
 
 
+def _interval(row: dict[str, Any]) -> str:
+    if not row.get("interval"):  # too few points, or no resample large enough
+        return "n/a"
+    lo, hi = ("-inf" if v is None else f"{v:.3f}" for v in row["interval"])
+    failed = f" ({row['bootstrap_failed']} resamples too small)" if row["bootstrap_failed"] else ""
+    return f"[{lo}, {hi}]{failed}"
+
+
+def _above(row: dict[str, Any]) -> str:
+    if "concentration" not in row:
+        return "n/a"
+    c = row["concentration"]
+    return f"{c['above']:,} in {c['environments']} (most {c['largest']:,})" if c["above"] else "none"
+
+
 def _held_out(row: dict[str, Any]) -> str:
     check = row.get("held_out")
     if check is None:
         return row.get("note", "n/a").split(";")[0]
-    return f"{check['rate']:.4f} [{check['lo']:.4f}, {check['hi']:.4f}] of {check['points']:,}"
+    return (
+        f"{check['rate']:.4f} [{check['lo']:.4f}, {check['hi']:.4f}] of {check['points']:,} "
+        f"({check['environments_with_events']} of {check['environments']} environments)"
+    )
 
 
 def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -> None:
-    """``report.md``: every statistic for each eps (the paper's Table II layout), what each
-    guarantees, and the held-out frequency of its event next to eps."""
+    """``report.md``: every statistic for each eps (the paper's Table II layout) with the bootstrap
+    interval of its delta, what each guarantees, and its event's frequency on the test split."""
     deployed = summary["deployed"]
+    test = summary["test"]
+    coverage = summary["bootstrap"]["delta_coverage"]
     lines = [
         "# Calibration of the OCR value network",
         "",
-        f"N = {summary['num_points']:,} points ({summary['distribution']}) within "
-        f"{summary['calib_radius']} m of origins in {summary['num_environments']} validation environments; "
-        f"beta = {summary['beta']:g}; "
-        f"{summary['unsafe_fraction']:.1%} of them unsafe (V <= 0). Held-out check: "
-        f"{summary['holdout_points']:,} independent points of the same distribution.",
+        f"N = {summary['num_points']:,} independent points ({summary['distribution']}) of the "
+        f"{summary['num_environments']} calib environments: each point draws its environment uniformly, "
+        f"its own origin, the scan at that origin and one state within {summary['calib_radius']} m of it. "
+        f"beta = {summary['beta']:g}; {summary['unsafe_fraction']:.1%} of the points unsafe (V <= 0). "
+        f"Interval of delta: {coverage:.0%} percentile interval over {summary['bootstrap']['reps']:,} "
+        f"resamples of whole calib environments. Test split: {test['points_per_environment']:,} points "
+        f"in each of {test['num_environments']} environments that no stage fitted, selected or "
+        f"calibrated on; its rates carry a 95 % interval over resamples of whole test environments "
+        f"(with events in fewer than about 5 environments that interval is too narrow).",
         "",
-        "| statistic | eps | N | outliers k | delta (m) | held-out event rate [95 % interval] |",
-        "| --- | --- | --- | --- | --- | --- |",
+        f"| statistic | eps | N | outliers k | delta (m) | {coverage:.0%} interval (m) "
+        "| points above delta, in environments | test event rate [95 % interval] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, entry in summary["statistics"].items():
         for row in entry["levels"]:
             k = "n/a" if row["k"] is None else f"{row['k']:,}"
-            cells = [name, f"{row['eps']:g}", f"{row['num_points']:,}", k, _delta(row), _held_out(row)]
+            cells = [name, f"{row['eps']:g}", f"{row['num_points']:,}", k, _delta(row)]
+            cells += [_interval(row), _above(row), _held_out(row)]
             lines.append(f"| {' | '.join(cells)} |")
     lines += ["", "What each guarantees, with probability at least 1 - beta over the calibration draw:", ""]
     lines += [f"- `{name}`: {entry['guarantee']}" for name, entry in summary["statistics"].items()]
@@ -174,8 +200,9 @@ def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -
         f"mean |V_psi - V| near the boundary (-0.3 < V < 0.5 m): "
         f"{'n/a' if mae is None else f'{mae:.3f} m'}.",
         "",
-        f"Model: `{summary['model']}` (sha256 {summary['model_sha256'][:16]}...); data manifest sha256 "
-        f"{summary['data_manifest_sha256'][:16]}....",
+        f"Model: `{summary['model']}` (sha256 {summary['model_sha256'][:16]}...); calib manifest sha256 "
+        f"{summary['data_manifest_sha256'][:16]}..., test manifest sha256 "
+        f"{summary['test_manifest_sha256'][:16]}....",
         "",
     ]
     for title, name in figures.items():

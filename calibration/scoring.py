@@ -1,13 +1,18 @@
-"""V_psi and V on points drawn as the filter queries the network (SPEC section 7).
+"""V_psi and V on independent points drawn as the filter queries the network (SPEC section 7).
 
-Points come from the validation split through the datamodule's own sampler (``data.pairs``):
-origins in free space, their scans, and states within ``calib_radius`` of each origin. They are
-drawn and scored in chunks, so N = 10^7 never holds 10^7 network inputs at once.
+Each point is its own draw of (environment, origin, scan, state): an environment of the split,
+an origin in its free space, the scan rendered at that origin, and one state within
+``calib_radius`` of it, through the datamodule's own sampler (``data.pairs``) with one state per
+origin. No two points share a scan, so given the split's environments the points are i.i.d.,
+which Theorem 1 needs. Environments stay shared between points: the split is a finite sample of
+the environment distribution, and what that costs is measured by resampling whole environments
+(``calibration.statistics.bootstrap_levels``) and by the test split.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -20,19 +25,45 @@ from ocr_vn.siren import OCRValueNetwork
 
 @dataclass(frozen=True)
 class Scores:
-    """The network's and the grid's value at N points.
+    """The network's and the grid's value at N points, each with its own scan.
 
     Attributes:
         predicted, true: (N,) float32 V_psi and V in m.
+        environment: (N,) int64 the store index of each point's environment.
+        origin: (N, 3) float64 the world pose (m, m, rad) at which each point's scan was taken.
+        state: (N, 3) float32 each point's x_r in its origin's frame (m, m, rad).
     """
 
     predicted: np.ndarray
     true: np.ndarray
+    environment: np.ndarray
+    origin: np.ndarray
+    state: np.ndarray
 
     @property
     def scores(self) -> np.ndarray:
         """(N,) the paper's scores V_psi - V (m); positive means the network over-estimates safety."""
         return self.predicted - self.true
+
+    def __len__(self) -> int:
+        return len(self.true)
+
+
+def independent_counts(store: GridStore, num_points: int, seed: int) -> dict[int, int]:
+    """How many of ``num_points`` i.i.d. points fall in each environment: each point picks its
+    environment uniformly from the split (a multinomial draw), independently of the others."""
+    if len(store) == 0:
+        raise ValueError(f"the split at {store.root} holds no environments; run `make data`")
+    rng = np.random.default_rng([seed, 0])
+    counts = rng.multinomial(num_points, np.full(len(store), 1 / len(store)))
+    return {index: int(c) for index, c in zip(store.indices, counts, strict=True) if c}
+
+
+def equal_counts(store: GridStore, per_environment: int) -> dict[int, int]:
+    """``per_environment`` points in every environment of the split (the test split's check)."""
+    if len(store) == 0:
+        raise ValueError(f"the split at {store.root} holds no environments; run `make data`")
+    return dict.fromkeys(store.indices, per_environment)
 
 
 def predict(
@@ -45,42 +76,58 @@ def predict(
         ).numpy()
 
 
+def _draws(
+    store: GridStore, sampling: SamplingSpec, counts: Mapping[int, int], seed: int
+) -> Iterator[tuple[int, Pairs]]:
+    """(environment index, its ``counts[index]`` points with one origin and scan each)."""
+    cache = GridCache(store, 1)
+    for index, count in counts.items():
+        spec = replace(sampling, origins_per_environment=count, states_per_origin=1)
+        sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, spec)
+        yield index, sampler.sample(cache[index], np.random.default_rng([seed, 1, index]))
+
+
 def score(
     net: OCRValueNetwork,
     store: GridStore,
     sampling: SamplingSpec,
-    num_points: int,
+    counts: Mapping[int, int],
     seed: int,
     chunk_points: int = 65_536,
-    cache_size: int = 64,
     progress: bool = True,
+    desc: str = "scoring",
 ) -> Scores:
-    """Scores of ``num_points`` points, drawn environment by environment in a fixed order.
+    """Scores of ``counts[e]`` independent points in each environment ``e`` of ``store``.
 
-    Draw j uses environment j mod (split size) with a generator seeded by (seed, j), so the
-    points are a pure function of the settings; about ``chunk_points`` inputs exist at a time.
+    The points of environment ``e`` come from a generator seeded by (seed, e), so they are a pure
+    function of the settings; about ``chunk_points`` network inputs exist at a time. The
+    sampling's origin and state counts are ignored (one state per origin, ``counts`` origins).
     """
-    if len(store) == 0:
-        raise ValueError(f"the validation split at {store.root} holds no environments")
-    sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, sampling)
-    cache = GridCache(store, cache_size)
-    predicted = np.empty(num_points, dtype=np.float32)
-    true = np.empty(num_points, dtype=np.float32)
-    filled, draw = 0, 0
-    with tqdm(total=num_points, unit="pt", unit_scale=True, desc="scoring", disable=not progress) as bar:
-        while filled < num_points:
-            chunk: list[Pairs] = []
-            while sum(len(p.value) for p in chunk) < min(chunk_points, num_points - filled):
-                environment = cache[store.indices[draw % len(store)]]
-                chunk.append(sampler.sample(environment, np.random.default_rng([seed, draw])))
-                draw += 1
-            take = min(sum(len(p.value) for p in chunk), num_points - filled)
-            state, dbar, lidar, value = (
-                np.concatenate([getattr(p, key) for p in chunk])[:take]
-                for key in ("state", "disturbance_bound", "lidar", "value")
-            )
-            predicted[filled : filled + take] = predict(net, state, dbar, lidar)
-            true[filled : filled + take] = value
-            filled += take
-            bar.update(take)
-    return Scores(predicted, true)
+    total = sum(counts.values())
+    if total < 1:
+        raise ValueError(f"no points to score in {store.root}: counts {dict(counts)}")
+    keys = ("predicted", "true", "environment", "origin", "state")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    pending: list[Pairs] = []
+
+    def flush() -> None:
+        state, dbar, lidar = (
+            np.concatenate([getattr(p, key) for p in pending])
+            for key in ("state", "disturbance_bound", "lidar")
+        )
+        parts["predicted"].append(predict(net, state, dbar, lidar))
+        pending.clear()
+
+    with tqdm(total=total, unit="pt", unit_scale=True, desc=desc, disable=not progress) as bar:
+        for index, pairs in _draws(store, sampling, counts, seed):
+            pending.append(pairs)
+            parts["true"].append(pairs.value)
+            parts["environment"].append(np.full(len(pairs.value), index, dtype=np.int64))
+            parts["origin"].append(pairs.origin)
+            parts["state"].append(pairs.state)
+            if sum(len(p.value) for p in pending) >= chunk_points:
+                flush()
+            bar.update(len(pairs.value))
+        if pending:
+            flush()
+    return Scores(*(np.concatenate(parts[k]) for k in keys))

@@ -46,7 +46,10 @@ def deployment_metadata(
     }
     if calibration is not None:
         values["calibration_statistics"] = {
-            name: [{"eps": row["eps"], "delta": row["delta"]} for row in entry["levels"]]
+            name: [
+                {"eps": row["eps"], "delta": row["delta"], "interval": row.get("interval")}
+                for row in entry["levels"]
+            ]
             for name, entry in calibration["statistics"].items()
         }
         values["calibration_data_manifest_sha256"] = calibration["data_manifest_sha256"]

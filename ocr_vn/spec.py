@@ -122,6 +122,10 @@ class CalibrationSpec:
         delta: the deployed level (m).
         calib_radius: states lie within this distance (m) of their scan's origin.
         levels: ((eps, delta), ...) of this statistic for every tabulated eps.
+        num_environments: the calibration environments the points were drawn from (None: not
+            recorded).
+        interval: (lo, hi) m, the bootstrap interval of delta over those environments (None: not
+            recorded).
     """
 
     score: str
@@ -132,6 +136,8 @@ class CalibrationSpec:
     delta: float
     calib_radius: float
     levels: tuple[tuple[float, float], ...] = ()
+    num_environments: int | None = None
+    interval: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.score not in SCORES:
@@ -143,6 +149,13 @@ class CalibrationSpec:
         if not np.isfinite(self.delta):
             raise ValueError(f"calibration delta must be finite, got {self.delta}")
         object.__setattr__(self, "levels", tuple((float(e), float(d)) for e, d in self.levels))
+        if self.num_environments is not None:
+            check_integer("calibration num_environments", self.num_environments)
+        if self.interval is not None:
+            lo, hi = (float(v) for v in self.interval)
+            if not lo <= hi:
+                raise ValueError(f"calibration interval must be (lo, hi) with lo <= hi, got {self.interval}")
+            object.__setattr__(self, "interval", (lo, hi))
 
 
 @dataclass(frozen=True)

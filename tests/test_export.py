@@ -63,11 +63,18 @@ def test_metadata_travels_with_the_model(exported: dict, smoke_artifacts: Path) 
     calibration = exported["calibration"]
     assert vf.delta == calibration["deployed"]["delta"]
     described = vf.spec.calibration
-    assert (described.score, described.distribution, described.eps) == ("paper", "uniform_free", 0.1)
-    assert (described.num_points, described.beta, described.calib_radius) == (5000, 1e-12, 0.1)
-    paper = calibration["statistics"]["paper"]["levels"]
-    assert described.levels == tuple((row["eps"], row["delta"]) for row in paper)
-    assert vf.metadata["calibration_statistics"]["conditional"][0]["eps"] == 0.1
+    assert (described.score, described.distribution, described.eps) == ("conditional", "uniform_free", 0.1)
+    unsafe = calibration["statistics"]["conditional"]["num_points"]
+    assert (described.num_points, described.beta, described.calib_radius) == (unsafe, 1e-12, 0.1)
+    assert described.num_environments == 3
+    conditional = calibration["statistics"]["conditional"]["levels"]
+    assert described.levels == tuple((row["eps"], row["delta"]) for row in conditional if row["delta"])
+    assert described.interval == tuple(conditional[0]["interval"])
+    assert vf.metadata["calibration_statistics"]["paper"][1]["eps"] == 0.01
+    assert (
+        vf.metadata["calibration_statistics"]["paper"][1]["interval"]
+        == (calibration["statistics"]["paper"]["levels"][1]["interval"])
+    )
     lidar = vf.spec.lidar
     assert lidar.num_rays == 100 and (lidar.min_range, lidar.max_range) == (0.2, 10.0)
     assert lidar.mounting_offset == (0.0, 0.0)

@@ -26,7 +26,8 @@ calibration:
   num_points: 5000
   eps: [1.0e-1, 1.0e-2]
   deployed_eps: 1.0e-1
-  states_per_origin: 20
+  test_points_per_environment: 200
+  bootstrap_reps: 200
 benchmark:
   difficulties: [hard]
   planners: [NVE]
