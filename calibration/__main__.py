@@ -269,6 +269,13 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
         f"{summary['near_boundary_mae']:.3f}" if summary["near_boundary_mae"] is not None else "n/a",
         out / "report.md",
     )  # fmt: skip
+    check = deployed["held_out"]
+    log.info(
+        "test split: its event in %d of %d points (rate %.4f, 95 %% interval [%.4f, %.4f]), "
+        "in %d of %d environments",
+        check["events"], check["points"], check["rate"], check["lo"], check["hi"],
+        check["environments_with_events"], check["environments"],
+    )  # fmt: skip
     return summary
 
 
