@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from data.environments import SPLITS
 from data.pairs import GridCache, Pairs, PairSampler, SamplingSpec
 from data.store import GridStore
 from ocr_vn.siren import OCRValueNetwork
@@ -81,10 +82,11 @@ def _draws(
 ) -> Iterator[tuple[int, Pairs]]:
     """(environment index, its ``counts[index]`` points with one origin and scan each)."""
     cache = GridCache(store, 1)
+    split = SPLITS.index(store.manifest["split"])  # environment i of two splits: unrelated draws
     for index, count in counts.items():
         spec = replace(sampling, origins_per_environment=count, states_per_origin=1)
         sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, spec)
-        yield index, sampler.sample(cache[index], np.random.default_rng([seed, 1, index]))
+        yield index, sampler.sample(cache[index], np.random.default_rng([seed, 1 + split, index]))
 
 
 def score(
@@ -99,9 +101,10 @@ def score(
 ) -> Scores:
     """Scores of ``counts[e]`` independent points in each environment ``e`` of ``store``.
 
-    The points of environment ``e`` come from a generator seeded by (seed, e), so they are a pure
-    function of the settings; about ``chunk_points`` network inputs exist at a time. The
-    sampling's origin and state counts are ignored (one state per origin, ``counts`` origins).
+    The points of environment ``e`` come from a generator seeded by (seed, split, e), so they are
+    a pure function of the settings and two splits share no random numbers; about
+    ``chunk_points`` network inputs exist at a time. The sampling's origin and state counts are
+    ignored (one state per origin, ``counts`` origins).
     """
     total = sum(counts.values())
     if total < 1:

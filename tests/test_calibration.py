@@ -296,6 +296,20 @@ def test_no_two_points_share_a_scan(smoke_artifacts: Path) -> None:
     np.testing.assert_array_equal(again.predicted, scores.predicted)  # chunking changes nothing
 
 
+def test_the_calib_and_test_splits_draw_unrelated_points(smoke_artifacts: Path) -> None:
+    # environment 0 of both splits with the same seed: with a shared random stream the origins
+    # would coincide wherever both environments are free
+    trained = load_network(smoke_artifacts / "model" / "best.ckpt")
+    sampling = SamplingSpec(rel_radius=0.1, lidar=trained.spec.lidar)
+    origins = [
+        score(
+            trained.net, GridStore.open(smoke_artifacts, split), sampling, {0: 50}, 0, progress=False
+        ).origin
+        for split in ("calib", "test")
+    ]
+    assert not np.isin(origins[0][:, 0], origins[1][:, 0]).any()
+
+
 @pytest.mark.parametrize(
     ("override", "message"),
     [
