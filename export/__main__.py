@@ -16,9 +16,9 @@ from omegaconf import DictConfig
 from data.pairs import GridCache, PairSampler, SamplingSpec
 from data.store import GridStore
 from export.checks import Tolerances, check_export
-from export.graph import export_onnx
+from export.graph import export_onnx, seal
 from ocr_vn.checkpoint import TrainedNetwork, file_sha256, load_network
-from ocr_vn.runtime.value_function import ValueFunction, encode_metadata
+from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import CalibrationSpec, DeploymentSpec
 from ocr_vn.utils import atomic_write
 
@@ -46,7 +46,10 @@ def deployment_metadata(
     }
     if calibration is not None:
         values["calibration_statistics"] = {
-            name: [{"eps": row["eps"], "delta": row["delta"]} for row in entry["levels"]]
+            name: [
+                {"eps": row["eps"], "delta": row["delta"], "interval": row.get("interval")}
+                for row in entry["levels"]
+            ]
             for name, entry in calibration["statistics"].items()
         }
         values["calibration_data_manifest_sha256"] = calibration["data_manifest_sha256"]
@@ -121,9 +124,8 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     def write(tmp: Path) -> None:
         export_onnx(trained.net, tmp, opset=settings.opset)
         model = onnx.load(str(tmp))
-        for key, value in encode_metadata(metadata).items():
-            model.metadata_props.add(key=key, value=value)
         model.producer_name = "ocr-filter"
+        seal(model, metadata)
         onnx.save(model, str(tmp))
         inputs = check_inputs(trained, settings.grids, settings.check_points, cfg.seed)
         errors.update(check_export(tmp, trained.net, inputs, Tolerances(**settings.tolerances)))
