@@ -148,34 +148,10 @@ def _tabulate(
     return table
 
 
-def calibrate(cfg: DictConfig) -> dict[str, Any]:
-    """Scores the calib split, tabulates every statistic for each eps with its bootstrap interval,
-    checks each on the test split; returns the summary (the deployed level under ``deployed``)."""
-    settings = cfg.calibration
-    eps, beta = _check_settings(settings)
-    trained = load_network(settings.checkpoint)
-    if trained.spec.lidar.num_rays != trained.net.config["num_rays"]:
-        raise ValueError(
-            f"num_rays: spec {trained.spec.lidar.num_rays}, network {trained.net.config['num_rays']}"
-        )
-    calib, test = _open_splits(settings, trained)
-    sampling = SamplingSpec(
-        rel_radius=settings.calib_radius,
-        lidar=trained.spec.lidar,
-        near_fraction=DISTRIBUTIONS[settings.distribution],
-        near_distance=settings.near_distance,
-    )
-    chunk = settings.chunk_points
-    scores = score(
-        trained.net, calib, sampling, independent_counts(calib, settings.num_points, cfg.seed), cfg.seed,
-        chunk, desc="scoring calib",
-    )  # fmt: skip
-    test_scores = score(
-        trained.net, test, sampling, equal_counts(test, settings.test_points_per_environment), cfg.seed,
-        chunk, desc="scoring test",
-    )  # fmt: skip
-    calib_environments, test_environments = np.asarray(calib.indices), np.asarray(test.indices)
-    table = _tabulate(scores, test_scores, calib_environments, test_environments, eps, beta, settings)
+def _deployed(
+    table: dict[str, Any], settings: Any, beta: float, environments: int
+) -> tuple[dict, CalibrationSpec]:
+    """The deployed row (``calibration.score`` at ``calibration.deployed_eps``) and its contract entry."""
     chosen = table[settings.score]
     deployed = next(row for row in chosen["levels"] if row["eps"] == float(settings.deployed_eps))
     if deployed["delta"] is None:
@@ -192,12 +168,28 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
         delta=deployed["delta"],
         calib_radius=settings.calib_radius,
         levels=tuple((row["eps"], row["delta"]) for row in chosen["levels"] if row["delta"] is not None),
-        num_environments=len(calib),
+        num_environments=environments,
         interval=tuple(interval) if (interval := deployed["interval"]) and None not in interval else None,
     )
+    return deployed, calibration
+
+
+def _summary(
+    cfg: DictConfig,
+    beta: float,
+    table: dict,
+    calibration: CalibrationSpec,
+    scores,
+    test_scores,
+    trained,
+    calib,
+    test,
+) -> dict[str, Any]:
+    """What ``calibration.json`` holds: settings, statistics, the deployed level, accuracy, provenance."""
+    settings = cfg.calibration
     true, predicted = scores.true, scores.predicted
     near = (true > -0.3) & (true < 0.5)
-    summary = {
+    return {
         "num_points": settings.num_points,
         "beta": beta,
         "calib_radius": settings.calib_radius,
@@ -226,14 +218,16 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
         "seed": cfg.seed,
     }
 
-    out = Path(settings.output_dir)
+
+def _write_outputs(out: Path, summary: dict, table: dict, scores, trained, calib, sampling, cfg) -> None:
+    """The figures, ``report.md`` and ``calibration.json`` under ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     figures = {
         "Calibration statistics": "scores.png",
         "Predicted versus true value": "predicted_vs_true.png",
         "Value and gradient around one origin": "value_slices.png",
     }
-    plot_scores(scores, table, float(settings.clip), out / figures["Calibration statistics"])
+    plot_scores(scores, table, float(cfg.calibration.clip), out / figures["Calibration statistics"])
     plot_predicted_vs_true(scores, out / figures["Predicted versus true value"])
     environment = PreparedEnvironment.from_grid(calib.load(calib.indices[0]), calib.spec.grid)
     sampler = PairSampler(calib.spec.grid, calib.spec.environments.robot_radius, sampling)
@@ -246,7 +240,10 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
     )  # fmt: skip
     write_report(summary, figures, out / "report.md")
     atomic_write_text(out / "calibration.json", json.dumps(summary, indent=2) + "\n")
-    coverage = f"{float(settings.delta_coverage):.0%}"
+
+
+def _log_levels(table: dict, coverage: float) -> None:
+    """One line per statistic and eps: N, delta and its bootstrap interval."""
     for name, entry in table.items():
         for row in entry["levels"]:
             delta = (
@@ -260,8 +257,43 @@ def calibrate(cfg: DictConfig) -> dict[str, Any]:
             spread = ", ".join(f"{v:6.3f}" if isinstance(v, float) else f"{v or '-inf':>6}" for v in interval)
             log.info(
                 "%-12s eps %-6g N %-8d delta %s m  %s interval [%s] m",
-                name, row["eps"], row["num_points"], delta, coverage, spread,
+                name, row["eps"], row["num_points"], delta, f"{coverage:.0%}", spread,
             )  # fmt: skip
+
+
+def calibrate(cfg: DictConfig) -> dict[str, Any]:
+    """Scores the calib split, tabulates every statistic for each eps with its bootstrap interval,
+    checks each on the test split; returns the summary (the deployed level under ``deployed``)."""
+    settings = cfg.calibration
+    eps, beta = _check_settings(settings)
+    trained = load_network(settings.checkpoint)
+    if trained.spec.lidar.num_rays != trained.net.config["num_rays"]:
+        raise ValueError(
+            f"num_rays: spec {trained.spec.lidar.num_rays}, network {trained.net.config['num_rays']}"
+        )
+    calib, test = _open_splits(settings, trained)
+    sampling = SamplingSpec(
+        rel_radius=settings.calib_radius,
+        lidar=trained.spec.lidar,
+        near_fraction=DISTRIBUTIONS[settings.distribution],
+        near_distance=settings.near_distance,
+    )
+    chunk = settings.chunk_points
+    scores = score(
+        trained.net, calib, sampling, independent_counts(calib, settings.num_points, cfg.seed), cfg.seed,
+        chunk, desc="scoring calib",
+    )  # fmt: skip
+    test_scores = score(
+        trained.net, test, sampling, equal_counts(test, settings.test_points_per_environment), cfg.seed,
+        chunk, desc="scoring test",
+    )  # fmt: skip
+    calib_environments, test_environments = np.asarray(calib.indices), np.asarray(test.indices)
+    table = _tabulate(scores, test_scores, calib_environments, test_environments, eps, beta, settings)
+    deployed, calibration = _deployed(table, settings, beta, len(calib))
+    summary = _summary(cfg, beta, table, calibration, scores, test_scores, trained, calib, test)
+    out = Path(settings.output_dir)
+    _write_outputs(out, summary, table, scores, trained, calib, sampling, cfg)
+    _log_levels(table, float(settings.delta_coverage))
     log.info(
         "deployed delta %.4f m (%s score, eps %g, N %d of %d environments); near-boundary MAE %s m; "
         "report: %s",
