@@ -137,11 +137,12 @@ class DiscScene:
 
     def in_collision(self) -> bool:
         """Whether MuJoCo reports a contact between the robot and an obstacle (call after mj_forward)."""
-        contacts = self.data.contact[: self.data.ncon]
+        if self.data.ncon == 0:  # the usual step: nothing touches
+            return False
+        robot, obstacles = self.robot_geom, set(self.obstacle_geoms.tolist())
         return any(
-            (c.geom1 == self.robot_geom and c.geom2 in self.obstacle_geoms)
-            or (c.geom2 == self.robot_geom and c.geom1 in self.obstacle_geoms)
-            for c in contacts
+            (g1 == robot and g2 in obstacles) or (g2 == robot and g1 in obstacles)
+            for g1, g2 in self.data.contact.geom.tolist()
         )
 
 
