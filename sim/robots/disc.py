@@ -20,6 +20,7 @@ before a gentler gain, like a damped locomotion policy).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -190,26 +191,47 @@ class Tracker:
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
-        if self.spec.lag > 0:
-            alpha = self.control_period / (self.spec.lag + self.control_period)
-            self._command = self._command + alpha * (np.asarray(twist, dtype=float) - self._command)
+        step_trackers([self], np.asarray(twist, dtype=float)[None])
+
+
+def step_trackers(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
+    """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
+
+    The force law runs once for all robots per substep, each scene then takes its own
+    ``mj_step``: one implementation for one robot (``Tracker.step``) and for episodes in lockstep,
+    with the same floating-point operations per robot either way. The trackers must share their
+    number of substeps.
+    """
+    substeps = {t.substeps for t in trackers}
+    if len(substeps) != 1:
+        raise ValueError(f"trackers in one call must share their substeps, got {sorted(substeps)}")
+    twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
+    for tracker, twist in zip(trackers, twists, strict=True):
+        if tracker.spec.lag > 0:
+            alpha = tracker.control_period / (tracker.spec.lag + tracker.control_period)
+            tracker._command = tracker._command + alpha * (twist - tracker._command)
         else:
-            self._command = np.asarray(twist, dtype=float)
-        model, data = self.scene.model, self.scene.data
-        v, w = self._command
-        for _ in range(self.substeps):
-            yaw = data.qpos[2]
-            desired = v * np.array([np.cos(yaw), np.sin(yaw)])
-            force = self._mass * self.spec.gain * (desired - data.qvel[:2])
-            norm = float(np.hypot(*force))
-            if norm > self._force_limit:
-                force *= self._force_limit / norm
-            torque = np.clip(
-                self._inertia * self.spec.yaw_gain * (w - data.qvel[2]),
-                -self._torque_limit,
-                self._torque_limit,
-            )
-            data.ctrl[:] = (force[0], force[1], torque)
+            tracker._command = twist.copy()
+    commands = np.array([t._command for t in trackers])
+    v, w = commands[:, 0], commands[:, 1]
+    force_gain = np.array([t._mass * t.spec.gain for t in trackers])
+    torque_gain = np.array([t._inertia * t.spec.yaw_gain for t in trackers])
+    force_limit = np.array([t._force_limit for t in trackers])
+    torque_limit = np.array([t._torque_limit for t in trackers])
+    scenes = [(t.scene.model, t.scene.data) for t in trackers]
+    for _ in range(substeps.pop()):
+        yaw = np.array([data.qpos[2] for _, data in scenes])
+        velocity = np.array([data.qvel[:3] for _, data in scenes])
+        desired = v[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+        force = force_gain[:, None] * (desired - velocity[:, :2])
+        norm = np.hypot(force[:, 0], force[:, 1])
+        # limit / norm where the force exceeds the limit, exactly 1 elsewhere
+        force *= np.divide(force_limit, norm, out=np.ones(len(norm)), where=norm > force_limit)[:, None]
+        torque = np.clip(torque_gain * (w - velocity[:, 2]), -torque_limit, torque_limit)
+        controls = np.concatenate([force, torque[:, None]], axis=1)
+        for (model, data), control in zip(scenes, controls, strict=True):
+            data.ctrl[:] = control
             mujoco.mj_step(model, data)
-        # contacts after mj_step describe the state before integration; refresh them
+    # contacts after mj_step describe the state before integration; refresh them
+    for model, data in scenes:
         mujoco.mj_forward(model, data)
