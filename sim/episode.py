@@ -30,7 +30,7 @@ from sim.filters.grids import OracleGrids
 from sim.lidar import MujocoLidar
 from sim.planners import planner_kind
 from sim.robots import policy_kind
-from sim.types import EpisodeResult, EpisodeSpec, Observation, Step
+from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation, Step
 
 
 class Episode:
@@ -78,8 +78,13 @@ class Episode:
             return float("inf")
         return float(signed_distance(xy, self.spec.obstacles, self.spec.robot_radius))
 
+    @property
+    def max_steps(self) -> int:
+        """Control steps until the timeout."""
+        return int(round(self.spec.timeout / self.spec.control_period))
+
     def step(self, nominal: np.ndarray | None = None) -> Step:
-        """Advances one control period.
+        """Advances one control period: ``observe``, the filter, the low-level controller, ``conclude``.
 
         Args:
             nominal: (2,) the nominal twist (v m/s, w rad/s); None asks the episode's planner.
@@ -88,38 +93,47 @@ class Episode:
             The step, with ``outcome`` "collision", "fall" or "success" when it ends the episode
             (None otherwise; the caller decides what a timeout is).
         """
-        spec, scene = self.spec, self.scene
-        true_pose = scene.pose
-        pose = true_pose + self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
+        nominal, observation = self.observe(nominal)
+        decision = self.filter(nominal, observation)
+        self.controller.step(decision.twist)
+        return self.conclude(nominal, observation, decision)
+
+    def observe(self, nominal: np.ndarray | None = None) -> tuple[np.ndarray, Observation]:
+        """The first part of a step: the pose estimate, the scan when one is due and the nominal
+        twist (the planner's unless given), as the filter will see them: (nominal (2,), observation)."""
+        spec = self.spec
+        self._true_pose = self.scene.pose
+        pose = self._true_pose + self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
         if self.index % self._scan_every == 0:
             self._scan, self._scan_pose, self._scan_index = self.lidar.scan(), pose, self.index
         if nominal is None:
             nominal = self.planner(pose, self._scan)
         age = (self.index - self._scan_index) * spec.control_period
-        nominal = np.asarray(nominal, dtype=float)
         relative = to_origin_frame(pose, self._scan_pose)
-        observation = Observation(relative, self._scan, age, pose, self._previous)
-        twist, active, record = self.filter(nominal, observation)
-        self.controller.step(twist)
+        return np.asarray(nominal, dtype=float), Observation(relative, self._scan, age, pose, self._previous)
+
+    def conclude(self, nominal: np.ndarray, observation: Observation, decision: Decision) -> Step:
+        """The last part of a step, after the controller followed ``decision``'s twist: the outcome."""
+        scene, twist = self.scene, decision.twist
         self._previous, self.index = twist, self.index + 1
         outcome = None
         if scene.in_collision():
             outcome = "collision"
         elif scene.fallen():
             outcome = "fall"
-        elif np.hypot(*(scene.pose[:2] - self.goal)) < spec.goal_radius:
+        elif np.hypot(*(scene.pose[:2] - self.goal)) < self.spec.goal_radius:
             outcome = "success"
         return Step(
-            pose=true_pose,
+            pose=self._true_pose,
             nominal=nominal,
             applied=np.asarray(twist, dtype=float),
-            active=bool(active),
+            active=bool(decision.active),
             clearance=self._clearance(scene.pose[:2]),
             speed=float(np.hypot(*scene.velocity[:2])),
-            scan=self._scan,
+            scan=observation.scan,
             scan_pose=self._scan_pose,
-            scan_age=age,
-            record=record,
+            scan_age=observation.scan_age,
+            record=decision.record,
             outcome=outcome,
         )
 
@@ -129,15 +143,20 @@ def run_episode(
 ) -> EpisodeResult:
     """Runs one episode to its end; deterministic for a given spec (see ``Episode`` for the args)."""
     episode = Episode(spec, value_function, grids)
-    steps, outcome = [], "timeout"
-    for _ in range(int(round(spec.timeout / spec.control_period))):
+    steps = []
+    for _ in range(episode.max_steps):
         steps.append(episode.step())
         if steps[-1].outcome is not None:
-            outcome = steps[-1].outcome
             break
+    return episode_result(episode, steps)
+
+
+def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
+    """The result of ``episode`` from its steps (the last one's outcome, or a timeout)."""
+    outcome = steps[-1].outcome if steps and steps[-1].outcome is not None else "timeout"
     result = EpisodeResult(
         outcome=outcome,
-        duration=len(steps) * spec.control_period,
+        duration=len(steps) * episode.spec.control_period,
         **{
             name: np.array([getattr(s, key) for s in steps]).reshape(len(steps), *shape)
             for name, key, shape in (
@@ -154,7 +173,7 @@ def run_episode(
         records=[s.record for s in steps if s.record is not None],
         delta=episode.filter.delta,
     )
-    result.metrics = episode_metrics(result, spec.control_period)
+    result.metrics = episode_metrics(result, episode.spec.control_period)
     return result
 
 
