@@ -183,6 +183,27 @@ class FaultCounts:
     interventions: int = 0
 
 
+@dataclass(frozen=True)
+class Query:
+    """What one step of ``SafetyFilter`` asks its value function, and keeps for its decision.
+
+    Attributes:
+        nominal: (2,) the nominal twist (v m/s, w rad/s).
+        relative_state: (3,) x_r.
+        scan: (num_rays,) the cleaned scan (m).
+        bound: (2,) the disturbance bound of this step.
+        clipped: whether the estimator clipped the bound to the trained range.
+        faulty_rays: readings treated as faults.
+    """
+
+    nominal: np.ndarray
+    relative_state: np.ndarray
+    scan: np.ndarray
+    bound: np.ndarray
+    clipped: bool
+    faulty_rays: int
+
+
 class SafetyFilter:
     """Filters nominal twists with a calibrated ``ValueFunction``.
 
@@ -339,6 +360,21 @@ class SafetyFilter:
         Returns:
             The twist to apply (2,) and the record of the decision.
         """
+        query = self.query(nominal, relative_state, scan, scan_age, pose, applied_twist)
+        value, grad = self.value_function(query.relative_state, query.bound, query.scan)
+        return self.decide(query, value, grad)
+
+    def query(
+        self,
+        nominal: np.ndarray,
+        relative_state: np.ndarray,
+        scan: np.ndarray,
+        scan_age: float = 0.0,
+        pose: np.ndarray | None = None,
+        applied_twist: np.ndarray | None = None,
+    ) -> Query:
+        """The first part of a step (arguments as ``__call__``'s): the cleaned scan and this step's
+        bound (the estimator is updated), which the value function is then queried at."""
         nominal = np.asarray(nominal, dtype=np.float64)
         relative_state = np.asarray(relative_state, dtype=np.float64)
         if nominal.shape != (2,) or relative_state.shape != (3,):
@@ -348,7 +384,13 @@ class SafetyFilter:
             )
         cleaned, faulty = self.clean_scan(scan, scan_age)
         bound, clipped = self.disturbance_bound(pose, applied_twist)
-        value, grad = self.value_function(relative_state, bound, cleaned)
+        return Query(nominal, relative_state, cleaned, bound, clipped, faulty)
+
+    def decide(self, query: Query, value: float, grad: np.ndarray) -> tuple[np.ndarray, FilterRecord]:
+        """The last part of a step: the twist (2,) and record for ``query`` given V_psi (m) and
+        dV_psi/dx_r (3,) there (from one query, or one row of a batch)."""
+        nominal, relative_state, cleaned = query.nominal, query.relative_state, query.scan
+        bound, clipped, faulty = query.bound, query.clipped, query.faulty_rays
         value, grad = float(value), np.array(grad, dtype=np.float64)
         self.faults.steps += 1
         if value > self.delta:

@@ -8,6 +8,7 @@ is the deployment contract (``ocr_vn.spec.DeploymentSpec``).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -179,6 +180,46 @@ class ValueFunction:
             )
         value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
         return (value[0], grad[0]) if single else (value, grad)
+
+    @functools.cached_property
+    def exact_rows(self) -> int:
+        """The most rows per call (at most 16) whose outputs equal one-row queries' bit for bit.
+
+        ONNX Runtime's vectorised element-wise kernels (the SIREN head's softplus) round the rows
+        that fill a whole SIMD packet differently, by up to one float32 ulp, from the scalar loop
+        that a one-row query and a batch's last rows take; a call of fewer rows than a packet
+        takes the scalar loop throughout. Found once by probing 48 random valid rows (each width
+        that rounds differently shows it on about a quarter of them).
+        """
+        rng = np.random.default_rng(0)
+        lidar, probes = self.spec.lidar, 48
+        state = rng.uniform(-1.0, 1.0, (probes, 3))
+        bound = rng.uniform(self._bound_lo, self._bound_hi, (probes, 2))
+        scan = rng.uniform(lidar.min_range, lidar.max_range, (probes, lidar.num_rays))
+        singles = [self(state[i], bound[i], scan[i]) for i in range(probes)]
+        value = np.array([v for v, _ in singles])
+        grad = np.array([g for _, g in singles])
+        for rows in range(2, 17):
+            for start in range(0, probes - rows + 1, rows):
+                part = slice(start, start + rows)
+                batch_value, batch_grad = self(state[part], bound[part], scan[part])
+                if not (np.array_equal(batch_value, value[part]) and np.array_equal(batch_grad, grad[part])):
+                    return rows - 1
+        return 16
+
+    def exact_batch(
+        self, state: np.ndarray, disturbance_bound: np.ndarray, lidar: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``__call__`` on a batch (B, ...) in calls of ``exact_rows`` rows: V (B,) and dV/dx_r (B, 3),
+        each row equal bit for bit to its one-row query (so batched episodes match single ones)."""
+        rows, count = self.exact_rows, len(state)
+        parts = [
+            self(state[i : i + rows], disturbance_bound[i : i + rows], lidar[i : i + rows])
+            for i in range(0, count, rows)
+        ]
+        if not parts:
+            return np.zeros(0, dtype=np.float32), np.zeros((0, 3), dtype=np.float32)
+        return np.concatenate([v for v, _ in parts]), np.concatenate([g for _, g in parts])
 
     def _bound_single(self, state, disturbance_bound, lidar) -> bool:
         """Copies one query into the bound buffers and says whether it is valid.
