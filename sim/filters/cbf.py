@@ -6,6 +6,8 @@ the QP keeps dh/dt >= -alpha h.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from ocr_vn.runtime.qp import solve_halfspace_qp
@@ -38,11 +40,38 @@ class BarrierFilter:
         self.lo, self.hi, self.alpha, self.margin = lo, hi, alpha, margin
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
+        return self.decide_many([self], [nominal], [observation])[0]
+
+    def condition(self, observation: Observation) -> tuple[np.ndarray, float]:
+        """The barrier condition a . u >= b of this step: a (2,) and b (m/s)."""
         scan = np.where(np.isfinite(observation.scan), observation.scan, 0.0)
         nearest = int(np.argmin(scan))
         h = scan[nearest] - self.robot_radius - self.margin
-        a = np.array([-np.cos(self.bearings[nearest]), 0.0])
-        if a @ nominal >= -self.alpha * h:
-            return Decision(nominal, False)
-        twist, _ = solve_halfspace_qp(nominal, a, -self.alpha * h, self.lo, self.hi)
-        return Decision(twist, True)
+        return np.array([-np.cos(self.bearings[nearest]), 0.0]), -self.alpha * h
+
+    @classmethod
+    def decide_many(
+        cls,
+        filters: Sequence[BarrierFilter],
+        nominals: Sequence[np.ndarray],
+        observations: Sequence[Observation],
+    ) -> list[Decision]:
+        """The decisions of many episodes' CBFs at one step: one QP call for all that intervene
+        (per control box). The QP's rows do not mix, so each decision is its own call's."""
+        decisions: list[Decision | None] = [None] * len(filters)
+        boxes: dict[tuple, list[tuple[int, np.ndarray, float]]] = {}
+        for i, (f, nominal, observation) in enumerate(zip(filters, nominals, observations, strict=True)):
+            a, b = f.condition(observation)
+            if a @ nominal >= b:
+                decisions[i] = Decision(nominal, False)
+            else:
+                boxes.setdefault((*f.lo, *f.hi), []).append((i, a, b))
+        for box, members in boxes.items():
+            rows = [i for i, _, _ in members]
+            twists, _ = solve_halfspace_qp(
+                np.array([nominals[i] for i in rows]), np.array([a for _, a, _ in members]),
+                np.array([b for _, _, b in members]), np.array(box[:2]), np.array(box[2:]),
+            )  # fmt: skip
+            for i, twist in zip(rows, twists, strict=True):
+                decisions[i] = Decision(twist, True)
+        return decisions

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -38,6 +38,43 @@ class RuntimeFilter:
         )  # fmt: skip
         return Decision(twist, record.active, record)
 
+    @classmethod
+    def decide_many(
+        cls,
+        filters: Sequence[RuntimeFilter],
+        nominals: Sequence[np.ndarray],
+        observations: Sequence[Observation],
+    ) -> list[Decision]:
+        """The decisions of many episodes' filters at one step, one batched network query per model.
+
+        Each filter's query and decision are its own call's (``SafetyFilter.query`` and
+        ``decide``); the rows go through ``ValueFunction.exact_batch``, so every decision equals
+        the one ``__call__`` would make, bit for bit.
+        """
+        queries = [
+            f.safety.query(
+                n, o.relative_state, o.scan, o.scan_age, o.pose, o.applied_twist
+            )
+            for f, n, o in zip(filters, nominals, observations, strict=True)
+        ]  # fmt: skip
+        answers: list[tuple[float, np.ndarray] | None] = [None] * len(filters)
+        models: dict[int, list[int]] = {}
+        for i, f in enumerate(filters):
+            models.setdefault(id(f.safety.value_function), []).append(i)
+        for members in models.values():
+            value, grad = filters[members[0]].safety.value_function.exact_batch(
+                np.array([queries[i].relative_state for i in members]),
+                np.array([queries[i].bound for i in members]),
+                np.array([queries[i].scan for i in members]),
+            )
+            for row, i in enumerate(members):
+                answers[i] = (value[row], grad[row])
+        decisions = []
+        for f, query, (value, grad) in zip(filters, queries, answers, strict=True):
+            twist, record = f.safety.decide(query, value, grad)
+            decisions.append(Decision(twist, record.active, record))
+        return decisions
+
 
 class OracleFilter(RuntimeFilter):
     """The runtime filter on the exact value: the one filter that reads the simulator's truth.
@@ -48,6 +85,8 @@ class OracleFilter(RuntimeFilter):
         true_pose: () -> (3,) the robot's true pose now, given at construction (an ``Observation``
             never carries it).
     """
+
+    decide_many = None  # the exact value is no network: each episode calls its own
 
     def __init__(self, safety: SafetyFilter, exact: ExactValue, true_pose: Callable[[], np.ndarray]):
         super().__init__(safety)

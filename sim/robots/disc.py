@@ -191,21 +191,26 @@ class Tracker:
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
-        step_trackers([self], np.asarray(twist, dtype=float)[None])
+        self.step_many([self], np.asarray(twist, dtype=float)[None])
+
+    @staticmethod
+    def step_many(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
+        """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
+
+        The force law runs once for all robots per substep, each scene then takes its own
+        ``mj_step``: one implementation for one robot (``step``) and for episodes in lockstep,
+        with the same floating-point operations per robot either way.
+        """
+        groups: dict[int, list[int]] = {}
+        for i, tracker in enumerate(trackers):
+            groups.setdefault(tracker.substeps, []).append(i)
+        twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
+        for substeps, members in groups.items():
+            _follow([trackers[i] for i in members], twists[members], substeps)
 
 
-def step_trackers(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
-    """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
-
-    The force law runs once for all robots per substep, each scene then takes its own
-    ``mj_step``: one implementation for one robot (``Tracker.step``) and for episodes in lockstep,
-    with the same floating-point operations per robot either way. The trackers must share their
-    number of substeps.
-    """
-    substeps = {t.substeps for t in trackers}
-    if len(substeps) != 1:
-        raise ValueError(f"trackers in one call must share their substeps, got {sorted(substeps)}")
-    twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
+def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
+    """``Tracker.step_many`` for trackers of ``substeps`` physics steps per control period."""
     for tracker, twist in zip(trackers, twists, strict=True):
         if tracker.spec.lag > 0:
             alpha = tracker.control_period / (tracker.spec.lag + tracker.control_period)
@@ -219,7 +224,7 @@ def step_trackers(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
     force_limit = np.array([t._force_limit for t in trackers])
     torque_limit = np.array([t._torque_limit for t in trackers])
     scenes = [(t.scene.model, t.scene.data) for t in trackers]
-    for _ in range(substeps.pop()):
+    for _ in range(substeps):
         yaw = np.array([data.qpos[2] for _, data in scenes])
         velocity = np.array([data.qvel[:3] for _, data in scenes])
         desired = v[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
