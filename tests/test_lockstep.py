@@ -1,0 +1,117 @@
+"""Episodes in lockstep (``sim.benchmark.lockstep``) equal ``run_episode``'s, bit for bit.
+
+One lockstep batch mixes scenes, planners, policies and every filter, with episodes that collide
+early and drop out while others run on; each result must equal its serial run in outcome,
+duration, every step array and every filter record. Equality is exact (tolerance 0, which
+implies the issue's 1e-9): the batched paths run each row through the same floating-point
+operations, and the network's rows go through ``ValueFunction.exact_batch``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ocr_vn.runtime import ValueFunction
+from sim.benchmark.conditions import trial_condition
+from sim.benchmark.lockstep import run_lockstep
+from sim.episode import run_episode
+from sim.filters import FILTERS
+from sim.filters.grids import OracleGrids
+from sim.planners import PLANNERS
+from sim.robots.disc import TRACKERS
+from sim.types import EpisodeResult, EpisodeSpec
+
+PILLAR = np.array([[0.0, 0.0, 0.8]])  # close ahead, so that every filter decides within the episode
+START = (-1.6, 0.0, 0.0)
+STEP_ARRAYS = ("poses", "nominal", "applied", "active", "clearance", "speed", "scans", "scan_poses")
+
+
+@pytest.fixture(scope="module")
+def value_function(exported_smoke: Path) -> ValueFunction:
+    return ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx")
+
+
+def cells() -> list[EpisodeSpec]:
+    """Every planner x disc policy x filter before the pillar, and longer runs on a hard benchmark
+    scene (its payload and friction, pose noise: the estimator fills and its bound moves)."""
+    short = [
+        EpisodeSpec(PILLAR, planner=p, policy=q, filter=f, start=START, timeout=2.4, seed=3)
+        for p in PLANNERS for q in TRACKERS for f in FILTERS
+    ]  # fmt: skip
+    hard = trial_condition(0, "hard", 2)
+    base = EpisodeSpec(hard.obstacles, payload=hard.payload, friction=hard.friction, timeout=7.0, seed=2)
+    long = [
+        replace(base, planner=p, policy=q, filter=f, pose_noise=(0.01, 0.01, 0.005))
+        for p in ("NVE", "HMN") for q in TRACKERS for f in ("ocr", "ocr_no_cal", "cbf", "none")
+    ]  # fmt: skip
+    long += [
+        replace(base, planner="NVE", filter="ocr", objective="turn"),
+        replace(base, filter="ocr_no_de", delta=0.2),
+    ]
+    return short + long
+
+
+def assert_equal(serial: EpisodeResult, lockstep: EpisodeResult, spec: EpisodeSpec) -> None:
+    cell = f"{spec.planner}/{spec.policy}/{spec.filter} over {len(spec.obstacles)} obstacles"
+    assert (lockstep.outcome, lockstep.duration, lockstep.delta) == (
+        serial.outcome,
+        serial.duration,
+        serial.delta,
+    ), cell
+    for name in STEP_ARRAYS:
+        np.testing.assert_array_equal(
+            getattr(lockstep, name), getattr(serial, name), err_msg=f"{cell}: {name}"
+        )
+    assert len(lockstep.records) == len(serial.records), cell
+    for a, b in zip(lockstep.records, serial.records, strict=True):
+        for field in fields(a):
+            np.testing.assert_array_equal(
+                getattr(a, field.name), getattr(b, field.name), err_msg=f"{cell}: {field.name}"
+            )
+    np.testing.assert_equal(lockstep.metrics, serial.metrics, err_msg=cell)
+
+
+def test_episodes_in_lockstep_equal_their_serial_runs(value_function: ValueFunction) -> None:
+    specs, grids = cells(), OracleGrids()
+    serial = [run_episode(spec, value_function, grids) for spec in specs]
+    ended = []
+    lockstep = run_lockstep(specs, value_function, grids, done=lambda i, result: ended.append(i))
+    assert sorted(ended) == list(range(len(specs)))
+    for spec, a, b in zip(specs, serial, lockstep, strict=True):
+        assert_equal(a, b, spec)
+    outcomes = {r.outcome for r in serial}
+    # the batch held episodes that ended early (and dropped out) beside ones that ran to the timeout
+    assert "timeout" in outcomes and outcomes & {"collision", "success"}, outcomes
+    assert any(r.records and any(rec.active for rec in r.records) for r in serial)  # the filters intervened
+    assert len({r.duration for r in serial}) > 2
+
+
+def test_the_network_rows_of_a_batch_equal_single_queries(value_function: ValueFunction) -> None:
+    """``exact_batch`` over more rows than ``exact_rows`` equals one query per row, bit for bit."""
+    rng = np.random.default_rng(5)
+    spec, count = value_function.spec, 23
+    state = rng.uniform(-1.0, 1.0, (count, 3))
+    bound = rng.uniform(spec.disturbance_lo, spec.disturbance_hi, (count, 2))
+    scan = rng.uniform(spec.lidar.min_range, spec.lidar.max_range, (count, spec.lidar.num_rays))
+    value, grad = value_function.exact_batch(state, bound, scan)
+    assert 1 <= value_function.exact_rows <= 16 and value.shape == (count,) and grad.shape == (count, 3)
+    for i in range(count):
+        one_value, one_grad = value_function(state[i], bound[i], scan[i])
+        assert value[i] == one_value and np.array_equal(grad[i], one_grad), i
+
+
+def test_a_go1_episode_in_lockstep_equals_its_serial_run(value_function: ValueFunction) -> None:
+    if importlib.util.find_spec("mujoco_playground") is None:
+        pytest.skip("the Go1 model needs `pip install --no-deps playground==0.2.0`")
+    specs = [
+        EpisodeSpec(PILLAR, planner="NVE", policy=policy, filter="ocr", start=START, timeout=1.0)
+        for policy in ("go1", "agile")
+    ]
+    serial = [run_episode(spec, value_function) for spec in specs]
+    for spec, a, b in zip(specs, serial, run_lockstep(specs, value_function), strict=True):
+        assert_equal(a, b, spec)
