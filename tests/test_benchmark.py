@@ -24,15 +24,21 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture
 def episode_counter(monkeypatch) -> list:
-    """The specs of the episodes the benchmark runs (in this process: the smoke run has one worker)."""
+    """The specs of the episodes the benchmark runs, by either engine (in this process: the smoke
+    run has one worker)."""
     specs = []
-    real = sim.benchmark.runner.run_episode
+    serial, lockstep = sim.benchmark.runner.run_episode, sim.benchmark.runner.lockstep_results
 
     def counting(spec, *args, **kwargs):
         specs.append(spec)
-        return real(spec, *args, **kwargs)
+        return serial(spec, *args, **kwargs)
+
+    def counting_batch(batch, *args, **kwargs):
+        specs.extend(batch)
+        return lockstep(batch, *args, **kwargs)
 
     monkeypatch.setattr(sim.benchmark.runner, "run_episode", counting)
+    monkeypatch.setattr(sim.benchmark.runner, "lockstep_results", counting_batch)
     return specs
 
 
@@ -90,10 +96,11 @@ def test_smoke_benchmark_writes_every_output_and_pairs_trials(
     assert recording.suffix == ".mcap" and recording.stat().st_size > 0
 
 
+@pytest.mark.parametrize("engine", ["lockstep", "serial"])
 def test_a_resumed_run_adds_nothing_and_recomputes_only_what_is_missing(
-    compose_config, exported_smoke: Path, tmp_path: Path, episode_counter: list
+    compose_config, exported_smoke: Path, tmp_path: Path, episode_counter: list, engine: str
 ) -> None:
-    cfg = smoke_benchmark(compose_config, exported_smoke, tmp_path)
+    cfg = smoke_benchmark(compose_config, exported_smoke, tmp_path, f"benchmark.engine={engine}")
     benchmark(cfg)
     assert len(episode_counter) == 2 * 3  # scenes x filters
     before = (tmp_path / "trials.csv").read_text()
@@ -106,6 +113,52 @@ def test_a_resumed_run_adds_nothing_and_recomputes_only_what_is_missing(
     assert (tmp_path / "trials.csv").read_text() == before  # episodes are deterministic
     with pytest.raises(ValueError, match="other settings"):
         benchmark(smoke_benchmark(compose_config, exported_smoke, tmp_path, "benchmark.timeout=5.0"))
+
+
+def test_the_lockstep_engine_writes_the_serial_engines_files(
+    compose_config, exported_smoke: Path, tmp_path: Path
+) -> None:
+    """Both engines leave the same trials, summary and saved trajectories (so report, resume and
+    replay read them alike); lockstep batches of two scenes cut the smoke run's three scenes 2 + 1."""
+    trials = ["benchmark.trials=3", "benchmark.lockstep_scenes=2"]
+    for engine in ("serial", "lockstep"):
+        benchmark(
+            smoke_benchmark(
+                compose_config, exported_smoke, tmp_path / engine, f"benchmark.engine={engine}", *trials
+            )
+        )
+    for name in ("trials.csv", "summary.csv", "settings.json"):
+        assert (tmp_path / "lockstep" / name).read_text() == (tmp_path / "serial" / name).read_text(), name
+    saved = [
+        read_trajectories(tmp_path / engine / "trajectories" / "hard_0000.npz")
+        for engine in ("serial", "lockstep")
+    ]
+    for a, b in zip(saved[0].episodes, saved[1].episodes, strict=True):
+        assert (a.filter, a.outcome) == (b.filter, b.outcome)
+        np.testing.assert_array_equal(a.poses, b.poses)
+
+
+def test_a_killed_lockstep_batch_keeps_the_scenes_it_finished(
+    compose_config, exported_smoke: Path, tmp_path: Path, episode_counter: list, monkeypatch
+) -> None:
+    """Each scene's file is written when its last episode ends, so a batch killed midway leaves the
+    finished scenes on disk and the rerun runs only the others."""
+    cfg = smoke_benchmark(compose_config, exported_smoke, tmp_path, "benchmark.lockstep_scenes=2")
+    real = sim.benchmark.runner.write_scene
+
+    def killed_after_one(settings, difficulty, trial, *args):
+        if list((tmp_path / "trials").glob("*.csv")):
+            raise KeyboardInterrupt
+        return real(settings, difficulty, trial, *args)
+
+    monkeypatch.setattr(sim.benchmark.runner, "write_scene", killed_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        benchmark(cfg)
+    (finished,) = [p.name for p in (tmp_path / "trials").glob("*.csv")]
+    monkeypatch.setattr(sim.benchmark.runner, "write_scene", real)
+    benchmark(cfg)
+    assert len(episode_counter) == 2 * 3 + 3  # the rerun ran the unfinished scene alone
+    assert {s.seed for s in episode_counter[6:]} == {1 - int(finished[-5])}
 
 
 def test_scenes_are_a_pure_function_of_seed_difficulty_and_index() -> None:

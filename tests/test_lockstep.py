@@ -18,7 +18,7 @@ import pytest
 
 from ocr_vn.runtime import ValueFunction
 from sim.benchmark.conditions import trial_condition
-from sim.benchmark.lockstep import run_lockstep
+from sim.benchmark.lockstep import lockstep_results, run_lockstep
 from sim.episode import run_episode
 from sim.filters import FILTERS
 from sim.filters.grids import OracleGrids
@@ -79,9 +79,9 @@ def assert_equal(serial: EpisodeResult, lockstep: EpisodeResult, spec: EpisodeSp
 def test_episodes_in_lockstep_equal_their_serial_runs(value_function: ValueFunction) -> None:
     specs, grids = cells(), OracleGrids()
     serial = [run_episode(spec, value_function, grids) for spec in specs]
-    ended = []
-    lockstep = run_lockstep(specs, value_function, grids, done=lambda i, result: ended.append(i))
-    assert sorted(ended) == list(range(len(specs)))
+    ended = [i for i, _ in lockstep_results(specs, value_function, grids)]
+    assert sorted(ended) == list(range(len(specs))) and ended != sorted(ended)  # yielded as they end
+    lockstep = run_lockstep(specs, value_function, grids)
     for spec, a, b in zip(specs, serial, lockstep, strict=True):
         assert_equal(a, b, spec)
     outcomes = {r.outcome for r in serial}

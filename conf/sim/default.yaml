@@ -12,3 +12,5 @@ seed: 0
 workers: 2         # joblib processes, one per core
 deltas: null       # [m, ...]: run ocr and ocr_no_de at each level (one exported file); null: calibrated
 saved_scenes: 1    # per difficulty, the first scenes whose trajectories are saved for the figures
+engine: lockstep   # lockstep: a batch's episodes advance together (the same trials as serial, bit for bit)
+lockstep_scenes: 8 # scenes per lockstep batch, one batch per worker at a time

@@ -1,6 +1,6 @@
 """Episodes in lockstep: many episodes advance together, one control step at a time (issue 21).
 
-``run_lockstep`` builds one ``sim.episode.Episode`` per spec and steps them all with the parts
+``lockstep_results`` builds one ``sim.episode.Episode`` per spec and steps them all with the parts
 of ``Episode.step``: each episode's ``observe`` (pose estimate, LiDAR, planner), then the
 filters' decisions for all of them, then the low-level controllers, then each ``conclude``;
 an episode that ends drops out. Where a filter or controller class offers a ``decide_many`` or
@@ -14,14 +14,14 @@ on more rows, with the same floating-point operations per row (the network's row
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
 from ocr_vn.runtime import ValueFunction
 from sim.episode import Episode, episode_result
 from sim.filters.grids import OracleGrids
-from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation
+from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation, Step
 
 
 def _grouped(items: Sequence, method: str) -> dict[tuple, list[int]]:
@@ -59,32 +59,26 @@ def follow(episodes: Sequence[Episode], decisions: Sequence[Decision]) -> None:
             many([controllers[i] for i in members], np.array([decisions[i].twist for i in members]))
 
 
-def run_lockstep(
+def lockstep_results(
     specs: Sequence[EpisodeSpec],
     value_function: ValueFunction | None = None,
     grids: OracleGrids | None = None,
-    done: Callable[[int, EpisodeResult], None] | None = None,
-) -> list[EpisodeResult]:
-    """Runs the episodes of ``specs`` in lockstep to their ends; each equals ``run_episode``'s.
+) -> Iterator[tuple[int, EpisodeResult]]:
+    """Runs the episodes of ``specs`` in lockstep, yielding (index into ``specs``, result) as each
+    ends, so that a caller can write a scene as soon as its last episode is over and keeps no
+    finished result it does not want.
 
     Args:
         specs: the episodes (any mix of scenes, planners, policies and filters).
         value_function, grids: as ``run_episode``'s (one grid cache serves every scene).
-        done: called with (index into ``specs``, result) as each episode ends, so a caller can
-            write a scene's results as soon as its last episode is over.
-
-    Returns:
-        The results, in the order of ``specs``.
     """
     grids = OracleGrids() if grids is None else grids
-    episodes = [Episode(spec, value_function, grids) for spec in specs]
-    steps: list[list] = [[] for _ in episodes]
-    results: list[EpisodeResult | None] = [None] * len(episodes)
+    episodes: list[Episode | None] = [Episode(spec, value_function, grids) for spec in specs]
+    steps: list[list[Step]] = [[] for _ in episodes]
+    for i, episode in enumerate(episodes):
+        if episode.max_steps == 0:
+            yield i, episode_result(episode, [])
     live = [i for i, e in enumerate(episodes) if e.max_steps > 0]
-    for i in set(range(len(episodes))) - set(live):
-        results[i] = episode_result(episodes[i], [])
-        if done is not None:
-            done(i, results[i])
     while live:
         running = [episodes[i] for i in live]
         observed = [e.observe() for e in running]
@@ -94,14 +88,22 @@ def run_lockstep(
         for i, episode, (nominal, observation), decision in zip(
             live, running, observed, decisions, strict=True
         ):
-            step = episode.conclude(nominal, observation, decision)
-            steps[i].append(step)
-            if step.outcome is None and len(steps[i]) < episode.max_steps:
+            steps[i].append(episode.conclude(nominal, observation, decision))
+            if steps[i][-1].outcome is None and len(steps[i]) < episode.max_steps:
                 still.append(i)
-                continue
-            results[i] = episode_result(episode, steps[i])
-            steps[i] = []  # the result holds the arrays now
-            if done is not None:
-                done(i, results[i])
+            else:
+                yield i, episode_result(episode, steps[i])
+                steps[i], episodes[i] = [], None  # the result holds the arrays now
         live = still
+
+
+def run_lockstep(
+    specs: Sequence[EpisodeSpec],
+    value_function: ValueFunction | None = None,
+    grids: OracleGrids | None = None,
+) -> list[EpisodeResult]:
+    """Every result of ``lockstep_results``, in the order of ``specs``; each equals ``run_episode``'s."""
+    results: list[EpisodeResult | None] = [None] * len(specs)
+    for i, result in lockstep_results(specs, value_function, grids):
+        results[i] = result
     return results

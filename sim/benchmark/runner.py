@@ -3,9 +3,12 @@
 Trials run over difficulty (Table V) x controller (planner + low-level policy) x filter (x delta,
 ``benchmark.deltas``, for the filters whose level a sweep overrides). Trial i of a difficulty is
 one scene (``sim.benchmark.conditions``), shared by every controller and filter. Work is split by scene: one
-task runs every episode of its scene, sharing the oracle's exact grids (cached under
-``oracle/``), saves the trajectories of the first ``saved_scenes`` scenes and writes
-``trials/<difficulty>_<i>.csv`` last, so a rerun runs only the scenes without one and never
+task runs every episode of its scene (with ``benchmark.engine=lockstep``, the default, one task
+runs a batch of ``lockstep_scenes`` scenes whose episodes advance together,
+``sim.benchmark.lockstep``, with the same trials as the serial engine bit for bit), sharing the
+oracle's exact grids (cached under ``oracle/``), saves the trajectories of the first
+``saved_scenes`` scenes and writes ``trials/<difficulty>_<i>.csv`` last (in lockstep, as soon as
+the scene's last episode ends), so a rerun runs only the scenes without one and never
 duplicates one. The aggregation reads every scene file in the folder and writes ``trials.csv``,
 ``summary.csv`` and the calibrated levels, and ``sim.benchmark.report`` turns what is on disk into
 ``report.md`` and the figures, so the jobs of a Hydra multirun
@@ -18,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +32,8 @@ from tqdm import tqdm
 
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.utils import atomic_write_text, wilson_interval
-from sim.benchmark.conditions import trial_condition
+from sim.benchmark.conditions import Condition, trial_condition
+from sim.benchmark.lockstep import lockstep_results
 from sim.benchmark.report import write_report
 from sim.benchmark.results import (
     TRIAL_FIELDS,
@@ -59,14 +64,56 @@ def _row(difficulty: str, trial: int, spec: EpisodeSpec, result: EpisodeResult) 
 
 
 def run_scene(settings: BenchmarkSpec, difficulty: str, trial: int) -> Path:
-    """Every episode of one scene; writes its trajectories (if saved) and then its rows, atomically."""
+    """Every episode of one scene, one after another; writes the scene's files (``write_scene``)."""
     out = Path(settings.output_dir)
     condition = trial_condition(settings.seed, difficulty, trial)
     value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
     grids = OracleGrids(out / "oracle")
+    specs = list(settings.episodes(condition, trial))
+    results = [run_episode(spec, value_function, grids) for spec in specs]
+    return write_scene(settings, difficulty, trial, condition, specs, results)
+
+
+def run_scenes_in_lockstep(settings: BenchmarkSpec, scenes: list[tuple[str, int]]) -> list[Path]:
+    """Every episode of ``scenes`` (difficulty, trial) in lockstep (``sim.benchmark.lockstep``);
+    each scene's files are written as soon as its last episode ends, so a killed run keeps them."""
+    out = Path(settings.output_dir)
+    value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
+    conditions = {scene: trial_condition(settings.seed, *scene) for scene in scenes}
+    specs, owners = [], []
+    for scene in scenes:
+        for spec in settings.episodes(conditions[scene], scene[1]):
+            specs.append(spec)
+            owners.append(scene)
+    pending = Counter(owners)
+    finished: dict[tuple[str, int], dict[int, EpisodeResult]] = {scene: {} for scene in scenes}
+    written = []
+    for index, result in lockstep_results(specs, value_function, OracleGrids(out / "oracle")):
+        scene = owners[index]
+        finished[scene][index] = result
+        pending[scene] -= 1
+        if pending[scene] == 0:
+            done = sorted(finished.pop(scene).items())
+            written.append(
+                write_scene(
+                    settings, *scene, conditions[scene], [specs[i] for i, _ in done], [r for _, r in done]
+                )
+            )
+    return written
+
+
+def write_scene(
+    settings: BenchmarkSpec,
+    difficulty: str,
+    trial: int,
+    condition: Condition,
+    specs: list[EpisodeSpec],
+    results: list[EpisodeResult],
+) -> Path:
+    """Writes one scene's trajectories (if saved) and then its rows, atomically; returns the rows' file."""
+    out = Path(settings.output_dir)
     rows, saved = [], []
-    for spec in settings.episodes(condition, trial):
-        result = run_episode(spec, value_function, grids)
+    for spec, result in zip(specs, results, strict=True):
         rows.append(_row(difficulty, trial, spec, result))
         if trial < settings.saved_scenes:
             saved.append(
@@ -137,14 +184,18 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
     tasks = [(d, i) for d in settings.difficulties for i in range(settings.trials)]
     missing = [(d, i) for d, i in tasks if not (out / "trials" / f"{d}_{i:04d}.csv").exists()]
     log.info(
-        "%d scenes, %d already done, %d to run on %d workers",
-        len(tasks), len(tasks) - len(missing), len(missing), settings.workers,
+        "%d scenes, %d already done, %d to run on %d workers (%s)",
+        len(tasks), len(tasks) - len(missing), len(missing), settings.workers, settings.engine,
     )  # fmt: skip
-    jobs = Parallel(n_jobs=settings.workers, return_as="generator_unordered")(
-        delayed(run_scene)(settings, difficulty, trial) for difficulty, trial in missing
-    )
-    for _ in tqdm(jobs, total=len(missing), desc="scenes", unit="scene"):
-        pass
+    if settings.engine == "lockstep":
+        size = settings.lockstep_scenes
+        batches = [missing[i : i + size] for i in range(0, len(missing), size)]
+        jobs = (delayed(run_scenes_in_lockstep)(settings, batch) for batch in batches)
+    else:
+        jobs = (delayed(run_scene)(settings, difficulty, trial) for difficulty, trial in missing)
+    with tqdm(total=len(missing), desc="scenes", unit="scene") as progress:
+        for written in Parallel(n_jobs=settings.workers, return_as="generator_unordered")(jobs):
+            progress.update(len(written) if isinstance(written, list) else 1)
     # every scene in the folder, so that the jobs of a multirun (one per difficulty, say) aggregate together
     rows = read_csv(sorted((out / "trials").glob("*.csv")))
     summary = aggregate(rows)

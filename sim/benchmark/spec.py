@@ -24,6 +24,7 @@ from sim.types import EpisodeSpec
 
 # bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator)
 ROW_FORMAT = 2
+ENGINES = ("lockstep", "serial")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,10 @@ class BenchmarkSpec:
         objective: the filter QP's choice among safe twists (``filter.objective``, one of
             ``ocr_vn.runtime.filter.OBJECTIVES``).
         saved_scenes: per difficulty, the first scenes whose trajectories are saved (for figures).
+        engine: ``lockstep`` (the episodes of ``lockstep_scenes`` scenes advance together,
+            ``sim.benchmark.lockstep``) or ``serial`` (one episode after another); both give the
+            same trials, bit for bit, so the engine is not among the settings a folder stores.
+        lockstep_scenes: scenes per lockstep batch (each worker runs one batch at a time).
     """
 
     onnx: str
@@ -59,6 +64,8 @@ class BenchmarkSpec:
     deltas: tuple[float, ...] | None = None
     objective: str = "paper"
     saved_scenes: int = 1
+    engine: str = "lockstep"
+    lockstep_scenes: int = 8
 
     def __post_init__(self) -> None:
         for name, registry in (
@@ -79,6 +86,9 @@ class BenchmarkSpec:
         check_integer("benchmark.trials", self.trials)
         check_integer("benchmark.workers", self.workers)
         check_integer("benchmark.saved_scenes", self.saved_scenes, least=0)
+        check_integer("benchmark.lockstep_scenes", self.lockstep_scenes)
+        if self.engine not in ENGINES:
+            raise ValueError(f"benchmark.engine {self.engine!r} not found; available: {ENGINES}")
         if not self.timeout > 0:
             raise ValueError(f"benchmark.timeout must be a positive time in s, got {self.timeout}")
         if self.deltas is not None:
