@@ -28,6 +28,9 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
             *model, "--timeout", "0.5", "--skip-box", "--script-scale", "0.05",
             "--figure", str(tmp / "go1.png"),
         ],
+        "bench_lockstep.py": [
+            *model, "--trials", "1", "--timeout", "0.5", "--repeats", "1", "--filters", "none", "ocr", "cbf",
+        ],
         "bench_pairs.py": [
             *grids, "--batches", "2", "--environments", "2", "--origins", "2", "--states", "10",
         ],
