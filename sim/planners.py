@@ -100,10 +100,16 @@ class OccupancyGrid:
 
     def occupied(self, points: np.ndarray) -> np.ndarray:
         """(...,) whether points (..., 2) fall in a blocked cell (outside the map: free)."""
-        cells = np.floor((points - self.lo) / self.resolution).astype(int)
-        inside = np.all((cells >= 0) & (cells < self.shape), axis=-1)
-        clipped = np.clip(cells, 0, np.array(self.shape) - 1)
-        return inside & self.blocked[clipped[..., 0], clipped[..., 1]]
+        return self.occupied_xy(points[..., 0], points[..., 1])
+
+    def occupied_xy(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """``occupied`` for the points' x (...) and y (...) coordinates given apart (m)."""
+        x = np.floor((px - self.lo[0]) / self.resolution).astype(int)
+        y = np.floor((py - self.lo[1]) / self.resolution).astype(int)
+        inside = (x >= 0) & (x < self.shape[0]) & (y >= 0) & (y < self.shape[1])
+        # one flat lookup (cell 0 stands in outside the map, where inside is False)
+        flat = np.where(inside, x * self.shape[1] + y, 0)
+        return inside & self.blocked.ravel()[flat]
 
 
 class PredictiveSampling:
@@ -152,11 +158,11 @@ class PredictiveSampling:
         """Cost (N,) of control sequences (N, steps, 2) from ``pose`` through the unicycle model."""
         heading = pose[2] + self.step_time * np.cumsum(controls[..., 1], axis=1)
         previous = np.concatenate([np.full((len(controls), 1), pose[2]), heading[:, :-1]], axis=1)
-        dx = self.step_time * controls[..., 0] * np.cos(previous)
-        dy = self.step_time * controls[..., 0] * np.sin(previous)
-        xy = pose[:2] + np.stack([np.cumsum(dx, axis=1), np.cumsum(dy, axis=1)], axis=-1)
-        distance = np.hypot(*(xy - self.goal).transpose(2, 0, 1))
-        collisions = self.map.occupied(xy).sum(axis=1)
+        step = self.step_time * controls[..., 0]
+        x = pose[0] + np.cumsum(step * np.cos(previous), axis=1)
+        y = pose[1] + np.cumsum(step * np.sin(previous), axis=1)
+        distance = np.hypot(x - self.goal[0], y - self.goal[1])
+        collisions = self.map.occupied_xy(x, y).sum(axis=1)
         return distance.sum(axis=1) + self.collision_cost * collisions
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
