@@ -188,8 +188,10 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
         len(tasks), len(tasks) - len(missing), len(missing), settings.workers, settings.engine,
     )  # fmt: skip
     if settings.engine == "lockstep":
-        size = settings.lockstep_scenes
-        batches = [missing[i : i + size] for i in range(0, len(missing), size)]
+        # batches of at most lockstep_scenes, as even as the workers need (no worker left with a short tail)
+        count = -(-len(missing) // settings.lockstep_scenes)
+        count = -(-count // settings.workers) * settings.workers
+        batches = [part for part in (missing[i::count] for i in range(count)) if part]
         jobs = (delayed(run_scenes_in_lockstep)(settings, batch) for batch in batches)
     else:
         jobs = (delayed(run_scene)(settings, difficulty, trial) for difficulty, trial in missing)
