@@ -9,3 +9,4 @@ output_dir: ${paths.artifacts}/sim_legged
 policies: [go1]
 filters: [none, ocr, ocr_no_de, oracle, cbf]
 trials: 4          # scenes per difficulty
+engine: serial     # the trot runs per robot, so lockstep measured 0.70-1.05x here (README, "Episodes in lockstep")

@@ -191,22 +191,48 @@ class Tracker:
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
-        self.step_many([self], np.asarray(twist, dtype=float)[None])
+        if self.spec.lag > 0:
+            alpha = self.control_period / (self.spec.lag + self.control_period)
+            self._command = self._command + alpha * (np.asarray(twist, dtype=float) - self._command)
+        else:
+            self._command = np.asarray(twist, dtype=float)
+        model, data = self.scene.model, self.scene.data
+        v, w = self._command
+        for _ in range(self.substeps):
+            yaw = data.qpos[2]
+            desired = v * np.array([np.cos(yaw), np.sin(yaw)])
+            force = self._mass * self.spec.gain * (desired - data.qvel[:2])
+            norm = float(np.hypot(*force))
+            if norm > self._force_limit:
+                force *= self._force_limit / norm
+            torque = np.clip(
+                self._inertia * self.spec.yaw_gain * (w - data.qvel[2]),
+                -self._torque_limit,
+                self._torque_limit,
+            )
+            data.ctrl[:] = (force[0], force[1], torque)
+            mujoco.mj_step(model, data)
+        # contacts after mj_step describe the state before integration; refresh them
+        mujoco.mj_forward(model, data)
 
     @staticmethod
     def step_many(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
         """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
 
-        The force law runs once for all robots per substep, each scene then takes its own
-        ``mj_step``: one implementation for one robot (``step``) and for episodes in lockstep,
-        with the same floating-point operations per robot either way.
+        The force law runs once for all robots per substep (each scene then takes its own
+        ``mj_step``), with ``step``'s floating-point operations per robot, so each robot moves
+        exactly as ``step`` moves it (``tests/test_lockstep.py``). One robot alone takes ``step``:
+        its scalar operations cost half of the array path's overhead at one row.
         """
         groups: dict[int, list[int]] = {}
         for i, tracker in enumerate(trackers):
             groups.setdefault(tracker.substeps, []).append(i)
         twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
         for substeps, members in groups.items():
-            _follow([trackers[i] for i in members], twists[members], substeps)
+            if len(members) == 1:
+                trackers[members[0]].step(twists[members[0]])
+            else:
+                _follow([trackers[i] for i in members], twists[members], substeps)
 
 
 def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
@@ -225,16 +251,17 @@ def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
     torque_limit = np.array([t._torque_limit for t in trackers])
     scenes = [(t.scene.model, t.scene.data) for t in trackers]
     for _ in range(substeps):
-        yaw = np.array([data.qpos[2] for _, data in scenes])
-        velocity = np.array([data.qvel[:3] for _, data in scenes])
-        desired = v[:, None] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
-        force = force_gain[:, None] * (desired - velocity[:, :2])
-        norm = np.hypot(force[:, 0], force[:, 1])
-        # limit / norm where the force exceeds the limit, exactly 1 elsewhere
-        force *= np.divide(force_limit, norm, out=np.ones(len(norm)), where=norm > force_limit)[:, None]
-        torque = np.clip(torque_gain * (w - velocity[:, 2]), -torque_limit, torque_limit)
-        controls = np.concatenate([force, torque[:, None]], axis=1)
-        for (model, data), control in zip(scenes, controls, strict=True):
+        state = np.array([(data.qpos[2], *data.qvel[:3]) for _, data in scenes]).T
+        yaw, vx, vy, yaw_rate = state
+        # force = gain (v (cos, sin) - velocity), scaled back to the limit where it exceeds it
+        fx, fy = force_gain * (v * np.cos(yaw) - vx), force_gain * (v * np.sin(yaw) - vy)
+        norm = np.hypot(fx, fy)
+        scale = np.divide(force_limit, norm, out=np.ones(len(norm)), where=norm > force_limit)
+        fx, fy = fx * scale, fy * scale
+        torque = np.clip(torque_gain * (w - yaw_rate), -torque_limit, torque_limit)
+        for (model, data), control in zip(
+            scenes, zip(fx.tolist(), fy.tolist(), torque.tolist(), strict=True), strict=True
+        ):
             data.ctrl[:] = control
             mujoco.mj_step(model, data)
     # contacts after mj_step describe the state before integration; refresh them
