@@ -60,6 +60,7 @@ def timed(category: str, function):
 
 def instrument() -> None:
     """Wraps the functions of each category (both engines go through the same ones)."""
+    Tracker.step = timed("physics", Tracker.step)
     Tracker.step_many = staticmethod(timed("physics", Tracker.step_many))
     Go1Controller.step = timed("physics", Go1Controller.step)
     MujocoLidar.scan = timed("LiDAR", MujocoLidar.scan)
