@@ -260,6 +260,14 @@ def test_the_benchmark_settings_are_checked_with_their_names(compose_config, tmp
         BenchmarkSpec.from_config(cfg)
     with pytest.raises(ValueError, match="benchmark.trials must be an integer >= 1, got 0"):
         BenchmarkSpec.from_config(smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.trials=0"))
+    with pytest.raises(
+        ValueError, match=r"benchmark.engine 'gpu' not found; available: \('lockstep', 'serial'\)"
+    ):
+        BenchmarkSpec.from_config(smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.engine=gpu"))
+    with pytest.raises(ValueError, match="benchmark.lockstep_scenes must be an integer >= 1, got 0"):
+        BenchmarkSpec.from_config(
+            smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.lockstep_scenes=0")
+        )
     paper = BenchmarkSpec.from_config(compose_config("sim", ["experiment=paper"]))
     assert paper.trials == 100 and "oracle_fixed" in paper.filters and paper.objective == "paper"
 
