@@ -6,10 +6,10 @@ filters' decisions for all of them, then the low-level controllers, then each ``
 an episode that ends drops out. Where a filter or controller class offers a ``decide_many`` or
 ``step_many`` (the OCR filters: one batched network query per model; the CBF: one QP call; the
 disc trackers: the force law for every robot at once), the whole group goes through it in one
-call; everything else is called per robot. Every batched path is its per-robot path's own code
-on more rows, with the same floating-point operations per row (the network's rows go through
+call; everything else is called per robot. Every batched path does, row by row, the
+floating-point operations of its per-robot path (the network's rows go through
 ``ValueFunction.exact_batch``), so each episode's outcome, duration and trajectory equal
-``run_episode``'s for the same spec, bit for bit.
+``run_episode``'s for the same spec, bit for bit (``tests/test_lockstep.py``).
 """
 
 from __future__ import annotations
