@@ -28,6 +28,9 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
             *model, "--timeout", "0.5", "--skip-box", "--script-scale", "0.05",
             "--figure", str(tmp / "go1.png"),
         ],
+        "bench_lockstep.py": [
+            *model, "--trials", "1", "--timeout", "0.5", "--repeats", "1", "--filters", "none", "ocr", "cbf",
+        ],
         "bench_node.py": [*model, "--repeats", "20"],
         "bench_node_replay.py": [
             *model, "--policies", "agile", "--conditions", "easy", "--distances", "1.5", "--timeout", "2.5",

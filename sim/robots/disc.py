@@ -20,6 +20,7 @@ before a gentler gain, like a damped locomotion policy).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -137,11 +138,12 @@ class DiscScene:
 
     def in_collision(self) -> bool:
         """Whether MuJoCo reports a contact between the robot and an obstacle (call after mj_forward)."""
-        contacts = self.data.contact[: self.data.ncon]
+        if self.data.ncon == 0:  # the usual step: nothing touches
+            return False
+        robot, obstacles = self.robot_geom, set(self.obstacle_geoms.tolist())
         return any(
-            (c.geom1 == self.robot_geom and c.geom2 in self.obstacle_geoms)
-            or (c.geom2 == self.robot_geom and c.geom1 in self.obstacle_geoms)
-            for c in contacts
+            (g1 == robot and g2 in obstacles) or (g2 == robot and g1 in obstacles)
+            for g1, g2 in self.data.contact.geom.tolist()
         )
 
 
@@ -211,4 +213,57 @@ class Tracker:
             data.ctrl[:] = (force[0], force[1], torque)
             mujoco.mj_step(model, data)
         # contacts after mj_step describe the state before integration; refresh them
+        mujoco.mj_forward(model, data)
+
+    @staticmethod
+    def step_many(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
+        """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
+
+        The force law runs once for all robots per substep (each scene then takes its own
+        ``mj_step``), with ``step``'s floating-point operations per robot, so each robot moves
+        exactly as ``step`` moves it (``tests/test_lockstep.py``). One robot alone takes ``step``:
+        its scalar operations cost half of the array path's overhead at one row.
+        """
+        groups: dict[int, list[int]] = {}
+        for i, tracker in enumerate(trackers):
+            groups.setdefault(tracker.substeps, []).append(i)
+        twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
+        for substeps, members in groups.items():
+            if len(members) == 1:
+                trackers[members[0]].step(twists[members[0]])
+            else:
+                _follow([trackers[i] for i in members], twists[members], substeps)
+
+
+def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
+    """``Tracker.step_many`` for trackers of ``substeps`` physics steps per control period."""
+    for tracker, twist in zip(trackers, twists, strict=True):
+        if tracker.spec.lag > 0:
+            alpha = tracker.control_period / (tracker.spec.lag + tracker.control_period)
+            tracker._command = tracker._command + alpha * (twist - tracker._command)
+        else:
+            tracker._command = twist.copy()
+    commands = np.array([t._command for t in trackers])
+    v, w = commands[:, 0], commands[:, 1]
+    force_gain = np.array([t._mass * t.spec.gain for t in trackers])
+    torque_gain = np.array([t._inertia * t.spec.yaw_gain for t in trackers])
+    force_limit = np.array([t._force_limit for t in trackers])
+    torque_limit = np.array([t._torque_limit for t in trackers])
+    scenes = [(t.scene.model, t.scene.data) for t in trackers]
+    for _ in range(substeps):
+        state = np.array([(data.qpos[2], *data.qvel[:3]) for _, data in scenes]).T
+        yaw, vx, vy, yaw_rate = state
+        # force = gain (v (cos, sin) - velocity), scaled back to the limit where it exceeds it
+        fx, fy = force_gain * (v * np.cos(yaw) - vx), force_gain * (v * np.sin(yaw) - vy)
+        norm = np.hypot(fx, fy)
+        scale = np.divide(force_limit, norm, out=np.ones(len(norm)), where=norm > force_limit)
+        fx, fy = fx * scale, fy * scale
+        torque = np.clip(torque_gain * (w - yaw_rate), -torque_limit, torque_limit)
+        for (model, data), control in zip(
+            scenes, zip(fx.tolist(), fy.tolist(), torque.tolist(), strict=True), strict=True
+        ):
+            data.ctrl[:] = control
+            mujoco.mj_step(model, data)
+    # contacts after mj_step describe the state before integration; refresh them
+    for model, data in scenes:
         mujoco.mj_forward(model, data)
