@@ -94,7 +94,7 @@ class Episode:
             (None otherwise; the caller decides what a timeout is).
         """
         nominal, observation = self.observe(nominal)
-        decision = self.filter(nominal, observation)
+        decision = Decision(*self.filter(nominal, observation))  # any (twist, active, record) triple
         self.controller.step(decision.twist)
         return self.conclude(nominal, observation, decision)
 

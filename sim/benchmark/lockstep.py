@@ -40,7 +40,8 @@ def decide(episodes: Sequence[Episode], observed: Sequence[tuple[np.ndarray, Obs
         nominals = [observed[i][0] for i in members]
         observations = [observed[i][1] for i in members]
         if many is None:
-            answers = [filters[i](n, o) for i, n, o in zip(members, nominals, observations, strict=True)]
+            pairs = zip(members, nominals, observations, strict=True)
+            answers = [Decision(*filters[i](n, o)) for i, n, o in pairs]
         else:
             answers = many([filters[i] for i in members], nominals, observations)
         for i, answer in zip(members, answers, strict=True):
