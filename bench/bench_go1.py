@@ -55,6 +55,13 @@ def episode(filter_name: str, model: ValueFunction | None, timeout: float) -> tu
     return result.outcome, result.duration, time.perf_counter() - start
 
 
+def achieved_twist(scene) -> tuple[float, float]:
+    """The robot's twist now: velocity along the heading (m/s) and yaw rate (rad/s)."""
+    vx, vy, w = scene.velocity
+    yaw = scene.pose[2]
+    return vx * math.cos(yaw) + vy * math.sin(yaw), w
+
+
 def commanded(policy: str, friction: float, twists: np.ndarray) -> tuple[Episode, list[tuple[float, float]]]:
     """Steps an empty arena's episode with the given nominal twists (T, 2), unfiltered; returns the
     episode and the achieved (v m/s along the heading, yaw rate rad/s) after each step."""
@@ -66,9 +73,7 @@ def commanded(policy: str, friction: float, twists: np.ndarray) -> tuple[Episode
         runner.step(twist)
         if runner.scene.fallen():
             break
-        vx, vy, w = runner.scene.velocity
-        yaw = runner.scene.pose[2]
-        achieved.append((vx * math.cos(yaw) + vy * math.sin(yaw), w))
+        achieved.append(achieved_twist(runner.scene))
     return runner, achieved
 
 
@@ -111,9 +116,7 @@ def track(robot: str, twists: np.ndarray, friction: float = 1.0) -> dict[str, np
         estimate = estimator.update(step.pose, previous)  # the pose at the start of the step
         bounds.append(estimate.raw if estimate.ready else np.full(2, np.nan))
         previous = step.applied
-        vx, vy, w = runner.scene.velocity
-        yaw = runner.scene.pose[2]
-        achieved.append((vx * math.cos(yaw) + vy * math.sin(yaw), w))
+        achieved.append(achieved_twist(runner.scene))
     return {"commanded": twists, "achieved": np.array(achieved), "bound": np.array(bounds)}
 
 
