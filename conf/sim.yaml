@@ -10,3 +10,7 @@ defaults:
 task_name: sim
 filter:
   objective: paper        # the filter QP's choice among safe twists (SafetyFilter's objective)
+hydra:
+  callbacks:
+    merge_shards:         # a multirun's shards (benchmark.shard, benchmark.shards) reported as one table
+      _target_: sim.benchmark.merge.MergeShards

@@ -79,7 +79,9 @@ class OccupancyGrid:
     def __init__(self, lo: np.ndarray, hi: np.ndarray, resolution: float, inflation: float):
         self.lo, self.resolution = np.asarray(lo, dtype=float), resolution
         self.shape = tuple(np.ceil((np.asarray(hi) - self.lo) / resolution).astype(int))
-        self.blocked = np.zeros(self.shape, dtype=bool)
+        # a free border of one cell round the map: a lookup clips into it instead of testing bounds
+        self._padded = np.zeros((self.shape[0] + 2, self.shape[1] + 2), dtype=bool)
+        self.blocked = self._padded[1:-1, 1:-1]  # a view: marking it marks the padded grid
         reach = int(math.ceil(inflation / resolution))
         dx, dy = np.meshgrid(np.arange(-reach, reach + 1), np.arange(-reach, reach + 1), indexing="ij")
         keep = np.hypot(dx, dy) * resolution <= inflation
@@ -103,13 +105,14 @@ class OccupancyGrid:
         return self.occupied_xy(points[..., 0], points[..., 1])
 
     def occupied_xy(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """``occupied`` for the points' x (...) and y (...) coordinates given apart (m)."""
-        x = np.floor((px - self.lo[0]) / self.resolution).astype(int)
-        y = np.floor((py - self.lo[1]) / self.resolution).astype(int)
-        inside = (x >= 0) & (x < self.shape[0]) & (y >= 0) & (y < self.shape[1])
-        # one flat lookup (cell 0 stands in outside the map, where inside is False)
-        flat = np.where(inside, x * self.shape[1] + y, 0)
-        return inside & self.blocked.ravel()[flat]
+        """``occupied`` for the points' x (...) and y (...) coordinates given apart (m), in their
+        own float type (the planner's rollouts are float32)."""
+        index = []
+        for coordinate, lo, cells in zip((px, py), self.lo, self._padded.shape, strict=True):
+            scaled = (coordinate - coordinate.dtype.type(lo)) * coordinate.dtype.type(1 / self.resolution)
+            # cell i of the map is padded cell i + 1; everything outside lands on the free border
+            index.append(np.clip(np.floor(scaled) + 1, 0, cells - 1).astype(np.intp))
+        return self._padded.ravel()[index[0] * self._padded.shape[1] + index[1]]
 
 
 class PredictiveSampling:
@@ -150,33 +153,51 @@ class PredictiveSampling:
         self.sigma, self.collision_cost = sigma, collision_cost
         self.rng = np.random.default_rng(seed)
         self.map = OccupancyGrid(np.array(map_lo), np.array(map_hi), 0.1, robot_radius)
+        # the rollouts run in float32 (half the memory traffic of float64; a plan needs no more), on
+        # planes: (2, ...) arrays of v then w, so that every array operation runs along a long axis
+        self._lo, self._hi = (bound.astype(np.float32)[:, None, None] for bound in (box.lo, box.hi))
+        self._spread = (sigma * (box.hi - box.lo) / 2).astype(np.float32)[:, None, None]
         # seeded at the centre of the control range, then warm-started with the best sequence
-        self.best = np.broadcast_to((box.lo + box.hi) / 2, (steps, 2)).copy()
+        self.best = np.repeat((self._lo[:, 0] + self._hi[:, 0]) / 2, steps, axis=1)  # (2, steps)
         self.replan_every, self._calls = replan_every, 0
 
-    def rollout_cost(self, pose: np.ndarray, controls: np.ndarray) -> np.ndarray:
-        """Cost (N,) of control sequences (N, steps, 2) from ``pose`` through the unicycle model."""
-        heading = pose[2] + self.step_time * np.cumsum(controls[..., 1], axis=1)
-        previous = np.concatenate([np.full((len(controls), 1), pose[2]), heading[:, :-1]], axis=1)
-        step = self.step_time * controls[..., 0]
-        x = pose[0] + np.cumsum(step * np.cos(previous), axis=1)
-        y = pose[1] + np.cumsum(step * np.sin(previous), axis=1)
-        distance = np.hypot(x - self.goal[0], y - self.goal[1])
+    def rollout_cost(self, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Cost (N,) of control sequences, speeds ``v`` and turn rates ``w`` (N, steps), from
+        ``pose`` through the unicycle model: the summed distance to the goal plus
+        ``collision_cost`` per step in a blocked cell.
+
+        The rollout runs in the controls' float type; the cost is float64, so that the collision
+        count and the distance stay apart (1e9 + 50 m is not representable in float32)."""
+        real = v.dtype.type
+        dt, x0, y0, theta0 = (real(value) for value in (self.step_time, *pose))
+        turned = np.cumsum(w, axis=1)
+        heading = np.empty_like(turned)  # the heading during each step: before its own turn
+        heading[:, 0] = theta0
+        np.multiply(turned[:, :-1], dt, out=heading[:, 1:])
+        heading[:, 1:] += theta0
+        step = v * dt
+        x = np.cumsum(step * np.cos(heading), axis=1)
+        x += x0
+        y = np.cumsum(step * np.sin(heading), axis=1)
+        y += y0
+        distance = np.hypot(x - real(self.goal[0]), y - real(self.goal[1])).sum(axis=1, dtype=np.float64)
         collisions = self.map.occupied_xy(x, y).sum(axis=1)
-        return distance.sum(axis=1) + self.collision_cost * collisions
+        return distance + self.collision_cost * collisions
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
         self._calls += 1
-        if (self._calls - 1) % self.replan_every:
-            return self.best[0].copy()
-        self.map.add_scan(pose, scan, self.lidar)
-        half = (self.box.hi - self.box.lo) / 2
-        warm = np.concatenate([self.best[1:], self.best[-1:]])
-        noise = self.rng.normal(size=(self.samples, self.steps, 2)) * self.sigma * half
-        candidates = np.clip(warm + noise, self.box.lo, self.box.hi)
-        candidates[0] = warm  # the previous plan, shifted, is always a candidate
-        self.best = candidates[int(np.argmin(self.rollout_cost(pose, candidates)))]
-        return self.best[0].copy()
+        if (self._calls - 1) % self.replan_every == 0:
+            self.map.add_scan(pose, scan, self.lidar)
+            warm = np.concatenate([self.best[:, 1:], self.best[:, -1:]], axis=1)  # (2, steps)
+            candidates = self.rng.standard_normal((2, self.samples, self.steps), dtype=np.float32)
+            candidates *= self._spread
+            candidates += warm[:, None]
+            np.clip(candidates, self._lo, self._hi, out=candidates)
+            candidates[:, 0] = warm  # the previous plan, shifted, is always a candidate
+            best = int(np.argmin(self.rollout_cost(pose, candidates[0], candidates[1])))
+            self.best = candidates[:, best].copy()
+        # the first control of the plan (held between replans), in float64 and inside the box
+        return np.clip(self.best[:, 0].astype(float), self.box.lo, self.box.hi)
 
 
 @dataclass(frozen=True)

@@ -211,6 +211,32 @@ def test_multirun_jobs_report_one_table(compose_config, exported_smoke: Path, tm
     assert "### easy" in report and "### hard" in report
 
 
+def test_shards_of_a_joblib_multirun_merge_into_the_tables_of_one_run(compose_config, tmp_path: Path) -> None:
+    """Two shards through Hydra's joblib launcher, merged by the multirun's callback, write the
+    files of one run over the same scenes (the scenes are split 2 / 1, so each shard has work)."""
+    overrides = ("experiment=smoke", "benchmark.filters=[none,cbf]", "benchmark.trials=3",
+                 "benchmark.policies=[agile,smooth]", f"paths.artifacts={tmp_path}")  # fmt: skip
+    done = run_entry_point(
+        "sim.benchmark", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", *overrides,
+        "benchmark.shards=2", "benchmark.shard=0,1", f"benchmark.output_dir={tmp_path / 'sharded'}",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    printed = done.stdout + done.stderr
+    assert "shard 1 of 2 done" in printed and "2 scenes (shard 0 of 2)" in printed
+    benchmark(compose_config("sim", [*overrides, f"benchmark.output_dir={tmp_path / 'whole'}"]))
+    for name in ("trials.csv", "summary.csv", "report.md"):
+        whole, sharded = (tmp_path / "whole" / name).read_text(), (tmp_path / "sharded" / name).read_text()
+        assert sharded == whole.replace(str(tmp_path / "whole"), str(tmp_path / "sharded")), name
+    assert len(read(tmp_path / "sharded" / "trials.csv")) == 3 * 2 * 2
+
+
+def test_a_shard_outside_the_shards_is_refused(compose_config, tmp_path: Path) -> None:
+    cfg = smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.shards=2", "benchmark.shard=2")
+    with pytest.raises(ValueError, match=r"benchmark.shard must be in \[0, 1\] \(shards 2\), got 2"):
+        BenchmarkSpec.from_config(cfg)
+
+
 def test_a_delta_sweep_runs_one_model_at_each_level(
     compose_config, exported_smoke: Path, tmp_path: Path, episode_counter: list
 ) -> None:

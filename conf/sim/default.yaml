@@ -14,3 +14,5 @@ deltas: null       # [m, ...]: run ocr and ocr_no_de at each level (one exported
 saved_scenes: 1    # per difficulty, the first scenes whose trajectories are saved for the figures
 engine: lockstep   # lockstep: a batch's episodes advance together (the same trials as serial, bit for bit)
 lockstep_scenes: 8 # scenes per lockstep batch, one batch per worker at a time
+shard: 0           # this job's scenes: every shards-th from scene `shard` (a multirun over shard=0,...,N-1)
+shards: 1

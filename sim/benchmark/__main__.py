@@ -2,7 +2,7 @@
 
 python -m sim.benchmark                      # make sim: the disc table
 python -m sim.benchmark sim=legged           # the Go1's table
-python -m sim.benchmark -m hydra/launcher=joblib 'benchmark.difficulties=[easy],[medium],[hard]'
+python -m sim.benchmark -m hydra/launcher=joblib benchmark.shards=2 benchmark.shard=0,1  # merged at the end
 """
 
 from __future__ import annotations

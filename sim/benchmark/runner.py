@@ -11,9 +11,11 @@ oracle's exact grids (cached under ``oracle/``), saves the trajectories of the f
 the scene's last episode ends), so a rerun runs only the scenes without one and never
 duplicates one. The aggregation reads every scene file in the folder and writes ``trials.csv``,
 ``summary.csv`` and the calibrated levels, and ``sim.benchmark.report`` turns what is on disk into
-``report.md`` and the figures, so the jobs of a Hydra multirun
-(``-m hydra/launcher=joblib benchmark.difficulties=[easy],[medium],[hard]``) fill and report one
-table. The file layout is ``sim.benchmark.results``'s.
+``report.md`` and the figures, so the jobs of a Hydra multirun fill and report one table: shards
+of the scenes (``-m hydra/launcher=joblib benchmark.shards=4 benchmark.shard=0,1,2,3``, or
+``hydra/launcher=submitit_slurm`` on a cluster) are merged when the multirun ends
+(``sim.benchmark.merge``), and a sweep over difficulties reports after each job. The file layout
+is ``sim.benchmark.results``'s.
 """
 
 from __future__ import annotations
@@ -173,19 +175,31 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return summary
 
 
-def benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
-    """Runs the missing scenes in parallel, then aggregates and reports everything under ``output_dir``."""
+def benchmark(cfg: DictConfig) -> list[dict[str, Any]] | None:
+    """Runs the missing scenes of this job's shard in parallel, then (for a job of one shard) the
+    report of everything under ``output_dir`` (``merge``); returns its summary (None: a shard)."""
     settings = BenchmarkSpec.from_config(cfg)
     if settings.needs_model and not Path(settings.onnx).is_file():
         raise FileNotFoundError(f"no exported model at {settings.onnx}; run `make train`")
     out = Path(settings.output_dir)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     check_settings(out, settings)
-    tasks = [(d, i) for d in settings.difficulties for i in range(settings.trials)]
+    run_missing(settings)
+    if settings.shards > 1:
+        log.info("shard %d of %d done; the multirun's end merges the shards", settings.shard, settings.shards)
+        return None
+    return merge(settings)
+
+
+def run_missing(settings: BenchmarkSpec) -> None:
+    """Runs the scenes of ``settings.scenes()`` that have no file yet, on ``settings.workers`` processes."""
+    out = Path(settings.output_dir)
+    tasks = settings.scenes()
     missing = [(d, i) for d, i in tasks if not (out / "trials" / f"{d}_{i:04d}.csv").exists()]
     log.info(
-        "%d scenes, %d already done, %d to run on %d workers (%s)",
-        len(tasks), len(tasks) - len(missing), len(missing), settings.workers, settings.engine,
+        "%d scenes (shard %d of %d), %d already done, %d to run on %d workers (%s)",
+        len(tasks), settings.shard, settings.shards, len(tasks) - len(missing), len(missing),
+        settings.workers, settings.engine,
     )  # fmt: skip
     if settings.engine == "lockstep":
         # batches of at most lockstep_scenes, as even as the workers need (no worker left with a short tail)
@@ -198,8 +212,15 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]]:
     with tqdm(total=len(missing), desc="scenes", unit="scene") as progress:
         for written in Parallel(n_jobs=settings.workers, return_as="generator_unordered")(jobs):
             progress.update(len(written) if isinstance(written, list) else 1)
-    # every scene in the folder, so that the jobs of a multirun (one per difficulty, say) aggregate together
+
+
+def merge(settings: BenchmarkSpec) -> list[dict[str, Any]]:
+    """Aggregates every scene file in ``settings.output_dir`` (every shard's and every job's of a
+    multirun) into ``trials.csv``, ``summary.csv``, the calibrated levels and the report."""
+    out = Path(settings.output_dir)
     rows = read_csv(sorted((out / "trials").glob("*.csv")))
+    if not rows:
+        raise FileNotFoundError(f"no scene files under {out / 'trials'}: nothing to report")
     summary = aggregate(rows)
     write_csv(out / "trials.csv", rows, TRIAL_FIELDS)
     write_csv(out / "summary.csv", summary, list(summary[0]))

@@ -49,6 +49,11 @@ class BenchmarkSpec:
             ``sim.benchmark.lockstep``) or ``serial`` (one episode after another); both give the
             same trials, bit for bit, so the engine is not among the settings a folder stores.
         lockstep_scenes: scenes per lockstep batch (each worker runs one batch at a time).
+        shard, shards: this job runs every ``shards``-th scene from scene ``shard`` on (the jobs of
+            a Hydra multirun ``benchmark.shards=N benchmark.shard=0,...,N-1``, on any launcher,
+            share one folder); a job of several shards writes its scenes only, and the multirun's
+            end (``sim.benchmark.merge``) or a plain run over the folder reports them together.
+            Like the engine, not among the settings a folder stores.
     """
 
     onnx: str
@@ -66,6 +71,8 @@ class BenchmarkSpec:
     saved_scenes: int = 1
     engine: str = "lockstep"
     lockstep_scenes: int = 8
+    shard: int = 0
+    shards: int = 1
 
     def __post_init__(self) -> None:
         for name, registry in (
@@ -87,6 +94,11 @@ class BenchmarkSpec:
         check_integer("benchmark.workers", self.workers)
         check_integer("benchmark.saved_scenes", self.saved_scenes, least=0)
         check_integer("benchmark.lockstep_scenes", self.lockstep_scenes)
+        check_integer("benchmark.shards", self.shards)
+        if check_integer("benchmark.shard", self.shard, least=0) >= self.shards:
+            raise ValueError(
+                f"benchmark.shard must be in [0, {self.shards - 1}] (shards {self.shards}), got {self.shard}"
+            )
         if self.engine not in ENGINES:
             raise ValueError(f"benchmark.engine {self.engine!r} not found; available: {ENGINES}")
         if not self.timeout > 0:
@@ -119,6 +131,11 @@ class BenchmarkSpec:
             "row_format": ROW_FORMAT,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
         }
+
+    def scenes(self) -> list[tuple[str, int]]:
+        """This job's scenes, (difficulty, trial): its shard of every difficulty's trials."""
+        every = [(difficulty, trial) for difficulty in self.difficulties for trial in range(self.trials)]
+        return every[self.shard :: self.shards]
 
     def episodes(self, condition: Condition, trial: int) -> Iterator[EpisodeSpec]:
         """Every episode of one scene: controller x filter (x delta, for the filters that take one)."""
