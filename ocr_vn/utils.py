@@ -28,8 +28,16 @@ def rotate(vectors: np.ndarray, angle: np.ndarray) -> np.ndarray:
 def to_origin_frame(states: np.ndarray, origins: np.ndarray) -> np.ndarray:
     """World states (..., 3) in the frame of origin poses (..., 3).
 
-    p_r = R(-theta_o) (p - p_o), theta_r = wrap(theta - theta_o).
+    p_r = R(-theta_o) (p - p_o), theta_r = wrap(theta - theta_o). One state in one origin's frame,
+    both (3,), takes scalar math (a control step's case: a fifth of the array path's time).
     """
+    states, origins = np.asarray(states), np.asarray(origins)
+    if states.shape == origins.shape == (3,):
+        x, y, theta = states.tolist()
+        ox, oy, otheta = origins.tolist()
+        c, s = math.cos(otheta), math.sin(otheta)
+        dx, dy = x - ox, y - oy
+        return np.array([c * dx + s * dy, c * dy - s * dx, wrap_angle(theta - otheta)])
     position = rotate(states[..., :2] - origins[..., :2], -origins[..., 2])
     return np.concatenate([position, wrap_angle(states[..., 2] - origins[..., 2])[..., None]], axis=-1)
 

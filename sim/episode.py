@@ -17,6 +17,7 @@ defaults without a model.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -69,6 +70,7 @@ class Episode:
         self.goal = np.asarray(spec.goal, dtype=float)
         self.index = 0
         self._rng = np.random.default_rng([spec.seed, 7])
+        self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
         self._scan_every = max(1, round(spec.scan_period / spec.control_period))
         self._previous: np.ndarray | None = None
 
@@ -103,7 +105,9 @@ class Episode:
         twist (the planner's unless given), as the filter will see them: (nominal (2,), observation)."""
         spec = self.spec
         self._true_pose = self.scene.pose
-        pose = self._true_pose + self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
+        pose = self._true_pose.copy()
+        if self._noisy:  # the noise's draws are the estimate's alone, so a noiseless one skips them
+            pose += self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
         if self.index % self._scan_every == 0:
             self._scan, self._scan_pose, self._scan_index = self.lidar.scan(), pose, self.index
         if nominal is None:
@@ -116,19 +120,20 @@ class Episode:
         """The last part of a step, after the controller followed ``decision``'s twist: the outcome."""
         scene, twist = self.scene, decision.twist
         self._previous, self.index = twist, self.index + 1
+        position = scene.pose[:2]
         outcome = None
         if scene.in_collision():
             outcome = "collision"
         elif scene.fallen():
             outcome = "fall"
-        elif np.hypot(*(scene.pose[:2] - self.goal)) < self.spec.goal_radius:
+        elif math.hypot(position[0] - self.goal[0], position[1] - self.goal[1]) < self.spec.goal_radius:
             outcome = "success"
         return Step(
             pose=self._true_pose,
             nominal=nominal,
             applied=np.asarray(twist, dtype=float),
             active=bool(decision.active),
-            clearance=self._clearance(scene.pose[:2]),
+            clearance=self._clearance(position),
             speed=float(np.hypot(*scene.velocity[:2])),
             scan=observation.scan,
             scan_pose=self._scan_pose,

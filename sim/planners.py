@@ -115,6 +115,25 @@ class OccupancyGrid:
         return self._padded.ravel()[index[0] * self._padded.shape[1] + index[1]]
 
 
+def standard_normal_planes(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """float32 standard normal draws of ``(2, *shape)`` by the Box-Muller transform: plane 0 the
+    radius times the cosine of the angle, plane 1 times its sine (two independent normals per pair
+    of uniforms). About 3x faster here than ``Generator.standard_normal``'s float32 ziggurat."""
+    uniform = rng.random((2, *shape), dtype=np.float32)
+    radius = np.sqrt(np.float32(-2.0) * np.log1p(-uniform[0]))  # 1 - u in (0, 1]: a finite log
+    angle = np.float32(2.0 * math.pi) * uniform[1]
+    return np.stack([radius * np.cos(angle), radius * np.sin(angle)])
+
+
+def cumulative_sum(values: np.ndarray) -> np.ndarray:
+    """``np.cumsum(values, axis=0)`` as one in-place add per row: 3x faster here on the planner's
+    (20, 1000) arrays, where ``cumsum`` runs its inner loop down the short axis."""
+    total = values.copy()
+    for row in range(1, len(total)):
+        total[row] += total[row - 1]
+    return total
+
+
 class PredictiveSampling:
     """PS over an online occupancy grid (paper VI-A1 settings by default).
 
@@ -154,15 +173,16 @@ class PredictiveSampling:
         self.rng = np.random.default_rng(seed)
         self.map = OccupancyGrid(np.array(map_lo), np.array(map_hi), 0.1, robot_radius)
         # the rollouts run in float32 (half the memory traffic of float64; a plan needs no more), on
-        # planes: (2, ...) arrays of v then w, so that every array operation runs along a long axis
+        # planes (2, steps, samples) of v then w, time-major, so that every array operation (the
+        # cumulative sums over time included) runs along the long axis of samples
         self._lo, self._hi = (bound.astype(np.float32)[:, None, None] for bound in (box.lo, box.hi))
         self._spread = (sigma * (box.hi - box.lo) / 2).astype(np.float32)[:, None, None]
         # seeded at the centre of the control range, then warm-started with the best sequence
-        self.best = np.repeat((self._lo[:, 0] + self._hi[:, 0]) / 2, steps, axis=1)  # (2, steps)
+        self.best = np.repeat((self._lo + self._hi)[:, 0] / 2, steps, axis=1)[..., None]  # (2, steps, 1)
         self.replan_every, self._calls = replan_every, 0
 
     def rollout_cost(self, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """Cost (N,) of control sequences, speeds ``v`` and turn rates ``w`` (N, steps), from
+        """Cost (N,) of control sequences, speeds ``v`` and turn rates ``w`` (steps, N), from
         ``pose`` through the unicycle model: the summed distance to the goal plus
         ``collision_cost`` per step in a blocked cell.
 
@@ -170,34 +190,35 @@ class PredictiveSampling:
         count and the distance stay apart (1e9 + 50 m is not representable in float32)."""
         real = v.dtype.type
         dt, x0, y0, theta0 = (real(value) for value in (self.step_time, *pose))
-        turned = np.cumsum(w, axis=1)
+        turned = cumulative_sum(w)
         heading = np.empty_like(turned)  # the heading during each step: before its own turn
-        heading[:, 0] = theta0
-        np.multiply(turned[:, :-1], dt, out=heading[:, 1:])
-        heading[:, 1:] += theta0
+        heading[0] = theta0
+        np.multiply(turned[:-1], dt, out=heading[1:])
+        heading[1:] += theta0
         step = v * dt
-        x = np.cumsum(step * np.cos(heading), axis=1)
+        x = cumulative_sum(step * np.cos(heading))
         x += x0
-        y = np.cumsum(step * np.sin(heading), axis=1)
+        y = cumulative_sum(step * np.sin(heading))
         y += y0
-        distance = np.hypot(x - real(self.goal[0]), y - real(self.goal[1])).sum(axis=1, dtype=np.float64)
-        collisions = self.map.occupied_xy(x, y).sum(axis=1)
+        dx, dy = x - real(self.goal[0]), y - real(self.goal[1])
+        distance = np.sqrt(dx * dx + dy * dy).sum(axis=0).astype(np.float64)
+        collisions = self.map.occupied_xy(x, y).sum(axis=0)
         return distance + self.collision_cost * collisions
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
         self._calls += 1
         if (self._calls - 1) % self.replan_every == 0:
             self.map.add_scan(pose, scan, self.lidar)
-            warm = np.concatenate([self.best[:, 1:], self.best[:, -1:]], axis=1)  # (2, steps)
-            candidates = self.rng.standard_normal((2, self.samples, self.steps), dtype=np.float32)
+            warm = np.concatenate([self.best[:, 1:], self.best[:, -1:]], axis=1)  # (2, steps, 1)
+            candidates = standard_normal_planes(self.rng, (self.steps, self.samples))
             candidates *= self._spread
-            candidates += warm[:, None]
+            candidates += warm
             np.clip(candidates, self._lo, self._hi, out=candidates)
-            candidates[:, 0] = warm  # the previous plan, shifted, is always a candidate
+            candidates[..., :1] = warm  # the previous plan, shifted, is always a candidate
             best = int(np.argmin(self.rollout_cost(pose, candidates[0], candidates[1])))
-            self.best = candidates[:, best].copy()
+            self.best = candidates[..., best : best + 1].copy()
         # the first control of the plan (held between replans), in float64 and inside the box
-        return np.clip(self.best[:, 0].astype(float), self.box.lo, self.box.hi)
+        return np.clip(self.best[:, 0, 0].astype(float), self.box.lo, self.box.hi)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,13 @@ from ocr_vn.spec import ControlBox
 from sim.arena import SceneSpec
 from sim.episode import Episode, run_episode
 from sim.lidar import MujocoLidar
-from sim.planners import NaiveGoalSeeker, OccupancyGrid, PredictiveSampling
+from sim.planners import (
+    NaiveGoalSeeker,
+    OccupancyGrid,
+    PredictiveSampling,
+    cumulative_sum,
+    standard_normal_planes,
+)
 from sim.robots.disc import TRACKERS, DiscScene, Tracker
 from sim.types import EpisodeSpec
 
@@ -160,6 +166,18 @@ def test_predictive_sampling_reaches_the_goal_deterministically() -> None:
     assert first.metrics["v_bar"] > 0.5 and first.metrics["r_bar"] == 0.0
 
 
+def test_the_planners_sampler_draws_independent_standard_normals() -> None:
+    draws = standard_normal_planes(np.random.default_rng(0), (50, 4000))
+    assert draws.shape == (2, 50, 4000) and draws.dtype == np.float32
+    flat = draws.reshape(2, -1).astype(np.float64)  # 200,000 per plane: standard errors ~0.002
+    np.testing.assert_allclose(flat.mean(axis=1), 0.0, atol=0.01)
+    np.testing.assert_allclose(flat.std(axis=1), 1.0, atol=0.01)
+    assert abs(np.corrcoef(flat)[0, 1]) < 0.01  # the cosine and sine planes are independent
+    assert abs(np.mean(np.abs(flat) < 1.0) - 0.6827) < 0.005  # the normal's mass within one sigma
+    values = np.random.default_rng(1).normal(size=(20, 7)).astype(np.float32)
+    np.testing.assert_allclose(cumulative_sum(values), np.cumsum(values, axis=0), rtol=1e-6)
+
+
 def test_occupancy_grid_marks_inflated_hits() -> None:
     grid = OccupancyGrid(np.array([-5.0, -5.0]), np.array([5.0, 5.0]), 0.1, inflation=0.3)
     lidar = LidarSpec()
@@ -167,6 +185,10 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
     grid.add_scan(np.zeros(3), render_scan(np.zeros(3), obstacles, lidar), lidar)
     assert grid.occupied(np.array([[1.35, 0.0]]))[0]  # 0.15 m in front of the surface
     assert not grid.occupied(np.array([[0.9, 0.0], [-2.0, 0.0]])).any()
+    # outside the map is free, beside a blocked edge cell too
+    grid.blocked[-1, 50] = True
+    assert grid.occupied(np.array([[4.95, 0.0]]))[0]
+    assert not grid.occupied(np.array([[5.05, 0.0], [1e3, 0.0], [-1e3, -1e3]])).any()
     planner = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=50)
     assert planner(np.zeros(3), np.full(100, 10.0)).shape == (2,)
 

@@ -188,6 +188,8 @@ class Tracker:
         # the gains are tuned for the nominal robot: a payload is not compensated
         self._mass = DISC_MASS
         self._inertia = DISC_MASS * scene.spec.robot_radius**2 / 2
+        # views of the state and controls (MjData's buffers stay put): a third of an attribute's cost
+        self._qpos, self._qvel, self._ctrl = scene.data.qpos, scene.data.qvel, scene.data.ctrl
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
@@ -196,21 +198,21 @@ class Tracker:
             self._command = self._command + alpha * (np.asarray(twist, dtype=float) - self._command)
         else:
             self._command = np.asarray(twist, dtype=float)
-        model, data = self.scene.model, self.scene.data
+        model, data, qpos, qvel = self.scene.model, self.scene.data, self._qpos, self._qvel
         v, w = self._command
         for _ in range(self.substeps):
-            yaw = data.qpos[2]
+            yaw = qpos[2]
             desired = v * np.array([np.cos(yaw), np.sin(yaw)])
-            force = self._mass * self.spec.gain * (desired - data.qvel[:2])
+            force = self._mass * self.spec.gain * (desired - qvel[:2])
             norm = float(np.hypot(*force))
             if norm > self._force_limit:
                 force *= self._force_limit / norm
             torque = np.clip(
-                self._inertia * self.spec.yaw_gain * (w - data.qvel[2]),
+                self._inertia * self.spec.yaw_gain * (w - qvel[2]),
                 -self._torque_limit,
                 self._torque_limit,
             )
-            data.ctrl[:] = (force[0], force[1], torque)
+            self._ctrl[:] = (force[0], force[1], torque)
             mujoco.mj_step(model, data)
         # contacts after mj_step describe the state before integration; refresh them
         mujoco.mj_forward(model, data)
@@ -249,9 +251,10 @@ def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
     torque_gain = np.array([t._inertia * t.spec.yaw_gain for t in trackers])
     force_limit = np.array([t._force_limit for t in trackers])
     torque_limit = np.array([t._torque_limit for t in trackers])
-    scenes = [(t.scene.model, t.scene.data) for t in trackers]
+    scenes = [(t.scene.model, t.scene.data, t._ctrl) for t in trackers]
+    states = [(t._qpos, t._qvel) for t in trackers]
     for _ in range(substeps):
-        state = np.array([(data.qpos[2], *data.qvel[:3]) for _, data in scenes]).T
+        state = np.array([(qpos[2], qvel[0], qvel[1], qvel[2]) for qpos, qvel in states]).T
         yaw, vx, vy, yaw_rate = state
         # force = gain (v (cos, sin) - velocity), scaled back to the limit where it exceeds it
         fx, fy = force_gain * (v * np.cos(yaw) - vx), force_gain * (v * np.sin(yaw) - vy)
@@ -259,11 +262,11 @@ def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
         scale = np.divide(force_limit, norm, out=np.ones(len(norm)), where=norm > force_limit)
         fx, fy = fx * scale, fy * scale
         torque = np.clip(torque_gain * (w - yaw_rate), -torque_limit, torque_limit)
-        for (model, data), control in zip(
+        for (model, data, ctrl), control in zip(
             scenes, zip(fx.tolist(), fy.tolist(), torque.tolist(), strict=True), strict=True
         ):
-            data.ctrl[:] = control
+            ctrl[:] = control
             mujoco.mj_step(model, data)
     # contacts after mj_step describe the state before integration; refresh them
-    for model, data in scenes:
+    for model, data, _ in scenes:
         mujoco.mj_forward(model, data)
