@@ -299,16 +299,18 @@ class Go1Scene:
         motion falls from the limit at rest to zero at the speed limit; braking torque stays at the
         limit. Without it the torque motors would spin the knees past what the real ones can.
         """
+        # np.minimum and np.maximum, not np.clip: the same numbers at a third of the call overhead,
+        # which counts at the physics rate
         speed = self.data.qvel[6:18] / SPEED_LIMITS
-        hi = TORQUE_LIMITS * np.clip(1.0 - speed, 0.0, 1.0)
-        lo = -TORQUE_LIMITS * np.clip(1.0 + speed, 0.0, 1.0)
+        hi = TORQUE_LIMITS * np.minimum(np.maximum(1.0 - speed, 0.0), 1.0)
+        lo = -TORQUE_LIMITS * np.minimum(np.maximum(1.0 + speed, 0.0), 1.0)
         return lo, hi
 
-    def apply_torques(self, tau: np.ndarray) -> None:
+    def apply_torques(self, tau: np.ndarray | list[float]) -> None:
         """Writes joint torques (12,) N m (``LEGS`` order, abduction, hip, knee) to the motors, clipped to
         ``torque_bounds``."""
         lo, hi = self.torque_bounds()
-        self.data.ctrl[:] = np.clip(tau, lo, hi)
+        np.minimum(np.maximum(tau, lo), hi, out=self.data.ctrl)
 
     def feet_in_contact(self) -> np.ndarray:
         """(4,) bool, whether each foot (``LEGS`` order) touches the floor."""
