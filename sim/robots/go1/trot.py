@@ -48,10 +48,11 @@ from ocr_vn.utils import wrap_angle
 from sim.robots.go1.model import FOOT_RADIUS, STAND_HEIGHT, Go1Scene
 
 GRAVITY = 9.81
-HIP_OFFSETS = np.array(  # (4, 3) m, nominal foot positions under the hips in the trunk frame
-    [[0.1881, -0.12675, 0.0], [0.1881, 0.12675, 0.0], [-0.1881, -0.12675, 0.0], [-0.1881, 0.12675, 0.0]]
-)
-PAIR_A = np.array([True, False, False, True])  # FR and RL swing in the first half of the cycle
+# (4, 2) m, nominal foot positions under the hips in the trunk frame (x, y; z = 0)
+HIP_OFFSETS = ((0.1881, -0.12675), (0.1881, 0.12675), (-0.1881, -0.12675), (-0.1881, 0.12675))
+# the trot's diagonal pairs (indices into LEGS): FR and RL swing in the first half of the cycle
+PAIR_A, PAIR_B = (0, 3), (1, 2)
+ALL_LEGS = (0, 1, 2, 3)
 
 
 @dataclass(frozen=True)
@@ -107,11 +108,6 @@ def tracked_box(gait: GaitSpec) -> ControlBox:
     )
 
 
-def _skew(r: np.ndarray) -> np.ndarray:
-    """(3, 3) the cross-product matrix of r (3,)."""
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
 def _clip(x: float, bound: float) -> float:
     """x clipped to [-bound, bound] (bound >= 0)."""
     return min(max(x, -bound), bound)
@@ -120,24 +116,27 @@ def _clip(x: float, bound: float) -> float:
 class Go1Controller:
     """The trot controller on a ``Go1Scene``; call ``step(twist)`` once per control period.
 
+    The physics-rate part (``_torques``) works on Python floats: its vectors are 3-vectors, for
+    which numpy's per-call overhead would cost more than the arithmetic. numpy serves the foot
+    Jacobians and the force distribution's NNLS.
+
     Attributes:
         max_speed: m/s, the forward speed the trot reaches and holds, straight, on every floor
             and payload of Table V (2.0; the top of the box it clips commands to). In a turn the
             speed is held below ``GaitSpec.lateral_accel`` / |w| (1.0 m/s at 2 rad/s).
         max_yaw_rate: rad/s, the largest |w| (2.0, reached in place and at every speed).
-        command: (2,) the shaped (rate-limited) twist the trunk is tracking now.
     """
 
     def __init__(self, scene: Go1Scene, control_period: float = 0.02, gait: GaitSpec | None = None):
         if not control_period > 0:
             raise ValueError(f"control_period must be positive, got {control_period} s")
         self.scene = scene
-        self.gait = GaitSpec() if gait is None else gait
+        self.gait = g = GaitSpec() if gait is None else gait
         self.control_period = control_period
         self.dt = float(scene.model.opt.timestep)
         self.substeps = max(1, round(control_period / self.dt))
-        self.max_speed = self.gait.v_max
-        self.max_yaw_rate = self.gait.w_max
+        self.max_speed = g.v_max
+        self.max_yaw_rate = g.w_max
         model, data = scene.model, scene.data
         self._trunk = scene.robot_body
         # nominal mass and composite inertia: the controller's model excludes the payload
@@ -146,32 +145,52 @@ class Go1Controller:
         full = np.zeros((model.nv, model.nv))
         mujoco.mj_fullM(model, data, full)
         inertia = full[3:6, 3:6] * (self._mass / float(model.body_subtreemass[self._trunk]))
-        self._inertia_body = inertia  # (3, 3) about the trunk origin in the trunk frame, kg m^2
-        self._dofs = [np.arange(6 + 3 * i, 9 + 3 * i) for i in range(4)]
-        self._jacp = np.zeros((3, model.nv))
-        self._damping = [model.dof_damping[d] for d in self._dofs]
-        self._friction = [model.dof_frictionloss[d] for d in self._dofs]
-        mu = self.gait.mu
+        self._inertia_body = inertia.tolist()  # (3, 3) about the trunk origin in the trunk frame, kg m^2
+        # views into MjData's buffers (which never move), read once per physics step
+        self._qpos, self._qvel, self._bias = data.qpos, data.qvel, data.qfrc_bias
+        self._xmat, self._com = data.xmat[self._trunk], data.subtree_com[self._trunk]
+        self._site_xpos, self._sites = data.site_xpos, scene.foot_sites
+        self._jacobian = np.zeros((12, model.nv))  # rows 3i to 3i + 2: foot i's translational Jacobian
+        self._jacobian_rows = [
+            (self._jacobian[3 * i : 3 * i + 3], int(scene.foot_sites[i])) for i in range(4)
+        ]
+        # (12, 3) foot i's Jacobian on its own leg's joints (rows 3i to 3i + 2, the leg's three dofs)
+        rows = np.arange(12)
+        self._leg_block = (rows[:, None], 6 + 3 * (rows // 3)[:, None] + np.arange(3))
+        self._damping = model.dof_damping[6:18].tolist()
+        self._friction = model.dof_frictionloss[6:18].tolist()
+        # the NNLS of the stance forces over the friction pyramid's edges (mu, 0, 1), (-mu, 0, 1),
+        # (0, mu, 1), (0, -mu, 1), for 2 (trot) or 4 (standing) stance legs: the rows of the net
+        # force (weighted) and of the regulariser (keeping forces small) are the same every step
+        mu = g.mu
         edges = np.array([[mu, 0.0, 1.0], [-mu, 0.0, 1.0], [0.0, mu, 1.0], [0.0, -mu, 1.0]]).T
-        self._edges = edges  # (3, 4) generators of the friction pyramid
-        # square roots of the wrench weights (force N, torque N m); the regulariser keeps forces small
-        self._weights = np.sqrt(np.array([1.0, 1.0, 1.0, 20.0, 20.0, 10.0]))
-        self._regularisation = 1e-2
-        self._kp_pos, self._kd_pos = np.asarray(self.gait.kp_pos), np.asarray(self.gait.kd_pos)
-        self._kp_rot, self._kd_rot = np.asarray(self.gait.kp_rot), np.asarray(self.gait.kd_rot)
+        # square roots of the wrench weights (force N, torque N m)
+        self._weights = np.sqrt(np.array([1.0, 1.0, 1.0, 20.0, 20.0, 10.0])).tolist()
+        self._problems = {}
+        for n in (2, 4):
+            lhs = np.zeros((6 + 4 * n, 4 * n))
+            lhs[:3] = np.tile(edges, n) * np.array(self._weights[:3])[:, None]
+            lhs[6:] = 1e-2 * np.eye(4 * n)
+            self._problems[n] = (lhs, np.zeros(6 + 4 * n))
+        self._kp_pos, self._kd_pos = tuple(map(float, g.kp_pos)), tuple(map(float, g.kd_pos))
+        self._kp_rot, self._kd_rot = tuple(map(float, g.kp_rot)), tuple(map(float, g.kd_rot))
         self.reset()
 
     def reset(self) -> None:
         """Restarts the gait standing, with the current pose as the reference."""
-        data = self.scene.data
-        self.command = np.zeros(2)
-        self._target = np.zeros(2)
+        self._v, self._w = 0.0, 0.0  # the shaped command
+        self._target_v, self._target_w = 0.0, 0.0
         self._phase = 0.0
         self._standing = True
-        self._ref_xy = data.qpos[:2].copy()
+        self._ref_x, self._ref_y = self._qpos[:2].tolist()
         self._ref_yaw = self.scene.pose[2]
-        self._liftoff = data.site_xpos[self.scene.foot_sites].copy()
-        self._swinging = np.zeros(4, dtype=bool)
+        self._liftoff = self._site_xpos[self._sites].tolist()
+        self._swinging = [False] * 4
+
+    @property
+    def command(self) -> np.ndarray:
+        """(2,) the shaped (rate-limited) twist (v m/s, w rad/s) the trunk is tracking now."""
+        return np.array([self._v, self._w])
 
     @property
     def standing(self) -> bool:
@@ -189,179 +208,233 @@ class Go1Controller:
         if not np.all(np.isfinite(twist)):
             raise ValueError(f"twist must be finite, got {twist}")
         g = self.gait
-        v, w = np.clip(twist[0], g.v_min, g.v_max), np.clip(twist[1], -g.w_max, g.w_max)
+        v, w = min(max(float(twist[0]), g.v_min), g.v_max), _clip(float(twist[1]), g.w_max)
         # the turn's centripetal acceleration v |w| is capped by slowing down, never by turning less
         if abs(v * w) > g.lateral_accel:
             v = g.lateral_accel / abs(w)
-        self._target = np.array([v, w])
-        model, data = self.scene.model, self.scene.data
+        self._target_v, self._target_w = v, w
+        model, data, apply_torques = self.scene.model, self.scene.data, self.scene.apply_torques
         for _ in range(self.substeps):
             mujoco.mj_step1(model, data)
-            self.scene.apply_torques(self._torques())
+            apply_torques(self._torques())
             mujoco.mj_step2(model, data)
         mujoco.mj_forward(model, data)
 
     # -- one physics step of control ---------------------------------------------------------------
 
-    def _shape_command(self) -> None:
+    def _shape_command(self, rot: list[float], vx: float, vy: float) -> None:
+        """Rate-limits the command towards the target; rot (9,) the trunk's rotation, row-major."""
         g, dt = self.gait, self.dt
-        v, w = float(self.command[0]), float(self.command[1])
-        v += _clip(float(self._target[0]) - v, g.accel * dt)
-        w += _clip(float(self._target[1]) - w, g.yaw_accel * dt)
+        v = self._v + _clip(self._target_v - self._v, g.accel * dt)
+        w = self._w + _clip(self._target_w - self._w, g.yaw_accel * dt)
         # while the speed ramps down, the turn may only tighten as far as the lateral cap allows
-        heading = self.scene.data.xmat[self._trunk]
-        speed = max(v, float(self.scene.data.qvel[0] * heading[0] + self.scene.data.qvel[1] * heading[3]))
+        speed = max(v, vx * rot[0] + vy * rot[3])
         if abs(speed * w) > g.lateral_accel:
             w = _clip(w, g.lateral_accel / speed)
-        self.command = np.array([v, w])
+        self._v, self._w = v, w
 
-    def _advance_gait(self, speed: float, yaw_rate: float) -> np.ndarray:
-        """Moves the gait clock one step; returns (4,) bool, the legs in stance."""
-        g = self.gait
-        idle = abs(self._target[0]) < 0.02 and abs(self._target[1]) < 0.05 and not self.command.any()
+    def _advance_gait(self, speed: float, yaw_rate: float) -> tuple[int, ...]:
+        """Moves the gait clock one step; returns the legs in stance (indices into ``LEGS``)."""
+        idle = abs(self._target_v) < 0.02 and abs(self._target_w) < 0.05 and self._v == 0.0 and self._w == 0.0
         if self._standing:
             if idle:
-                return np.ones(4, dtype=bool)
+                return ALL_LEGS
             self._standing, self._phase = False, 0.0
         else:
             before = self._phase
-            self._phase = (self._phase + self.dt / g.period) % 1.0
+            self._phase = (self._phase + self.dt / self.gait.period) % 1.0
             touchdown = (before < 0.5 <= self._phase) or self._phase < before
             if touchdown and idle and speed < 0.15 and abs(yaw_rate) < 0.3:
                 # stand where the robot is: pulling back to the integrated reference would walk it
                 self._standing, self._phase = True, 0.0
-                self._ref_xy = self.scene.data.qpos[:2].copy()
+                self._ref_x, self._ref_y = self._qpos[:2].tolist()
                 self._ref_yaw = self.scene.pose[2]
-                return np.ones(4, dtype=bool)
-        swing_a = self._phase < 0.5
-        return ~PAIR_A if swing_a else PAIR_A.copy()
+                return ALL_LEGS
+        return PAIR_B if self._phase < 0.5 else PAIR_A
 
-    def _torques(self) -> np.ndarray:
+    def _torques(self) -> list[float]:
         """(12,) joint torques (N m) for the current state; advances the gait clock by one step."""
-        data = self.scene.data
-        self._shape_command()
-        rot = data.xmat[self._trunk].reshape(3, 3)
-        yaw = math.atan2(rot[1, 0], rot[0, 0])
-        pos, vel = data.qpos[:3], data.qvel[:3]
-        v_cmd, w_cmd = float(self.command[0]), float(self.command[1])
-        vel_cmd = np.array([v_cmd * math.cos(yaw), v_cmd * math.sin(yaw), 0.0])
-        yaw_rate = float(rot[2] @ data.qvel[3:6])
+        rot = self._xmat.tolist()
+        qvel = self._qvel.tolist()
+        vel, omega = qvel[:3], qvel[3:6]
+        self._shape_command(rot, vel[0], vel[1])
+        yaw = math.atan2(rot[3], rot[0])
+        pos = self._qpos[:3].tolist()
+        v_cmd, w_cmd = self._v, self._w
+        vel_cmd = (v_cmd * math.cos(yaw), v_cmd * math.sin(yaw), 0.0)
+        yaw_rate = rot[6] * omega[0] + rot[7] * omega[1] + rot[8] * omega[2]
         stance = self._advance_gait(math.hypot(vel[0], vel[1]), yaw_rate)
-        force, torque = self._wrench(rot, yaw, pos, vel, vel_cmd, w_cmd)
-        feet = data.site_xpos[self.scene.foot_sites]
-        jacobians = np.empty((4, 3, self.scene.model.nv))
-        for i in range(4):
-            mujoco.mj_jacSite(self.scene.model, data, jacobians[i], None, int(self.scene.foot_sites[i]))
-        tau = np.zeros(12)
-        self._stance_torques(tau, stance, feet, jacobians, force, torque)
-        self._swing_torques(tau, stance, feet, jacobians, rot, pos, vel, vel_cmd, w_cmd)
+        force, torque = self._wrench(rot, yaw, pos, vel, omega, vel_cmd, w_cmd)
+        feet = self._site_xpos[self._sites].tolist()
+        for rows, site in self._jacobian_rows:
+            mujoco.mj_jacSite(self.scene.model, self.scene.data, rows, None, site)
+        leg_jacobians = self._jacobian[self._leg_block].tolist()  # (12, 3)
+        tau = [0.0] * 12
+        self._stance_torques(tau, stance, feet, leg_jacobians, qvel, force, torque)
+        self._swing_torques(tau, stance, feet, leg_jacobians, rot, pos, vel, vel_cmd, w_cmd)
         return tau
 
     def _wrench(
-        self, rot: np.ndarray, yaw: float, pos: np.ndarray, vel: np.ndarray, vel_cmd: np.ndarray, w_cmd: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The desired net force (3,) N and torque (3,) N m on the trunk, world frame."""
+        self,
+        rot: list[float],
+        yaw: float,
+        pos: list[float],
+        vel: list[float],
+        omega: list[float],
+        vel_cmd: tuple[float, float, float],
+        w_cmd: float,
+    ) -> tuple[list[float], list[float]]:
+        """The desired net force (3,) N and torque (3,) N m on the trunk, world frame; ``rot`` (9,)
+        the trunk's rotation (row-major), ``omega`` (3,) its angular velocity in the trunk frame."""
         g, dt = self.gait, self.dt
         # references integrated from the shaped command, kept within reach of the trunk
-        self._ref_xy += vel_cmd[:2] * dt
-        error_xy = self._ref_xy - pos[:2]
-        distance = math.hypot(error_xy[0], error_xy[1])
+        self._ref_x += vel_cmd[0] * dt
+        self._ref_y += vel_cmd[1] * dt
+        ex, ey = self._ref_x - pos[0], self._ref_y - pos[1]
+        distance = math.hypot(ex, ey)
         if distance > 0.1:
-            error_xy *= 0.1 / distance
-            self._ref_xy = pos[:2] + error_xy
+            ex, ey = ex * (0.1 / distance), ey * (0.1 / distance)
+            self._ref_x, self._ref_y = pos[0] + ex, pos[1] + ey
         self._ref_yaw = wrap_angle(self._ref_yaw + w_cmd * dt)
         yaw_error = _clip(wrap_angle(self._ref_yaw - yaw), 0.2)
         self._ref_yaw = wrap_angle(yaw + yaw_error)
-        pos_error = np.array([error_xy[0], error_xy[1], g.height - pos[2]])
         # plus the centripetal acceleration of the commanded arc, w x v, as a feedforward
-        accel = self._kp_pos * pos_error + self._kd_pos * (vel_cmd - vel)
-        accel += (-w_cmd * vel_cmd[1], w_cmd * vel_cmd[0], GRAVITY)
-        # attitude error: the rotation vector from the trunk to the level frame of the reference yaw
+        kp, kd, m = self._kp_pos, self._kd_pos, self._mass
+        force = [
+            m * (kp[0] * ex + kd[0] * (vel_cmd[0] - vel[0]) - w_cmd * vel_cmd[1]),
+            m * (kp[1] * ey + kd[1] * (vel_cmd[1] - vel[1]) + w_cmd * vel_cmd[0]),
+            m * (kp[2] * (g.height - pos[2]) + kd[2] * (vel_cmd[2] - vel[2]) + GRAVITY),
+        ]
+        # attitude error: the rotation vector from the trunk to the level frame of the reference yaw,
+        # the skew part of Rz(yaw + yaw_error) rot^T, in the world frame
         c, s = math.cos(yaw + yaw_error), math.sin(yaw + yaw_error)
-        error = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ rot.T
-        axis = 0.5 * np.array(
-            [error[2, 1] - error[1, 2], error[0, 2] - error[2, 0], error[1, 0] - error[0, 1]]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
+        ax = 0.5 * (r12 - (s * r20 + c * r21))
+        ay = 0.5 * ((c * r20 - s * r21) - r02)
+        az = 0.5 * ((s * r00 + c * r01) - (c * r10 - s * r11))
+        kp, kd = self._kp_rot, self._kd_rot
+        alpha = (
+            kp[0] * (r00 * ax + r10 * ay + r20 * az) + kd[0] * (r20 * w_cmd - omega[0]),
+            kp[1] * (r01 * ax + r11 * ay + r21 * az) + kd[1] * (r21 * w_cmd - omega[1]),
+            kp[2] * (r02 * ax + r12 * ay + r22 * az) + kd[2] * (r22 * w_cmd - omega[2]),
         )
-        omega_body = self.scene.data.qvel[3:6]
-        alpha = self._kp_rot * (rot.T @ axis) + self._kd_rot * (rot[2] * w_cmd - omega_body)
-        return self._mass * accel, rot @ (self._inertia_body @ alpha)
+        i0, i1, i2 = (row[0] * alpha[0] + row[1] * alpha[1] + row[2] * alpha[2] for row in self._inertia_body)
+        torque = [
+            r00 * i0 + r01 * i1 + r02 * i2,
+            r10 * i0 + r11 * i1 + r12 * i2,
+            r20 * i0 + r21 * i1 + r22 * i2,
+        ]
+        return force, torque
 
     def _stance_torques(
         self,
-        tau: np.ndarray,
-        stance: np.ndarray,
-        feet: np.ndarray,
-        jacobians: np.ndarray,
-        force: np.ndarray,
-        torque: np.ndarray,
+        tau: list[float],
+        stance: tuple[int, ...],
+        feet: list[list[float]],
+        leg_jacobians: list[list[float]],
+        qvel: list[float],
+        force: list[float],
+        torque: list[float],
     ) -> None:
         """Writes the stance legs' torques into ``tau`` (12,): friction-pyramid NNLS, tau = -J^T f."""
-        data = self.scene.data
-        legs = np.flatnonzero(stance)
-        n = len(legs)
-        com = data.subtree_com[self._trunk]
-        lhs = np.zeros((6 + 4 * n, 4 * n))
-        for k, i in enumerate(legs):
-            lhs[:3, 4 * k : 4 * k + 4] = self._edges
-            lhs[3:6, 4 * k : 4 * k + 4] = _skew(feet[i] - com) @ self._edges
-        lhs[:6] *= self._weights[:, None]
-        lhs[6:] = self._regularisation * np.eye(4 * n)
-        rhs = np.zeros(6 + 4 * n)
-        rhs[:3], rhs[3:6] = force, torque
-        rhs[:6] *= self._weights
-        beta = nnls(lhs, rhs, maxiter=200)[0]
-        for k, i in enumerate(legs):
-            dofs = self._dofs[i]
-            grf = self._edges @ beta[4 * k : 4 * k + 4]
-            tau[dofs - 6] = -jacobians[i][:, dofs].T @ grf
-            if self.gait.compensate:  # the joints' viscous and dry friction, known from the model
-                qd = data.qvel[dofs]
-                tau[dofs - 6] += self._damping[i] * qd + self._friction[i] * np.tanh(qd / 0.05)
+        lhs, rhs = self._problems[len(stance)]
+        mu, (w0, w1, w2, w3, w4, w5) = self.gait.mu, self._weights
+        cx, cy, cz = self._com.tolist()
+        # the torque rows: (foot - com) x edge for each stance foot's four edges, weighted
+        row_x, row_y, row_z = [], [], []
+        for i in stance:
+            a, b, c = feet[i][0] - cx, feet[i][1] - cy, feet[i][2] - cz
+            row_x += (w3 * b, w3 * b, w3 * (b - c * mu), w3 * (b + c * mu))
+            row_y += (w4 * (c * mu - a), w4 * (-c * mu - a), w4 * -a, w4 * -a)
+            row_z += (w5 * -(b * mu), w5 * (b * mu), w5 * (a * mu), w5 * -(a * mu))
+        lhs[3:6] = (row_x, row_y, row_z)
+        rhs[:6] = (
+            w0 * force[0],
+            w1 * force[1],
+            w2 * force[2],
+            w3 * torque[0],
+            w4 * torque[1],
+            w5 * torque[2],
+        )
+        beta = nnls(lhs, rhs, maxiter=200)[0].tolist()
+        for k, i in enumerate(stance):
+            b0, b1, b2, b3 = beta[4 * k : 4 * k + 4]
+            fx, fy, fz = mu * b0 - mu * b1, mu * b2 - mu * b3, b0 + b1 + b2 + b3
+            for j in range(3 * i, 3 * i + 3):
+                jx, jy, jz = (
+                    leg_jacobians[3 * i][j - 3 * i],
+                    leg_jacobians[3 * i + 1][j - 3 * i],
+                    leg_jacobians[3 * i + 2][j - 3 * i],
+                )
+                tau[j] = -(jx * fx + jy * fy + jz * fz)
+                if self.gait.compensate:  # the joints' viscous and dry friction, known from the model
+                    qd = qvel[6 + j]
+                    tau[j] += self._damping[j] * qd + self._friction[j] * math.tanh(qd / 0.05)
 
     def _swing_torques(
         self,
-        tau: np.ndarray,
-        stance: np.ndarray,
-        feet: np.ndarray,
-        jacobians: np.ndarray,
-        rot: np.ndarray,
-        pos: np.ndarray,
-        vel: np.ndarray,
-        vel_cmd: np.ndarray,
+        tau: list[float],
+        stance: tuple[int, ...],
+        feet: list[list[float]],
+        leg_jacobians: list[list[float]],
+        rot: list[float],
+        pos: list[float],
+        vel: list[float],
+        vel_cmd: tuple[float, float, float],
         w_cmd: float,
     ) -> None:
         """Writes the swing legs' torques into ``tau`` (12,): Raibert targets, Cartesian PD through J^T."""
-        data, g = self.scene.data, self.gait
+        for i in stance:
+            self._swinging[i] = False
+        if len(stance) == 4:
+            return
+        g = self.gait
         swing_time = 0.5 * g.period
-        for i in np.flatnonzero(~stance):
-            leg_phase = (self._phase if PAIR_A[i] else self._phase - 0.5) / 0.5  # in [0, 1)
+        foot_velocities = (self._jacobian @ self._qvel).tolist()
+        bias = self._bias[6:18].tolist()
+        for i in PAIR_A if stance is PAIR_B else PAIR_B:
+            leg_phase = (self._phase if i in PAIR_A else self._phase - 0.5) / 0.5  # in [0, 1)
+            foot = feet[i]
             if not self._swinging[i]:
                 self._swinging[i] = True
-                self._liftoff[i] = feet[i]
+                self._liftoff[i] = foot
             # the hip's position and velocity at touchdown, the trunk moving on the commanded twist
             remaining = (1.0 - leg_phase) * swing_time
-            offset = rot @ HIP_OFFSETS[i]
+            hx, hy = HIP_OFFSETS[i]
+            ox, oy = rot[0] * hx + rot[1] * hy, rot[3] * hx + rot[4] * hy
             c, s = math.cos(w_cmd * remaining), math.sin(w_cmd * remaining)
-            offset_td = np.array([c * offset[0] - s * offset[1], s * offset[0] + c * offset[1], 0.0])
-            hip_td = pos + vel_cmd * remaining + offset_td
-            hip_vel = vel_cmd + (-w_cmd * offset_td[1], w_cmd * offset_td[0], 0.0)
+            ox, oy = c * ox - s * oy, s * ox + c * oy
+            hip_x, hip_y = pos[0] + vel_cmd[0] * remaining + ox, pos[1] + vel_cmd[1] * remaining + oy
             # Raibert: the neutral point, velocity feedback and a shift out of the turn (v x w)
-            target = hip_td + hip_vel * (swing_time / 2) + g.raibert_gain * (vel - vel_cmd)
-            target += (g.turn_gain * vel[1] * w_cmd, -g.turn_gain * vel[0] * w_cmd, 0.0)
-            reach = target[:2] - hip_td[:2]
-            norm = math.hypot(reach[0], reach[1])
+            tx = hip_x + (vel_cmd[0] - w_cmd * oy) * (swing_time / 2) + g.raibert_gain * (vel[0] - vel_cmd[0])
+            ty = hip_y + (vel_cmd[1] + w_cmd * ox) * (swing_time / 2) + g.raibert_gain * (vel[1] - vel_cmd[1])
+            tx, ty = tx + g.turn_gain * vel[1] * w_cmd, ty - g.turn_gain * vel[0] * w_cmd
+            reach_x, reach_y = tx - hip_x, ty - hip_y
+            norm = math.hypot(reach_x, reach_y)
             if norm > g.max_reach:
-                target[:2] = hip_td[:2] + reach * (g.max_reach / norm)
-            target[2] = FOOT_RADIUS
+                tx, ty = hip_x + reach_x * (g.max_reach / norm), hip_y + reach_y * (g.max_reach / norm)
+            target = (tx, ty, FOOT_RADIUS)
             # smoothstep along the ground, a raised cosine of swing_height on top
             s = leg_phase * leg_phase * (3.0 - 2.0 * leg_phase)
             ds = 6.0 * leg_phase * (1.0 - leg_phase) / swing_time
+            lift = (
+                0.5 * g.swing_height * (1.0 - math.cos(2.0 * math.pi * leg_phase)),
+                g.swing_height * math.pi * math.sin(2.0 * math.pi * leg_phase) / swing_time,
+            )
             start = self._liftoff[i]
-            desired = start + (target - start) * s
-            desired_vel = (target - start) * ds
-            desired[2] += 0.5 * g.swing_height * (1.0 - math.cos(2.0 * math.pi * leg_phase))
-            desired_vel[2] += g.swing_height * math.pi * math.sin(2.0 * math.pi * leg_phase) / swing_time
-            cart = g.swing_kp * (desired - feet[i]) + g.swing_kd * (desired_vel - jacobians[i] @ data.qvel)
-            dofs = self._dofs[i]
-            tau[dofs - 6] = jacobians[i][:, dofs].T @ cart + data.qfrc_bias[dofs]
-        self._swinging &= ~stance
+            cart = []
+            for r in range(3):
+                desired = start[r] + (target[r] - start[r]) * s
+                desired_vel = (target[r] - start[r]) * ds
+                if r == 2:
+                    desired, desired_vel = desired + lift[0], desired_vel + lift[1]
+                cart.append(
+                    g.swing_kp * (desired - foot[r]) + g.swing_kd * (desired_vel - foot_velocities[3 * i + r])
+                )
+            for j in range(3 * i, 3 * i + 3):
+                jx, jy, jz = (
+                    leg_jacobians[3 * i][j - 3 * i],
+                    leg_jacobians[3 * i + 1][j - 3 * i],
+                    leg_jacobians[3 * i + 2][j - 3 * i],
+                )
+                tau[j] = jx * cart[0] + jy * cart[1] + jz * cart[2] + bias[j]
