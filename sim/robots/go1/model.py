@@ -57,6 +57,7 @@ LEGS = ("FR", "FL", "RR", "RL")  # the model's leg order (joints, actuators, fee
 # that description (30.1 rad/s at abduction and hip, 20.06 rad/s at the knee, URDF <limit velocity>)
 TORQUE_LIMITS = np.array([23.7, 23.7, 35.55] * 4)  # N m
 SPEED_LIMITS = np.array([30.1, 30.1, 20.06] * 4)  # rad/s
+_TORQUE_LIMITS, _SPEED_LIMITS = TORQUE_LIMITS.tolist(), SPEED_LIMITS.tolist()
 STAND_JOINTS = np.array([0.0, 0.9, -1.8] * 4)  # rad, abduction, hip, knee of every leg
 FOOT_RADIUS = 0.023  # m, the foot spheres of the model
 OBSTACLE_HEIGHT = 1.0  # m, the Go1 arena's obstacles (``SceneSpec.obstacle_height``), well above the LiDAR
@@ -299,18 +300,28 @@ class Go1Scene:
         motion falls from the limit at rest to zero at the speed limit; braking torque stays at the
         limit. Without it the torque motors would spin the knees past what the real ones can.
         """
-        # np.minimum and np.maximum, not np.clip: the same numbers at a third of the call overhead,
-        # which counts at the physics rate
-        speed = self.data.qvel[6:18] / SPEED_LIMITS
-        hi = TORQUE_LIMITS * np.minimum(np.maximum(1.0 - speed, 0.0), 1.0)
-        lo = -TORQUE_LIMITS * np.minimum(np.maximum(1.0 + speed, 0.0), 1.0)
-        return lo, hi
+        lo, hi = self._torque_bounds()
+        return np.array(lo), np.array(hi)
 
     def apply_torques(self, tau: np.ndarray | list[float]) -> None:
         """Writes joint torques (12,) N m (``LEGS`` order, abduction, hip, knee) to the motors, clipped to
         ``torque_bounds``."""
-        lo, hi = self.torque_bounds()
-        np.minimum(np.maximum(tau, lo), hi, out=self.data.ctrl)
+        lo, hi = self._torque_bounds()
+        self.data.ctrl[:] = [
+            low if t < low else high if t > high else t for t, low, high in zip(tau, lo, hi, strict=True)
+        ]
+
+    def _torque_bounds(self) -> tuple[list[float], list[float]]:
+        """``torque_bounds`` as lists, in Python floats: at the physics rate, numpy's overhead on
+        12-vectors would cost twice the arithmetic."""
+        lo, hi = [], []
+        for speed, limit, top in zip(
+            self.data.qvel[6:18].tolist(), _TORQUE_LIMITS, _SPEED_LIMITS, strict=True
+        ):
+            drive, brake = 1.0 - speed / top, 1.0 + speed / top
+            hi.append(limit * (0.0 if drive < 0.0 else 1.0 if drive > 1.0 else drive))
+            lo.append(-limit * (0.0 if brake < 0.0 else 1.0 if brake > 1.0 else brake))
+        return lo, hi
 
     def feet_in_contact(self) -> np.ndarray:
         """(4,) bool, whether each foot (``LEGS`` order) touches the floor."""

@@ -154,9 +154,9 @@ class Go1Controller:
         self._jacobian_rows = [
             (self._jacobian[3 * i : 3 * i + 3], int(scene.foot_sites[i])) for i in range(4)
         ]
-        # (12, 3) foot i's Jacobian on its own leg's joints (rows 3i to 3i + 2, the leg's three dofs)
-        rows = np.arange(12)
-        self._leg_block = (rows[:, None], 6 + 3 * (rows // 3)[:, None] + np.arange(3))
+        # (12, 3) the legs' own Jacobian columns: row 3i + c is d(foot i's x, y, z) / d(its joint c)
+        legs = np.arange(12) // 3
+        self._leg_columns = (3 * legs[:, None] + np.arange(3), 6 + np.arange(12)[:, None])
         self._damping = model.dof_damping[6:18].tolist()
         self._friction = model.dof_frictionloss[6:18].tolist()
         # the NNLS of the stance forces over the friction pyramid's edges (mu, 0, 1), (-mu, 0, 1),
@@ -268,7 +268,7 @@ class Go1Controller:
         feet = self._site_xpos[self._sites].tolist()
         for rows, site in self._jacobian_rows:
             mujoco.mj_jacSite(self.scene.model, self.scene.data, rows, None, site)
-        leg_jacobians = self._jacobian[self._leg_block].tolist()  # (12, 3)
+        leg_jacobians = self._jacobian[self._leg_columns].tolist()  # (12, 3)
         tau = [0.0] * 12
         self._stance_torques(tau, stance, feet, leg_jacobians, qvel, force, torque)
         self._swing_torques(tau, stance, feet, leg_jacobians, rot, pos, vel, vel_cmd, w_cmd)
@@ -357,19 +357,16 @@ class Go1Controller:
             w5 * torque[2],
         )
         beta = nnls(lhs, rhs, maxiter=200)[0].tolist()
+        compensate, damping, friction = self.gait.compensate, self._damping, self._friction
         for k, i in enumerate(stance):
             b0, b1, b2, b3 = beta[4 * k : 4 * k + 4]
             fx, fy, fz = mu * b0 - mu * b1, mu * b2 - mu * b3, b0 + b1 + b2 + b3
             for j in range(3 * i, 3 * i + 3):
-                jx, jy, jz = (
-                    leg_jacobians[3 * i][j - 3 * i],
-                    leg_jacobians[3 * i + 1][j - 3 * i],
-                    leg_jacobians[3 * i + 2][j - 3 * i],
-                )
+                jx, jy, jz = leg_jacobians[j]
                 tau[j] = -(jx * fx + jy * fy + jz * fz)
-                if self.gait.compensate:  # the joints' viscous and dry friction, known from the model
+                if compensate:  # the joints' viscous and dry friction, known from the model
                     qd = qvel[6 + j]
-                    tau[j] += self._damping[j] * qd + self._friction[j] * math.tanh(qd / 0.05)
+                    tau[j] += damping[j] * qd + friction[j] * math.tanh(qd / 0.05)
 
     def _swing_torques(
         self,
@@ -389,7 +386,7 @@ class Go1Controller:
         if len(stance) == 4:
             return
         g = self.gait
-        swing_time = 0.5 * g.period
+        swing_time, kp, kd = 0.5 * g.period, g.swing_kp, g.swing_kd
         foot_velocities = (self._jacobian @ self._qvel).tolist()
         bias = self._bias[6:18].tolist()
         for i in PAIR_A if stance is PAIR_B else PAIR_B:
@@ -413,28 +410,19 @@ class Go1Controller:
             norm = math.hypot(reach_x, reach_y)
             if norm > g.max_reach:
                 tx, ty = hip_x + reach_x * (g.max_reach / norm), hip_y + reach_y * (g.max_reach / norm)
-            target = (tx, ty, FOOT_RADIUS)
-            # smoothstep along the ground, a raised cosine of swing_height on top
+            # smoothstep from the liftoff point to the target on the ground, a raised cosine of
+            # swing_height on top
             s = leg_phase * leg_phase * (3.0 - 2.0 * leg_phase)
             ds = 6.0 * leg_phase * (1.0 - leg_phase) / swing_time
-            lift = (
-                0.5 * g.swing_height * (1.0 - math.cos(2.0 * math.pi * leg_phase)),
-                g.swing_height * math.pi * math.sin(2.0 * math.pi * leg_phase) / swing_time,
-            )
-            start = self._liftoff[i]
-            cart = []
-            for r in range(3):
-                desired = start[r] + (target[r] - start[r]) * s
-                desired_vel = (target[r] - start[r]) * ds
-                if r == 2:
-                    desired, desired_vel = desired + lift[0], desired_vel + lift[1]
-                cart.append(
-                    g.swing_kp * (desired - foot[r]) + g.swing_kd * (desired_vel - foot_velocities[3 * i + r])
-                )
+            x0, y0, z0 = self._liftoff[i]
+            dx, dy, dz = tx - x0, ty - y0, FOOT_RADIUS - z0
+            angle = 2.0 * math.pi * leg_phase
+            lift = 0.5 * g.swing_height * (1.0 - math.cos(angle))
+            lift_vel = g.swing_height * math.pi * math.sin(angle) / swing_time
+            vx, vy, vz = foot_velocities[3 * i : 3 * i + 3]
+            cart_x = kp * (x0 + dx * s - foot[0]) + kd * (dx * ds - vx)
+            cart_y = kp * (y0 + dy * s - foot[1]) + kd * (dy * ds - vy)
+            cart_z = kp * (z0 + dz * s + lift - foot[2]) + kd * (dz * ds + lift_vel - vz)
             for j in range(3 * i, 3 * i + 3):
-                jx, jy, jz = (
-                    leg_jacobians[3 * i][j - 3 * i],
-                    leg_jacobians[3 * i + 1][j - 3 * i],
-                    leg_jacobians[3 * i + 2][j - 3 * i],
-                )
-                tau[j] = jx * cart[0] + jy * cart[1] + jz * cart[2] + bias[j]
+                jx, jy, jz = leg_jacobians[j]
+                tau[j] = jx * cart_x + jy * cart_y + jz * cart_z + bias[j]
