@@ -17,7 +17,7 @@ Everything runs at the physics rate (500 Hz at the default 2 ms step) in numpy:
 4. Stance forces: the ground reaction forces of the stance feet that best produce that wrench,
    each a non-negative combination of the four edges of a friction pyramid of ``GaitSpec.mu``
    (a friction cone the forces cannot leave): a non-negative least-squares problem (a QP) solved
-   by ``scipy.optimize.nnls``, mapped to joint torques by tau = -J^T f.
+   by the Lawson-Hanson routine of ``scipy.optimize.nnls``, mapped to joint torques by tau = -J^T f.
 5. Swing legs: Raibert foot placement with velocity feedback, x_td = hip_td + v T_st / 2 +
    k (v - v_cmd) + centripetal term, on a smooth lift-and-place trajectory tracked by a Cartesian
    PD through J^T plus gravity and Coriolis compensation of the leg.
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from scipy.optimize import nnls
+from scipy.optimize._slsqplib import nnls as lawson_hanson  # scipy >= 1.16
 
 from ocr_vn.spec import ControlBox
 from ocr_vn.utils import wrap_angle
@@ -106,6 +106,21 @@ def tracked_box(gait: GaitSpec) -> ControlBox:
     return ControlBox(
         v=(gait.v_min, min(gait.v_max, gait.lateral_accel / gait.w_max)), w=(-gait.w_max, gait.w_max)
     )
+
+
+def _nnls(lhs: np.ndarray, rhs: np.ndarray, max_iterations: int = 200) -> list[float]:
+    """argmin ||lhs x - rhs|| over x >= 0, lhs (m, n) and rhs (m,) float64, C-contiguous and finite.
+
+    The Lawson-Hanson routine that ``scipy.optimize.nnls`` wraps, called directly: the wrapper's
+    input checks cost more than solving these 14 x 8 problems (5 us against 3.5 us, 500 times a
+    simulated second); the inputs here are built by the controller from MuJoCo's state.
+    """
+    x, _, info = lawson_hanson(lhs, rhs, max_iterations)
+    if info != 1:
+        raise RuntimeError(
+            f"the stance-force NNLS did not converge in {max_iterations} iterations (info {info})"
+        )
+    return x.tolist()
 
 
 def _clip(x: float, bound: float) -> float:
@@ -356,7 +371,7 @@ class Go1Controller:
             w4 * torque[1],
             w5 * torque[2],
         )
-        beta = nnls(lhs, rhs, maxiter=200)[0].tolist()
+        beta = _nnls(lhs, rhs)
         compensate, damping, friction = self.gait.compensate, self._damping, self._friction
         for k, i in enumerate(stance):
             b0, b1, b2, b3 = beta[4 * k : 4 * k + 4]
