@@ -193,14 +193,13 @@ class Go1Scene:
     obstacle_geoms: np.ndarray
     foot_geoms: np.ndarray
     foot_sites: np.ndarray
-    _is_robot: np.ndarray = field(init=False, repr=False)
-    _is_obstacle: np.ndarray = field(init=False, repr=False)
+    _is_robot: list[bool] = field(init=False, repr=False)  # by geom id
+    _is_obstacle: list[bool] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._is_robot = np.zeros(self.model.ngeom, dtype=bool)
-        self._is_robot[self.robot_geoms] = True
-        self._is_obstacle = np.zeros(self.model.ngeom, dtype=bool)
-        self._is_obstacle[self.obstacle_geoms] = True
+        robot_geoms, obstacle_geoms = set(self.robot_geoms.tolist()), set(self.obstacle_geoms.tolist())
+        self._is_robot = [g in robot_geoms for g in range(self.model.ngeom)]
+        self._is_obstacle = [g in obstacle_geoms for g in range(self.model.ngeom)]
 
     @classmethod
     def build(cls, spec: SceneSpec, timestep: float | None = None) -> Go1Scene:
@@ -289,9 +288,12 @@ class Go1Scene:
         n = self.data.ncon
         if n == 0:
             return False
-        g1, g2 = self.data.contact.geom1[:n], self.data.contact.geom2[:n]
-        hit = (self._is_robot[g1] & self._is_obstacle[g2]) | (self._is_robot[g2] & self._is_obstacle[g1])
-        return bool(hit.any())
+        robot, obstacle = self._is_robot, self._is_obstacle
+        # a handful of contacts (the stance feet): a Python loop beats numpy's fancy indexing
+        return any(
+            (robot[g1] and obstacle[g2]) or (robot[g2] and obstacle[g1])
+            for g1, g2 in self.data.contact.geom[:n].tolist()
+        )
 
     def torque_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(12,), (12,) the joint torques (N m) the motors can deliver at the current joint speeds.
