@@ -164,14 +164,13 @@ class Go1Controller:
         # views into MjData's buffers (which never move), read once per physics step
         self._qpos, self._qvel, self._bias = data.qpos, data.qvel, data.qfrc_bias
         self._xmat, self._com = data.xmat[self._trunk], data.subtree_com[self._trunk]
-        self._site_xpos, self._sites = data.site_xpos, scene.foot_sites
+        self._model, self._data = model, data
+        self._site_xpos, self._sites = data.site_xpos, scene.foot_sites.tolist()
         self._jacobian = np.zeros((12, model.nv))  # rows 3i to 3i + 2: foot i's translational Jacobian
-        self._jacobian_rows = [
-            (self._jacobian[3 * i : 3 * i + 3], int(scene.foot_sites[i])) for i in range(4)
-        ]
-        # (12, 3) the legs' own Jacobian columns: row 3i + c is d(foot i's x, y, z) / d(its joint c)
-        legs = np.arange(12) // 3
-        self._leg_columns = (3 * legs[:, None] + np.arange(3), 6 + np.arange(12)[:, None])
+        self._jacobian_rows = [(self._jacobian[3 * i : 3 * i + 3], self._sites[i]) for i in range(4)]
+        # (12, 12) the feet's Jacobian on the leg joints; block diagonal (a foot moves with its own
+        # leg's joints only), so that tau = J_legs^T f maps every leg's foot force at once
+        self._leg_jacobian = self._jacobian[:, 6:18]
         self._damping = model.dof_damping[6:18].tolist()
         self._friction = model.dof_frictionloss[6:18].tolist()
         # the NNLS of the stance forces over the friction pyramid's edges (mu, 0, 1), (-mu, 0, 1),
@@ -280,13 +279,26 @@ class Go1Controller:
         yaw_rate = rot[6] * omega[0] + rot[7] * omega[1] + rot[8] * omega[2]
         stance = self._advance_gait(math.hypot(vel[0], vel[1]), yaw_rate)
         force, torque = self._wrench(rot, yaw, pos, vel, omega, vel_cmd, w_cmd)
-        feet = self._site_xpos[self._sites].tolist()
+        sites = self._site_xpos.tolist()
+        feet = [sites[s] for s in self._sites]
         for rows, site in self._jacobian_rows:
-            mujoco.mj_jacSite(self.scene.model, self.scene.data, rows, None, site)
-        leg_jacobians = self._jacobian[self._leg_columns].tolist()  # (12, 3)
-        tau = [0.0] * 12
-        self._stance_torques(tau, stance, feet, leg_jacobians, qvel, force, torque)
-        self._swing_torques(tau, stance, feet, leg_jacobians, rot, pos, vel, vel_cmd, w_cmd)
+            mujoco.mj_jacSite(self._model, self._data, rows, None, site)
+        # (12,) N, the force each leg is to exert at its foot, (x, y, z) world frame per leg
+        foot_forces = [0.0] * 12
+        self._stance_forces(foot_forces, stance, feet, force, torque)
+        self._swing_forces(foot_forces, stance, feet, rot, pos, vel, vel_cmd, w_cmd)
+        tau = (np.array(foot_forces) @ self._leg_jacobian).tolist()
+        if self.gait.compensate:  # the stance joints' viscous and dry friction, known from the model
+            damping, friction = self._damping, self._friction
+            for i in stance:
+                for j in range(3 * i, 3 * i + 3):
+                    qd = qvel[6 + j]
+                    tau[j] += damping[j] * qd + friction[j] * math.tanh(qd / 0.05)
+        if len(stance) < 4:  # gravity and Coriolis of the swing legs
+            bias = self._bias[6:18].tolist()
+            for i in PAIR_A if stance is PAIR_B else PAIR_B:
+                for j in range(3 * i, 3 * i + 3):
+                    tau[j] += bias[j]
         return tau
 
     def _wrench(
@@ -341,17 +353,16 @@ class Go1Controller:
         ]
         return force, torque
 
-    def _stance_torques(
+    def _stance_forces(
         self,
-        tau: list[float],
+        foot_forces: list[float],
         stance: tuple[int, ...],
         feet: list[list[float]],
-        leg_jacobians: list[list[float]],
-        qvel: list[float],
         force: list[float],
         torque: list[float],
     ) -> None:
-        """Writes the stance legs' torques into ``tau`` (12,): friction-pyramid NNLS, tau = -J^T f."""
+        """Writes the stance feet's forces into ``foot_forces`` (12,): minus the ground reaction forces
+        of the friction-pyramid NNLS (so that tau = -J^T f)."""
         lhs, rhs = self._problems[len(stance)]
         mu, (w0, w1, w2, w3, w4, w5) = self.gait.mu, self._weights
         cx, cy, cz = self._com.tolist()
@@ -372,30 +383,26 @@ class Go1Controller:
             w5 * torque[2],
         )
         beta = _nnls(lhs, rhs)
-        compensate, damping, friction = self.gait.compensate, self._damping, self._friction
         for k, i in enumerate(stance):
             b0, b1, b2, b3 = beta[4 * k : 4 * k + 4]
-            fx, fy, fz = mu * b0 - mu * b1, mu * b2 - mu * b3, b0 + b1 + b2 + b3
-            for j in range(3 * i, 3 * i + 3):
-                jx, jy, jz = leg_jacobians[j]
-                tau[j] = -(jx * fx + jy * fy + jz * fz)
-                if compensate:  # the joints' viscous and dry friction, known from the model
-                    qd = qvel[6 + j]
-                    tau[j] += damping[j] * qd + friction[j] * math.tanh(qd / 0.05)
+            foot_forces[3 * i : 3 * i + 3] = (
+                -(mu * b0 - mu * b1),
+                -(mu * b2 - mu * b3),
+                -(b0 + b1 + b2 + b3),
+            )
 
-    def _swing_torques(
+    def _swing_forces(
         self,
-        tau: list[float],
+        foot_forces: list[float],
         stance: tuple[int, ...],
         feet: list[list[float]],
-        leg_jacobians: list[list[float]],
         rot: list[float],
         pos: list[float],
         vel: list[float],
         vel_cmd: tuple[float, float, float],
         w_cmd: float,
     ) -> None:
-        """Writes the swing legs' torques into ``tau`` (12,): Raibert targets, Cartesian PD through J^T."""
+        """Writes the swing feet's forces into ``foot_forces`` (12,): Raibert targets, a Cartesian PD."""
         for i in stance:
             self._swinging[i] = False
         if len(stance) == 4:
@@ -403,7 +410,6 @@ class Go1Controller:
         g = self.gait
         swing_time, kp, kd = 0.5 * g.period, g.swing_kp, g.swing_kd
         foot_velocities = (self._jacobian @ self._qvel).tolist()
-        bias = self._bias[6:18].tolist()
         for i in PAIR_A if stance is PAIR_B else PAIR_B:
             leg_phase = (self._phase if i in PAIR_A else self._phase - 0.5) / 0.5  # in [0, 1)
             foot = feet[i]
@@ -438,6 +444,4 @@ class Go1Controller:
             cart_x = kp * (x0 + dx * s - foot[0]) + kd * (dx * ds - vx)
             cart_y = kp * (y0 + dy * s - foot[1]) + kd * (dy * ds - vy)
             cart_z = kp * (z0 + dz * s + lift - foot[2]) + kd * (dz * ds + lift_vel - vz)
-            for j in range(3 * i, 3 * i + 3):
-                jx, jy, jz = leg_jacobians[j]
-                tau[j] = jx * cart_x + jy * cart_y + jz * cart_z + bias[j]
+            foot_forces[3 * i : 3 * i + 3] = (cart_x, cart_y, cart_z)
