@@ -1,6 +1,7 @@
 """A model-based trot for the Go1 that tracks a twist (v, w) (issue 15; the analogue of Unitree's MPC).
 
-Everything runs at the physics rate (500 Hz at the default 2 ms step) in numpy:
+Everything runs at the physics rate (500 Hz at the default 2 ms step), on Python floats (the vectors
+are 3-vectors, too small for numpy's per-call overhead to pay), with numpy for the feet's Jacobians:
 
 1. Command shaping: the twist is clipped to the box [0, v_max] x [-w_max, w_max], the speed is
    lowered where a turn's centripetal acceleration v |w| would pass ``GaitSpec.lateral_accel``
@@ -31,7 +32,10 @@ trot holds every v in [0, 2] m/s within 0.01 m/s; in place, every |w| <= 2 rad/s
 (v, w) is tracked within about 0.05 where v |w| <= 2 m/s^2, and beyond that the speed gives way
 (v = 2 / |w|: 1.0 m/s at 2 rad/s, 1.3 m/s at 1.5 rad/s). The rectangle tracked everywhere is
 v in [0, 1] m/s x |w| <= 2 rad/s. Transients follow the rate limits (2 m/s^2, 6 rad/s^2), and the
-trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequency.
+trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequency. Speed (same
+script, one thread, a 2-core x86_64 with other jobs loading both cores; medians of five): 24.6x real
+time unfiltered and 20.4x under the CBF for whole episodes (9.5x and 8.8x for the numpy version of
+this controller in the same runs).
 """
 
 from __future__ import annotations
@@ -130,10 +134,6 @@ def _clip(x: float, bound: float) -> float:
 
 class Go1Controller:
     """The trot controller on a ``Go1Scene``; call ``step(twist)`` once per control period.
-
-    The physics-rate part (``_torques``) works on Python floats: its vectors are 3-vectors, for
-    which numpy's per-call overhead would cost more than the arithmetic. numpy serves the foot
-    Jacobians and the force distribution's NNLS.
 
     Attributes:
         max_speed: m/s, the forward speed the trot reaches and holds, straight, on every floor
