@@ -57,6 +57,7 @@ LEGS = ("FR", "FL", "RR", "RL")  # the model's leg order (joints, actuators, fee
 # that description (30.1 rad/s at abduction and hip, 20.06 rad/s at the knee, URDF <limit velocity>)
 TORQUE_LIMITS = np.array([23.7, 23.7, 35.55] * 4)  # N m
 SPEED_LIMITS = np.array([30.1, 30.1, 20.06] * 4)  # rad/s
+_TORQUE_LIMITS, _SPEED_LIMITS = TORQUE_LIMITS.tolist(), SPEED_LIMITS.tolist()
 STAND_JOINTS = np.array([0.0, 0.9, -1.8] * 4)  # rad, abduction, hip, knee of every leg
 FOOT_RADIUS = 0.023  # m, the foot spheres of the model
 OBSTACLE_HEIGHT = 1.0  # m, the Go1 arena's obstacles (``SceneSpec.obstacle_height``), well above the LiDAR
@@ -192,14 +193,13 @@ class Go1Scene:
     obstacle_geoms: np.ndarray
     foot_geoms: np.ndarray
     foot_sites: np.ndarray
-    _is_robot: np.ndarray = field(init=False, repr=False)
-    _is_obstacle: np.ndarray = field(init=False, repr=False)
+    _is_robot: list[bool] = field(init=False, repr=False)  # by geom id
+    _is_obstacle: list[bool] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._is_robot = np.zeros(self.model.ngeom, dtype=bool)
-        self._is_robot[self.robot_geoms] = True
-        self._is_obstacle = np.zeros(self.model.ngeom, dtype=bool)
-        self._is_obstacle[self.obstacle_geoms] = True
+        robot_geoms, obstacle_geoms = set(self.robot_geoms.tolist()), set(self.obstacle_geoms.tolist())
+        self._is_robot = [g in robot_geoms for g in range(self.model.ngeom)]
+        self._is_obstacle = [g in obstacle_geoms for g in range(self.model.ngeom)]
 
     @classmethod
     def build(cls, spec: SceneSpec, timestep: float | None = None) -> Go1Scene:
@@ -288,9 +288,12 @@ class Go1Scene:
         n = self.data.ncon
         if n == 0:
             return False
-        g1, g2 = self.data.contact.geom1[:n], self.data.contact.geom2[:n]
-        hit = (self._is_robot[g1] & self._is_obstacle[g2]) | (self._is_robot[g2] & self._is_obstacle[g1])
-        return bool(hit.any())
+        robot, obstacle = self._is_robot, self._is_obstacle
+        # a handful of contacts (the stance feet): a Python loop beats numpy's fancy indexing
+        return any(
+            (robot[g1] and obstacle[g2]) or (robot[g2] and obstacle[g1])
+            for g1, g2 in self.data.contact.geom[:n].tolist()
+        )
 
     def torque_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(12,), (12,) the joint torques (N m) the motors can deliver at the current joint speeds.
@@ -299,16 +302,28 @@ class Go1Scene:
         motion falls from the limit at rest to zero at the speed limit; braking torque stays at the
         limit. Without it the torque motors would spin the knees past what the real ones can.
         """
-        speed = self.data.qvel[6:18] / SPEED_LIMITS
-        hi = TORQUE_LIMITS * np.clip(1.0 - speed, 0.0, 1.0)
-        lo = -TORQUE_LIMITS * np.clip(1.0 + speed, 0.0, 1.0)
-        return lo, hi
+        lo, hi = self._torque_bounds()
+        return np.array(lo), np.array(hi)
 
-    def apply_torques(self, tau: np.ndarray) -> None:
+    def apply_torques(self, tau: np.ndarray | list[float]) -> None:
         """Writes joint torques (12,) N m (``LEGS`` order, abduction, hip, knee) to the motors, clipped to
         ``torque_bounds``."""
-        lo, hi = self.torque_bounds()
-        self.data.ctrl[:] = np.clip(tau, lo, hi)
+        lo, hi = self._torque_bounds()
+        self.data.ctrl[:] = [
+            low if t < low else high if t > high else t for t, low, high in zip(tau, lo, hi, strict=True)
+        ]
+
+    def _torque_bounds(self) -> tuple[list[float], list[float]]:
+        """``torque_bounds`` as lists, in Python floats: at the physics rate, numpy's overhead on
+        12-vectors would cost twice the arithmetic."""
+        lo, hi = [], []
+        for speed, limit, top in zip(
+            self.data.qvel[6:18].tolist(), _TORQUE_LIMITS, _SPEED_LIMITS, strict=True
+        ):
+            drive, brake = 1.0 - speed / top, 1.0 + speed / top
+            hi.append(limit * (0.0 if drive < 0.0 else 1.0 if drive > 1.0 else drive))
+            lo.append(-limit * (0.0 if brake < 0.0 else 1.0 if brake > 1.0 else brake))
+        return lo, hi
 
     def feet_in_contact(self) -> np.ndarray:
         """(4,) bool, whether each foot (``LEGS`` order) touches the floor."""
