@@ -42,9 +42,8 @@ def main() -> None:
     operators = [r for r in rows if not planner_kind(r["planner"]).has_goal]
     n = len([r for r in seekers if r["filter"] == filters[0]])
     print(f"Goal seekers ({n} trials per row):\n")
-    print(
-        "| filter | success | collision | timeout | stall | bound clipped |\n| --- | --- | --- | --- | --- | --- |"
-    )
+    print("| filter | success | collision | timeout | stall | bound clipped |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for name in filters:
         cell = [r for r in seekers if r["filter"] == name]
         outcomes = " | ".join(rate(cell, o) for o in ("success", "collision", "timeout"))
@@ -52,9 +51,8 @@ def main() -> None:
     controllers = list(dict.fromkeys(f"{r['planner']}/{r['policy']}" for r in seekers))
     hard = [r for r in seekers if r["difficulty"] == args.difficulty]
     n = len([r for r in hard if r["filter"] == filters[0]]) // max(1, len(controllers))
-    print(
-        f"\n{args.difficulty.capitalize()}, per controller ({n} trials each; success / collision / timeout):\n"
-    )
+    title = f"{args.difficulty.capitalize()}, per controller ({n} trials each"
+    print(f"\n{title}; success / collision / timeout):\n")
     print("| filter | " + " | ".join(controllers) + " |\n| --- |" + " --- |" * len(controllers))
     for name in filters:
         cells = []
