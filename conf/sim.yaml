@@ -1,5 +1,5 @@
 # python -m sim.benchmark: trials over difficulty x controller x filter (paper Table III, V, VI).
-# Sized to finish in about 15 minutes on 2 CPU cores; experiment=paper runs 100 trials per cell.
+# Sized to finish in 30 minutes on 2 CPU cores (40 trials per cell); experiment=paper runs 100.
 defaults:
   - paths: default
   - sim: default          # conf/sim/default.yaml, placed at benchmark.* (sim.benchmark.spec.BenchmarkSpec)

@@ -6,7 +6,7 @@ difficulties: [easy, medium, hard]
 planners: [PS, NVE, HMN]
 policies: [agile, smooth]
 filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, oracle_fixed, cbf]
-trials: 8          # scenes per difficulty; each runs every controller and filter
+trials: 40         # scenes per difficulty (each runs every controller and filter): 5,040 episodes in ~30 min on 2 cores
 timeout: 60.0      # s
 seed: 0
 workers: 2         # joblib processes, one per core
