@@ -18,7 +18,10 @@ from sim.benchmark.spec import BenchmarkSpec
 
 
 class MergeShards(Callback):
-    """After a multirun: one report over every scene its jobs wrote (a no-op for a single run)."""
+    """After a multirun of shards: one report over every scene its jobs wrote. A multirun without
+    shards (a sweep over difficulties, models or folders) reports job by job and is left alone."""
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        merge(BenchmarkSpec.from_config(config))
+        settings = BenchmarkSpec.from_config(config)
+        if settings.shards > 1:
+            merge(settings)
