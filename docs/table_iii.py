@@ -1,10 +1,13 @@
 """The README's Table III blocks from a benchmark folder's ``trials.csv``, as Markdown.
 
     python docs/table_iii.py artifacts/sim
+    python docs/table_iii.py artifacts/sim_legged --per-planner     # the Go1's table
 
 Three tables, each trial one sampling unit (one scene x controller x filter episode):
 the goal seekers (every planner with a goal, every policy and difficulty) per filter; one
 difficulty per controller; the operator (HMN) per filter. Rates carry 95 % Wilson intervals.
+``--per-planner`` prints instead one row per filter with each planner's outcomes, falls included
+(the legged robot's table).
 """
 
 from __future__ import annotations
@@ -31,13 +34,42 @@ def mean(rows: list[dict], key: str) -> str:
     return f"{sum(values) / len(values):.3f}" if values else "-"
 
 
+def per_planner(rows: list[dict], filters: list[str]) -> None:
+    """One row per filter: each planner's success / collision / timeout / fall (a goal-less planner:
+    collision / fall), the collision rate with its interval, over every policy and difficulty."""
+    planners = list(dict.fromkeys(r["planner"] for r in rows))
+    print(
+        "| filter | " + " | ".join(planners) + " | bound clipped |\n| --- |" + " --- |" * (len(planners) + 1)
+    )
+    for name in filters:
+        cells = []
+        for planner in planners:
+            cell = [r for r in rows if r["filter"] == name and r["planner"] == planner]
+            outcomes = (
+                ("success", "collision", "timeout", "fall")
+                if planner_kind(planner).has_goal
+                else ("collision", "fall")
+            )
+            shares = " / ".join(f"{sum(r['outcome'] == o for r in cell) / len(cell):.2f}" for o in outcomes)
+            cells.append(f"{shares} (collision {rate(cell, 'collision')}, n={len(cell)})")
+        print(
+            f"| {name} | "
+            + " | ".join(cells)
+            + f" | {mean([r for r in rows if r['filter'] == name], 'clipped')} |"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
     parser.add_argument("--difficulty", default="hard", help="the per-controller table's difficulty")
+    parser.add_argument("--per-planner", action="store_true", help="one row per filter, planners as columns")
     args = parser.parse_args()
     rows = read_csv([args.folder / "trials.csv"])
     filters = list(dict.fromkeys(r["filter"] for r in rows))
+    if args.per_planner:
+        per_planner(rows, filters)
+        return
     seekers = [r for r in rows if planner_kind(r["planner"]).has_goal]
     operators = [r for r in rows if not planner_kind(r["planner"]).has_goal]
     n = len([r for r in seekers if r["filter"] == filters[0]])
