@@ -28,6 +28,11 @@ def rate(rows: list[dict], outcome: str) -> str:
     return f"{count / len(rows):.2f} [{lo:.2f}, {hi:.2f}]"
 
 
+def shares(rows: list[dict], outcomes: tuple[str, ...]) -> str:
+    """``a / b / ...``: the share of ``rows`` ending in each of ``outcomes``."""
+    return " / ".join(f"{sum(r['outcome'] == o for r in rows) / len(rows):.2f}" for o in outcomes)
+
+
 def mean(rows: list[dict], key: str) -> str:
     """The mean of the finite values of ``key``, ``-`` without any."""
     values = [r[key] for r in rows if r.get(key) is not None and math.isfinite(r[key])]
@@ -50,8 +55,7 @@ def per_planner(rows: list[dict], filters: list[str]) -> None:
                 if planner_kind(planner).has_goal
                 else ("collision", "fall")
             )
-            shares = " / ".join(f"{sum(r['outcome'] == o for r in cell) / len(cell):.2f}" for o in outcomes)
-            cells.append(f"{shares} (collision {rate(cell, 'collision')}, n={len(cell)})")
+            cells.append(f"{shares(cell, outcomes)} (collision {rate(cell, 'collision')}, n={len(cell)})")
         print(
             f"| {name} | "
             + " | ".join(cells)
@@ -90,8 +94,7 @@ def main() -> None:
         cells = []
         for controller in controllers:
             cell = [r for r in hard if r["filter"] == name and f"{r['planner']}/{r['policy']}" == controller]
-            cells.append(" / ".join(f"{sum(r['outcome'] == o for r in cell) / len(cell):.2f}"
-                                    for o in ("success", "collision", "timeout")))  # fmt: skip
+            cells.append(shares(cell, ("success", "collision", "timeout")))
         print(f"| {name} | " + " | ".join(cells) + " |")
     if operators:
         n = len([r for r in operators if r["filter"] == filters[0]])
