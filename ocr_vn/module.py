@@ -21,6 +21,7 @@ from ocr_vn.spec import DeploymentSpec
 from ocr_vn.utils import check_integer
 
 GRAD_METHODS = ("explicit", "autograd")
+PRECISIONS = ("32", "bf16")
 SCHEDULERS = ("constant", "cosine")
 Batch = dict[str, torch.Tensor]
 
@@ -33,6 +34,11 @@ class OCRVNModule(L.LightningModule):
         optimizer: a partial that takes the parameters (``_partial_: true`` in the config).
         grad_weight: weight of the gradient term (paper 1).
         grad_method: "explicit" (chain rule through the sine layers) or "autograd" (double backward).
+        precision: "32" (float32 throughout) or "bf16" (the hidden layers under bfloat16 autocast;
+            the first layer, the clearance prior and the loss stay float32: ocr_vn/siren.py).
+            Validation always scores the network as it is deployed, in float32.
+        compile: run the training and validation passes through ``torch.compile`` (the
+            explicit gradient only: double backward does not compile).
         boundary_weight: extra weight of pairs near V = 0 (0: the paper's unweighted loss).
         boundary_width: m, the width of that weight.
         scheduler: "constant" (paper) or "cosine" (linear warm-up, then cosine decay to zero over
@@ -48,6 +54,8 @@ class OCRVNModule(L.LightningModule):
         optimizer: Callable[..., torch.optim.Optimizer],
         grad_weight: float = 1.0,
         grad_method: str = "explicit",
+        precision: str = "32",
+        compile: bool = False,
         boundary_weight: float = 0.0,
         boundary_width: float = 0.3,
         scheduler: str = "constant",
@@ -57,6 +65,12 @@ class OCRVNModule(L.LightningModule):
         super().__init__()
         if grad_method not in GRAD_METHODS:
             raise ValueError(f"model.grad_method must be one of {GRAD_METHODS}, got {grad_method!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"model.precision must be one of {PRECISIONS}, got {precision!r}")
+        if compile and grad_method != "explicit":
+            raise ValueError(
+                "model.compile=true needs model.grad_method=explicit (double backward does not compile)"
+            )
         if not grad_weight >= 0:
             raise ValueError(f"model.grad_weight must be >= 0, got {grad_weight}")
         if not (boundary_weight >= 0 and boundary_width > 0):
@@ -73,15 +87,26 @@ class OCRVNModule(L.LightningModule):
         self.optimizer_factory = optimizer
         self.grad_weight = grad_weight
         self.grad_method = grad_method
+        self.precision = precision
+        eager = self._eager_value_and_grad
+        self._value_and_grad = torch.compile(eager) if compile else eager
         self.boundary_weight, self.boundary_width = boundary_weight, boundary_width
         self.scheduler, self.warmup_steps = scheduler, warmup_steps
         self.spec = None if spec is None else DeploymentSpec.from_dict(spec, "model.spec")
 
     def value_and_grad(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        inputs = (batch["state"], batch["disturbance_bound"], batch["lidar"])
-        if self.grad_method == "explicit":
-            return self.net.value_and_grad(*inputs)
-        return self.net.value_and_grad_autograd(*inputs, create_graph=self.training)
+        """V (B,) and dV/dx_r (B, 3), float32, by the configured method, precision and compiler."""
+        return self._value_and_grad(batch["state"], batch["disturbance_bound"], batch["lidar"], self.training)
+
+    def _eager_value_and_grad(
+        self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor, training: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        inputs = (state, disturbance_bound, lidar)
+        low_precision = training and self.precision == "bf16"
+        with torch.autocast(state.device.type, dtype=torch.bfloat16, enabled=low_precision):
+            if self.grad_method == "explicit":
+                return self.net.value_and_grad(*inputs)
+            return self.net.value_and_grad_autograd(*inputs, create_graph=training)
 
     def _shared_step(self, batch: Batch, stage: str) -> torch.Tensor:
         value, grad = self.value_and_grad(batch)

@@ -19,6 +19,11 @@ prior on the safe side: the deficit is what the disturbance costs, zero for dbar
 (reverse accumulation: one cotangent per layer, the layers' cosines reused from the forward
 pass). It is plain tensor algebra, so it exports to ONNX and trains with ordinary backprop;
 ``value_and_grad_autograd`` gives the same through ``torch.autograd.grad`` for checks.
+
+Under ``torch.autocast`` (bf16 training, ``model.precision=bf16``) only the hidden layers and
+their share of the chain rule run in the low precision: the first layer's sin(omega_0 x) of
+arguments up to about 30 rad, its map of the cotangent onto x_r, the clearance and the outputs stay
+in the parameters' dtype (float32), so V and dV/dx_r come back in it whatever the context.
 """
 
 from __future__ import annotations
@@ -187,23 +192,29 @@ class OCRValueNetwork(nn.Module):
         grad = torch.cat([direction, torch.zeros_like(direction[:, :1])], dim=-1)
         return closest - self.config["robot_radius"], grad
 
+    def _first_preactivation(self, x: torch.Tensor) -> torch.Tensor:
+        """The first layer's omega_0 (W x + b) in the parameters' dtype, even under autocast."""
+        with torch.autocast(x.device.type, enabled=False):
+            return self.layers[0].preactivation(x.to(self.head.weight.dtype))
+
     def _siren(self, h: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """The head's output (B,) and each layer's cosines, from normalised inputs."""
-        cosines = []
-        for layer in self.layers:
+        z = self._first_preactivation(h)
+        h, cosines = torch.sin(z), [torch.cos(z)]
+        for layer in self.layers[1:]:
             z = layer.preactivation(h)
             h = torch.sin(z)
             cosines.append(torch.cos(z))
-        return self.head(h).squeeze(-1), cosines
+        return self.head(h).squeeze(-1).to(self.head.weight.dtype), cosines
 
     def forward(
         self, state: torch.Tensor, disturbance_bound: torch.Tensor, lidar: torch.Tensor
     ) -> torch.Tensor:
         """V (B,) in m for state (B, 3), disturbance_bound (B, 2), lidar (B, num_rays)."""
-        h = self._inputs(state, disturbance_bound, lidar)
-        for layer in self.layers:
+        h = torch.sin(self._first_preactivation(self._inputs(state, disturbance_bound, lidar)))
+        for layer in self.layers[1:]:
             h = torch.sin(layer.preactivation(h))
-        out = self.head(h).squeeze(-1)
+        out = self.head(h).squeeze(-1).to(self.head.weight.dtype)
         if self.config["clearance_prior"]:
             return self.clearance(state, lidar)[0] - self.value_scale * nn.functional.softplus(out)
         return out * self.value_scale + self.value_offset
@@ -224,7 +235,8 @@ class OCRValueNetwork(nn.Module):
         for layer, cosine in zip(reversed(self.layers[1:]), reversed(cosines[1:]), strict=True):
             g = (g * cosine) @ (layer.omega_0 * layer.linear.weight)
         first = self.layers[0]
-        g = (g * cosines[0]) @ (first.omega_0 * first.linear.weight[:, :STATE_DIM])
+        with torch.autocast(g.device.type, enabled=False):
+            g = (g.to(cosines[0].dtype) * cosines[0]) @ (first.omega_0 * first.linear.weight[:, :STATE_DIM])
         g = g * (self.value_scale / self.input_scale[:STATE_DIM])
         if self.config["clearance_prior"]:
             clearance, clearance_grad = self.clearance(state, lidar)

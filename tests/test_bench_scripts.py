@@ -41,7 +41,7 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
         "bench_sim.py": [*model, "--timeout", "0.5"],
         "bench_train.py": [
             *grids, "--width", "16", "--depth", "1", "--environments", "2", "--states", "10", "--steps", "2",
-            "--fit-batches", "2",
+            "--train-steps", "2", "--fit-batches", "2",
         ],
     }  # fmt: skip
 

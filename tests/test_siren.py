@@ -131,3 +131,23 @@ def test_clearance_of_a_wall_scan_is_the_distance_to_the_wall() -> None:
 def test_the_networks_default_is_the_projects_clearance_prior() -> None:
     """``OCRValueNetwork()`` is the default model's kind (conf/model/siren.yaml), not the plain SIREN."""
     assert OCRValueNetwork(width=8, depth=1).config["clearance_prior"] is True
+
+
+def test_under_bf16_autocast_the_first_layer_and_the_outputs_stay_float32() -> None:
+    """sin(30 x) of the first layer would lose phase in bf16: only the hidden layers drop to it."""
+    torch.manual_seed(0)
+    net = OCRValueNetwork(width=64, depth=3)
+    state, dbar, lidar = inputs(128)
+    dtypes = {}
+    for name in ("0", "1", "2"):
+        net.layers[int(name)].linear.register_forward_hook(
+            lambda module, args, out, name=name: dtypes.__setitem__(name, out.dtype)
+        )
+    reference_value, reference_grad = net.value_and_grad(state, dbar, lidar)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        value, grad = net.value_and_grad(state, dbar, lidar)
+    assert dtypes == {"0": torch.float32, "1": torch.bfloat16, "2": torch.bfloat16}
+    assert value.dtype == grad.dtype == torch.float32
+    torch.testing.assert_close(value, reference_value, rtol=0, atol=2e-2)
+    torch.testing.assert_close(grad, reference_grad, rtol=0, atol=5e-2)
+    assert not torch.equal(value, reference_value)

@@ -172,6 +172,51 @@ def test_bad_module_settings(pair_grids: Path) -> None:
     net = OCRValueNetwork(width=16, depth=1)
     with pytest.raises(ValueError, match="grad_method must be one of"):
         OCRVNModule(net, optimizer=torch.optim.Adam, grad_method="finite_differences")
+    with pytest.raises(ValueError, match=r"precision must be one of .*'fp16'"):
+        OCRVNModule(net, optimizer=torch.optim.Adam, precision="fp16")
+    with pytest.raises(ValueError, match="compile=true needs model.grad_method=explicit"):
+        OCRVNModule(net, optimizer=torch.optim.Adam, grad_method="autograd", compile=True)
+
+
+def test_bf16_compiled_training_steps_follow_float32_eager_ones(pair_grids: Path) -> None:
+    """The fast step (bf16 hidden layers, compiled) computes the float32 step's loss to bf16's
+    accuracy, trains the same network as well, and validation scores the float32 network."""
+    batch = real_batch(pair_grids, states=100)
+    kwargs = network_kwargs(_deployment_spec(pair_grids))
+
+    def losses(precision: str, compiled: bool) -> tuple[list[float], OCRVNModule]:
+        torch.manual_seed(0)
+        net = OCRValueNetwork(width=64, depth=3, **kwargs)
+        module = OCRVNModule(
+            net,
+            optimizer=lambda params: torch.optim.Adam(params, lr=1e-3),
+            precision=precision,
+            compile=compiled,
+        )
+        optimizer, history = module.configure_optimizers(), []
+        for _ in range(60):
+            optimizer.zero_grad()
+            value, grad = module.value_and_grad(batch)
+            assert value.dtype == grad.dtype == torch.float32
+            loss = (value - batch["value"]).pow(2).mean() + (grad - batch["grad"]).pow(2).sum(-1).mean()
+            loss.backward()
+            optimizer.step()
+            history.append(loss.item())
+        return history, module
+
+    reference, _ = losses("32", False)
+    fast, module = losses("bf16", True)
+    assert fast[0] == pytest.approx(reference[0], rel=2e-2)
+    assert fast[0] != reference[0]  # the hidden layers really ran in bf16
+    late, late_reference = np.mean(fast[-10:]), np.mean(reference[-10:])
+    assert late < fast[0] / 2 and late < 1.3 * late_reference
+    module.eval()  # validation: the float32 network, as deployed
+    value, grad = module.value_and_grad(batch)
+    expected_value, expected_grad = module.net.value_and_grad(
+        batch["state"], batch["disturbance_bound"], batch["lidar"]
+    )
+    torch.testing.assert_close(value, expected_value, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(grad, expected_grad, rtol=1e-5, atol=1e-5)
 
 
 def _deployment_spec(grids: Path):
