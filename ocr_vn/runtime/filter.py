@@ -21,6 +21,14 @@ and so the safety argument, is the same for all of them.
   turn to one side, chosen by the sign of dV/dtheta or by the freer side of the scan, and kept
   until the filter lets the nominal through again (so it does not dither between sides).
 
+Whatever the objective, where no twist in the box meets the constraint (the QP then spends slack
+and goes to a corner of the box, whose w has the sign of dV/dtheta), the filter holds the turning
+direction it took first (``hold_turn``) until the constraint can be met again or the nominal
+passes. Next to a maximum of V over the heading, dV/dtheta changes sign with every overshoot, and
+the corner's w flips between +w_max and -w_max: a command no trunk with a yaw lag can follow,
+which keeps a legged robot turning back and forth in place (README, issue 22). Held, the robot
+turns one way until it faces where V rises.
+
 Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
 the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
 planner can react (replan, back off) instead of waiting.
@@ -223,6 +231,8 @@ class SafetyFilter:
         objective: an ``Objective``, or the name of one of ``OBJECTIVES`` with its defaults
             (``Objective.named``); ``paper`` is eq. 16 as published.
         stall: when records say ``blocked``; None is ``StallDetector()``.
+        hold_turn: where the box cannot meet the constraint, keep turning the way the filter
+            turned first (module docstring); False: the QP's corner at every step.
     """
 
     def __init__(
@@ -237,6 +247,7 @@ class SafetyFilter:
         objective: Objective | str = "paper",
         stall: StallDetector | None = None,
         box: ControlBox | None = None,
+        hold_turn: bool = True,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
@@ -265,6 +276,8 @@ class SafetyFilter:
         self._masked = None if front_cone is None else np.abs(self._bearings) > front_cone / 2
         self._zero_bound = np.clip(np.zeros(2), self._bound_lo, self._bound_hi)
         self._turn = 0  # the side the tie-break holds to while the QP stays active
+        self.hold_turn = hold_turn
+        self._held = 0  # the turning direction held while the constraint cannot be met
         self._stalled = 0  # consecutive steps of the stall condition
         self.faults = FaultCounts()
 
@@ -338,6 +351,32 @@ class SafetyFilter:
         )
         return first or second or 1
 
+    def _held_turn(
+        self, twist: np.ndarray, slack: float, grad: np.ndarray, theta: float, bound: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """The QP's twist (2,) and slack with the held turning direction (``hold_turn``).
+
+        Where some twist in the box meets eq. 16's constraint a . omega >= c, or the QP does not
+        turn, nothing is held. Otherwise the first direction is kept: a twist that turns the
+        other way gets the box's extreme w on the held side instead, and the slack it needs.
+        """
+        g1, g2, g3 = grad.tolist()
+        a0, a1 = g1 * math.cos(theta) + g2 * math.sin(theta), g3
+        c = float(bound[0]) * math.hypot(g1, g2) + float(bound[1]) * abs(g3)
+        (lo0, lo1), (hi0, hi1) = self._box_lo.tolist(), self._box_hi.tolist()
+        best = max(a0 * lo0, a0 * hi0) + max(a1 * lo1, a1 * hi1)  # a . omega at its best corner
+        v, w = twist.tolist()
+        if best >= c or w == 0:
+            self._held = 0
+            return twist, slack
+        side = 1 if w > 0 else -1
+        if not self._held:
+            self._held = side
+        if side == self._held:
+            return twist, slack
+        w = hi1 if self._held > 0 else lo1
+        return np.array([v, w]), max(slack, c - (a0 * v + a1 * w))
+
     def __call__(
         self,
         nominal: np.ndarray,
@@ -394,7 +433,7 @@ class SafetyFilter:
         value, grad = float(value), np.array(grad, dtype=np.float64)
         self.faults.steps += 1
         if value > self.delta:
-            self._turn = self._stalled = 0
+            self._turn = self._stalled = self._held = 0
             return nominal, FilterRecord(
                 value=value, delta=self.delta, bound=bound, active=False, slack=0.0, faulty_rays=faulty,
                 bound_clipped=clipped, turn=0, blocked=False, grad=grad,
@@ -411,6 +450,8 @@ class SafetyFilter:
         theta = relative_state[2]
         box = (self._box_lo, self._box_hi)
         twist, slack = solve_filter_qp(target, grad, theta, bound, *box, self.slack_weight, self.weights)
+        if self.hold_turn:
+            twist, slack = self._held_turn(twist, float(slack), grad, float(theta), bound)
         self.faults.interventions += 1
         stalled = twist[0] < self.stall.speed and nominal[0] > self.stall.nominal_speed
         self._stalled = self._stalled + 1 if stalled else 0
