@@ -318,6 +318,43 @@ def test_tie_break_holds_its_side_while_active_and_only_head_on() -> None:
     )
 
 
+def test_where_the_constraint_cannot_be_met_it_keeps_turning_one_way_in_place() -> None:
+    """Facing an obstacle (dV/dv < 0) under the trained maximum bound, no twist of the box meets
+    the constraint and the QP turns in place at +-w_max with the sign of dV/dtheta. Near a maximum
+    of V over the heading that sign alternates; the filter holds the direction it took first
+    (``hold_turn=False``: the QP's corner flips at every step), and forgets it once the constraint
+    can be met, the QP drives, or the nominal passes."""
+    facing, nominal = np.array([-1.0, 0.0, 0.25]), np.array([1.0, 0.0])
+    alternating = [facing * (1, 1, sign) for sign in (1, -1, 1, -1)]  # float32-exact values
+    turns = {}
+    for hold in (True, False):
+        stub = StubValueFunction(-0.1, facing)
+        safety = SafetyFilter(stub, mode="ocr", hold_turn=hold)  # no estimator: the trained maximum
+        turns[hold] = []
+        for grad in alternating:
+            stub.grad = grad
+            twist, record = safety(nominal, np.zeros(3), OPEN_SCAN)
+            assert record.active and twist[0] == 0.0 and abs(twist[1]) == 2.0
+            assert constraint_holds(grad, 0.0, record.bound, twist, record.slack)
+            turns[hold].append(int(np.sign(twist[1])))
+    assert turns == {True: [1, 1, 1, 1], False: [1, -1, 1, -1]}
+    # the nominal passes: the held direction is forgotten, the next corner follows dV/dtheta again
+    stub = StubValueFunction(-0.1, alternating[0])
+    safety = SafetyFilter(stub, mode="ocr")
+    assert safety(nominal, np.zeros(3), OPEN_SCAN)[0][1] == 2.0
+    stub.value = 1.0
+    assert not safety(nominal, np.zeros(3), OPEN_SCAN)[1].active
+    stub.value, stub.grad = -0.1, alternating[1]
+    assert safety(nominal, np.zeros(3), OPEN_SCAN)[0][1] == -2.0
+    # a QP that drives (dV/dv > 0, the constraint still unmet) is not held: it turns as dV/dtheta says
+    stub.grad = np.array([0.25, 1.0, 0.25])
+    safety = SafetyFilter(stub, mode="ocr")
+    for sign in (1, -1):
+        stub.grad = np.array([0.25, 1.0, 0.25 * sign])
+        twist, record = safety(nominal, np.zeros(3), OPEN_SCAN)
+        assert record.slack > 0 and twist[0] == 2.0 and np.sign(twist[1]) == sign
+
+
 def test_the_stall_detector_says_blocked_after_its_steps() -> None:
     stub = StubValueFunction(-0.1, HEAD_ON)
     safety = SafetyFilter(stub, mode="ocr_no_de", stall=StallDetector(steps=3))

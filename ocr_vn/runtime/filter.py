@@ -21,13 +21,13 @@ and so the safety argument, is the same for all of them.
   turn to one side, chosen by the sign of dV/dtheta or by the freer side of the scan, and kept
   until the filter lets the nominal through again (so it does not dither between sides).
 
-Whatever the objective, where no twist in the box meets the constraint (the QP then spends slack
-and goes to a corner of the box, whose w has the sign of dV/dtheta), the filter holds the turning
-direction it took first (``hold_turn``) until the constraint can be met again or the nominal
-passes. Next to a maximum of V over the heading, dV/dtheta changes sign with every overshoot, and
-the corner's w flips between +w_max and -w_max: a command no trunk with a yaw lag can follow,
-which keeps a legged robot turning back and forth in place (README, issue 22). Held, the robot
-turns one way until it faces where V rises.
+Whatever the objective, where no twist in the box meets the constraint and the QP turns in place
+(it spends slack and goes to a corner of the box: the least v, and a w with the sign of
+dV/dtheta), the filter holds the turning direction it took first (``hold_turn``) until the
+constraint can be met again, the QP drives, or the nominal passes. Next to a maximum of V over
+the heading, dV/dtheta changes sign with every overshoot, and the corner's w flips between
++w_max and -w_max: a command a trunk with a yaw lag follows late, so a legged robot turns back
+and forth in place (README, issue 22). Held, it turns one way until it faces where V rises.
 
 Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
 the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
@@ -357,8 +357,9 @@ class SafetyFilter:
         """The QP's twist (2,) and slack with the held turning direction (``hold_turn``).
 
         Where some twist in the box meets eq. 16's constraint a . omega >= c, or the QP does not
-        turn, nothing is held. Otherwise the first direction is kept: a twist that turns the
-        other way gets the box's extreme w on the held side instead, and the slack it needs.
+        turn in place (v above the box's least), nothing is held. Otherwise the first direction is
+        kept: a twist that turns the other way gets the box's extreme w on the held side instead,
+        and the slack it needs.
         """
         g1, g2, g3 = grad.tolist()
         a0, a1 = g1 * math.cos(theta) + g2 * math.sin(theta), g3
@@ -366,7 +367,7 @@ class SafetyFilter:
         (lo0, lo1), (hi0, hi1) = self._box_lo.tolist(), self._box_hi.tolist()
         best = max(a0 * lo0, a0 * hi0) + max(a1 * lo1, a1 * hi1)  # a . omega at its best corner
         v, w = twist.tolist()
-        if best >= c or w == 0:
+        if best >= c or w == 0 or v > lo0:  # a robot that drives keeps the QP's turn
             self._held = 0
             return twist, slack
         side = 1 if w > 0 else -1
