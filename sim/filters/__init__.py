@@ -12,7 +12,11 @@ level it compares the value with (``delta``, None where it has none).
   scene's true obstacles queried at the true pose instead of the network (``sim.filters.oracle``),
   with V > 0.1 m passing the nominal and the estimator's bound rounded up to a 3 x 3 lattice over
   the trained range (each lattice point's grid solved once per scene): oracle versus ocr is the
-  learning error alone. It is the only filter given the true pose, at construction.
+  learning error alone. Its value is solved for the model's box (the problem the network
+  learned), its QP kept to the box the robot tracks, as OCR's; on the Go1 (v <= 1 m/s of the
+  model's 2) a value solved for the robot's box is more cautious than the network, and the
+  oracle timed out where OCR did not (issue 22). It is the only filter given the true pose, at
+  construction.
 - ``oracle_fixed``: the oracle at one fixed bound (``EpisodeSpec.oracle_bound``): oracle_fixed
   versus oracle is the estimator's value.
 - ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``).
@@ -23,7 +27,7 @@ Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
@@ -91,9 +95,15 @@ def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
 
 
 def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBound) -> OracleFilter:
-    exact = ExactValue(context.spec.obstacles, context.deployment, context.grids)
-    objective = Objective.named(context.spec.objective)
-    safety = SafetyFilter(exact, mode="ocr", estimator=estimator, delta=exact.delta, objective=objective)
+    # the exact value of the problem the network was trained on (the model's box), its QP kept to
+    # the box the robot tracks, as OCR's is: oracle versus ocr is then the learning error alone
+    model = DeploymentSpec() if context.value_function is None else context.value_function.spec
+    model_box = model.control
+    exact = ExactValue(context.spec.obstacles, replace(context.deployment, control=model_box), context.grids)
+    safety = SafetyFilter(
+        exact, mode="ocr", estimator=estimator, delta=exact.delta,
+        objective=Objective.named(context.spec.objective), box=context.deployment.control,
+    )  # fmt: skip
     return OracleFilter(safety, exact, context.true_pose)
 
 
