@@ -25,6 +25,8 @@ model:
   boundary_weight: 0.0     # the plain mean of eq. (value + gradient) errors
   scheduler: constant
   warmup_steps: 0
+  precision: "32"          # float32 eager, as the paper trained
+  compile: false
 trainer:
   max_epochs: 200
 calibration:

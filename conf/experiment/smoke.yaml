@@ -19,6 +19,7 @@ model:
   net:
     width: 32
     depth: 2
+  compile: false           # compiling a 2 x 32 network costs more than it saves
 trainer:
   max_epochs: 1
 validate_untrained: false

@@ -22,5 +22,5 @@ boundary_width: 0.3    # m
 scheduler: cosine      # constant (paper) | cosine (linear warm-up, then cosine decay)
 warmup_steps: 200
 grad_method: explicit  # or autograd (double backward); see bench/bench_train.py
-precision: "32"        # or bf16: the hidden layers under bfloat16 autocast (first layer, prior, loss float32)
-compile: false         # torch.compile the training and validation passes (explicit gradient only)
+precision: bf16        # or "32"; bf16: the hidden layers under bfloat16 autocast (first layer, prior, loss float32)
+compile: true          # torch.compile the training and validation passes (explicit gradient only)
