@@ -293,7 +293,8 @@ def test_no_two_points_share_a_scan(smoke_artifacts: Path) -> None:
         value = predict(trained.net, scores.state[i][None], dbar[None], scan[None])
         np.testing.assert_allclose(value, scores.predicted[i], atol=1e-5)
     again = score(trained.net, store, sampling, counts, seed=0, chunk_points=700, progress=False)
-    np.testing.assert_array_equal(again.predicted, scores.predicted)  # chunking changes nothing
+    # chunking changes nothing but the matmul's blocking: float32 rounding, never another point's value
+    np.testing.assert_allclose(again.predicted, scores.predicted, rtol=0, atol=1e-6)
 
 
 def test_the_calib_and_test_splits_draw_unrelated_points(smoke_artifacts: Path) -> None:
