@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocr_vn.runtime.estimator import DisturbanceEstimator
-from ocr_vn.runtime.qp import check_weights, solve_filter_qp, tie_break_nominal
+from ocr_vn.runtime.qp import check_weights, constraint_one, solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import ControlBox
 from ocr_vn.utils import wrap_angle
@@ -361,9 +361,7 @@ class SafetyFilter:
         kept: a twist that turns the other way gets the box's extreme w on the held side instead,
         and the slack it needs.
         """
-        g1, g2, g3 = grad.tolist()
-        a0, a1 = g1 * math.cos(theta) + g2 * math.sin(theta), g3
-        c = float(bound[0]) * math.hypot(g1, g2) + float(bound[1]) * abs(g3)
+        a0, a1, c = constraint_one(grad.tolist(), theta, bound.tolist())
         (lo0, lo1), (hi0, hi1) = self._box_lo.tolist(), self._box_hi.tolist()
         best = max(a0 * lo0, a0 * hi0) + max(a1 * lo1, a1 * hi1)  # a . omega at its best corner
         v, w = twist.tolist()

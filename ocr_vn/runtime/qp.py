@@ -92,6 +92,12 @@ def constraint(grad: np.ndarray, theta: np.ndarray, dbar: np.ndarray) -> tuple[n
     return a, c
 
 
+def constraint_one(grad: list[float], theta: float, dbar: list[float]) -> tuple[float, float, float]:
+    """``constraint`` for one robot in plain Python floats: (a_v, a_w, c)."""
+    g1, g2, g3 = grad
+    return g1 * math.cos(theta) + g2 * math.sin(theta), g3, dbar[0] * math.hypot(g1, g2) + dbar[1] * abs(g3)
+
+
 def solve_halfspace_qp(
     omega_nom: np.ndarray,
     a: np.ndarray,
@@ -237,9 +243,7 @@ def _solve_one(
     weights: tuple[float, float],
 ) -> tuple[tuple[float, float], float]:
     """The same solution for one robot in plain Python floats."""
-    g1, g2, g3 = grad
-    a0, a1 = g1 * math.cos(theta) + g2 * math.sin(theta), g3
-    c = dbar[0] * math.hypot(g1, g2) + dbar[1] * abs(g3)
+    a0, a1, c = constraint_one(grad, theta, dbar)
     u0, u1 = omega_nom
     (lo0, lo1), (hi0, hi1) = lo, hi
     v, w = min(max(u0, lo0), hi0), min(max(u1, lo1), hi1)
