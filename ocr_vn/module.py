@@ -3,6 +3,9 @@
 Loss = mean w (V_psi - V)^2 + grad_weight * mean w ||dV_psi/dx_r - dV/dx_r||^2 over the batch,
 with w = 1 + boundary_weight * exp(-(V / boundary_width)^2) normalised to mean 1: the filter
 decides near V = 0, so errors there cost more (boundary_weight = 0 is the paper's plain mean).
+With overestimate_weight > 0 the value term of a pair that V_psi rates too high weighs
+(1 + overestimate_weight) times more: the calibration's level (eq. 13) is set by how high the
+network rates unsafe states, and an under-estimate only costs liveness.
 Validation supervises the gradient too; the explicit chain rule needs no autograd, and the
 autograd method runs under ``torch.enable_grad()`` (the trainer must not use inference mode).
 """
@@ -41,6 +44,7 @@ class OCRVNModule(L.LightningModule):
             explicit gradient only: double backward does not compile).
         boundary_weight: extra weight of pairs near V = 0 (0: the paper's unweighted loss).
         boundary_width: m, the width of that weight.
+        overestimate_weight: extra weight of the value error where V_psi > V (0: symmetric).
         scheduler: "constant" (paper) or "cosine" (linear warm-up, then cosine decay to zero over
             the run's optimiser steps).
         warmup_steps: steps of the cosine schedule's linear warm-up.
@@ -58,6 +62,7 @@ class OCRVNModule(L.LightningModule):
         compile: bool = False,
         boundary_weight: float = 0.0,
         boundary_width: float = 0.3,
+        overestimate_weight: float = 0.0,
         scheduler: str = "constant",
         warmup_steps: int = 0,
         spec: Mapping[str, Any] | None = None,
@@ -78,6 +83,8 @@ class OCRVNModule(L.LightningModule):
                 f"model.boundary_weight must be >= 0 and model.boundary_width > 0 m, got "
                 f"{boundary_weight} and {boundary_width}"
             )
+        if not overestimate_weight >= 0:
+            raise ValueError(f"model.overestimate_weight must be >= 0, got {overestimate_weight}")
         if scheduler not in SCHEDULERS:
             raise ValueError(f"model.scheduler must be one of {SCHEDULERS}, got {scheduler!r}")
         check_integer("model.warmup_steps", warmup_steps, least=0)
@@ -91,6 +98,7 @@ class OCRVNModule(L.LightningModule):
         eager = self._eager_value_and_grad
         self._value_and_grad = torch.compile(eager) if compile else eager
         self.boundary_weight, self.boundary_width = boundary_weight, boundary_width
+        self.overestimate_weight = overestimate_weight
         self.scheduler, self.warmup_steps = scheduler, warmup_steps
         self.spec = None if spec is None else DeploymentSpec.from_dict(spec, "model.spec")
 
@@ -114,12 +122,7 @@ class OCRVNModule(L.LightningModule):
         grad_error = grad - batch["grad"]
         value_mse = value_error.pow(2).mean()
         grad_mse = grad_error.pow(2).sum(-1).mean()
-        if self.boundary_weight > 0:
-            weight = 1 + self.boundary_weight * torch.exp(-((batch["value"] / self.boundary_width) ** 2))
-            weight = weight / weight.mean()
-            loss = (weight * (value_error.pow(2) + self.grad_weight * grad_error.pow(2).sum(-1))).mean()
-        else:
-            loss = value_mse + self.grad_weight * grad_mse
+        loss = self._loss(batch["value"], value_error, grad_error)
         unsafe = batch["value"] <= 0
         predicted_safe = value.detach() > 0
         metrics = {
@@ -136,6 +139,20 @@ class OCRVNModule(L.LightningModule):
             f"{stage}/loss", loss.detach(), prog_bar=True, batch_size=len(value), sync_dist=stage != "train"
         )
         return loss
+
+    def _loss(
+        self, target: torch.Tensor, value_error: torch.Tensor, grad_error: torch.Tensor
+    ) -> torch.Tensor:
+        """The weighted loss of the module docstring; target V (B,) m, errors of V (B,) and grad V (B, 3)."""
+        weight = torch.ones_like(target)
+        if self.boundary_weight > 0:
+            weight = 1 + self.boundary_weight * torch.exp(-((target / self.boundary_width) ** 2))
+            weight = weight / weight.mean()
+        value_weight = weight
+        if self.overestimate_weight > 0:
+            value_weight = weight * (1 + self.overestimate_weight * (value_error.detach() > 0))
+        grad_term = self.grad_weight * weight * grad_error.pow(2).sum(-1)
+        return (value_weight * value_error.pow(2) + grad_term).mean()
 
     def training_step(self, batch: Batch, batch_idx: int) -> torch.Tensor:
         loss = self._shared_step(batch, "train")

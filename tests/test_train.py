@@ -300,3 +300,23 @@ def test_the_boundary_weight_counts_errors_near_the_boundary_more() -> None:
     weight = torch.tensor([10.0, 1.0 + 9.0 * math.exp(-100.0)])  # 1 + 9 exp(-(V / 0.3)^2)
     per_pair = (value - batch["value"]) ** 2 + grad.pow(2).sum(-1)
     assert loss.item() == pytest.approx(float((weight * per_pair).sum() / weight.sum()), rel=1e-5)
+
+
+def test_the_overestimate_weight_counts_only_errors_that_rate_a_state_too_high() -> None:
+    torch.manual_seed(0)
+    module = OCRVNModule(OCRValueNetwork(width=8, depth=1), torch.optim.Adam, overestimate_weight=3.0)
+    module.log = module.log_dict = lambda *args, **kwargs: None
+    batch = {
+        "state": torch.zeros(2, 3),
+        "disturbance_bound": torch.zeros(2, 2),
+        "lidar": torch.full((2, 100), 5.0),
+        "grad": torch.zeros(2, 3),
+    }
+    with torch.no_grad():
+        value, grad = module.value_and_grad(batch)
+        batch["value"] = value + torch.tensor([-0.5, 0.5])  # rated 0.5 m too high, then 0.5 m too low
+        loss = module._shared_step(batch, "train")
+    value_term = torch.tensor([4.0 * 0.25, 0.25])  # (1 + 3) for the over-estimate only
+    assert loss.item() == pytest.approx(float((value_term + grad.pow(2).sum(-1)).mean()), rel=1e-5)
+    with pytest.raises(ValueError, match="overestimate_weight must be >= 0, got -1"):
+        OCRVNModule(OCRValueNetwork(width=8, depth=1), torch.optim.Adam, overestimate_weight=-1.0)

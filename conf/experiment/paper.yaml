@@ -23,6 +23,7 @@ model:
   optimizer:
     lr: 1.0e-5
   boundary_weight: 0.0     # the plain mean of eq. (value + gradient) errors
+  overestimate_weight: 0.0 # symmetric
   scheduler: constant
   warmup_steps: 0
   precision: "32"          # float32 eager, as the paper trained

@@ -19,6 +19,7 @@ optimizer:
 grad_weight: 1.0
 boundary_weight: 4.0   # extra loss weight near V = 0 (0: the paper's plain mean)
 boundary_width: 0.3    # m
+overestimate_weight: 0.0  # extra weight of the value error where V_psi > V (0: symmetric, the paper)
 scheduler: cosine      # constant (paper) | cosine (linear warm-up, then cosine decay)
 warmup_steps: 200
 grad_method: explicit  # or autograd (double backward); see bench/bench_train.py
