@@ -34,6 +34,17 @@ from sim.robots import policy_kind
 from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation, Step
 
 
+def scan_interval(spec: EpisodeSpec) -> int:
+    """Control steps between two scans: a scan is taken at the steps k with k % interval == 0."""
+    return max(1, round(spec.scan_period / spec.control_period))
+
+
+def scan_steps(spec: EpisodeSpec, steps: int) -> np.ndarray:
+    """(T,) int, for each of the ``steps`` control steps the step at which its latest scan was taken."""
+    k = np.arange(steps)
+    return k - k % scan_interval(spec)
+
+
 class Episode:
     """One episode's scene, LiDAR, planner, filter and low-level controller, stepped by ``step``.
 
@@ -60,6 +71,7 @@ class Episode:
         # the planner, the filters' QP and the oracle's grid use the twists the robot really tracks
         self.deployment = replace(deployment, control=box)
         self.scene = low_level.build_scene(low_level.arena(spec))
+        self.articulated = low_level.articulated  # record qpos at each step (EpisodeResult.qpos)
         self.controller = low_level.make_controller(self.scene, spec.control_period)
         self.lidar = MujocoLidar(self.scene, self.deployment.lidar)
         self.planner = planner.build(spec, self.deployment)
@@ -71,7 +83,7 @@ class Episode:
         self.index = 0
         self._rng = np.random.default_rng([spec.seed, 7])
         self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
-        self._scan_every = max(1, round(spec.scan_period / spec.control_period))
+        self._scan_every = scan_interval(spec)
         self._previous: np.ndarray | None = None
 
     def _clearance(self, xy: np.ndarray) -> float:
@@ -105,6 +117,7 @@ class Episode:
         twist (the planner's unless given), as the filter will see them: (nominal (2,), observation)."""
         spec = self.spec
         self._true_pose = self.scene.pose
+        self._true_qpos = self.scene.data.qpos.copy() if self.articulated else None
         pose = self._true_pose.copy()
         if self._noisy:  # the noise's draws are the estimate's alone, so a noiseless one skips them
             pose += self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
@@ -140,6 +153,7 @@ class Episode:
             scan_age=observation.scan_age,
             record=decision.record,
             outcome=outcome,
+            qpos=self._true_qpos,
         )
 
 
@@ -177,6 +191,11 @@ def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
         },
         records=[s.record for s in steps if s.record is not None],
         delta=episode.filter.delta,
+        qpos=(
+            np.array([s.qpos for s in steps]).reshape(len(steps), episode.scene.model.nq)
+            if episode.articulated
+            else None
+        ),
     )
     result.metrics = episode_metrics(result, episode.spec.control_period)
     return result

@@ -111,7 +111,8 @@ class Decision(NamedTuple):
 @dataclass(frozen=True)
 class Step:
     """One control step: the fields of ``EpisodeResult`` for one step (see there), and ``scan_age``
-    (s, how old the scan the filter read was)."""
+    (s, how old the scan the filter read was); ``qpos`` (nq,) is None for a robot that is not
+    articulated."""
 
     pose: np.ndarray
     nominal: np.ndarray
@@ -124,6 +125,7 @@ class Step:
     scan_age: float
     record: FilterRecord | None
     outcome: str | None
+    qpos: np.ndarray | None = None
 
 
 @dataclass
@@ -147,6 +149,10 @@ class EpisodeResult:
             ``delta``, ``bound``, ``slack``, ``bound_clipped``, ...); empty for ``none`` and ``cbf``.
         delta: m, the level the filter compared V with (None for filters without one).
         metrics: ``sim.episode.episode_metrics``.
+        qpos: (T, nq) the scene's generalized coordinates (MuJoCo ``qpos``) at the start of each
+            step, for an articulated robot (``sim.robots.PolicyKind.articulated``; the Go1: trunk
+            position m, trunk quaternion (w, x, y, z), 12 joint angles rad, nq = 19), which the
+            video and the log replay; None for the disc, whose pose places all of it.
     """
 
     outcome: str
@@ -162,6 +168,7 @@ class EpisodeResult:
     records: list[FilterRecord] = field(default_factory=list)
     delta: float | None = None
     metrics: dict[str, float] = field(default_factory=dict)
+    qpos: np.ndarray | None = None
 
     @property
     def bounds(self) -> np.ndarray | None:

@@ -106,6 +106,29 @@ def test_each_ablation_removes_one_thing(value_function) -> None:
     assert np.all(bounds[-10:] < np.asarray(value_function.spec.disturbance_hi))
 
 
+def test_a_go1_episode_records_its_joint_trajectory_and_the_disc_none() -> None:
+    """The replays' input: the Go1's qpos (trunk position, quaternion, 12 joints) at the start of
+    each step, the same instant as ``poses``; the disc's pose is all of its state."""
+    needs_go1("go1")
+    spec = EpisodeSpec(np.zeros((0, 3)), planner="NVE", policy="go1", start=(-5.0, 0.0, 0.3), timeout=1.0)
+    result = run_episode(spec)
+    episode = Episode(spec)
+    assert result.qpos.shape == (50, episode.scene.model.nq) == (50, 19)
+    np.testing.assert_array_equal(result.qpos[0], episode.scene.data.qpos)  # the standing start
+    np.testing.assert_array_equal(result.qpos[:, :2], result.poses[:, :2])
+    w, z = result.qpos[:, 3], result.qpos[:, 6]
+    np.testing.assert_allclose(np.linalg.norm(result.qpos[:, 3:7], axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(
+        np.angle(np.exp(1j * (2 * np.arctan2(z, w) - result.poses[:, 2]))), 0.0, atol=0.02
+    )
+    assert 0.2 < result.qpos[:, 2].min() and result.qpos[:, 2].max() < 0.35  # the trunk's height (m)
+    joints = result.qpos[:, 7:]
+    # the trot swings every hip and knee: each joint's range over 1 s, in rad
+    assert (np.ptp(joints.reshape(50, 4, 3)[:, :, 1:], axis=0) > 0.1).all(), np.ptp(joints, axis=0)
+    disc = run_episode(EpisodeSpec(np.zeros((0, 3)), planner="NVE", policy="agile", timeout=0.2))
+    assert disc.qpos is None
+
+
 def test_the_result_fields_are_documented() -> None:
     documented = EpisodeResult.__doc__
     for field in fields(EpisodeResult):

@@ -67,6 +67,9 @@ def assert_equal(serial: EpisodeResult, lockstep: EpisodeResult, spec: EpisodeSp
         np.testing.assert_array_equal(
             getattr(lockstep, name), getattr(serial, name), err_msg=f"{cell}: {name}"
         )
+    assert (lockstep.qpos is None) == (serial.qpos is None), cell  # only an articulated robot's
+    if serial.qpos is not None:
+        np.testing.assert_array_equal(lockstep.qpos, serial.qpos, err_msg=f"{cell}: qpos")
     assert len(lockstep.records) == len(serial.records), cell
     for a, b in zip(lockstep.records, serial.records, strict=True):
         for field in fields(a):

@@ -33,6 +33,9 @@ class PolicyKind:
             (it must lie inside the model's box); None: the model's whole box.
         obstacle_height: m, the height of this robot's arena's obstacles.
         lidar_height: m, its LiDAR's scan plane at rest.
+        articulated: whether the robot has links that its planar pose does not place (the Go1's
+            legs, its trunk's height and attitude): its episodes then record the scene's
+            generalized coordinates (``EpisodeResult.qpos``) for the video and the log.
     """
 
     build_scene: Callable[[SceneSpec], Scene]
@@ -40,6 +43,7 @@ class PolicyKind:
     box: ControlBox | None
     obstacle_height: float
     lidar_height: float
+    articulated: bool = False
 
     def arena(self, spec: EpisodeSpec) -> SceneSpec:
         """The scene of episode ``spec`` for this robot (its obstacles' and LiDAR's heights)."""
@@ -61,7 +65,12 @@ POLICIES: dict[str, PolicyKind] = {
     **{name: _disc_tracker(name) for name in disc.TRACKERS},
     # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`
     "go1": PolicyKind(
-        go1.Go1Scene.build, Go1Controller, tracked_box(GaitSpec()), go1.OBSTACLE_HEIGHT, go1.LIDAR_HEIGHT
+        go1.Go1Scene.build,
+        Go1Controller,
+        tracked_box(GaitSpec()),
+        go1.OBSTACLE_HEIGHT,
+        go1.LIDAR_HEIGHT,
+        articulated=True,
     ),
 }
 
