@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
+from dataclasses import replace
 
 import imageio.v3 as iio
 import numpy as np
@@ -11,10 +13,21 @@ import pytest
 
 from sim.arena import DISC_HEIGHT as HEIGHT
 from sim.arena import SceneSpec
-from sim.episode import run_episode
+from sim.episode import run_episode, scan_steps
+from sim.robots import POLICIES
 from sim.robots.disc import DiscScene
+from sim.robots.go1.model import LEGS, LIDAR_MOUNT_Z, Go1Scene
 from sim.types import EpisodeSpec
-from sim.viz.video import arena_view, frame_steps, project, render_frames, write_video
+from sim.viz.body import place, replay_scene, scan_heights
+from sim.viz.video import (
+    ARTICULATED_FOLLOW_DISTANCE,
+    FOLLOW_DISTANCE,
+    arena_view,
+    frame_steps,
+    project,
+    render_frames,
+    write_video,
+)
 
 WIDTH, HEIGHT_PX, PANEL = 160, 120, 120  # small frames: the machine's 2 cores render in software
 FPS = 10
@@ -169,3 +182,87 @@ def test_importing_the_writers_loads_no_renderer_panel_or_log_library() -> None:
     )
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert loaded.stdout.strip() == "[]"
+
+
+needs_go1 = pytest.mark.skipif(
+    importlib.util.find_spec("mujoco_playground") is None,  # located, never imported (sim.robots.go1)
+    reason="the Go1 model: pip install --no-deps playground==0.2.0",
+)
+GO1_WIDTH, GO1_HEIGHT = 320, 240  # the legs are a few pixels wide here
+
+
+def leg_pixels(view: np.ndarray) -> np.ndarray:
+    """(rows, columns) bool: the Go1's legs (rgba 0.15 0.15 0.2, lit, under the grey rays): a grey
+    darker than the floor, neither the trunk's blue nor the trail's green (no obstacle in view)."""
+    r, g, b = (view[..., i].astype(int) for i in range(3))
+    return (r + g + b < 450) & (np.abs(r - g) < 15) & (b - r < 25)
+
+
+@pytest.fixture(scope="module")
+def walking():
+    """The Go1 trotting for 1.5 s on an empty floor (nothing dark in view but its legs)."""
+    spec = EpisodeSpec(np.zeros((0, 3)), planner="NVE", policy="go1", start=(-5.0, 0.0, 0.0), timeout=1.5)
+    return spec, run_episode(spec)
+
+
+def pixel_of(points: np.ndarray, lookat: np.ndarray, distance: float) -> np.ndarray:
+    """(n, 2) (row, column) of world points in a follow frame of GO1_WIDTH x GO1_HEIGHT."""
+    xy = project(points, lookat, distance, FOVY, GO1_WIDTH / GO1_HEIGHT)
+    return np.column_stack([(1 - xy[:, 1]) * GO1_HEIGHT / 2, (1 + xy[:, 0]) * GO1_WIDTH / 2])
+
+
+@needs_go1
+def test_the_go1_is_replayed_from_its_joints_where_its_knees_and_feet_were(walking) -> None:
+    """The follow frame shows the legs where the recorded qpos puts them, and they move; the same
+    poses replayed as the disc of before show the disc's blue there instead."""
+    spec, result = walking
+    steps = frame_steps(len(result.poses), spec.control_period, FPS)
+    frames = list(render_frames(spec, result, "follow", FPS, GO1_WIDTH, GO1_HEIGHT, panel_width=0))
+    disc_style = replace(spec, policy="agile")  # the disc at the same poses: what the video drew before
+    discs = list(
+        render_frames(disc_style, replace(result, qpos=None), "follow", FPS, GO1_WIDTH, GO1_HEIGHT, 0)
+    )
+    scene = Go1Scene.build(POLICIES["go1"].arena(spec))
+    calves = [scene.model.body(f"{leg}_calf").id for leg in LEGS]  # (no mujoco import before sim's EGL)
+    found, masks = [], []
+    for frame, disc, step in zip(frames, discs, steps, strict=True):
+        place(scene, result, step)
+        knees, feet = scene.data.xpos[calves], scene.data.site_xpos[scene.foot_sites]
+        assert (knees[:, 2] > 0.1).all()  # the knees are well above the floor
+        lookat = np.array([*result.poses[step, :2], 0.0])
+        legs, disc_legs = leg_pixels(frame), leg_pixels(disc)
+        masks.append(legs)
+        assert len(robot_pixels(disc)) > 100
+        for row, column in pixel_of(np.concatenate([knees, feet]), lookat, ARTICULATED_FOLLOW_DISTANCE):
+            r, c = round(row), round(column)
+            found.append(legs[r - 2 : r + 3, c - 2 : c + 3].any())
+        points = np.concatenate([knees, feet])
+        under = np.hypot(*(points[:, :2] - result.poses[step, :2]).T) < spec.robot_radius - 0.03
+        assert under.sum() >= 4  # the hind knees stick out behind the disc
+        for row, column in pixel_of(points[under], lookat, FOLLOW_DISTANCE):
+            red, _, blue = disc[round(row), round(column)].astype(int)
+            assert blue - red > 40 and not disc_legs[round(row), round(column)]
+    assert np.mean(found) > 0.9, np.mean(found)  # the rays' lines cross a few of them
+    # the legs move: the dark pixels (in the robot-centred frame) change from frame to frame
+    changed = [
+        np.logical_xor(a, b).sum() / max(a.sum(), 1) for a, b in zip(masks[:-1], masks[1:], strict=True)
+    ]
+    assert np.median(changed) > 0.2, changed
+
+
+@needs_go1
+def test_the_go1s_rays_leave_from_its_lidar_at_the_height_it_scanned_from(walking) -> None:
+    spec, result = walking
+    scene = replay_scene(spec)
+    heights = scan_heights(spec, result, scene)
+    scanned = scan_steps(spec, len(result.poses))
+    np.testing.assert_array_equal(scanned[:7], [0, 0, 0, 0, 0, 5, 5])  # a scan every 0.1 s
+    np.testing.assert_allclose(heights, result.qpos[scanned, 2] + LIDAR_MOUNT_Z, atol=1e-12)
+    assert 0.33 < heights.min() and np.ptp(heights) > 0.002  # above the trunk, bobbing with the gait
+
+
+@needs_go1
+def test_a_go1_result_without_its_joints_is_refused(walking) -> None:
+    spec, result = walking
+    with pytest.raises(ValueError, match=r"result.qpos must be \(75, 19\).*got None"):
+        render_frames(spec, replace(result, qpos=None))

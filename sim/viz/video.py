@@ -1,21 +1,26 @@
 """An episode's video (issue 16): the MuJoCo replay beside a panel of what the filter saw and decided.
 
-``write_video(spec, result, path)`` rebuilds the episode's arena (``DiscScene.build`` of the
-robot's ``SceneSpec``, so the Go1's 1 m obstacles and its LiDAR height are drawn), replays the
-true poses and renders each frame off-screen with ``mujoco.Renderer`` (``MUJOCO_GL=egl``, set by
-``sim/__init__``, or osmesa); frames are taken every 1/fps s of sim time, so the video plays in
-real time. Markers are MuJoCo geoms added to the renderer's scene (``mjv_initGeom``,
-``mjv_connector``) after ``update_scene``:
+``write_video(spec, result, path)`` rebuilds the episode's scene (the robot's own, in its own
+arena: ``sim.viz.body.replay_scene``, so the Go1 walks among its 1 m obstacles), replays the robot
+as it was (``sim.viz.body.place``: the disc from its true poses, the Go1 from its recorded joint
+trajectory ``EpisodeResult.qpos``, legs, trunk height and attitude) and renders each frame
+off-screen with ``mujoco.Renderer`` (``MUJOCO_GL=egl``, set by ``sim/__init__``, or osmesa);
+frames are taken every 1/fps s of sim time, so the video plays in real time. Markers are MuJoCo
+geoms added to the renderer's scene (``mjv_initGeom``, ``mjv_connector``) after ``update_scene``:
 
 - the goal: a translucent gold disc of ``goal_radius``;
 - the trail so far: green where the nominal twist was applied, red where the filter replaced it
   (the colours of ``plot_episode`` and the paper's Fig. 4);
-- the latest scan's rays from the sensor at the pose estimate the scan was taken at: orange lines
-  ending in a dot where the ray hit an obstacle, faint grey lines where it read ``max_range``.
+- the latest scan's rays from the sensor at the pose estimate the scan was taken at, at the height
+  the sensor scanned from (``sim.viz.body.scan_heights``: the disc's mid-height; the Go1's trunk-
+  mounted LiDAR, about 0.37 m, bobbing with the gait): orange lines ending in a dot where the ray
+  hit an obstacle, faint grey lines where it read ``max_range``.
 
-The robot is the scene's blue disc (a legged episode is replayed as that disc at its planar pose).
+The robot is the scene's own: the blue disc, or the Go1's collision geoms (a blue trunk, dark legs).
 Cameras: ``"arena"`` is fixed and frames the obstacles, the walls, the start, the goal and the
-whole path; ``"follow"`` keeps the robot in the centre at a fixed distance and orientation.
+whole path; ``"follow"`` keeps the robot in the centre at a fixed distance and orientation
+(``FOLLOW_DISTANCE`` from the disc, ``ARTICULATED_FOLLOW_DISTANCE`` from the Go1, close enough to
+watch the trot).
 
 The side panel (matplotlib, drawn once per video; each frame only paints a cursor into a copy of
 it) shows over the episode's time, with the active steps shaded red: V_psi with delta and the
@@ -43,11 +48,11 @@ import numpy as np
 
 from ocr_vn.spec import LidarSpec
 from ocr_vn.utils import atomic_write, check_integer
-from sim.arena import WALL_THICKNESS, SceneSpec
+from sim.arena import WALL_THICKNESS
 from sim.lidar import scan_points
 from sim.robots import policy_kind
-from sim.robots.disc import DiscScene
-from sim.types import EpisodeResult, EpisodeSpec
+from sim.types import EpisodeResult, EpisodeSpec, Scene
+from sim.viz.body import check_replayable, place, replay_scene, scan_heights
 
 CAMERAS = ("arena", "follow")
 NOMINAL_RGBA = np.array([0.1, 0.7, 0.2, 1.0], dtype=np.float32)
@@ -59,7 +64,9 @@ TRAIL_RADIUS = 0.04  # m
 HIT_RADIUS = 0.05  # m
 RAY_WIDTH = 1.5  # px
 ELEVATION = -65.0  # deg, both cameras look down at this angle, x to the right
-FOLLOW_DISTANCE = 9.0  # m, the follow camera's distance to the robot
+FOLLOW_DISTANCE = 9.0  # m, the follow camera's distance to the disc robot
+# m, to an articulated robot: the Go1's 0.65 m body spans about 85 of 640 px, its legs several px wide
+ARTICULATED_FOLLOW_DISTANCE = 4.5
 ARENA_MARGIN = 0.5  # m around everything the arena camera frames
 ARENA_FILL = 0.92  # the framed points stay within this fraction of the half-width and half-height
 
@@ -242,7 +249,7 @@ class _Markers:
         filtered: (F - 1,) whether the filter replaced the nominal twist within each trail segment.
         sensors: (T, 2) the sensor's position at each step's scan (m).
         points, hits: (T, num_rays, 2) the rays' end points (m) and (T, num_rays) whether they hit.
-        lidar_height: m, the scan plane the rays are drawn at (the robot's at rest).
+        lidar_heights: (T,) m, the height each step's scan was taken from (``scan_heights``).
     """
 
     goal: np.ndarray
@@ -252,11 +259,11 @@ class _Markers:
     sensors: np.ndarray
     points: np.ndarray
     hits: np.ndarray
-    lidar_height: float
+    lidar_heights: np.ndarray
 
     @classmethod
     def of(
-        cls, spec: EpisodeSpec, result: EpisodeResult, steps: np.ndarray, lidar: LidarSpec, arena: SceneSpec
+        cls, spec: EpisodeSpec, result: EpisodeResult, steps: np.ndarray, lidar: LidarSpec, scene: Scene
     ) -> _Markers:
         points, hits = scan_points(result.scans, result.scan_poses, lidar)
         return cls(
@@ -271,7 +278,7 @@ class _Markers:
             sensors=lidar.sensor_positions(result.scan_poses),
             points=points,
             hits=hits,
-            lidar_height=float(arena.lidar_height),
+            lidar_heights=scan_heights(spec, result, scene),
         )
 
     def draw(self, view: mujoco.MjvScene, index: int, step: int) -> None:
@@ -283,9 +290,10 @@ class _Markers:
                 _add_connector(
                     view, mujoco.mjtGeom.mjGEOM_CAPSULE, TRAIL_RADIUS, self.trail[j], self.trail[j + 1], rgba
                 )
-        origin = np.array([*self.sensors[step], self.lidar_height])
+        height = self.lidar_heights[step]
+        origin = np.array([*self.sensors[step], height])
         for end, hit in zip(self.points[step], self.hits[step], strict=True):
-            end = np.array([*end, self.lidar_height])
+            end = np.array([*end, height])
             _add_connector(
                 view, mujoco.mjtGeom.mjGEOM_LINE, RAY_WIDTH, origin, end, HIT_RGBA if hit else MISS_RGBA
             )
@@ -293,9 +301,9 @@ class _Markers:
                 _add_geom(view, mujoco.mjtGeom.mjGEOM_SPHERE, np.full(3, HIT_RADIUS), end, HIT_RGBA)
 
 
-def _replay_scene(arena: SceneSpec, width: int, height: int) -> DiscScene:
-    """The arena with the robot as a disc, lit evenly for software rendering at ``width`` x ``height``."""
-    scene = DiscScene.build(arena)
+def _replay_scene(spec: EpisodeSpec, width: int, height: int) -> Scene:
+    """The episode's robot in its arena, lit evenly for software rendering at ``width`` x ``height``."""
+    scene = replay_scene(spec)
     model = scene.model
     model.vis.global_.offwidth, model.vis.global_.offheight = max(width, 640), max(height, 480)
     model.vis.headlight.ambient[:], model.vis.headlight.diffuse[:] = 0.35, 0.5  # even light at the edges
@@ -326,8 +334,8 @@ def render_frames(
     """The video's frames, one at a time (the arguments are checked before the first).
 
     Args:
-        spec: the episode (its robot's arena gives the obstacles' and the LiDAR's heights).
-        result: its ``EpisodeResult`` (T steps).
+        spec: the episode (its robot's scene and arena: the robot, the obstacles' height).
+        result: its ``EpisodeResult`` (T steps; ``qpos`` (T, nq) for an articulated robot).
         camera: one of ``CAMERAS``: "arena" (fixed, everything in view) or "follow" (the robot).
         fps: frames per second of sim time (the video plays in real time).
         width, height: the MuJoCo view in pixels (even numbers).
@@ -340,7 +348,8 @@ def render_frames(
         [0, width), one per ``frame_steps(T, spec.control_period, fps)``.
 
     Raises:
-        ValueError: an unknown camera or a bad size; RuntimeError: no OpenGL context.
+        ValueError: an unknown camera, a bad size, or an articulated robot's result without its
+            ``qpos``; RuntimeError: no OpenGL context.
     """
     if camera not in CAMERAS:
         raise ValueError(f"camera {camera!r} not found; available: {CAMERAS}")
@@ -349,22 +358,23 @@ def render_frames(
     if panel_width != 0:
         panel_width = _check_even("panel_width", panel_width)
     lidar = LidarSpec() if lidar is None else lidar
-    arena = policy_kind(spec.policy).arena(spec)
     steps = frame_steps(len(result.poses), spec.control_period, fps)
-    markers = _Markers.of(spec, result, steps, lidar, arena)
-    scene = _replay_scene(arena, width, height)
+    scene = _replay_scene(spec, width, height)
+    check_replayable(spec, result, scene)
+    markers = _Markers.of(spec, result, steps, lidar, scene)
     renderer = _renderer(scene.model, width, height, scene.model.ngeom + 2 * lidar.num_rays + len(steps) + 8)
     fovy, aspect = float(scene.model.vis.global_.fovy), width / height
     fixed = arena_view(spec, result, fovy, aspect) if camera == "arena" else None
+    follow = ARTICULATED_FOLLOW_DISTANCE if policy_kind(spec.policy).articulated else FOLLOW_DISTANCE
     panel = _Panel(spec, result, panel_width, height) if panel_width else None
 
     def frames() -> Generator[np.ndarray, None, None]:
         try:
             for index, step in enumerate(steps):
-                scene.data.qpos[:3] = result.poses[step]
-                mujoco.mj_forward(scene.model, scene.data)
+                place(scene, result, step)
+                mujoco.mj_forward(scene.model, scene.data)  # the lights that follow the robot too
                 lookat, distance = (
-                    (np.array([*result.poses[step, :2], 0.0]), FOLLOW_DISTANCE) if fixed is None else fixed
+                    (np.array([*result.poses[step, :2], 0.0]), follow) if fixed is None else fixed
                 )
                 renderer.update_scene(scene.data, _camera(lookat, distance))
                 renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False  # 4/5 of a frame's rendering

@@ -69,6 +69,10 @@ STAND_HEIGHT = 0.28  # m, the trunk frame's height when standing (the trot's ``G
 LIDAR_HEIGHT = STAND_HEIGHT + LIDAR_MOUNT_Z  # m, the scan plane when standing (``SceneSpec.lidar_height``)
 FALL_HEIGHT = 0.15  # m, trunk origin height below which the robot has fallen (standing: ~0.28)
 FALL_TILT = 0.8  # rad, angle between the trunk's z axis and the vertical past which it has fallen
+# colours of the collision geoms (the file gives them none), for the video and the log: the trunk in
+# the disc robot's blue, the legs dark so that they stand out against the floor and the obstacles
+TRUNK_RGBA = (0.2, 0.4, 0.8, 1.0)
+LEG_RGBA = (0.15, 0.15, 0.2, 1.0)
 
 # contype/conaffinity bits: robot geoms (1, 2) touch the floor and obstacles (2, 1), not each other;
 # floor and obstacles (2, 1) do not touch each other
@@ -122,8 +126,11 @@ def go1_spec(friction: float = 1.0, timestep: float = 0.002) -> mujoco.MjSpec:
     for geom in spec.geoms:
         geom.contype, geom.conaffinity = _ROBOT_BITS
         geom.group = ROBOT_GROUP
+        geom.rgba = LEG_RGBA
         if geom.name in LEGS:  # the foot spheres
             geom.friction = [friction, 0.005, 0.0001]
+    for geom in spec.body("trunk").geoms:
+        geom.rgba = TRUNK_RGBA
     for actuator in spec.actuators:
         limit = float(actuator.forcerange[1])
         actuator.set_to_motor()
