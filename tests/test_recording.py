@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 
 from ocr_vn.spec import LidarSpec
-from sim.episode import run_episode
+from sim.episode import run_episode, scan_steps
 from sim.lidar import scan_points
-from sim.robots.go1.model import LIDAR_HEIGHT, OBSTACLE_HEIGHT
+from sim.robots import POLICIES
+from sim.robots.go1.model import LEGS, LIDAR_MOUNT_Z, OBSTACLE_HEIGHT, Go1Scene
 from sim.types import EpisodeSpec
-from sim.viz.log import TOPICS, write_log
+from sim.viz.body import place
+from sim.viz.log import ROBOT_TOPICS, TOPICS, write_log
 
 OBSTACLES = np.array([[0.0, 0.0, 0.8], [1.5, 1.8, 0.4]])
 
@@ -138,20 +140,91 @@ def test_scene_and_metadata_describe_the_episode(oracle, tmp_path) -> None:
     np.testing.assert_array_equal(json.loads(metadata.metadata["obstacles"]), OBSTACLES)
 
 
-def test_the_go1s_log_draws_its_own_obstacles_and_lidar_height(tmp_path) -> None:
-    """Heights come from the robot's arena: 1 m obstacles and a LiDAR at trunk height for the Go1."""
-    pytest.importorskip("mcap", reason="the log's extra: pip install -e '.[log]'")
-    if importlib.util.find_spec("mujoco_playground") is None:  # located, never imported (sim.robots.go1)
-        pytest.skip("the Go1 model: pip install --no-deps playground==0.2.0")
-    spec = EpisodeSpec(OBSTACLES, policy="go1", start=(-2.5, 0.0, 0.0), timeout=0.1)
-    messages = read(write_log(spec, run_episode(spec), tmp_path / "go1.mcap"))
+def test_the_go1s_log_draws_its_own_obstacles_and_lidar_height(go1_log) -> None:
+    """Heights come from the robot: 1 m obstacles, and the scan from the trunk-mounted LiDAR at the
+    height it scanned from (the trunk's at the scan's step plus the mounting height)."""
+    spec, result, messages = go1_log
     (_, scene), *_ = messages["/scene"]
     heights = {c["size"]["z"] for c in scene["entities"][0]["cylinders"][: len(OBSTACLES)]}
     assert heights == {OBSTACLE_HEIGHT}
-    _, cloud = messages["/lidar/points"][0]
-    z = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 5)[:, 2]
-    np.testing.assert_allclose(z, LIDAR_HEIGHT, rtol=1e-6)
-    assert LIDAR_HEIGHT > 0.3  # above the disc's 0.15 m, which the log drew before
+    z = [
+        np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 5)[:, 2]
+        for _, cloud in messages["/lidar/points"]
+    ]
+    scanned = scan_steps(spec, len(result.poses))
+    expected = np.broadcast_to((result.qpos[scanned, 2] + LIDAR_MOUNT_Z)[:, None], np.shape(z))
+    np.testing.assert_allclose(np.array(z), expected, rtol=1e-6)
+    assert np.min(z) > 0.3 and np.ptp(z) > 0.002  # above the disc's 0.15 m, and bobbing with the gait
+
+
+@pytest.fixture(scope="module")
+def go1_log(tmp_path_factory):
+    """A 1 s Go1 episode and its log's messages by topic."""
+    pytest.importorskip("mcap", reason="the log's extra: pip install -e '.[log]'")
+    if importlib.util.find_spec("mujoco_playground") is None:  # located, never imported (sim.robots.go1)
+        pytest.skip("the Go1 model: pip install --no-deps playground==0.2.0")
+    spec = EpisodeSpec(OBSTACLES, policy="go1", planner="NVE", start=(-2.5, 0.0, 0.0), timeout=1.0)
+    result = run_episode(spec)
+    return spec, result, read(write_log(spec, result, tmp_path_factory.mktemp("go1") / "go1.mcap"))
+
+
+def test_the_go1s_log_carries_its_joints_every_step(go1_log) -> None:
+    spec, result, messages = go1_log
+    steps = len(result.poses)
+    assert {t: len(messages[t]) for t in ROBOT_TOPICS} == {
+        "/robot/model": 1,
+        "/robot/tf": steps,
+        "/robot/joints": steps,
+    }
+    names = [f"{leg}_{part}_joint" for leg in LEGS for part in ("hip", "thigh", "calf")]  # qpos order
+    for k, (ns, joints) in enumerate(messages["/robot/joints"]):
+        assert ns == round(k * spec.control_period * 1e9) and joints["step"] == k
+        assert list(joints["position"]) == names
+        np.testing.assert_array_equal(list(joints["position"].values()), result.qpos[k, 7:])
+        assert joints["trunk_height"] == result.qpos[k, 2]
+    swing = np.ptp([list(m["position"].values()) for _, m in messages["/robot/joints"]], axis=0)
+    assert (swing.reshape(4, 3)[:, 1:] > 0.1).all()  # every hip and knee swings in the trot
+
+
+def compose(chain: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """The world position (3,) and rotation matrix (3, 3) at the end of a chain of FrameTransforms."""
+    position, rotation = np.zeros(3), np.eye(3)
+    for transform in chain:
+        t, q = transform["translation"], transform["rotation"]
+        x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+        local = np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])  # fmt: skip
+        position = position + rotation @ np.array([t["x"], t["y"], t["z"]])
+        rotation = rotation @ local
+    return position, rotation
+
+
+def test_the_go1s_links_in_the_log_are_where_its_kinematics_put_them(go1_log) -> None:
+    """Foxglove's tree: world -> trunk -> hip -> thigh -> calf; the foot at the end of each chain is
+    where MuJoCo's kinematics of the recorded qpos puts it, and every link's geoms ride its frame."""
+    spec, result, messages = go1_log
+    (_, model), *_ = messages["/robot/model"]
+    frames = {e["frame_id"] for e in model["entities"]}
+    assert frames == {"trunk", *(f"{leg}_{part}" for leg in LEGS for part in ("hip", "thigh", "calf"))}
+    assert all(e["frame_locked"] for e in model["entities"])
+    assert sum(len(e["spheres"]) + len(e["cylinders"]) for e in model["entities"]) >= 30
+    scene = Go1Scene.build(POLICIES["go1"].arena(spec))
+    foot_offset = scene.model.site_pos[scene.foot_sites[0]]  # the foot site in its calf's frame
+    for k in (0, len(result.poses) // 2, len(result.poses) - 1):
+        _, message = messages["/robot/tf"][k]
+        by_child = {t["child_frame_id"]: t for t in message["transforms"]}
+        assert by_child["trunk"]["parent_frame_id"] == "world"
+        place(scene, result, k)
+        for leg, site in zip(LEGS, scene.foot_sites, strict=True):
+            chain = [by_child[name] for name in ("trunk", f"{leg}_hip", f"{leg}_thigh", f"{leg}_calf")]
+            assert [t["parent_frame_id"] for t in chain[1:]] == ["trunk", f"{leg}_hip", f"{leg}_thigh"]
+            position, rotation = compose(chain)
+            np.testing.assert_allclose(
+                position + rotation @ foot_offset, scene.data.site_xpos[site], atol=1e-9
+            )
 
 
 def test_a_filter_without_records_logs_no_filter_topic(tmp_path) -> None:

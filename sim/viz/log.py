@@ -25,8 +25,9 @@ Topics (one message per control step k = 0 .. T-1 unless said otherwise):
 - ``/lidar/points`` (``foxglove.PointCloud``, frame ``world``): the latest scan at step k, one point
   per ray at the sensor's position (the scan's pose estimate with the LiDAR's mounting offset) plus
   the reading along the ray's bearing; packed little-endian float32 fields ``x``, ``y``, ``z`` (m; z
-  is the robot's LiDAR height at rest, ``SceneSpec.lidar_height``), ``range`` (m) and ``hit`` (1
-  where the ray hit an obstacle, 0 where it read ``max_range``); 20 bytes per point.
+  is the height the scan was taken from, ``sim.viz.body.scan_heights``: the disc's mid-height, the
+  Go1's trunk-mounted sensor bobbing with the gait), ``range`` (m) and ``hit`` (1 where the ray hit
+  an obstacle, 0 where it read ``max_range``); 20 bytes per point.
 - ``/control`` (``ocr.Control``): ``step``; ``t`` (s); ``pose`` {x m, y m, yaw rad} (true);
   ``scan_pose`` {x m, y m, yaw rad} (the estimate the latest scan was taken at);
   ``nominal`` and ``applied`` {v m/s, w rad/s}; ``active`` (bool, the filter replaced the
@@ -38,6 +39,20 @@ Topics (one message per control step k = 0 .. T-1 unless said otherwise):
   bound fed to the network and the QP); ``active`` (bool); ``slack`` (the QP's slack, 0 when
   inactive); ``bound_clipped`` (bool); ``faulty_rays`` (count); ``turn`` (+1 left, -1 right, 0);
   ``blocked`` (bool); and ``gradient`` [3] (dV/dx_r in 1, 1, m/rad).
+
+An articulated robot (``sim.robots.PolicyKind.articulated``: the Go1) adds its body, replayed from
+the recorded joint trajectory ``EpisodeResult.qpos`` (Foxglove draws it walking):
+
+- ``/robot/model`` (``foxglove.SceneUpdate``, once at t = 0): one entity per link, in that link's
+  frame (``frame_id`` the MuJoCo body's name, ``frame_locked``, so it moves with the frame), its
+  collision geoms as primitives in the model's colours: spheres, cylinders, and each capsule as a
+  cylinder between two spheres (m).
+- ``/robot/tf`` (``foxglove.FrameTransforms``): every link's frame from its parent's: ``world`` ->
+  ``trunk`` (the trunk's position and attitude), ``trunk`` -> ``FR_hip`` -> ``FR_thigh`` ->
+  ``FR_calf``, ... (m, unit quaternions).
+- ``/robot/joints`` (``ocr.JointState``): ``step``; ``t`` (s); ``position`` {joint name: rad} (the
+  12 hinges: ``FR_hip_joint`` (abduction), ``FR_thigh_joint``, ``FR_calf_joint``, ...);
+  ``trunk_height`` (m, the trunk frame's height above the floor).
 
 The file's metadata record ``episode`` holds the spec and the outcome as strings (JSON for
 arrays): planner, policy, filter, obstacles, start, goal, goal_radius, control_period,
@@ -52,6 +67,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from ocr_vn.spec import LidarSpec
@@ -59,7 +75,8 @@ from ocr_vn.utils import atomic_write
 from sim.arena import SceneSpec
 from sim.lidar import scan_points
 from sim.robots import policy_kind
-from sim.types import EpisodeResult, EpisodeSpec
+from sim.types import EpisodeResult, EpisodeSpec, Scene
+from sim.viz.body import check_replayable, place, replay_scene, scan_heights
 
 INSTALL_HINT = "pip install -e '.[log]' (or: pip install 'mcap>=1.2')"
 _FLOAT32 = 7  # foxglove.NumericType
@@ -82,6 +99,14 @@ _POSE = _object("foxglove.Pose", position=_VECTOR3, orientation=_QUATERNION)
 _COLOR = _object("foxglove.Color", r=_NUMBER, g=_NUMBER, b=_NUMBER, a=_NUMBER)
 _PLANAR = _object("ocr.PlanarPose", x=_NUMBER, y=_NUMBER, yaw=_NUMBER)
 _TWIST = _object("ocr.Twist", v=_NUMBER, w=_NUMBER)
+_FRAME_TRANSFORM = _object(
+    "foxglove.FrameTransform",
+    timestamp=_TIME,
+    parent_frame_id=_STRING,
+    child_frame_id=_STRING,
+    translation=_VECTOR3,
+    rotation=_QUATERNION,
+)
 _SCHEMAS: dict[str, dict[str, Any]] = {
     "foxglove.SceneUpdate": _object(
         "foxglove.SceneUpdate",
@@ -108,16 +133,24 @@ _SCHEMAS: dict[str, dict[str, Any]] = {
                         color=_COLOR,
                     ),
                 },
+                spheres={
+                    "type": "array",
+                    "items": _object("foxglove.SpherePrimitive", pose=_POSE, size=_VECTOR3, color=_COLOR),
+                },
             ),
         },
     ),
-    "foxglove.FrameTransform": _object(
-        "foxglove.FrameTransform",
-        timestamp=_TIME,
-        parent_frame_id=_STRING,
-        child_frame_id=_STRING,
-        translation=_VECTOR3,
-        rotation=_QUATERNION,
+    "foxglove.FrameTransform": _FRAME_TRANSFORM,
+    "foxglove.FrameTransforms": _object(
+        "foxglove.FrameTransforms",
+        transforms={"type": "array", "items": _FRAME_TRANSFORM},
+    ),
+    "ocr.JointState": _object(
+        "ocr.JointState",
+        step=_INTEGER,
+        t=_NUMBER,
+        position={"type": "object", "additionalProperties": _NUMBER},
+        trunk_height=_NUMBER,
     ),
     "foxglove.PoseInFrame": _object("foxglove.PoseInFrame", timestamp=_TIME, frame_id=_STRING, pose=_POSE),
     "foxglove.PointCloud": _object(
@@ -167,7 +200,11 @@ TOPICS: dict[str, str] = {
     "/lidar/points": "foxglove.PointCloud",
     "/control": "ocr.Control",
     "/filter": "ocr.FilterRecord",
+    "/robot/model": "foxglove.SceneUpdate",
+    "/robot/tf": "foxglove.FrameTransforms",
+    "/robot/joints": "ocr.JointState",
 }
+ROBOT_TOPICS = ("/robot/model", "/robot/tf", "/robot/joints")  # an articulated robot's only
 
 
 def _yaw_pose(x: float, y: float, z: float, yaw: float) -> dict[str, dict[str, float]]:
@@ -242,11 +279,13 @@ def _check_lengths(result: EpisodeResult) -> None:
         )
 
 
-def _point_clouds(result: EpisodeResult, lidar: LidarSpec, height: float) -> list[dict[str, Any]]:
-    """One ``foxglove.PointCloud`` body per step (without its timestamp): the latest scan in ``world``."""
+def _point_clouds(result: EpisodeResult, lidar: LidarSpec, heights: np.ndarray) -> list[dict[str, Any]]:
+    """One ``foxglove.PointCloud`` body per step (without its timestamp): the latest scan in ``world``,
+    at the heights (T,) m it was taken from."""
     points, hits = scan_points(result.scans, result.scan_poses, lidar)
     clouds = np.empty((len(result.poses), lidar.num_rays, len(_POINT_FIELDS)), dtype="<f4")
-    clouds[..., :2], clouds[..., 2], clouds[..., 3], clouds[..., 4] = points, height, result.scans, hits
+    clouds[..., :2], clouds[..., 3], clouds[..., 4] = points, result.scans, hits
+    clouds[..., 2] = np.asarray(heights)[:, None]
     point_fields = [{"name": n, "offset": 4 * i, "type": _FLOAT32} for i, n in enumerate(_POINT_FIELDS)]
     return [
         {
@@ -257,6 +296,83 @@ def _point_clouds(result: EpisodeResult, lidar: LidarSpec, height: float) -> lis
             "data": base64.b64encode(cloud.tobytes()).decode(),
         }
         for cloud in clouds
+    ]
+
+
+def _pose(position: np.ndarray, quaternion: np.ndarray) -> dict[str, dict[str, float]]:
+    """A ``foxglove.Pose`` from a position (3,) m and a MuJoCo quaternion (4,) (w, x, y, z)."""
+    w, x, y, z = (float(v) for v in quaternion)
+    return {
+        "position": dict(zip("xyz", (float(v) for v in position), strict=True)),
+        "orientation": {"x": x, "y": y, "z": z, "w": w},
+    }
+
+
+def _robot_model(scene: Scene) -> dict[str, Any]:
+    """The robot's links as ``foxglove.SceneUpdate`` entities, each in its own body's frame."""
+    model, entities = scene.model, []
+    for body in range(1, model.nbody):
+        cubes, spheres, cylinders = [], [], []
+        for g in np.flatnonzero(model.geom_bodyid == body).tolist():
+            kind, size = int(model.geom_type[g]), model.geom_size[g]
+            position, quaternion = model.geom_pos[g], model.geom_quat[g]
+            r = float(size[0])
+            color = dict(zip("rgba", (float(v) for v in model.geom_rgba[g]), strict=True))
+            ball = {"x": 2 * r, "y": 2 * r, "z": 2 * r}
+            if kind == mujoco.mjtGeom.mjGEOM_BOX:
+                box = dict(zip("xyz", (2 * float(v) for v in size), strict=True))
+                cubes.append({"pose": _pose(position, quaternion), "size": box, "color": color})
+            elif kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+                spheres.append({"pose": _pose(position, quaternion), "size": ball, "color": color})
+            elif kind in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
+                half = float(size[1])
+                cylinders.append({
+                    "pose": _pose(position, quaternion), "size": {"x": 2 * r, "y": 2 * r, "z": 2 * half},
+                    "bottom_scale": 1.0, "top_scale": 1.0, "color": color,
+                })  # fmt: skip
+                if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:  # the caps: spheres at the axis's ends
+                    axis = np.zeros(3)
+                    mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, half]), quaternion)
+                    for end in (position + axis, position - axis):
+                        spheres.append({"pose": _pose(end, quaternion), "size": ball, "color": color})
+            else:
+                raise ValueError(
+                    f"geom {g} of type {kind} has no Foxglove primitive here (box, sphere, cylinder, capsule)"
+                )
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body)
+        entities.append({
+            "timestamp": _time(0), "frame_id": name, "id": f"robot/{name}", "frame_locked": True,
+            "cubes": cubes, "cylinders": cylinders, "spheres": spheres,
+        })  # fmt: skip
+    return {"entities": entities}
+
+
+def _link_transforms(scene: Scene, stamp: dict[str, int]) -> dict[str, Any]:
+    """A ``foxglove.FrameTransforms`` of every link of the placed ``scene`` from its parent's frame."""
+    model, data, transforms = scene.model, scene.data, []
+    inverse, relative, offset = np.zeros(4), np.zeros(4), np.zeros(3)
+    for body in range(1, model.nbody):
+        parent = int(model.body_parentid[body])
+        mujoco.mju_negQuat(inverse, data.xquat[parent])  # world: the identity
+        mujoco.mju_mulQuat(relative, inverse, data.xquat[body])
+        mujoco.mju_rotVecQuat(offset, data.xpos[body] - data.xpos[parent], inverse)
+        pose = _pose(offset, relative)
+        transforms.append({
+            "timestamp": stamp,
+            "parent_frame_id": mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, parent),
+            "child_frame_id": mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body),
+            "translation": pose["position"], "rotation": pose["orientation"],
+        })  # fmt: skip
+    return {"transforms": transforms}
+
+
+def _joints(scene: Scene) -> list[tuple[str, int]]:
+    """(name, qpos address) of the robot's hinge joints."""
+    model = scene.model
+    return [
+        (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j), int(model.jnt_qposadr[j]))
+        for j in range(model.njnt)
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
     ]
 
 
@@ -317,7 +433,12 @@ def write_log(
     lidar = LidarSpec() if lidar is None else lidar
     _check_lengths(result)
     arena = policy_kind(spec.policy).arena(spec)
-    clouds = _point_clouds(result, lidar, float(arena.lidar_height))
+    scene = replay_scene(spec)
+    check_replayable(spec, result, scene)
+    clouds = _point_clouds(result, lidar, scan_heights(spec, result, scene))
+    articulated = result.qpos is not None and policy_kind(spec.policy).articulated
+    joints = _joints(scene) if articulated else []
+    root = 0 if not articulated else int(np.flatnonzero(scene.model.body_parentid[1:] == 0)[0]) + 1
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
@@ -330,13 +451,15 @@ def write_log(
             channels = {
                 topic: writer.register_channel(topic, "json", schema_ids[schema])
                 for topic, schema in TOPICS.items()
-                if topic != "/filter" or result.records
+                if (topic != "/filter" or result.records) and (topic not in ROBOT_TOPICS or articulated)
             }
 
             def add(topic: str, nanoseconds: int, message: dict[str, Any]) -> None:
                 writer.add_message(channels[topic], nanoseconds, json.dumps(message).encode(), nanoseconds)
 
             add("/scene", 0, _scene_update(spec, arena))
+            if articulated:
+                add("/robot/model", 0, _robot_model(scene))
             for k in range(len(result.poses)):
                 ns, t = round(k * spec.control_period * 1e9), k * spec.control_period
                 stamp = _time(ns)
@@ -347,6 +470,14 @@ def write_log(
                 for topic in ("/control", "/filter"):
                     if topic in messages:
                         add(topic, ns, messages[topic])
+                if articulated:
+                    place(scene, result, k)
+                    add("/robot/tf", ns, _link_transforms(scene, stamp))
+                    position = {name: float(result.qpos[k, address]) for name, address in joints}
+                    height = float(scene.data.xpos[root, 2])
+                    add(
+                        "/robot/joints", ns, {"step": k, "t": t, "position": position, "trunk_height": height}
+                    )
             writer.add_metadata("episode", _metadata(spec, result, arena))
             writer.finish()
 
