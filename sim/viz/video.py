@@ -33,7 +33,9 @@ benchmark never import this module. Rendering is in software on a machine withou
 llvmpipe), so shadows and multisampling are off for the replay: about 1 s per second of episode
 at the defaults (25 fps, 640 x 480 view plus a 400 px panel) on the 2 shared cores of the dev
 machine, 40 ms a frame, most of it ``mjr_render`` and ``mjr_readPixels``; the panel costs one
-matplotlib draw per video.
+matplotlib draw per video. The Go1's replay takes about a quarter longer than the same poses as a
+disc (its 30 geoms and the closer follow camera: 16.6 against 13.3 s for the frames of a 10 s
+episode, alternated in one process on the loaded dev machine).
 """
 
 from __future__ import annotations
