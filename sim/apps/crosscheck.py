@@ -357,6 +357,11 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
 
+def _plain(value: Any) -> Any:
+    """A config value as plain Python (lists, dicts, scalars), interpolations resolved."""
+    return OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+
+
 def crosscheck(cfg: DictConfig) -> dict[str, Any]:
     """Runs the check of ``cfg`` (conf/crosscheck.yaml), logs the table, writes it; returns it."""
     start = time.perf_counter()
@@ -399,7 +404,7 @@ def crosscheck(cfg: DictConfig) -> dict[str, Any]:
     result = {
         "onnx": str(cfg.onnx), "delta": model.delta, "beta": beta, "eps": eps, "radius": radius,
         "scan_max_abs_difference": scan_worst, "scan_origins": cfg.scan_origins * len(cfg.splits),
-        "config": OmegaConf.to_container(cfg, resolve=True), "rows": rows,
+        "config": {k: _plain(v) for k, v in cfg.items() if k != "paths"}, "rows": rows,
         "wall_s": time.perf_counter() - start,
     }  # fmt: skip
     out = Path(cfg.output_dir)
