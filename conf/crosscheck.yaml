@@ -21,3 +21,4 @@ eps: [1.0e-1, 1.0e-2, 1.0e-3]
 beta: 1.0e-12
 scan_origins: 20              # per split: MuJoCo scan against the exact renderer
 threads: 1                    # ONNX Runtime intra-op threads
+chunk_points: 65536           # points the model scores at a time

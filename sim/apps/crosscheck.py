@@ -262,9 +262,11 @@ class SplitSampler:
         near_distance: float,
         ego_radius: float,
         radius: float,
+        chunk: int = 65_536,
     ) -> dict[str, np.ndarray | int]:
         """``num_points`` i.i.d. points: "predicted", "true" (N,) m, "environment" (N,) store
-        index, and "fallbacks", the near draws that found no band and were drawn free."""
+        index, and "fallbacks", the near draws that found no band and were drawn free. The model
+        sees ``chunk`` points at a time (its activations, not the points, set the memory)."""
         chosen = rng.integers(len(self.environments), size=num_points)
         states, bounds, scans, true, labels, fallbacks = [], [], [], [], [], 0
         for position in np.unique(chosen):
@@ -280,9 +282,12 @@ class SplitSampler:
             bounds.append(np.broadcast_to(env.disturbance_bound, (count, 2)))
             true.append(grid(world))
             labels.append(np.full(count, env.index))
-        predicted, _ = self.model(np.concatenate(states), np.concatenate(bounds), np.concatenate(scans))
+        inputs = [np.concatenate(parts) for parts in (states, bounds, scans)]
+        predicted = [
+            self.model(*(array[i : i + chunk] for array in inputs))[0] for i in range(0, num_points, chunk)
+        ]
         return {
-            "predicted": np.asarray(predicted, dtype=np.float64),
+            "predicted": np.concatenate(predicted).astype(np.float64),
             "true": np.concatenate(true),
             "environment": np.concatenate(labels),
             "fallbacks": fallbacks,
@@ -388,7 +393,9 @@ def crosscheck(cfg: DictConfig) -> dict[str, Any]:
             for seed in cfg.seeds:
                 rng = np.random.default_rng([int(seed), zlib.crc32(split.encode()), ORIGIN_MODES.index(mode)])
                 share = float(cfg.near_fraction) if mode == "near_mix" else 0.0
-                points = sampler.sample(rng, cfg.num_points, share, cfg.near_distance, cfg.ego_radius, radius)
+                points = sampler.sample(
+                    rng, cfg.num_points, share, cfg.near_distance, cfg.ego_radius, radius, cfg.chunk_points
+                )
                 row = {"split": split, "origins": mode, "seed": int(seed)}
                 row |= summarize(points, eps, beta, model.delta)
                 rows.append(row)
