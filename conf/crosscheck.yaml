@@ -22,3 +22,4 @@ beta: 1.0e-12
 scan_origins: 20              # per split: MuJoCo scan against the exact renderer
 threads: 1                    # ONNX Runtime intra-op threads
 chunk_points: 65536           # points the model scores at a time
+bootstrap_reps: 1000          # resamples of whole environments for the pass rate's interval

@@ -17,6 +17,7 @@ from sim.apps.crosscheck import (
     ValueGrid,
     clearance,
     draw_origins,
+    environment_bootstrap,
     order_statistic,
     outlier_count,
     relative_states,
@@ -156,3 +157,16 @@ def test_a_run_on_the_smoke_model_prints_and_writes_the_table(exported_smoke: Pa
     assert all(r["n"] == 1500 and 0 < r["unsafe"] < 1500 for r in rows)
     assert table["scan_max_abs_difference"] < 1e-6  # MuJoCo's ray cast against the exact renderer
     assert (out / "crosscheck.md").read_text().count("| calib |") == 4
+
+
+def test_the_environment_bootstrap_widens_where_events_cluster_in_one_environment() -> None:
+    environments = np.arange(50)
+    labels = np.repeat(environments, 100)
+    members = np.ones(len(labels), dtype=bool)
+    spread = np.zeros(len(labels), dtype=bool)
+    spread[::100] = True  # one event in every environment: every resample has the same rate
+    assert environment_bootstrap(spread, members, labels, environments, 500) == pytest.approx((0.01, 0.01))
+    clustered = labels == 0  # the same 50 events, all in one environment
+    lo, hi = environment_bootstrap(clustered, members, labels, environments, 500)
+    wilson_lo, wilson_hi = wilson(50, 5000)
+    assert lo == 0.0 < wilson_lo and hi > 2 * wilson_hi  # absent from ~37 % of resamples

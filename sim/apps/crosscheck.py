@@ -20,9 +20,10 @@ and shares no sampling, interpolation or scoring code with ``calibration`` or ``
 Per split, origin mode and seed it prints N, the paper level delta(eps) (Theorem 1's order
 statistic of V_psi - V), the conditional level (of V_psi over the unsafe points V <= 0), the mean
 |V_psi - V| near the boundary (-0.3 < V < 0.5 m) and how often unsafe points pass the deployed
-test V_psi > delta (95 % Wilson interval; points share environments, so it is optimistic where
-events sit in few of them). Before that it compares its MuJoCo scans with ``data.geometry``'s
-exact renderer at a few origins. Writes ``crosscheck.json`` and ``crosscheck.md`` to output_dir.
+test V_psi > delta, with a 95 % Wilson interval (points as independent) and a 95 % interval over
+resamples of the split's whole environments (wider where events sit in few of them). Before that
+it compares its MuJoCo scans with ``data.geometry``'s exact renderer at a few origins. Writes
+``crosscheck.json`` and ``crosscheck.md`` to output_dir.
 
 python -m sim.apps.crosscheck onnx=/tmp/model.onnx num_points=100000 seeds=[0,1]
 """
@@ -227,6 +228,39 @@ def wilson(events: int, n: int, z: float = 1.959964) -> tuple[float, float]:
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+def environment_bootstrap(
+    events: np.ndarray,
+    members: np.ndarray,
+    labels: np.ndarray,
+    environments: np.ndarray,
+    reps: int,
+    seed: int = 0,
+    coverage: float = 0.95,
+) -> tuple[float, float]:
+    """Percentile interval of a rate sum(events) / sum(members) over resamples of whole environments.
+
+    Points share environments, and events cluster in a few of them, so the Wilson interval (which
+    treats points as independent) is too narrow for the split's environment distribution: here each
+    resample draws the split's M environments with replacement and keeps all points of each.
+
+    Args:
+        events, members: (N,) bool per point (events must be members).
+        labels: (N,) the environment of each point; environments: (M,) all of the split's.
+    """
+    position = np.searchsorted(environments, labels)
+    if not np.array_equal(environments[position], labels):
+        raise ValueError("every point's environment must be among the split's environments")
+    per_events = np.bincount(position, weights=events, minlength=len(environments))
+    per_members = np.bincount(position, weights=members, minlength=len(environments))
+    m = len(environments)
+    weights = np.random.default_rng(seed).multinomial(m, np.full(m, 1 / m), size=reps)
+    counts = weights @ per_members
+    rates = (weights @ per_events)[counts > 0] / counts[counts > 0]
+    tail = 50 * (1 - coverage)
+    lo, hi = np.percentile(rates, [tail, 100 - tail])
+    return (float(lo), float(hi))
+
+
 class SplitSampler:
     """Draws scored points from one split: each environment's scene and grid are built once.
 
@@ -308,13 +342,17 @@ def scan_agreement(sampler: SplitSampler, rng: np.random.Generator, count: int, 
     return worst
 
 
-def summarize(points: dict[str, Any], eps: list[float], beta: float, delta: float) -> dict[str, Any]:
-    """One table row: the paper and conditional levels, the near-boundary MAE, the deployed pass rate."""
+def summarize(
+    points: dict[str, Any], eps: list[float], beta: float, delta: float, environments: np.ndarray, reps: int
+) -> dict[str, Any]:
+    """One table row: the paper and conditional levels, the near-boundary MAE, the deployed pass
+    rate with its Wilson and environment-bootstrap intervals (``environments``: the split's, sorted)."""
     predicted, true = points["predicted"], points["true"]
     unsafe = true <= 0
     near = (true > NEAR_BOUNDARY[0]) & (true < NEAR_BOUNDARY[1])
     passed = unsafe & (predicted > delta)
     lo, hi = wilson(int(passed.sum()), int(unsafe.sum()))
+    bootstrap = environment_bootstrap(passed, unsafe, points["environment"], environments, reps)
     return {
         "n": len(true),
         "unsafe": int(unsafe.sum()),
@@ -325,6 +363,7 @@ def summarize(points: dict[str, Any], eps: list[float], beta: float, delta: floa
         "pass_events": int(passed.sum()),
         "pass_rate": float(passed.sum() / unsafe.sum()) if unsafe.any() else None,
         "pass_interval": [lo, hi],
+        "pass_bootstrap": list(bootstrap),
         "pass_environments": len(np.unique(points["environment"][passed])),
         "fallbacks": points["fallbacks"],
     }
@@ -341,13 +380,14 @@ def markdown(result: dict[str, Any]) -> str:
         ["split", "origins", "seed", "N", "unsafe"]
         + [f"paper delta({e:g}) m" for e in eps]
         + [f"conditional delta({e:g}) m" for e in eps]
-        + ["near-boundary MAE m", f"unsafe passing V_psi > {result['delta']:.3f} [95 % Wilson]"]
+        + ["near-boundary MAE m", f"unsafe passing V_psi > {result['delta']:.3f} [Wilson] [environments]"]
     )
     lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     for row in result["rows"]:
         mae = "n/a" if row["near_boundary_mae"] is None else f"{row['near_boundary_mae']:.3f}"
         rate = "n/a" if row["pass_rate"] is None else (
             f"{row['pass_rate']:.4f} [{row['pass_interval'][0]:.4f}, {row['pass_interval'][1]:.4f}] "
+            f"[{row['pass_bootstrap'][0]:.4f}, {row['pass_bootstrap'][1]:.4f}] "
             f"({row['pass_events']} of {row['unsafe']}, {row['pass_environments']} environments)"
         )  # fmt: skip
         cells = [row["split"], row["origins"], str(row["seed"]), f"{row['n']:,}", f"{row['unsafe']:,}"]
@@ -357,7 +397,9 @@ def markdown(result: dict[str, Any]) -> str:
         f"Model {result['onnx']} (deployed delta {result['delta']:.4f} m); beta = {result['beta']:g}; "
         f"states within {result['radius']} m of their origin; largest MuJoCo - exact scan difference "
         f"{result['scan_max_abs_difference']:.2e} m over {result['scan_origins']} origins; "
-        f"{result['wall_s']:.0f} s wall time. n/a: N too small for (eps, beta)."
+        f"{result['wall_s']:.0f} s wall time. n/a: N too small for (eps, beta). Rates carry 95 % "
+        f"intervals: Wilson's (points as independent) and over {result['bootstrap_reps']} resamples "
+        f"of the split's whole environments."
     )
     return "\n".join(lines) + "\n\n" + notes + "\n"
 
@@ -382,6 +424,7 @@ def crosscheck(cfg: DictConfig) -> dict[str, Any]:
     for split in cfg.splits:
         manifest, environments = read_split(Path(cfg.grids) / split)
         sampler = SplitSampler(environments, manifest, model)
+        indices = np.array([env.index for env in environments])
         if radius > sampler.robot_radius:
             raise ValueError(
                 f"calibration radius {radius} m exceeds the robot radius {sampler.robot_radius} m: states "
@@ -397,7 +440,7 @@ def crosscheck(cfg: DictConfig) -> dict[str, Any]:
                     rng, cfg.num_points, share, cfg.near_distance, cfg.ego_radius, radius, cfg.chunk_points
                 )
                 row = {"split": split, "origins": mode, "seed": int(seed)}
-                row |= summarize(points, eps, beta, model.delta)
+                row |= summarize(points, eps, beta, model.delta, indices, cfg.bootstrap_reps)
                 rows.append(row)
                 log.info(
                     "%s %s seed %d: N %d, unsafe %d, paper delta %s m, conditional delta %s m, "
@@ -410,7 +453,8 @@ def crosscheck(cfg: DictConfig) -> dict[str, Any]:
                 )  # fmt: skip
     result = {
         "onnx": str(cfg.onnx), "delta": model.delta, "beta": beta, "eps": eps, "radius": radius,
-        "scan_max_abs_difference": scan_worst, "scan_origins": cfg.scan_origins * len(cfg.splits),
+        "bootstrap_reps": cfg.bootstrap_reps, "scan_max_abs_difference": scan_worst,
+        "scan_origins": cfg.scan_origins * len(cfg.splits),
         "config": {k: _plain(v) for k, v in cfg.items() if k != "paths"}, "rows": rows,
         "wall_s": time.perf_counter() - start,
     }  # fmt: skip
