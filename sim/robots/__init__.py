@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from ocr_vn.spec import ControlBox
 from sim.arena import SceneSpec
 from sim.robots import disc
 from sim.robots.go1 import model as go1
-from sim.robots.go1.trot import GaitSpec, Go1Controller, tracked_box
+from sim.robots.go1.trot import SLOW_TROT, TROT, GaitSpec, Go1Controller, tracked_box
 from sim.types import EpisodeSpec, LowLevelPolicy, Scene
 
 
@@ -61,17 +62,25 @@ def _disc_tracker(name: str) -> PolicyKind:
     return PolicyKind(disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT)
 
 
-POLICIES: dict[str, PolicyKind] = {
-    **{name: _disc_tracker(name) for name in disc.TRACKERS},
-    # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`
-    "go1": PolicyKind(
+def _go1_trot(gait: GaitSpec) -> PolicyKind:
+    """The Go1 driven by the trot of ``gait``, planned and filtered within the box that gait tracks."""
+    controller = partial(Go1Controller, gait=gait)
+    return PolicyKind(
         go1.Go1Scene.build,
-        Go1Controller,
-        tracked_box(GaitSpec()),
+        controller,
+        tracked_box(gait),
         go1.OBSTACLE_HEIGHT,
         go1.LIDAR_HEIGHT,
         articulated=True,
-    ),
+    )
+
+
+POLICIES: dict[str, PolicyKind] = {
+    **{name: _disc_tracker(name) for name in disc.TRACKERS},
+    # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`;
+    # two trots of one controller with different tracking characters (sim.robots.go1.trot)
+    "go1": _go1_trot(TROT),
+    "go1_slow": _go1_trot(SLOW_TROT),
 }
 
 

@@ -36,6 +36,14 @@ trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequenc
 script, one thread, a 2-core x86_64 with other jobs loading both cores; medians of five): 24.6x real
 time unfiltered and 20.4x under the CBF for whole episodes (9.5x and 8.8x for the numpy version of
 this controller in the same runs).
+
+Two gaits of this controller are registered (``sim.robots.POLICIES``): ``TROT`` (``go1``, the
+defaults above) and ``SLOW_TROT`` (``go1_slow``): a 0.4 s cycle, the box v in [0, 0.8] m/s x
+|w| <= 1.5 rad/s and rate limits of 0.8 m/s^2 and 2.5 rad/s^2. Measured by
+``bench/bench_go1_gaits.py`` (steps from standing to the top of each box, at mu 0.5 with +1 kg
+and mu 1.5 with -1 kg): both hold their box's corners within 0.04 after 2 s; the 90 % rise time
+of the speed is 0.60-0.82 s for ``go1`` and 0.98-1.10 s for ``go1_slow``, of the yaw rate
+0.40-0.42 s against 0.62 s.
 """
 
 from __future__ import annotations
@@ -104,9 +112,16 @@ class GaitSpec:
     kd_rot: tuple[float, float, float] = (25.0, 25.0, 12.0)
 
 
+TROT = GaitSpec()  # the ``go1`` policy
+# the ``go1_slow`` policy: a slower step (0.4 s cycle), a smaller box and 0.4x the rate limits, so
+# that it answers a command later (rise times about 1.5x the default's, bench/bench_go1_gaits.py)
+SLOW_TROT = GaitSpec(period=0.4, v_max=0.8, w_max=1.5, accel=0.8, yaw_accel=2.5)
+
+
 def tracked_box(gait: GaitSpec) -> ControlBox:
-    """The twists the trot tracks everywhere: |w| <= w_max, and v up to the speed at which a turn at
-    w_max stays within ``lateral_accel`` (2 / 2 = 1 m/s by default); faster only straight."""
+    """The twists the trot tracks everywhere: |w| <= w_max, and v up to v_max and to the speed at which
+    a turn at w_max stays within ``lateral_accel`` (2 / 2 = 1 m/s by default, faster only straight;
+    ``SLOW_TROT``: v_max, 0.8 m/s)."""
     return ControlBox(
         v=(gait.v_min, min(gait.v_max, gait.lateral_accel / gait.w_max)), w=(-gait.w_max, gait.w_max)
     )
