@@ -28,6 +28,7 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
             *model, "--timeout", "0.5", "--skip-box", "--script-scale", "0.05",
             "--figure", str(tmp / "go1.png"),
         ],
+        "bench_go1_gaits.py": ["--policies", "go1_slow", "--hold", "1.5"],
         "bench_lockstep.py": [
             *model, "--trials", "1", "--timeout", "0.5", "--repeats", "1", "--filters", "none", "ocr", "cbf",
         ],
