@@ -6,8 +6,8 @@
 Three tables, each trial one sampling unit (one scene x controller x filter episode):
 the goal seekers (every planner with a goal, every policy and difficulty) per filter; one
 difficulty per controller; the operator (HMN) per filter. Rates carry 95 % Wilson intervals.
-``--per-planner`` prints instead one row per filter with each planner's outcomes, falls included
-(the legged robot's table).
+``--per-planner`` prints instead, for each low-level policy, one row per filter with each planner's
+outcomes, falls included (the legged robot's tables: ``go1`` and ``go1_slow``).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def mean(rows: list[dict], key: str) -> str:
 
 def per_planner(rows: list[dict], filters: list[str]) -> None:
     """One row per filter: each planner's success / collision / timeout / fall (a goal-less planner:
-    collision / fall), the collision rate with its interval, over every policy and difficulty."""
+    collision / fall), the collision rate with its interval, over the rows' policies and difficulties."""
     planners = list(dict.fromkeys(r["planner"] for r in rows))
     print(
         "| filter | " + " | ".join(planners) + " | bound clipped |\n| --- |" + " --- |" * (len(planners) + 1)
@@ -72,7 +72,9 @@ def main() -> None:
     rows = read_csv([args.folder / "trials.csv"])
     filters = list(dict.fromkeys(r["filter"] for r in rows))
     if args.per_planner:
-        per_planner(rows, filters)
+        for index, policy in enumerate(dict.fromkeys(r["policy"] for r in rows)):
+            print(("\n" if index else "") + f"{policy}:\n")
+            per_planner([r for r in rows if r["policy"] == policy], filters)
         return
     seekers = [r for r in rows if planner_kind(r["planner"]).has_goal]
     operators = [r for r in rows if not planner_kind(r["planner"]).has_goal]

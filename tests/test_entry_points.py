@@ -49,4 +49,4 @@ def test_the_legged_benchmark_option_composes(compose_config) -> None:
     from sim.benchmark.spec import BenchmarkSpec
 
     settings = BenchmarkSpec.from_config(compose_config("sim", ["sim=legged"]))
-    assert settings.policies == ("go1",) and settings.output_dir.endswith("sim_legged")
+    assert settings.policies == ("go1", "go1_slow") and settings.output_dir.endswith("sim_legged")
