@@ -15,7 +15,7 @@ from sim.episode import Episode
 from sim.robots import POLICIES, policy_kind
 from sim.robots.go1 import model as go1
 from sim.robots.go1.trot import SLOW_TROT, TROT, tracked_box
-from sim.types import EpisodeSpec
+from sim.types import EpisodeSpec, LowLevelPolicy, Scene
 
 pytestmark = pytest.mark.skipif(
     importlib.util.find_spec("mujoco_playground") is None,
@@ -29,15 +29,20 @@ LOWEST_FRICTION = min(x for d in DIFFICULTIES.values() for interval in d["fricti
 HIGHEST_PAYLOAD = max(x for d in DIFFICULTIES.values() for interval in d["payload"] for x in interval)
 
 
-def step_response(policy: str, twist: tuple[float, float], seconds: float) -> np.ndarray:
-    """(T, 2) achieved (v m/s along the heading, yaw rate rad/s) per control period after a step to
-    ``twist`` from standing, on the hardest floor; asserts the robot never falls."""
+def on_the_hardest_floor(policy: str) -> tuple[Scene, LowLevelPolicy]:
+    """``policy``'s scene (empty, standing at the origin) and controller on the hardest floor."""
     kind = policy_kind(policy)
     spec = EpisodeSpec(
         np.zeros((0, 3)), payload=HIGHEST_PAYLOAD, friction=LOWEST_FRICTION, policy=policy, start=(0, 0, 0)
     )
     scene = kind.build_scene(kind.arena(spec))
-    controller = kind.make_controller(scene, CONTROL_PERIOD)
+    return scene, kind.make_controller(scene, CONTROL_PERIOD)
+
+
+def step_response(policy: str, twist: tuple[float, float], seconds: float) -> np.ndarray:
+    """(T, 2) achieved (v m/s along the heading, yaw rate rad/s) per control period after a step to
+    ``twist`` from standing, on the hardest floor; asserts the robot never falls."""
+    scene, controller = on_the_hardest_floor(policy)
     achieved = []
     for _ in range(round(seconds / CONTROL_PERIOD)):
         controller.step(np.asarray(twist, dtype=float))
@@ -85,3 +90,17 @@ def test_the_slow_trot_answers_a_step_later() -> None:
         fast, slow = (step_response(p, twist, 0.5)[:, k].mean() for p in LEGGED)
         assert slow < 0.7 * fast, (twist, fast, slow)
         assert fast > 0.3 * twist[k], (twist, fast)  # the default trot is on its way
+
+
+def test_the_slow_trot_does_not_fall_in_a_minute_of_random_twists_on_the_hardest_floor() -> None:
+    """A random twist of its box (15 % of them a stop) held for 1 s at a time, 60 times."""
+    box, rng = policy_kind("go1_slow").box, np.random.default_rng(3)
+    scene, controller = on_the_hardest_floor("go1_slow")
+    walked, last = 0.0, scene.pose[:2]
+    for _ in range(60):
+        twist = np.array([rng.uniform(*box.v), rng.uniform(*box.w)]) if rng.random() > 0.15 else np.zeros(2)
+        for _ in range(round(1.0 / CONTROL_PERIOD)):
+            controller.step(twist)
+            assert not scene.fallen(), (twist, scene.data.qpos[:7])
+            walked, last = walked + float(np.hypot(*(scene.pose[:2] - last))), scene.pose[:2]
+    assert walked > 15.0, walked  # m: it walked (the mean command is about 0.35 m/s)
