@@ -124,7 +124,7 @@ class Episode:
         if self.index % self._scan_every == 0:
             self._scan, self._scan_pose, self._scan_index = self.lidar.scan(), pose, self.index
         if nominal is None:
-            nominal = self.planner(pose, self._scan)
+            nominal = self.planner(pose, self._scan, self._scan_pose)
         age = (self.index - self._scan_index) * spec.control_period
         relative = to_origin_frame(pose, self._scan_pose)
         return np.asarray(nominal, dtype=float), Observation(relative, self._scan, age, pose, self._previous)

@@ -1,7 +1,7 @@
 """Nominal high-level planners (paper section VI-A1; SPEC section 10).
 
-Each planner maps what the robot knows (its pose estimate, the latest scan) to a twist command
-(v m/s, w rad/s) in the control box; none of them knows the safety filter exists.
+Each planner maps what the robot knows (its pose estimate, the latest scan and the pose it was taken
+at) to a twist command (v m/s, w rad/s) in the control box; none of them knows the safety filter exists.
 
 - ``NVE``: the naive goal-seeker of paper VI-A1: v = v_max while the heading error is at most
   pi/2 (else v_min), w = w_max (or w_min) times min(|error| / p_theta_max, 1), p_theta_max = pi/4.
@@ -10,7 +10,11 @@ Each planner maps what the robot knows (its pose estimate, the latest scan) to a
   the benchmark scores it by collisions and interventions, not by success.
 - ``PS``: predictive sampling: 1,000 control sequences of 20 steps (0.2 s each, a 4 s horizon),
   Gaussian around the best sequence of the previous step, rolled out through the unicycle model
-  over an occupancy grid built online from the scans, with a large cost on collisions.
+  over an occupancy grid built online from the scans, with a large cost on collisions. Each scan
+  is mapped at the pose it was taken at: at a replan the latest scan is up to 0.08 s old (10 Hz
+  scans, 50 Hz control), and mapped at the pose of the call instead, a robot turning at 2 rad/s
+  smears every obstacle by up to 0.16 rad (0.5 m at 3 m range), which closes gaps in the map and
+  turns PS in circles (issue 22: the Go1's OCR PS timeouts).
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ class NaiveGoalSeeker:
     def __init__(self, goal: np.ndarray, box: ControlBox, p_theta_max: float = math.pi / 4):
         self.goal, self.box, self.p_theta_max = np.asarray(goal, dtype=float), box, p_theta_max
 
-    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+    def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
         return steer(pose, self.goal, self.box, math.pi / 2, self.p_theta_max)
 
 
@@ -62,7 +66,7 @@ class CollisionSeeker:
     def __init__(self, obstacles: np.ndarray, box: ControlBox, p_theta_max: float = math.pi / 4):
         self.obstacles, self.box, self.p_theta_max = np.asarray(obstacles, dtype=float), box, p_theta_max
 
-    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+    def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
         gaps = np.hypot(*(self.obstacles[:, :2] - pose[:2]).T) - self.obstacles[:, 2]
         return steer(pose, self.obstacles[int(np.argmin(gaps)), :2], self.box, self.p_theta_max, 1.0)
 
@@ -205,10 +209,12 @@ class PredictiveSampling:
         collisions = self.map.occupied_xy(x, y).sum(axis=0)
         return distance + self.collision_cost * collisions
 
-    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
+    def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
+        """The plan's first twist (2,) from the pose estimate (3,) now; ``scan`` is mapped at the
+        pose it was taken at, ``scan_pose`` (3,) (None: at ``pose``, a scan taken now)."""
         self._calls += 1
         if (self._calls - 1) % self.replan_every == 0:
-            self.map.add_scan(pose, scan, self.lidar)
+            self.map.add_scan(pose if scan_pose is None else scan_pose, scan, self.lidar)
             warm = np.concatenate([self.best[:, 1:], self.best[:, -1:]], axis=1)  # (2, steps, 1)
             candidates = standard_normal_planes(self.rng, (self.steps, self.samples))
             candidates *= self._spread

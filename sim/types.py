@@ -213,8 +213,9 @@ class LowLevelPolicy(Protocol):
 class Planner(Protocol):
     """A nominal controller: it knows nothing of the filter (``sim.planners``)."""
 
-    def __call__(self, pose: np.ndarray, scan: np.ndarray) -> np.ndarray:
-        """(2,) the nominal twist (v m/s, w rad/s) from the pose estimate (3,) and the latest scan."""
+    def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
+        """(2,) the nominal twist (v m/s, w rad/s) from the pose estimate (3,) now and the latest
+        scan, taken at the pose estimate ``scan_pose`` (3,) (None: at ``pose``)."""
 
 
 class Filter(Protocol):

@@ -193,6 +193,41 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
     assert planner(np.zeros(3), np.full(100, 10.0)).shape == (2,)
 
 
+def _phantom_cells(grid: OccupancyGrid, obstacles: np.ndarray, inflation: float) -> int:
+    """Blocked cells whose centre lies farther from every obstacle than a true hit could mark:
+    the inflation plus half a cell's diagonal."""
+    centres = grid.lo + (np.argwhere(grid.blocked) + 0.5) * grid.resolution
+    reach = inflation + grid.resolution * np.sqrt(2) / 2
+    return int((signed_distance(centres, obstacles, 0.0) > reach).sum())
+
+
+def test_predictive_sampling_maps_a_scan_at_the_pose_it_was_taken() -> None:
+    lidar, obstacles = LidarSpec(), np.array([[3.0, 0.0, 0.3]])
+    taken, now = np.zeros(3), np.array([0.0, 0.0, 0.3])  # the robot turned 0.3 rad since the scan
+    scan = render_scan(taken, obstacles, lidar)
+    planner = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=50)
+    planner(now, scan, taken)
+    assert planner.map.occupied(np.array([[2.45, 0.0]]))[0]  # 0.25 m in front of the surface
+    assert _phantom_cells(planner.map, obstacles, 0.3) == 0
+    # without a scan pose the scan counts as taken now: the obstacle lands 0.3 rad to the left
+    unposed = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=50)
+    unposed(now, scan)
+    assert unposed.map.occupied(np.array([[2.45 * np.cos(0.3), 2.45 * np.sin(0.3)]]))[0]
+    assert not unposed.map.occupied(np.array([[2.45, 0.0]]))[0]
+    assert _phantom_cells(unposed.map, obstacles, 0.3) > 0
+
+
+def test_an_episode_gives_the_planner_the_scans_pose() -> None:
+    """PS turning past obstacles maps them where they are (scans mapped at the pose of the call
+    instead put 47 blocked cells beyond the obstacles in these 3 s)."""
+    episode = Episode(EpisodeSpec(OBSTACLES, planner="PS", filter="none", timeout=3.0, seed=0))
+    for _ in range(episode.max_steps):
+        if episode.step().outcome is not None:
+            break
+    grid = episode.planner.map
+    assert grid.blocked.sum() > 100 and _phantom_cells(grid, OBSTACLES, episode.spec.robot_radius) == 0
+
+
 def test_bad_episode_settings() -> None:
     """Unknown names fail when the episode is built, before a step runs, with the available names."""
     with pytest.raises(ValueError, match="planner 'RRT' not found"):
