@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from data.geometry import to_origin_frame
+from ocr_vn.utils import wilson_interval as wilson
 from sim.apps.crosscheck import (
     ValueGrid,
     clearance,
@@ -21,7 +22,6 @@ from sim.apps.crosscheck import (
     order_statistic,
     outlier_count,
     relative_states,
-    wilson,
 )
 
 REPO = Path(__file__).resolve().parents[1]

@@ -48,6 +48,7 @@ from scipy.special import gammaln
 from data.geometry import render_scan
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.spec import LidarSpec
+from ocr_vn.utils import wilson_interval
 from sim.arena import SceneSpec
 from sim.lidar import MujocoLidar
 from sim.robots.disc import DiscScene
@@ -218,16 +219,6 @@ def level(samples: np.ndarray, eps: float, beta: float) -> dict[str, Any]:
     return {"eps": eps, "n": len(samples), "k": k, "delta": delta}
 
 
-def wilson(events: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """The Wilson score interval (95 % by default) of a binomial rate ``events`` / ``n``."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = events / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
-
-
 def environment_bootstrap(
     events: np.ndarray,
     members: np.ndarray,
@@ -351,7 +342,7 @@ def summarize(
     unsafe = true <= 0
     near = (true > NEAR_BOUNDARY[0]) & (true < NEAR_BOUNDARY[1])
     passed = unsafe & (predicted > delta)
-    lo, hi = wilson(int(passed.sum()), int(unsafe.sum()))
+    lo, hi = wilson_interval(int(passed.sum()), int(unsafe.sum()))
     bootstrap = environment_bootstrap(passed, unsafe, points["environment"], environments, reps)
     return {
         "n": len(true),
