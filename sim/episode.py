@@ -118,7 +118,8 @@ class Episode:
         spec = self.spec
         self._true_pose = self.scene.pose
         self._true_qpos = self.scene.data.qpos.copy() if self.articulated else None
-        pose = self._true_pose.copy()
+        estimate = self.controller.pose_estimate
+        pose = self._true_pose.copy() if estimate is None else estimate
         if self._noisy:  # the noise's draws are the estimate's alone, so a noiseless one skips them
             pose += self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
         if self.index % self._scan_every == 0:

@@ -209,6 +209,11 @@ class LowLevelPolicy(Protocol):
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (2,) (v m/s, w rad/s) for one control period of physics."""
 
+    @property
+    def pose_estimate(self) -> np.ndarray | None:
+        """(3,) the planar pose (x m, y m, yaw rad) the robot's own state estimate gives, which the
+        planner and the filter then read; None: they read the true pose (plus ``pose_noise``)."""
+
 
 class Planner(Protocol):
     """A nominal controller: it knows nothing of the filter (``sim.planners``)."""

@@ -18,6 +18,7 @@ from ocr_vn.spec import ControlBox
 from sim.arena import SceneSpec
 from sim.robots import disc
 from sim.robots.go1 import model as go1
+from sim.robots.go1.state import SensorSpec
 from sim.robots.go1.trot import SLOW_TROT, TROT, GaitSpec, Go1Controller, tracked_box
 from sim.types import EpisodeSpec, LowLevelPolicy, Scene
 
@@ -62,9 +63,10 @@ def _disc_tracker(name: str) -> PolicyKind:
     return PolicyKind(disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT)
 
 
-def _go1_trot(gait: GaitSpec) -> PolicyKind:
-    """The Go1 driven by the trot of ``gait``, planned and filtered within the box that gait tracks."""
-    controller = partial(Go1Controller, gait=gait)
+def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None) -> PolicyKind:
+    """The Go1 driven by the trot of ``gait``, planned and filtered within the box that gait tracks,
+    on the state its IMU and legs estimate with ``sensors`` (None: the simulator's true state)."""
+    controller = partial(Go1Controller, gait=gait, sensors=sensors)
     return PolicyKind(
         go1.Go1Scene.build,
         controller,
@@ -78,9 +80,11 @@ def _go1_trot(gait: GaitSpec) -> PolicyKind:
 POLICIES: dict[str, PolicyKind] = {
     **{name: _disc_tracker(name) for name in disc.TRACKERS},
     # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`;
-    # two trots of one controller with different tracking characters (sim.robots.go1.trot)
-    "go1": _go1_trot(TROT),
-    "go1_slow": _go1_trot(SLOW_TROT),
+    # two trots of one controller with different tracking characters (sim.robots.go1.trot), each on
+    # the state its IMU and legs estimate (sim.robots.go1.state); go1_true_state reads the simulator's
+    "go1": _go1_trot(TROT, SensorSpec()),
+    "go1_slow": _go1_trot(SLOW_TROT, SensorSpec()),
+    "go1_true_state": _go1_trot(TROT, sensors=None),
 }
 
 

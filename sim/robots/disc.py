@@ -191,6 +191,8 @@ class Tracker:
         # views of the state and controls (MjData's buffers stay put): a third of an attribute's cost
         self._qpos, self._qvel, self._ctrl = scene.data.qpos, scene.data.qvel, scene.data.ctrl
 
+    pose_estimate = None  # the disc has no state estimator: the episode reads its true pose
+
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
         if self.spec.lag > 0:

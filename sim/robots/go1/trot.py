@@ -23,7 +23,9 @@ are 3-vectors, too small for numpy's per-call overhead to pay), with numpy for t
    k (v - v_cmd) + centripetal term, on a smooth lift-and-place trajectory tracked by a Cartesian
    PD through J^T plus gravity and Coriolis compensation of the leg.
 
-The state is the simulator's truth (a real Go1 would estimate it from the IMU and leg kinematics).
+The state comes from ``sim.robots.go1.state``: by default an estimate from the IMU (gyro and
+accelerometer with noise and bias) and the legs' kinematics and encoders, as a real Go1's; with
+``sensors=None`` the simulator's truth.
 Torques pass through ``Go1Scene.apply_torques``: the motors' torque limits and a DC-motor
 torque-speed line up to the joints' rated speeds.
 
@@ -58,6 +60,7 @@ from scipy.optimize._slsqplib import nnls as lawson_hanson  # scipy >= 1.16
 from ocr_vn.spec import ControlBox
 from ocr_vn.utils import wrap_angle
 from sim.robots.go1.model import FOOT_RADIUS, STAND_HEIGHT, Go1Scene
+from sim.robots.go1.state import EstimatedState, SensorSpec, TrueState, TrunkState
 
 GRAVITY = 9.81
 # (4, 2) m, nominal foot positions under the hips in the trunk frame (x, y; z = 0)
@@ -65,6 +68,7 @@ HIP_OFFSETS = ((0.1881, -0.12675), (0.1881, 0.12675), (-0.1881, -0.12675), (-0.1
 # the trot's diagonal pairs (indices into LEGS): FR and RL swing in the first half of the cycle
 PAIR_A, PAIR_B = (0, 3), (1, 2)
 ALL_LEGS = (0, 1, 2, 3)
+PLANTED_AFTER = 0.3  # the fraction of a stance after which its feet stand still (the leg odometry's)
 
 
 @dataclass(frozen=True)
@@ -157,7 +161,13 @@ class Go1Controller:
         max_yaw_rate: rad/s, the largest |w| (2.0, reached in place and at every speed).
     """
 
-    def __init__(self, scene: Go1Scene, control_period: float = 0.02, gait: GaitSpec | None = None):
+    def __init__(
+        self,
+        scene: Go1Scene,
+        control_period: float = 0.02,
+        gait: GaitSpec | None = None,
+        sensors: SensorSpec | None = None,
+    ):
         if not control_period > 0:
             raise ValueError(f"control_period must be positive, got {control_period} s")
         self.scene = scene
@@ -177,12 +187,23 @@ class Go1Controller:
         inertia = full[3:6, 3:6] * (self._mass / float(model.body_subtreemass[self._trunk]))
         self._inertia_body = inertia.tolist()  # (3, 3) about the trunk origin in the trunk frame, kg m^2
         # views into MjData's buffers (which never move), read once per physics step
-        self._qpos, self._qvel, self._bias = data.qpos, data.qvel, data.qfrc_bias
-        self._xmat, self._com = data.xmat[self._trunk], data.subtree_com[self._trunk]
+        self._bias = data.qfrc_bias
         self._model, self._data = model, data
-        self._site_xpos, self._sites = data.site_xpos, scene.foot_sites.tolist()
-        self._jacobian = np.zeros((12, model.nv))  # rows 3i to 3i + 2: foot i's translational Jacobian
-        self._jacobian_rows = [(self._jacobian[3 * i : 3 * i + 3], self._sites[i]) for i in range(4)]
+        self._sites = scene.foot_sites.tolist()
+        # rows 3i to 3i + 2: foot i's translational Jacobian; rows 12 + 3i to 14 + 3i its rotational
+        # one, which only the state estimate reads (its feet roll)
+        jacobians = np.zeros((24, model.nv))
+        self._jacobian = jacobians[:12]
+        # what the controller knows of the trunk: the truth, or the IMU and leg-kinematics estimate
+        self.state = (
+            TrueState(scene, self._jacobian)
+            if sensors is None
+            else EstimatedState(scene, jacobians, sensors, self.dt)
+        )
+        self._jacobian_rows = [
+            (jacobians[3 * i : 3 * i + 3], jacobians[12 + 3 * i : 15 + 3 * i] if sensors else None, site)
+            for i, site in enumerate(self._sites)
+        ]
         # (12, 12) the feet's Jacobian on the leg joints; block diagonal (a foot moves with its own
         # leg's joints only), so that tau = J_legs^T f maps every leg's foot force at once
         self._leg_jacobian = self._jacobian[:, 6:18]
@@ -211,15 +232,22 @@ class Go1Controller:
         self._target_v, self._target_w = 0.0, 0.0
         self._phase = 0.0
         self._standing = True
-        self._ref_x, self._ref_y = self._qpos[:2].tolist()
-        self._ref_yaw = self.scene.pose[2]
-        self._liftoff = self._site_xpos[self._sites].tolist()
+        self._stance = ALL_LEGS
+        self.state.reset()
+        self._ref_x, self._ref_y, self._ref_yaw = self.state.pose.tolist()
+        self._liftoff = self._data.site_xpos[self._sites].tolist()
         self._swinging = [False] * 4
 
     @property
     def command(self) -> np.ndarray:
         """(2,) the shaped (rate-limited) twist (v m/s, w rad/s) the trunk is tracking now."""
         return np.array([self._v, self._w])
+
+    @property
+    def pose_estimate(self) -> np.ndarray | None:
+        """(3,) the planar pose (x m, y m, yaw rad) the robot estimates from its IMU and legs; None
+        when the controller reads the simulator's true state."""
+        return self.state.pose if self.state.estimated else None
 
     @property
     def standing(self) -> bool:
@@ -262,7 +290,7 @@ class Go1Controller:
             w = _clip(w, g.lateral_accel / speed)
         self._v, self._w = v, w
 
-    def _advance_gait(self, speed: float, yaw_rate: float) -> tuple[int, ...]:
+    def _advance_gait(self, state: TrunkState, speed: float, yaw_rate: float) -> tuple[int, ...]:
         """Moves the gait clock one step; returns the legs in stance (indices into ``LEGS``)."""
         idle = abs(self._target_v) < 0.02 and abs(self._target_w) < 0.05 and self._v == 0.0 and self._w == 0.0
         if self._standing:
@@ -276,38 +304,47 @@ class Go1Controller:
             if touchdown and idle and speed < 0.15 and abs(yaw_rate) < 0.3:
                 # stand where the robot is: pulling back to the integrated reference would walk it
                 self._standing, self._phase = True, 0.0
-                self._ref_x, self._ref_y = self._qpos[:2].tolist()
-                self._ref_yaw = self.scene.pose[2]
+                self._ref_x, self._ref_y, self._ref_yaw = state.pos[0], state.pos[1], state.yaw
                 return ALL_LEGS
         return PAIR_B if self._phase < 0.5 else PAIR_A
 
     def _torques(self) -> list[float]:
         """(12,) joint torques (N m) for the current state; advances the gait clock by one step."""
-        rot = self._xmat.tolist()
-        qvel = self._qvel.tolist()
-        vel, omega = qvel[:3], qvel[3:6]
+        for rows, rotational, site in self._jacobian_rows:
+            mujoco.mj_jacSite(self._model, self._data, rows, rotational, site)
+        state = self.state.read(self._stance)
+        rot, vel, omega, pos = state.rot, state.vel, state.omega, state.pos
         self._shape_command(rot, vel[0], vel[1])
         yaw = math.atan2(rot[3], rot[0])
-        pos = self._qpos[:3].tolist()
         v_cmd, w_cmd = self._v, self._w
         vel_cmd = (v_cmd * math.cos(yaw), v_cmd * math.sin(yaw), 0.0)
         yaw_rate = rot[6] * omega[0] + rot[7] * omega[1] + rot[8] * omega[2]
-        stance = self._advance_gait(math.hypot(vel[0], vel[1]), yaw_rate)
+        stance = self._advance_gait(state, math.hypot(vel[0], vel[1]), yaw_rate)
+        # the feet the state estimate may take to stand still next step: past the touchdown's slip
+        # (the first 30 % of a stance, where the feet still move at 0.1-0.9 m/s)
+        planted = len(stance) == 4 or (self._phase % 0.5) >= 0.5 * PLANTED_AFTER
+        self._stance = stance if planted else ()
         force, torque = self._wrench(rot, yaw, pos, vel, omega, vel_cmd, w_cmd)
-        sites = self._site_xpos.tolist()
-        feet = [sites[s] for s in self._sites]
-        for rows, site in self._jacobian_rows:
-            mujoco.mj_jacSite(self._model, self._data, rows, None, site)
-        # (12,) N, the force each leg is to exert at its foot, (x, y, z) world frame per leg
+        feet = state.feet
+        # (12,) N, the force each leg is to exert at its foot, (x, y, z) per leg in the state's frame
         foot_forces = [0.0] * 12
-        self._stance_forces(foot_forces, stance, feet, force, torque)
-        self._swing_forces(foot_forces, stance, feet, rot, pos, vel, vel_cmd, w_cmd)
+        self._stance_forces(foot_forces, stance, feet, state.com, force, torque)
+        self._swing_forces(foot_forces, stance, feet, state.foot_velocities, rot, pos, vel, vel_cmd, w_cmd)
+        if self.state.estimated:  # into MuJoCo's world frame, where the Jacobians are
+            m = state.to_world
+            for i in range(4):
+                fx, fy, fz = foot_forces[3 * i : 3 * i + 3]
+                foot_forces[3 * i : 3 * i + 3] = (
+                    m[0] * fx + m[1] * fy + m[2] * fz,
+                    m[3] * fx + m[4] * fy + m[5] * fz,
+                    m[6] * fx + m[7] * fy + m[8] * fz,
+                )
         tau = (np.array(foot_forces) @ self._leg_jacobian).tolist()
         if self.gait.compensate:  # the stance joints' viscous and dry friction, known from the model
-            damping, friction = self._damping, self._friction
+            damping, friction, qvel = self._damping, self._friction, state.joint_velocities
             for i in stance:
                 for j in range(3 * i, 3 * i + 3):
-                    qd = qvel[6 + j]
+                    qd = qvel[j]
                     tau[j] += damping[j] * qd + friction[j] * math.tanh(qd / 0.05)
         if len(stance) < 4:  # gravity and Coriolis of the swing legs
             bias = self._bias[6:18].tolist()
@@ -373,6 +410,7 @@ class Go1Controller:
         foot_forces: list[float],
         stance: tuple[int, ...],
         feet: list[list[float]],
+        com: list[float],
         force: list[float],
         torque: list[float],
     ) -> None:
@@ -380,7 +418,7 @@ class Go1Controller:
         of the friction-pyramid NNLS (so that tau = -J^T f)."""
         lhs, rhs = self._problems[len(stance)]
         mu, (w0, w1, w2, w3, w4, w5) = self.gait.mu, self._weights
-        cx, cy, cz = self._com.tolist()
+        cx, cy, cz = com
         # the torque rows: (foot - com) x edge for each stance foot's four edges, weighted
         row_x, row_y, row_z = [], [], []
         for i in stance:
@@ -411,6 +449,7 @@ class Go1Controller:
         foot_forces: list[float],
         stance: tuple[int, ...],
         feet: list[list[float]],
+        foot_velocities: list[float],
         rot: list[float],
         pos: list[float],
         vel: list[float],
@@ -424,7 +463,6 @@ class Go1Controller:
             return
         g = self.gait
         swing_time, kp, kd = 0.5 * g.period, g.swing_kp, g.swing_kd
-        foot_velocities = (self._jacobian @ self._qvel).tolist()
         for i in PAIR_A if stance is PAIR_B else PAIR_B:
             leg_phase = (self._phase if i in PAIR_A else self._phase - 0.5) / 0.5  # in [0, 1)
             foot = feet[i]

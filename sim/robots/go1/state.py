@@ -1,0 +1,381 @@
+"""What the Go1's trot knows of its trunk: the simulator's truth, or an estimate from an IMU and
+the legs' kinematics (issue 22), at the physics rate.
+
+Both sources answer ``read`` with the same quantities, in the frame the controller works in:
+the trunk's rotation, position and world velocity, its body-frame angular velocity, the feet and
+centre of mass in the world, the feet's world velocities, and the rotation that carries a force
+from that frame into the true world frame (where the joint torques are computed).
+
+``EstimatedState`` sees only what a Go1 measures: a gyroscope and an accelerometer at the trunk's
+origin (white noise, and a bias drawn per episode: what is left after calibrating at rest), the
+joint encoders (angle and velocity noise) and which feet the gait has put in stance. It runs
+
+- attitude: the gyro integrated on the unit quaternion, with a Mahony (proportional) correction of
+  roll and pitch towards the accelerometer's gravity direction, after taking out the centripetal
+  part w x v of a turn (which would otherwise read as roll); yaw is the gyro's alone, so it drifts
+  with the gyro's bias, as on a robot without a magnetometer;
+- velocity: the accelerometer's specific force rotated into the world, less gravity, integrated
+  and pulled towards the leg odometry: the horizontal velocity at which the trunk must move for
+  the stance feet's contact points to stand still, -(w x r + J qdot) plus the foot sphere's
+  rolling, averaged over the feet past the first 30 % of their stance;
+- position: the velocity integrated in x and y (dead reckoning: it drifts with slip and noise);
+  the height and vertical velocity pulled towards the stance feet's height below the trunk (the
+  floor is flat; vertical leg odometry is not used, since the feet sink up to 2 cm into MuJoCo's
+  soft floor and rise through the stance).
+
+With noiseless sensors and zero gains the estimate integrates exactly as MuJoCo's semi-implicit
+Euler step does, and so equals the truth to rounding (``tests/test_go1_state.py``), which pins
+every frame change below. Kinematics come from MuJoCo's model at the true joint angles, the
+encoders' error entering to first order through the feet's Jacobians (its second-order part is
+below 1e-6 m for these angle errors). What is not estimated: the swing legs' gravity and Coriolis
+compensation (MuJoCo's ``qfrc_bias`` at the true state).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.robots.go1.model import FOOT_RADIUS, Go1Scene
+
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+# m, the radius a stance foot rolls on: the sphere's 0.023 m less its sinking into MuJoCo's soft
+# floor; fitted on straight walking at 1 m/s (0.020 m at mu 0.5 + 1 kg, 0.010 m at mu 1.5 - 1 kg,
+# whose odometry biases of +0.065 and +0.029 m/s without it become +0.017 and -0.015 m/s)
+ROLLING_RADIUS = 0.015
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """The Go1's proprioceptive sensors and the estimator's gains (SI units).
+
+    Noise is per sample at the physics rate (500 Hz); biases are the standard deviations of a
+    per-axis constant drawn once per episode.
+
+    Attributes:
+        gyro_noise: rad/s. gyro_bias: rad/s (what is left after calibrating at rest).
+        accel_noise: m/s^2. accel_bias: m/s^2.
+        joint_noise: rad, encoder angles. joint_velocity_noise: rad/s, encoder velocities.
+        tilt_gain: 1/s, the Mahony correction of roll and pitch towards the accelerometer's
+            gravity (low: the trot's trunk accelerations are not gravity; 0.1 leaves 0.009 rad RMS
+            tilt error in 30 s of random twists, 1.0 leaves 0.03).
+        velocity_gain: 1/s, the pull of the integrated horizontal velocity towards the leg odometry.
+        offset_gain: 1/s^2, the integral of that pull: a horizontal acceleration offset (the
+            accelerometer's bias and the gravity a tilt error leaks), so that the velocity carries
+            no steady error and a standing robot's position does not creep away from its feet.
+        height_bandwidth: rad/s, of the height's complementary filter towards the stance feet's.
+        seed: mixed with the scene's description for the noise draws.
+    """
+
+    gyro_noise: float = 0.005
+    gyro_bias: float = 0.001
+    accel_noise: float = 0.05
+    accel_bias: float = 0.02
+    joint_noise: float = 0.0005
+    joint_velocity_noise: float = 0.05
+    tilt_gain: float = 0.1
+    velocity_gain: float = 10.0
+    offset_gain: float = 2.0
+    height_bandwidth: float = 5.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if name != "seed" and not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"SensorSpec.{name} must be a finite number >= 0, got {value}")
+
+
+PERFECT_SENSORS = SensorSpec(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # dead reckoning, noiseless
+
+
+@dataclass
+class TrunkState:
+    """One reading of the trunk, in the controller's frame (lists of Python floats).
+
+    Attributes:
+        rot: (9,) the trunk's rotation, row-major. pos: (3,) m. vel: (3,) m/s, world frame.
+        omega: (3,) rad/s, body frame. feet: (4, 3) m, world. com: (3,) m, the robot's centre of mass.
+        foot_velocities: (12,) m/s, the feet's world velocities, (x, y, z) per leg.
+        to_world: (9,) row-major, the rotation from the controller's frame into the true world's
+            (identity for the truth): a foot force f there is to_world f in MuJoCo's frame.
+        joint_velocities: (12,) rad/s, the leg joints' velocities as measured.
+    """
+
+    rot: list[float]
+    pos: list[float]
+    vel: list[float]
+    omega: list[float]
+    feet: list[list[float]]
+    com: list[float]
+    foot_velocities: list[float]
+    to_world: tuple[float, ...]
+    joint_velocities: list[float]
+
+    @property
+    def yaw(self) -> float:
+        """rad, the trunk's heading in the controller's frame."""
+        return math.atan2(self.rot[3], self.rot[0])
+
+
+class TrueState:
+    """The simulator's truth (``read`` after ``mj_step1``, with the feet's Jacobians filled)."""
+
+    estimated = False
+
+    def __init__(self, scene: Go1Scene, jacobian: np.ndarray):
+        data = scene.data
+        self._qpos, self._qvel = data.qpos, data.qvel
+        self._xmat, self._com = data.xmat[scene.robot_body], data.subtree_com[scene.robot_body]
+        self._site_xpos, self._sites = data.site_xpos, scene.foot_sites.tolist()
+        self._jacobian = jacobian
+
+    def reset(self) -> None:
+        """Nothing to reset: the truth has no memory."""
+
+    def read(self, stance: tuple[int, ...]) -> TrunkState:
+        """The truth now (``stance``, the legs in stance over the last step, is not needed)."""
+        qvel = self._qvel.tolist()
+        sites = self._site_xpos.tolist()
+        return TrunkState(
+            rot=self._xmat.tolist(),
+            pos=self._qpos[:3].tolist(),
+            vel=qvel[:3],
+            omega=qvel[3:6],
+            feet=[sites[s] for s in self._sites],
+            com=self._com.tolist(),
+            foot_velocities=(self._jacobian @ self._qvel).tolist(),
+            to_world=_IDENTITY,
+            joint_velocities=qvel[6:18],
+        )
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) the planar pose (x m, y m, yaw rad)."""
+        rot = self._xmat.tolist()
+        return np.array([self._qpos[0], self._qpos[1], math.atan2(rot[3], rot[0])])
+
+
+def _scene_seed(scene: Go1Scene, seed: int) -> list[int]:
+    """Entropy for the noise from the scene's description, so that every episode of a scene (in
+    any engine, any process) draws the same sensor noise."""
+    spec = scene.spec
+    digest = hashlib.sha256()
+    for part in (spec.obstacles, spec.start, (spec.payload, spec.friction)):
+        digest.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
+    return [int.from_bytes(digest.digest()[:8], "little"), int(seed), 22]
+
+
+class EstimatedState:
+    """The trunk's state estimated from the IMU and the legs (see the module docstring).
+
+    Args:
+        scene: the Go1's scene (sensors read its truth and add their errors).
+        jacobians: (24, nv) the feet's translational (rows 0-11) and rotational (12-23) Jacobians,
+            filled by the controller each step.
+        sensors: noise and gains.
+        dt: s, the physics step (the sensors' sample period).
+
+    Attributes:
+        jacobians: the (24, nv) array the controller fills.
+        gyro_bias, accel_bias: (3,) rad/s and m/s^2, this episode's sensor biases (body frame).
+    """
+
+    estimated = True
+    _BLOCK = 500  # noise samples drawn at a time
+
+    def __init__(self, scene: Go1Scene, jacobians: np.ndarray, sensors: SensorSpec, dt: float):
+        self.scene, self.sensors, self.dt = scene, sensors, float(dt)
+        data = scene.data
+        self._qpos, self._qvel = data.qpos, data.qvel
+        self._xmat, self._com = data.xmat[scene.robot_body], data.subtree_com[scene.robot_body]
+        self._site_xpos, self._sites = data.site_xpos, scene.foot_sites.tolist()
+        self.jacobians = jacobians
+        self._leg_jacobians = jacobians[:, 6:18]  # (24, 12) on the leg joints
+        self._gravity = float(-scene.model.opt.gravity[2])
+        self._rng = np.random.default_rng(_scene_seed(scene, sensors.seed))
+        self.reset()
+
+    def reset(self) -> None:
+        """Starts the estimate at the true state (the robot is placed at a known pose at rest) and
+        draws this episode's sensor biases."""
+        s = self.sensors
+        self._quat = self._qpos[3:7].tolist()
+        self._pos = self._qpos[:3].tolist()
+        self._vel = self._qvel[:3].tolist()
+        self._offset = [0.0, 0.0]  # m/s^2, the horizontal acceleration offset (world frame)
+        self._previous_true_vel = self._qvel[:3].tolist()
+        biases = self._rng.standard_normal(6)
+        self.gyro_bias, self.accel_bias = biases[:3] * s.gyro_bias, biases[3:] * s.accel_bias
+        self._gyro_bias, self._accel_bias = self.gyro_bias.tolist(), self.accel_bias.tolist()
+        self._noise: list[list[float]] = []
+        self._rot = _rotation(self._quat)
+
+    def _draw(self) -> list[float]:
+        """(30,) this sample's unit normals: gyro, accelerometer, 12 angles, 12 velocities."""
+        if not self._noise:
+            self._noise = self._rng.standard_normal((self._BLOCK, 30)).tolist()[::-1]
+        return self._noise.pop()
+
+    def read(self, stance: tuple[int, ...]) -> TrunkState:
+        """Takes this physics step's sensor samples, updates the estimate and returns it.
+
+        Args:
+            stance: the legs (indices into ``LEGS``) in stance over the last step, whose feet the
+                leg odometry takes to be standing still.
+        """
+        s, dt, g = self.sensors, self.dt, self._gravity
+        noise = self._draw()
+        true_rot = self._xmat.tolist()
+        qvel = self._qvel.tolist()
+        true_pos = self._qpos[:3].tolist()
+        # -- the sensors: IMU at the trunk's origin, joint encoders
+        t = true_rot
+        vel = qvel[:3]
+        acc = [(vel[k] - self._previous_true_vel[k]) / dt for k in range(3)]
+        self._previous_true_vel = vel
+        acc[2] += g  # specific force, world frame
+        accel = [
+            t[0] * acc[0] + t[3] * acc[1] + t[6] * acc[2] + self._accel_bias[0] + s.accel_noise * noise[3],
+            t[1] * acc[0] + t[4] * acc[1] + t[7] * acc[2] + self._accel_bias[1] + s.accel_noise * noise[4],
+            t[2] * acc[0] + t[5] * acc[1] + t[8] * acc[2] + self._accel_bias[2] + s.accel_noise * noise[5],
+        ]
+        gyro = [qvel[3 + k] + self._gyro_bias[k] + s.gyro_noise * noise[k] for k in range(3)]
+        joint_velocities = [qvel[6 + j] + s.joint_velocity_noise * noise[18 + j] for j in range(12)]
+        # the feet relative to the trunk's origin from the kinematics at the measured angles, in
+        # the true world's axes (first order in the encoder error), and their velocity from qdot
+        # one product: the feet's motion and spin from the measured rates, their offsets from the angles
+        columns = np.array([joint_velocities, [e * s.joint_noise for e in noise[6:18]]]).T
+        product = (self._leg_jacobians @ columns).T.tolist()
+        joint_motion, joint_turn, offsets = product[0][:12], product[0][12:], product[1][:12]
+        sites = self._site_xpos.tolist()
+        relative = [
+            [sites[site][k] - true_pos[k] + offsets[3 * i + k] for k in range(3)]
+            for i, site in enumerate(self._sites)
+        ]
+        # -- attitude: gyro on the quaternion, Mahony's correction of roll and pitch
+        r = self._rot
+        omega = gyro
+        wx, wy, wz = gyro
+        if s.tilt_gain:
+            # the body-frame velocity, and the accelerometer less the turn's centripetal w x v
+            v = self._vel
+            bx = r[0] * v[0] + r[3] * v[1] + r[6] * v[2]
+            by = r[1] * v[0] + r[4] * v[1] + r[7] * v[2]
+            bz = r[2] * v[0] + r[5] * v[1] + r[8] * v[2]
+            ax = accel[0] - (wy * bz - wz * by)
+            ay = accel[1] - (wz * bx - wx * bz)
+            az = accel[2] - (wx * by - wy * bx)
+            norm = math.sqrt(ax * ax + ay * ay + az * az)
+            if norm > 1e-6:
+                ax, ay, az = ax / norm, ay / norm, az / norm
+                ux, uy, uz = r[6], r[7], r[8]  # the estimated "up" in the body frame
+                ex, ey, ez = ay * uz - az * uy, az * ux - ax * uz, ax * uy - ay * ux
+                wx, wy, wz = wx + s.tilt_gain * ex, wy + s.tilt_gain * ey, wz + s.tilt_gain * ez
+        self._quat = _integrate(self._quat, wx * dt, wy * dt, wz * dt)
+        self._rot = r = _rotation(self._quat)
+        # the rotation from the true world into the estimate's frame: to_estimate = R_hat R^T
+        m = [
+            r[3 * a] * t[3 * b] + r[3 * a + 1] * t[3 * b + 1] + r[3 * a + 2] * t[3 * b + 2]
+            for a in range(3)
+            for b in range(3)
+        ]
+        # -- velocity: the accelerometer integrated, pulled towards the leg odometry
+        world_acc = [
+            r[3 * k] * accel[0] + r[3 * k + 1] * accel[1] + r[3 * k + 2] * accel[2] for k in range(3)
+        ]
+        world_acc[2] -= g
+        world_acc[0] += self._offset[0]
+        world_acc[1] += self._offset[1]
+        v = [self._vel[k] + world_acc[k] * dt for k in range(3)]
+        feet_rel = [
+            [m[3 * a] * p[0] + m[3 * a + 1] * p[1] + m[3 * a + 2] * p[2] for a in range(3)] for p in relative
+        ]
+        # omega_world x (R_hat r): the rotation part of a foot's velocity
+        ow = [r[3 * k] * omega[0] + r[3 * k + 1] * omega[1] + r[3 * k + 2] * omega[2] for k in range(3)]
+        foot_motion = []
+        for i, p in enumerate(feet_rel):
+            u = joint_motion[3 * i : 3 * i + 3]
+            foot_motion.append(
+                [
+                    ow[1] * p[2] - ow[2] * p[1] + m[0] * u[0] + m[1] * u[1] + m[2] * u[2],
+                    ow[2] * p[0] - ow[0] * p[2] + m[3] * u[0] + m[4] * u[1] + m[5] * u[2],
+                    ow[0] * p[1] - ow[1] * p[0] + m[6] * u[0] + m[7] * u[1] + m[8] * u[2],
+                ]
+            )
+        if stance and s.velocity_gain:  # horizontal only: the feet sink into MuJoCo's soft floor
+            # a stance foot rolls: its contact point, not its centre, stands still, so the trunk
+            # moves at -(foot centre's motion) + rho (spin_y, -spin_x), the spin the foot's in the world
+            odometry = [0.0, 0.0]
+            for i in stance:
+                u = joint_turn[3 * i : 3 * i + 3]
+                spin_x = ow[0] + m[0] * u[0] + m[1] * u[1] + m[2] * u[2]
+                spin_y = ow[1] + m[3] * u[0] + m[4] * u[1] + m[5] * u[2]
+                odometry[0] += ROLLING_RADIUS * spin_y - foot_motion[i][0]
+                odometry[1] -= ROLLING_RADIUS * spin_x + foot_motion[i][1]
+            n, gain, integral = len(stance), s.velocity_gain * dt, s.offset_gain * dt
+            for k in range(2):
+                residual = odometry[k] / n - v[k]
+                v[k] += gain * residual
+                self._offset[k] += integral * residual
+        # -- position: dead reckoning in x and y; z by a second-order complementary filter towards
+        # the stance feet's height below the trunk (critically damped at height_bandwidth)
+        pos = [self._pos[k] + v[k] * dt for k in range(3)]
+        if stance and s.height_bandwidth:
+            height = sum(FOOT_RADIUS - feet_rel[i][2] for i in stance) / len(stance)
+            error, omega_h = height - pos[2], s.height_bandwidth
+            pos[2] += 2.0 * omega_h * dt * error
+            v[2] += omega_h * omega_h * dt * error
+        self._vel, self._pos = v, pos
+        com_true = self._com.tolist()
+        c = [com_true[k] - true_pos[k] for k in range(3)]
+        com = [pos[a] + m[3 * a] * c[0] + m[3 * a + 1] * c[1] + m[3 * a + 2] * c[2] for a in range(3)]
+        return TrunkState(
+            rot=list(r),
+            pos=list(pos),
+            vel=list(v),
+            omega=omega,
+            feet=[[pos[k] + p[k] for k in range(3)] for p in feet_rel],
+            com=com,
+            foot_velocities=[v[k] + fm[k] for fm in foot_motion for k in range(3)],
+            to_world=(m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]),
+            joint_velocities=joint_velocities,
+        )
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(3,) the estimated planar pose (x m, y m, yaw rad)."""
+        r = self._rot
+        return np.array([self._pos[0], self._pos[1], math.atan2(r[3], r[0])])
+
+
+def _integrate(q: list[float], ax: float, ay: float, az: float) -> list[float]:
+    """The unit quaternion (w, x, y, z) q turned by the body-frame rotation vector (ax, ay, az) rad,
+    q (x) exp(a / 2), as MuJoCo's ``mju_quatIntegrate``; normalised."""
+    angle = math.sqrt(ax * ax + ay * ay + az * az)
+    if angle < 1e-15:
+        return list(q)
+    half = 0.5 * angle
+    k = math.sin(half) / angle
+    dw, dx, dy, dz = math.cos(half), ax * k, ay * k, az * k
+    w, x, y, z = q
+    out = [
+        w * dw - x * dx - y * dy - z * dz,
+        w * dx + x * dw + y * dz - z * dy,
+        w * dy - x * dz + y * dw + z * dx,
+        w * dz + x * dy - y * dx + z * dw,
+    ]
+    norm = math.sqrt(sum(e * e for e in out))
+    return [e / norm for e in out]
+
+
+def _rotation(q: list[float]) -> list[float]:
+    """(9,) the row-major rotation matrix of the unit quaternion q (w, x, y, z)."""
+    w, x, y, z = q
+    return [
+        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+    ]  # fmt: skip
