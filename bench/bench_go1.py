@@ -41,12 +41,14 @@ CONTROL_PERIOD = 0.02  # s, the episodes' default
 FAR_GOAL = (1e3, 0.0)  # m: the box and tracking runs never reach it
 
 
-def episode(filter_name: str, model: ValueFunction | None, timeout: float) -> tuple[str, float, float]:
-    """One Go1 episode; returns (outcome, simulated s, wall s)."""
+def episode(
+    filter_name: str, model: ValueFunction | None, timeout: float, policy: str = "go1"
+) -> tuple[str, float, float]:
+    """One Go1 episode of ``policy``; returns (outcome, simulated s, wall s)."""
     spec = EpisodeSpec(
         sample_obstacles(np.random.default_rng(0)),
         planner="NVE",
-        policy="go1",
+        policy=policy,
         filter=filter_name,
         timeout=timeout,
     )
@@ -153,6 +155,15 @@ def main() -> None:
     parser.add_argument(
         "--script-scale", type=float, default=1.0, help="scales the tracking script's segments"
     )
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        default=["go1"],
+        help="legged policies timed side by side (go1_true_state: no estimate)",
+    )
+    parser.add_argument(
+        "--repeats", type=int, default=1, help="alternated runs per episode; the median is printed"
+    )
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, Python {platform.python_version()}, one thread")
 
@@ -160,11 +171,17 @@ def main() -> None:
     if model is None:
         print(f"  (no {args.model}: the OCR filter is skipped; `make train` exports it)")
     for name in ["none", "cbf"] + (["ocr"] if model is not None else []):
-        outcome, simulated, wall = episode(name, model, args.timeout)
-        print(
-            f"  go1 + {name:5} {outcome:9} {simulated:5.1f} s simulated in {wall:5.2f} s: "
-            f"{simulated / wall:5.1f}x real time"
-        )
+        runs: dict[str, list[tuple[str, float, float]]] = {policy: [] for policy in args.policies}
+        for _ in range(args.repeats):  # alternated, so that a change of load hits every policy
+            for policy in args.policies:
+                runs[policy].append(episode(name, model, args.timeout, policy))
+        for policy, results in runs.items():
+            outcome, simulated = results[0][:2]
+            wall = float(np.median([r[2] for r in results]))
+            print(
+                f"  {policy} + {name:5} {outcome:9} {simulated:5.1f} s simulated in {wall:5.2f} s "
+                f"(median of {args.repeats}): {simulated / wall:5.1f}x real time"
+            )
     if not args.skip_box:
         for friction in (0.5, 1.5):
             reachable_box(friction)

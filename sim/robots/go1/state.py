@@ -210,14 +210,18 @@ class EstimatedState:
         biases = self._rng.standard_normal(6)
         self.gyro_bias, self.accel_bias = biases[:3] * s.gyro_bias, biases[3:] * s.accel_bias
         self._gyro_bias, self._accel_bias = self.gyro_bias.tolist(), self.accel_bias.tolist()
-        self._noise: list[list[float]] = []
+        self._imu_noise: list[list[float]] = []
+        self._encoder_noise, self._drawn = np.zeros((0, 24)), 0
         self._rot = _rotation(self._quat)
 
-    def _draw(self) -> list[float]:
-        """(30,) this sample's unit normals: gyro, accelerometer, 12 angles, 12 velocities."""
-        if not self._noise:
-            self._noise = self._rng.standard_normal((self._BLOCK, 30)).tolist()[::-1]
-        return self._noise.pop()
+    def _draw(self) -> tuple[list[float], np.ndarray]:
+        """This sample's unit normals: (6,) gyro and accelerometer as floats, (24,) the encoders'
+        12 angles and 12 velocities as an array."""
+        if self._drawn == len(self._imu_noise):
+            block = self._rng.standard_normal((self._BLOCK, 30))
+            self._imu_noise, self._encoder_noise, self._drawn = block[:, :6].tolist(), block[:, 6:], 0
+        k, self._drawn = self._drawn, self._drawn + 1
+        return self._imu_noise[k], self._encoder_noise[k]
 
     def read(self, stance: tuple[int, ...]) -> TrunkState:
         """Takes this physics step's sensor samples, updates the estimate and returns it.
@@ -227,121 +231,110 @@ class EstimatedState:
                 leg odometry takes to be standing still.
         """
         s, dt, g = self.sensors, self.dt, self._gravity
-        noise = self._draw()
-        true_rot = self._xmat.tolist()
+        imu_noise, encoder_noise = self._draw()
+        t = self._xmat.tolist()  # the true rotation, row-major
         qvel = self._qvel.tolist()
-        true_pos = self._qpos[:3].tolist()
-        # -- the sensors: IMU at the trunk's origin, joint encoders
-        t = true_rot
-        vel = qvel[:3]
-        acc = [(vel[k] - self._previous_true_vel[k]) / dt for k in range(3)]
+        true_pos = self._qpos[:3]
+        # -- the sensors: the IMU at the trunk's origin (the specific force from the velocity's step)
+        vel, previous = qvel[:3], self._previous_true_vel
         self._previous_true_vel = vel
-        acc[2] += g  # specific force, world frame
-        accel = [
-            t[0] * acc[0] + t[3] * acc[1] + t[6] * acc[2] + self._accel_bias[0] + s.accel_noise * noise[3],
-            t[1] * acc[0] + t[4] * acc[1] + t[7] * acc[2] + self._accel_bias[1] + s.accel_noise * noise[4],
-            t[2] * acc[0] + t[5] * acc[1] + t[8] * acc[2] + self._accel_bias[2] + s.accel_noise * noise[5],
-        ]
-        gyro = [qvel[3 + k] + self._gyro_bias[k] + s.gyro_noise * noise[k] for k in range(3)]
-        joint_velocities = [qvel[6 + j] + s.joint_velocity_noise * noise[18 + j] for j in range(12)]
-        # the feet relative to the trunk's origin from the kinematics at the measured angles, in
-        # the true world's axes (first order in the encoder error), and their velocity from qdot
-        # one product: the feet's motion and spin from the measured rates, their offsets from the angles
-        columns = np.array([joint_velocities, [e * s.joint_noise for e in noise[6:18]]]).T
-        product = (self._leg_jacobians @ columns).T.tolist()
-        joint_motion, joint_turn, offsets = product[0][:12], product[0][12:], product[1][:12]
-        sites = self._site_xpos.tolist()
-        relative = [
-            [sites[site][k] - true_pos[k] + offsets[3 * i + k] for k in range(3)]
-            for i, site in enumerate(self._sites)
-        ]
+        f0, f1, f2 = (vel[0] - previous[0]) / dt, (vel[1] - previous[1]) / dt, (vel[2] - previous[2]) / dt + g
+        ab, an = self._accel_bias, s.accel_noise
+        a0 = t[0] * f0 + t[3] * f1 + t[6] * f2 + ab[0] + an * imu_noise[3]
+        a1 = t[1] * f0 + t[4] * f1 + t[7] * f2 + ab[1] + an * imu_noise[4]
+        a2 = t[2] * f0 + t[5] * f1 + t[8] * f2 + ab[2] + an * imu_noise[5]
+        gb, gn = self._gyro_bias, s.gyro_noise
+        wx, wy, wz = (qvel[3] + gb[0] + gn * imu_noise[0], qvel[4] + gb[1] + gn * imu_noise[1],
+                      qvel[5] + gb[2] + gn * imu_noise[2])  # fmt: skip
+        omega = [wx, wy, wz]
+        # the joint encoders: rates, and the angles' error as the feet's offsets (first order)
+        rates = self._qvel[6:18] + s.joint_velocity_noise * encoder_noise[12:]
         # -- attitude: gyro on the quaternion, Mahony's correction of roll and pitch
         r = self._rot
-        omega = gyro
-        wx, wy, wz = gyro
         if s.tilt_gain:
-            # the body-frame velocity, and the accelerometer less the turn's centripetal w x v
-            v = self._vel
-            bx = r[0] * v[0] + r[3] * v[1] + r[6] * v[2]
-            by = r[1] * v[0] + r[4] * v[1] + r[7] * v[2]
-            bz = r[2] * v[0] + r[5] * v[1] + r[8] * v[2]
-            ax = accel[0] - (wy * bz - wz * by)
-            ay = accel[1] - (wz * bx - wx * bz)
-            az = accel[2] - (wx * by - wy * bx)
+            # the accelerometer less the turn's centripetal w x v (v in the body frame)
+            v0, v1, v2 = self._vel
+            bx = r[0] * v0 + r[3] * v1 + r[6] * v2
+            by = r[1] * v0 + r[4] * v1 + r[7] * v2
+            bz = r[2] * v0 + r[5] * v1 + r[8] * v2
+            ax, ay, az = a0 - (wy * bz - wz * by), a1 - (wz * bx - wx * bz), a2 - (wx * by - wy * bx)
             norm = math.sqrt(ax * ax + ay * ay + az * az)
             if norm > 1e-6:
-                ax, ay, az = ax / norm, ay / norm, az / norm
+                k = s.tilt_gain / norm
                 ux, uy, uz = r[6], r[7], r[8]  # the estimated "up" in the body frame
-                ex, ey, ez = ay * uz - az * uy, az * ux - ax * uz, ax * uy - ay * ux
-                wx, wy, wz = wx + s.tilt_gain * ex, wy + s.tilt_gain * ey, wz + s.tilt_gain * ez
+                wx, wy, wz = (
+                    wx + k * (ay * uz - az * uy),
+                    wy + k * (az * ux - ax * uz),
+                    wz + k * (ax * uy - ay * ux),
+                )
         self._quat = _integrate(self._quat, wx * dt, wy * dt, wz * dt)
         self._rot = r = _rotation(self._quat)
-        # the rotation from the true world into the estimate's frame: to_estimate = R_hat R^T
+        # the rotation from the true world into the estimate's frame, R_hat R^T
         m = [
-            r[3 * a] * t[3 * b] + r[3 * a + 1] * t[3 * b + 1] + r[3 * a + 2] * t[3 * b + 2]
-            for a in range(3)
-            for b in range(3)
-        ]
+            r[0] * t[0] + r[1] * t[1] + r[2] * t[2], r[0] * t[3] + r[1] * t[4] + r[2] * t[5],
+            r[0] * t[6] + r[1] * t[7] + r[2] * t[8], r[3] * t[0] + r[4] * t[1] + r[5] * t[2],
+            r[3] * t[3] + r[4] * t[4] + r[5] * t[5], r[3] * t[6] + r[4] * t[7] + r[5] * t[8],
+            r[6] * t[0] + r[7] * t[1] + r[8] * t[2], r[6] * t[3] + r[7] * t[4] + r[8] * t[5],
+            r[6] * t[6] + r[7] * t[7] + r[8] * t[8],
+        ]  # fmt: skip
+        o0, o1, o2 = omega
+        # the world's angular velocity, and the map p -> omega_world x (m p) + m u as one matrix
+        w0 = r[0] * o0 + r[1] * o1 + r[2] * o2
+        w1 = r[3] * o0 + r[4] * o1 + r[5] * o2
+        w2 = r[6] * o0 + r[7] * o1 + r[8] * o2
+        # -- the feet (4, 3): relative to the trunk in the estimate's frame, their motion and spin
+        to_estimate = np.array(m).reshape(3, 3).T  # row vectors times this: m applied
+        relative = (self._site_xpos[self._sites] - true_pos) @ to_estimate
+        if s.joint_noise:
+            offsets = self._leg_jacobians[:12] @ (s.joint_noise * encoder_noise[:12])
+            relative += offsets.reshape(4, 3) @ to_estimate
+        joint = (self._leg_jacobians @ rates).reshape(8, 3) @ to_estimate  # motion (4 rows), spin (4)
+        spin_of_trunk = np.array([[0.0, w2, -w1], [-w2, 0.0, w0], [w1, -w0, 0.0]])  # p @ it = w x p
+        motion = relative @ spin_of_trunk + joint[:4]
+        feet_rel, foot_motion = relative.tolist(), motion.tolist()
         # -- velocity: the accelerometer integrated, pulled towards the leg odometry
-        world_acc = [
-            r[3 * k] * accel[0] + r[3 * k + 1] * accel[1] + r[3 * k + 2] * accel[2] for k in range(3)
-        ]
-        world_acc[2] -= g
-        world_acc[0] += self._offset[0]
-        world_acc[1] += self._offset[1]
-        v = [self._vel[k] + world_acc[k] * dt for k in range(3)]
-        feet_rel = [
-            [m[3 * a] * p[0] + m[3 * a + 1] * p[1] + m[3 * a + 2] * p[2] for a in range(3)] for p in relative
-        ]
-        # omega_world x (R_hat r): the rotation part of a foot's velocity
-        ow = [r[3 * k] * omega[0] + r[3 * k + 1] * omega[1] + r[3 * k + 2] * omega[2] for k in range(3)]
-        foot_motion = []
-        for i, p in enumerate(feet_rel):
-            u = joint_motion[3 * i : 3 * i + 3]
-            foot_motion.append(
-                [
-                    ow[1] * p[2] - ow[2] * p[1] + m[0] * u[0] + m[1] * u[1] + m[2] * u[2],
-                    ow[2] * p[0] - ow[0] * p[2] + m[3] * u[0] + m[4] * u[1] + m[5] * u[2],
-                    ow[0] * p[1] - ow[1] * p[0] + m[6] * u[0] + m[7] * u[1] + m[8] * u[2],
-                ]
-            )
+        offset = self._offset
+        v0 = self._vel[0] + (r[0] * a0 + r[1] * a1 + r[2] * a2 + offset[0]) * dt
+        v1 = self._vel[1] + (r[3] * a0 + r[4] * a1 + r[5] * a2 + offset[1]) * dt
+        v2 = self._vel[2] + (r[6] * a0 + r[7] * a1 + r[8] * a2 - g) * dt
         if stance and s.velocity_gain:  # horizontal only: the feet sink into MuJoCo's soft floor
             # a stance foot rolls: its contact point, not its centre, stands still, so the trunk
-            # moves at -(foot centre's motion) + rho (spin_y, -spin_x), the spin the foot's in the world
-            odometry = [0.0, 0.0]
+            # moves at -(the centre's motion) + rho (spin_y, -spin_x), the foot's spin in the world
+            spins = joint[4:].tolist()
+            odometry_x = odometry_y = 0.0
             for i in stance:
-                u = joint_turn[3 * i : 3 * i + 3]
-                spin_x = ow[0] + m[0] * u[0] + m[1] * u[1] + m[2] * u[2]
-                spin_y = ow[1] + m[3] * u[0] + m[4] * u[1] + m[5] * u[2]
-                odometry[0] += ROLLING_RADIUS * spin_y - foot_motion[i][0]
-                odometry[1] -= ROLLING_RADIUS * spin_x + foot_motion[i][1]
-            n, gain, integral = len(stance), s.velocity_gain * dt, s.offset_gain * dt
-            for k in range(2):
-                residual = odometry[k] / n - v[k]
-                v[k] += gain * residual
-                self._offset[k] += integral * residual
+                odometry_x += ROLLING_RADIUS * (w1 + spins[i][1]) - foot_motion[i][0]
+                odometry_y -= ROLLING_RADIUS * (w0 + spins[i][0]) + foot_motion[i][1]
+            n = len(stance)
+            residual_x, residual_y = odometry_x / n - v0, odometry_y / n - v1
+            gain, integral = s.velocity_gain * dt, s.offset_gain * dt
+            v0, v1 = v0 + gain * residual_x, v1 + gain * residual_y
+            offset[0] += integral * residual_x
+            offset[1] += integral * residual_y
         # -- position: dead reckoning in x and y; z by a second-order complementary filter towards
         # the stance feet's height below the trunk (critically damped at height_bandwidth)
-        pos = [self._pos[k] + v[k] * dt for k in range(3)]
+        p0, p1, p2 = self._pos[0] + v0 * dt, self._pos[1] + v1 * dt, self._pos[2] + v2 * dt
         if stance and s.height_bandwidth:
-            height = sum(FOOT_RADIUS - feet_rel[i][2] for i in stance) / len(stance)
-            error, omega_h = height - pos[2], s.height_bandwidth
-            pos[2] += 2.0 * omega_h * dt * error
-            v[2] += omega_h * omega_h * dt * error
-        self._vel, self._pos = v, pos
-        com_true = self._com.tolist()
-        c = [com_true[k] - true_pos[k] for k in range(3)]
-        com = [pos[a] + m[3 * a] * c[0] + m[3 * a + 1] * c[1] + m[3 * a + 2] * c[2] for a in range(3)]
+            height = FOOT_RADIUS - sum(feet_rel[i][2] for i in stance) / len(stance)
+            error, bandwidth = height - p2, s.height_bandwidth
+            p2 += 2.0 * bandwidth * dt * error
+            v2 += bandwidth * bandwidth * dt * error
+        self._vel, self._pos = [v0, v1, v2], [p0, p1, p2]
+        c0, c1, c2 = (self._com - true_pos).tolist()
         return TrunkState(
-            rot=list(r),
-            pos=list(pos),
-            vel=list(v),
+            rot=r,
+            pos=[p0, p1, p2],
+            vel=[v0, v1, v2],
             omega=omega,
-            feet=[[pos[k] + p[k] for k in range(3)] for p in feet_rel],
-            com=com,
-            foot_velocities=[v[k] + fm[k] for fm in foot_motion for k in range(3)],
+            feet=[[p0 + x, p1 + y, p2 + z] for x, y, z in feet_rel],
+            com=[
+                p0 + m[0] * c0 + m[1] * c1 + m[2] * c2,
+                p1 + m[3] * c0 + m[4] * c1 + m[5] * c2,
+                p2 + m[6] * c0 + m[7] * c1 + m[8] * c2,
+            ],  # fmt: skip
+            foot_velocities=[e for x, y, z in foot_motion for e in (v0 + x, v1 + y, v2 + z)],
             to_world=(m[0], m[3], m[6], m[1], m[4], m[7], m[2], m[5], m[8]),
-            joint_velocities=joint_velocities,
+            joint_velocities=rates.tolist(),
         )
 
     @property
