@@ -34,10 +34,10 @@ trot holds every v in [0, 2] m/s within 0.01 m/s; in place, every |w| <= 2 rad/s
 (v, w) is tracked within about 0.05 where v |w| <= 2 m/s^2, and beyond that the speed gives way
 (v = 2 / |w|: 1.0 m/s at 2 rad/s, 1.3 m/s at 1.5 rad/s). The rectangle tracked everywhere is
 v in [0, 1] m/s x |w| <= 2 rad/s. Transients follow the rate limits (2 m/s^2, 6 rad/s^2), and the
-trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequency. Speed (same
-script, one thread, a 2-core x86_64 with other jobs loading both cores; medians of five): 24.6x real
-time unfiltered and 20.4x under the CBF for whole episodes (9.5x and 8.8x for the numpy version of
-this controller in the same runs).
+trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequency (all of these on
+the true state). Speed (``bench/bench_go1.py --policies go1 go1_true_state``, one thread, a 2-core
+x86_64, medians of three): whole episodes at 17.6x real time unfiltered and 15.4x under the CBF on
+the state estimate, 27.9x and 23.0x on the true state.
 
 Two gaits of this controller are registered (``sim.robots.POLICIES``): ``TROT`` (``go1``, the
 defaults above) and ``SLOW_TROT`` (``go1_slow``): a 0.4 s cycle, the box v in [0, 0.8] m/s x
