@@ -165,6 +165,8 @@ def main() -> None:
         "--repeats", type=int, default=1, help="alternated runs per episode; the median is printed"
     )
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be at least 1, got {args.repeats}")
     print(f"machine: {platform.machine()}, Python {platform.python_version()}, one thread")
 
     model = ValueFunction.load(args.model, threads=1) if args.model.is_file() else None

@@ -7,6 +7,8 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -24,6 +26,9 @@ pytestmark = pytest.mark.skipif(
 )
 
 CONTROL_PERIOD = 0.02  # s
+# m/s RMS (forward, lateral): 0.012 and 0.021 here; without the feet's rolling 0.030 and 0.030, with
+# it the wrong way round 0.056 and 0.042
+LIMIT_ODOMETRY = (0.02, 0.03)
 
 
 def trotting(sensors: SensorSpec | None, friction: float = 0.5, payload: float = 1.0) -> Go1Controller:
@@ -45,56 +50,64 @@ def random_twists(seconds: float, seed: int = 0):
 
 def record_errors(controller: Go1Controller) -> list[np.ndarray]:
     """Wraps the estimate's ``read`` so that each physics step appends (estimate - truth) of
-    (x, y, z, vx, vy, vz, the trunk's up axis in the world (3,), yaw) to the returned list."""
+    (x, y, z (m), the body-frame velocity (3,) m/s, the world's up axis in the trunk frame (3,),
+    yaw rad) to the returned list."""
     estimate, errors = controller.state, []
     truth = TrueState(estimate.scene, estimate.jacobians[:12])
     read = estimate.read
+
+    def body_velocity(state) -> np.ndarray:
+        return np.array(state.vel) @ np.array(state.rot).reshape(3, 3)
 
     def read_and_compare(stance):
         mine, true = read(stance), truth.read(stance)
         up = np.array(mine.rot[6:9]) - np.array(true.rot[6:9])
         yaw = math.remainder(mine.yaw - true.yaw, math.tau)
-        errors.append(np.r_[np.subtract(mine.pos, true.pos), np.subtract(mine.vel, true.vel), up, yaw])
+        velocity = body_velocity(mine) - body_velocity(true)
+        errors.append(np.r_[np.subtract(mine.pos, true.pos), velocity, up, yaw])
         return mine
 
     estimate.read = read_and_compare
     return errors
 
 
-def test_with_perfect_sensors_and_no_corrections_the_estimate_is_the_truth() -> None:
-    """Noiseless sensors integrated as MuJoCo's step integrates: every quantity the trot reads
-    equals the truth at every physics step (the frame changes, the feet, their velocities)."""
+def test_with_perfect_sensors_and_no_corrections_the_estimate_is_the_truth_seen_from_its_frame() -> None:
+    """Noiseless sensors integrated as MuJoCo's step integrates, the estimate started in a frame
+    0.3 rad and (0.5, -0.2) m off the world's: every quantity the trot reads is the truth carried
+    into that frame, at every physics step (the frame changes, the feet, their velocities)."""
     controller = trotting(PERFECT_SENSORS)
     estimate = controller.state
+    estimate.frame = (0.5, -0.2, 0.3)
+    controller.reset()
     truth = TrueState(estimate.scene, estimate.jacobians[:12])
+    c, s = math.cos(0.3), math.sin(0.3)
+    turn, shift = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.array([0.5, -0.2, 0.0])
     read, worst = estimate.read, {}
 
     def read_and_compare(stance):
         mine, true = read(stance), truth.read(stance)
-        for name in ("rot", "pos", "vel", "omega", "com", "foot_velocities", "to_world", "joint_velocities"):
-            worst[name] = max(
-                worst.get(name, 0.0),
-                float(np.max(np.abs(np.subtract(getattr(mine, name), getattr(true, name))))),
-            )
-        worst["feet"] = max(worst.get("feet", 0.0), float(np.max(np.abs(np.subtract(mine.feet, true.feet)))))
+        expected = {
+            "rot": turn @ np.reshape(true.rot, (3, 3)),
+            "pos": turn @ true.pos + shift,
+            "vel": turn @ true.vel,
+            "omega": true.omega,
+            "feet": np.array(true.feet) @ turn.T + shift,
+            "com": turn @ true.com + shift,
+            "foot_velocities": np.reshape(true.foot_velocities, (4, 3)) @ turn.T,
+            "to_world": turn.T,
+            "joint_velocities": true.joint_velocities,
+        }
+        for name, value in expected.items():
+            error = float(np.max(np.abs(np.reshape(getattr(mine, name), np.shape(value)) - value)))
+            worst[name] = max(worst.get(name, 0.0), error)
         return mine
 
     estimate.read = read_and_compare
     for twist in random_twists(3.0):
         controller.step(twist)
-    assert set(worst) == {
-        "rot",
-        "pos",
-        "vel",
-        "omega",
-        "com",
-        "foot_velocities",
-        "to_world",
-        "joint_velocities",
-        "feet",
-    }
-    assert max(worst.values()) < 1e-9, worst
+    assert len(worst) == 9 and max(worst.values()) < 1e-9, worst
     assert np.hypot(*controller.scene.pose[:2]) > 0.3  # it walked
+    assert abs(math.remainder(controller.pose_estimate[2] - controller.scene.pose[2] - 0.3, math.tau)) < 1e-2
 
 
 def test_the_default_sensors_keep_the_estimate_near_the_truth_over_thirty_seconds_of_random_twists() -> None:
@@ -105,10 +118,12 @@ def test_the_default_sensors_keep_the_estimate_near_the_truth_over_thirty_second
         assert not controller.scene.fallen()
     e = np.array(errors)
     rms = np.sqrt(np.mean(e**2, axis=0))
-    assert rms[3] < 0.06 and rms[4] < 0.06, rms[3:5]  # m/s, horizontal velocity
-    assert rms[6] < 0.015 and rms[7] < 0.015, rms[6:8]  # the up axis' tilt, rad
+    # measured 0.014 / 0.029 m/s, 0.0075 / 0.0066, 0.006 m and 0.13 m (the rolling taken the wrong
+    # way: 0.065 / 0.060 m/s and 0.44 m)
+    assert rms[3] < 0.045 and rms[4] < 0.045, rms[3:5]  # m/s, body-frame horizontal velocity
+    assert rms[6] < 0.012 and rms[7] < 0.012, rms[6:8]  # the up axis' tilt components
     assert np.max(np.abs(e[:, 2])) < 0.02  # m, height
-    assert np.max(np.hypot(e[:, 0], e[:, 1])) < 0.5  # m, dead reckoning over about 15 m
+    assert np.max(np.hypot(e[:, 0], e[:, 1])) < 0.3  # m, dead reckoning over about 15 m
     assert np.max(np.abs(e[:, 9])) < 0.1  # rad, yaw (gyro bias 0.001 rad/s)
     assert np.max(np.abs(e[:, 3:5])) > 1e-3  # the sensors' errors reach the estimate
 
@@ -168,9 +183,35 @@ def test_bad_sensor_values_are_named() -> None:
         SensorSpec(tilt_gain=float("nan"))
 
 
-def test_every_episode_of_a_scene_draws_the_same_sensor_errors() -> None:
-    a, b = trotting(SensorSpec()), trotting(SensorSpec())
-    c = trotting(SensorSpec(seed=1))
+def test_every_episode_of_a_scene_draws_the_same_sensor_errors_in_any_process() -> None:
+    """The biases and the noise come from the scene's description and the seed alone: a reset, a
+    second controller and another process draw the same, another seed does not."""
+    a, b, c = trotting(SensorSpec()), trotting(SensorSpec()), trotting(SensorSpec(seed=1))
     assert isinstance(a.state, EstimatedState)
-    np.testing.assert_array_equal(a.state.gyro_bias, b.state.gyro_bias)
-    assert not np.array_equal(a.state.gyro_bias, c.state.gyro_bias)
+    first = (a.state.gyro_bias.copy(), a.state._draw()[1].copy())
+    a.reset()
+    for other in (a, b):
+        np.testing.assert_array_equal(other.state.gyro_bias, first[0])
+        np.testing.assert_array_equal(other.state._draw()[1], first[1])
+    assert not np.array_equal(c.state.gyro_bias, first[0])
+    script = (
+        "import sys; sys.path.insert(0, 'tests'); import test_go1_state as t; "
+        "s = t.trotting(t.SensorSpec()).state; print(repr(s.gyro_bias.tolist()))"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout
+    assert eval(out) == first[0].tolist()
+
+
+def test_leg_odometry_alone_tracks_the_body_velocity() -> None:
+    """Noiseless sensors, the corrections on: over 10 s of random twists the body-frame velocity
+    error stays small (a foot's rolling or the odometry's sign taken the wrong way doubles it)."""
+    quiet = dataclasses.replace(
+        SensorSpec(), gyro_noise=0.0, gyro_bias=0.0, accel_noise=0.0, accel_bias=0.0,
+        joint_noise=0.0, joint_velocity_noise=0.0,
+    )  # fmt: skip
+    controller = trotting(quiet)
+    errors = record_errors(controller)
+    for twist in random_twists(10.0, seed=1):
+        controller.step(twist)
+    rms = np.sqrt(np.mean(np.array(errors)[:, 3:5] ** 2, axis=0))
+    assert np.all(rms < np.array(LIMIT_ODOMETRY)), rms

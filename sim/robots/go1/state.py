@@ -42,6 +42,7 @@ import numpy as np
 from sim.robots.go1.model import FOOT_RADIUS, Go1Scene
 
 _IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+_SENSOR_STREAM = 22  # keeps the sensors' draws apart from other generators seeded by the scene
 # m, the radius a stance foot rolls on: the sphere's 0.023 m less its sinking into MuJoCo's soft
 # floor; fitted on straight walking at 1 m/s (0.020 m at mu 0.5 + 1 kg, 0.010 m at mu 1.5 - 1 kg,
 # whose odometry biases of +0.065 and +0.029 m/s without it become +0.017 and -0.015 m/s)
@@ -65,7 +66,9 @@ class SensorSpec:
         velocity_gain: 1/s, the pull of the integrated horizontal velocity towards the leg odometry.
         offset_gain: 1/s^2, the integral of that pull: a horizontal acceleration offset (the
             accelerometer's bias and the gravity a tilt error leaks), so that the velocity carries
-            no steady error and a standing robot's position does not creep away from its feet.
+            no steady error while the heading holds and a standing robot's position does not creep
+            away from its feet (the offset is kept in the world's axes, so in a turn the body-fixed
+            bias rotates past it: about 0.002 m/s of error at 2 rad/s).
         height_bandwidth: rad/s, of the height's complementary filter towards the stance feet's.
         seed: mixed with the scene's description for the noise draws.
     """
@@ -86,6 +89,8 @@ class SensorSpec:
         for name, value in vars(self).items():
             if name != "seed" and not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"SensorSpec.{name} must be a finite number >= 0, got {value}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"SensorSpec.seed must be an integer >= 0, got {self.seed!r}")
 
 
 PERFECT_SENSORS = SensorSpec(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # dead reckoning, noiseless
@@ -165,7 +170,7 @@ def _scene_seed(scene: Go1Scene, seed: int) -> list[int]:
     digest = hashlib.sha256()
     for part in (spec.obstacles, spec.start, (spec.payload, spec.friction)):
         digest.update(np.ascontiguousarray(part, dtype=np.float64).tobytes())
-    return [int.from_bytes(digest.digest()[:8], "little"), int(seed), 22]
+    return [int.from_bytes(digest.digest()[:8], "little"), int(seed), _SENSOR_STREAM]
 
 
 class EstimatedState:
@@ -180,6 +185,10 @@ class EstimatedState:
 
     Attributes:
         jacobians: the (24, nv) array the controller fills.
+        frame: (x m, y m, yaw rad), the estimate's frame in the world: ``reset`` starts the
+            estimate at the true state seen from it (odometry that starts where the robot stands
+            has the robot's start pose here; (0, 0, 0), the default, is the world's frame, which
+            the benchmark's goals are given in).
         gyro_bias, accel_bias: (3,) rad/s and m/s^2, this episode's sensor biases (body frame).
     """
 
@@ -195,17 +204,24 @@ class EstimatedState:
         self.jacobians = jacobians
         self._leg_jacobians = jacobians[:, 6:18]  # (24, 12) on the leg joints
         self._gravity = float(-scene.model.opt.gravity[2])
-        self._rng = np.random.default_rng(_scene_seed(scene, sensors.seed))
+        self._seed = _scene_seed(scene, sensors.seed)
+        self.frame = (0.0, 0.0, 0.0)
         self.reset()
 
     def reset(self) -> None:
-        """Starts the estimate at the true state (the robot is placed at a known pose at rest) and
-        draws this episode's sensor biases."""
+        """Starts the estimate at the true state seen from ``frame`` (the robot is placed at a known
+        pose at rest) and restarts the sensors' errors: every reset draws the same biases and noise."""
         s = self.sensors
-        self._quat = self._qpos[3:7].tolist()
-        self._pos = self._qpos[:3].tolist()
-        self._vel = self._qvel[:3].tolist()
-        self._offset = [0.0, 0.0]  # m/s^2, the horizontal acceleration offset (world frame)
+        self._rng = np.random.default_rng(self._seed)
+        x, y, yaw = self.frame
+        half = 0.5 * yaw
+        # the frame's rotation applied to the true attitude, position and velocity
+        self._quat = _product([math.cos(half), 0.0, 0.0, math.sin(half)], self._qpos[3:7].tolist())
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        (px, py, pz), (vx, vy, vz) = self._qpos[:3].tolist(), self._qvel[:3].tolist()
+        self._pos = [x + c * px - s_ * py, y + s_ * px + c * py, pz]
+        self._vel = [c * vx - s_ * vy, s_ * vx + c * vy, vz]
+        self._offset = [0.0, 0.0]  # m/s^2, the horizontal acceleration offset (the estimate's frame)
         self._previous_true_vel = self._qvel[:3].tolist()
         biases = self._rng.standard_normal(6)
         self.gyro_bias, self.accel_bias = biases[:3] * s.gyro_bias, biases[3:] * s.accel_bias
@@ -353,15 +369,21 @@ def _integrate(q: list[float], ax: float, ay: float, az: float) -> list[float]:
     half = 0.5 * angle
     k = math.sin(half) / angle
     dw, dx, dy, dz = math.cos(half), ax * k, ay * k, az * k
+    out = _product(q, [dw, dx, dy, dz])
+    norm = math.sqrt(sum(e * e for e in out))
+    return [e / norm for e in out]
+
+
+def _product(q: list[float], p: list[float]) -> list[float]:
+    """The quaternion product q (x) p, both (w, x, y, z)."""
     w, x, y, z = q
-    out = [
+    dw, dx, dy, dz = p
+    return [
         w * dw - x * dx - y * dy - z * dz,
         w * dx + x * dw + y * dz - z * dy,
         w * dy - x * dz + y * dw + z * dx,
         w * dz + x * dy - y * dx + z * dw,
     ]
-    norm = math.sqrt(sum(e * e for e in out))
-    return [e / norm for e in out]
 
 
 def _rotation(q: list[float]) -> list[float]:

@@ -175,6 +175,8 @@ class Go1Controller:
         self.control_period = control_period
         self.dt = float(scene.model.opt.timestep)
         self.substeps = max(1, round(control_period / self.dt))
+        # s of stance before a foot is planted (a trot's stance is half a cycle)
+        self._planted_after = PLANTED_AFTER * 0.5 * g.period - 1e-9
         self.max_speed = g.v_max
         self.max_yaw_rate = g.w_max
         model, data = scene.model, scene.data
@@ -232,10 +234,12 @@ class Go1Controller:
         self._target_v, self._target_w = 0.0, 0.0
         self._phase = 0.0
         self._standing = True
+        # s each leg has been in stance (standing at rest: all four planted), and the planted legs
+        self._stance_age = [self._planted_after] * 4
         self._stance = ALL_LEGS
         self.state.reset()
         self._ref_x, self._ref_y, self._ref_yaw = self.state.pose.tolist()
-        self._liftoff = self._data.site_xpos[self._sites].tolist()
+        self._liftoff = [[0.0, 0.0, 0.0] for _ in range(4)]  # each foot's, set as its swing starts
         self._swinging = [False] * 4
 
     @property
@@ -321,9 +325,11 @@ class Go1Controller:
         yaw_rate = rot[6] * omega[0] + rot[7] * omega[1] + rot[8] * omega[2]
         stance = self._advance_gait(state, math.hypot(vel[0], vel[1]), yaw_rate)
         # the feet the state estimate may take to stand still next step: past the touchdown's slip
-        # (the first 30 % of a stance, where the feet still move at 0.1-0.9 m/s)
-        planted = len(stance) == 4 or (self._phase % 0.5) >= 0.5 * PLANTED_AFTER
-        self._stance = stance if planted else ()
+        # (the first 30 % of a stance, where the feet still move at 0.1-0.9 m/s), also at a stop
+        ages, dt = self._stance_age, self.dt
+        for i in ALL_LEGS:
+            ages[i] = ages[i] + dt if i in stance else 0.0
+        self._stance = tuple(i for i in stance if ages[i] >= self._planted_after)
         force, torque = self._wrench(rot, yaw, pos, vel, omega, vel_cmd, w_cmd)
         feet = state.feet
         # (12,) N, the force each leg is to exert at its foot, (x, y, z) per leg in the state's frame
@@ -363,8 +369,9 @@ class Go1Controller:
         vel_cmd: tuple[float, float, float],
         w_cmd: float,
     ) -> tuple[list[float], list[float]]:
-        """The desired net force (3,) N and torque (3,) N m on the trunk, world frame; ``rot`` (9,)
-        the trunk's rotation (row-major), ``omega`` (3,) its angular velocity in the trunk frame."""
+        """The desired net force (3,) N and torque (3,) N m on the trunk in the state's frame (the
+        world's as the robot knows it); ``rot`` (9,) the trunk's rotation (row-major), ``omega`` (3,)
+        its angular velocity in the trunk frame."""
         g, dt = self.gait, self.dt
         # references integrated from the shaped command, kept within reach of the trunk
         self._ref_x += vel_cmd[0] * dt
@@ -385,7 +392,7 @@ class Go1Controller:
             m * (kp[2] * (g.height - pos[2]) + kd[2] * (vel_cmd[2] - vel[2]) + GRAVITY),
         ]
         # attitude error: the rotation vector from the trunk to the level frame of the reference yaw,
-        # the skew part of Rz(yaw + yaw_error) rot^T, in the world frame
+        # the skew part of Rz(yaw + yaw_error) rot^T, in the state's frame
         c, s = math.cos(yaw + yaw_error), math.sin(yaw + yaw_error)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
         ax = 0.5 * (r12 - (s * r20 + c * r21))
