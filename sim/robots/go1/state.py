@@ -23,12 +23,15 @@ joint encoders (angle and velocity noise) and which feet the gait has put in sta
   floor is flat; vertical leg odometry is not used, since the feet sink up to 2 cm into MuJoCo's
   soft floor and rise through the stance).
 
-With noiseless sensors and zero gains the estimate integrates exactly as MuJoCo's semi-implicit
-Euler step does, and so equals the truth to rounding (``tests/test_go1_state.py``), which pins
-every frame change below. Kinematics come from MuJoCo's model at the true joint angles, the
-encoders' error entering to first order through the feet's Jacobians (its second-order part is
-below 1e-6 m for these angle errors). What is not estimated: the swing legs' gravity and Coriolis
-compensation (MuJoCo's ``qfrc_bias`` at the true state).
+With noiseless sensors and zero gains the estimate integrates exactly as MuJoCo's step does (the
+velocity first, then the pose with the new velocity), and so equals the truth carried into its frame
+to rounding (``tests/test_go1_state.py``, with the estimate's frame turned off the world's so that every frame
+change shows). What still comes from the simulator: the legs' kinematics, Jacobians and centre of
+mass at the true joint angles (the encoders' angle error enters the feet to first order through
+the Jacobians, below 1e-6 m of second-order error for these errors; the centre of mass gets none),
+the swing legs' gravity and Coriolis compensation (MuJoCo's ``qfrc_bias`` at the true state) and
+the start (the estimate starts at the true state, at rest). The estimate read after a control
+period is the one after its last IMU sample, one physics step before the period's end.
 """
 
 from __future__ import annotations
