@@ -134,7 +134,7 @@ class TrueState:
     estimated = False
 
     def __init__(self, scene: Go1Scene, jacobian: np.ndarray):
-        data = scene.data
+        self.scene, data = scene, scene.data
         self._qpos, self._qvel = data.qpos, data.qvel
         self._xmat, self._com = data.xmat[scene.robot_body], data.subtree_com[scene.robot_body]
         self._site_xpos, self._sites = data.site_xpos, scene.foot_sites.tolist()
@@ -143,8 +143,8 @@ class TrueState:
     def reset(self) -> None:
         """Nothing to reset: the truth has no memory."""
 
-    def read(self, stance: tuple[int, ...]) -> TrunkState:
-        """The truth now (``stance``, the legs in stance over the last step, is not needed)."""
+    def read(self, planted: tuple[int, ...]) -> TrunkState:
+        """The truth now (``planted``, the legs whose feet stand still, is not needed)."""
         qvel = self._qvel.tolist()
         sites = self._site_xpos.tolist()
         return TrunkState(
@@ -161,9 +161,8 @@ class TrueState:
 
     @property
     def pose(self) -> np.ndarray:
-        """(3,) the planar pose (x m, y m, yaw rad)."""
-        rot = self._xmat.tolist()
-        return np.array([self._qpos[0], self._qpos[1], math.atan2(rot[3], rot[0])])
+        """(3,) the planar pose (x m, y m, yaw rad): the scene's."""
+        return self.scene.pose
 
 
 def _scene_seed(scene: Go1Scene, seed: int) -> list[int]:
@@ -242,12 +241,12 @@ class EstimatedState:
         k, self._drawn = self._drawn, self._drawn + 1
         return self._imu_noise[k], self._encoder_noise[k]
 
-    def read(self, stance: tuple[int, ...]) -> TrunkState:
+    def read(self, planted: tuple[int, ...]) -> TrunkState:
         """Takes this physics step's sensor samples, updates the estimate and returns it.
 
         Args:
-            stance: the legs (indices into ``LEGS``) in stance over the last step, whose feet the
-                leg odometry takes to be standing still.
+            planted: the legs (indices into ``LEGS``) past the first 30 % of their stance over the
+                last step, whose feet the leg odometry takes to be standing still.
         """
         s, dt, g = self.sensors, self.dt, self._gravity
         imu_noise, encoder_noise = self._draw()
@@ -316,25 +315,25 @@ class EstimatedState:
         v0 = self._vel[0] + (r[0] * a0 + r[1] * a1 + r[2] * a2 + offset[0]) * dt
         v1 = self._vel[1] + (r[3] * a0 + r[4] * a1 + r[5] * a2 + offset[1]) * dt
         v2 = self._vel[2] + (r[6] * a0 + r[7] * a1 + r[8] * a2 - g) * dt
-        if stance and s.velocity_gain:  # horizontal only: the feet sink into MuJoCo's soft floor
-            # a stance foot rolls: its contact point, not its centre, stands still, so the trunk
+        if planted and s.velocity_gain:  # horizontal only: the feet sink into MuJoCo's soft floor
+            # a planted foot rolls: its contact point, not its centre, stands still, so the trunk
             # moves at -(the centre's motion) + rho (spin_y, -spin_x), the foot's spin in the world
             spins = joint[4:].tolist()
             odometry_x = odometry_y = 0.0
-            for i in stance:
+            for i in planted:
                 odometry_x += ROLLING_RADIUS * (w1 + spins[i][1]) - foot_motion[i][0]
                 odometry_y -= ROLLING_RADIUS * (w0 + spins[i][0]) + foot_motion[i][1]
-            n = len(stance)
+            n = len(planted)
             residual_x, residual_y = odometry_x / n - v0, odometry_y / n - v1
             gain, integral = s.velocity_gain * dt, s.offset_gain * dt
             v0, v1 = v0 + gain * residual_x, v1 + gain * residual_y
             offset[0] += integral * residual_x
             offset[1] += integral * residual_y
         # -- position: dead reckoning in x and y; z by a second-order complementary filter towards
-        # the stance feet's height below the trunk (critically damped at height_bandwidth)
+        # the planted feet's height below the trunk (critically damped at height_bandwidth)
         p0, p1, p2 = self._pos[0] + v0 * dt, self._pos[1] + v1 * dt, self._pos[2] + v2 * dt
-        if stance and s.height_bandwidth:
-            height = FOOT_RADIUS - sum(feet_rel[i][2] for i in stance) / len(stance)
+        if planted and s.height_bandwidth:
+            height = FOOT_RADIUS - sum(feet_rel[i][2] for i in planted) / len(planted)
             error, bandwidth = height - p2, s.height_bandwidth
             p2 += 2.0 * bandwidth * dt * error
             v2 += bandwidth * bandwidth * dt * error

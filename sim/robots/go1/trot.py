@@ -234,9 +234,10 @@ class Go1Controller:
         self._target_v, self._target_w = 0.0, 0.0
         self._phase = 0.0
         self._standing = True
-        # s each leg has been in stance (standing at rest: all four planted), and the planted legs
+        # s each leg has been in stance (standing at rest: all four planted), and the legs whose feet
+        # the state estimate may take to stand still
         self._stance_age = [self._planted_after] * 4
-        self._stance = ALL_LEGS
+        self._planted = ALL_LEGS
         self.state.reset()
         self._ref_x, self._ref_y, self._ref_yaw = self.state.pose.tolist()
         self._liftoff = [[0.0, 0.0, 0.0] for _ in range(4)]  # each foot's, set as its swing starts
@@ -316,7 +317,7 @@ class Go1Controller:
         """(12,) joint torques (N m) for the current state; advances the gait clock by one step."""
         for rows, rotational, site in self._jacobian_rows:
             mujoco.mj_jacSite(self._model, self._data, rows, rotational, site)
-        state = self.state.read(self._stance)
+        state = self.state.read(self._planted)
         rot, vel, omega, pos = state.rot, state.vel, state.omega, state.pos
         self._shape_command(rot, vel[0], vel[1])
         yaw = math.atan2(rot[3], rot[0])
@@ -329,7 +330,7 @@ class Go1Controller:
         ages, dt = self._stance_age, self.dt
         for i in ALL_LEGS:
             ages[i] = ages[i] + dt if i in stance else 0.0
-        self._stance = tuple(i for i in stance if ages[i] >= self._planted_after)
+        self._planted = tuple(i for i in stance if ages[i] >= self._planted_after)
         force, torque = self._wrench(rot, yaw, pos, vel, omega, vel_cmd, w_cmd)
         feet = state.feet
         # (12,) N, the force each leg is to exert at its foot, (x, y, z) per leg in the state's frame
