@@ -64,7 +64,8 @@ def record_problems(stand: float, trot_seconds: float) -> dict[int, tuple[np.nda
     }
 
 
-@numba.njit(cache=True)
+# not cached: numba's cache of a caller does not notice a change to nnls.py, and would keep the old code
+@numba.njit
 def solve_all(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray) -> int:
     """Solves problem i of lhs (k, m, n), rhs (k, m) into out (k, n); the total iterations (-1 on a
     failure)."""
@@ -88,7 +89,7 @@ def main() -> None:
     tiny_lhs, tiny_rhs = np.eye(2), np.ones(2)
     nnls(tiny_lhs, tiny_rhs, np.empty(2), MAX_ITERATIONS)
     solve_all(tiny_lhs[None], tiny_rhs[None], np.empty((1, 2)))
-    print(f"first calls (compiled, or loaded from numba's cache): {time.perf_counter() - start:.2f} s")
+    print(f"compiled (nnls: or loaded from numba's cache) in {time.perf_counter() - start:.2f} s")
     for n, (lhs, rhs) in record_problems(args.stand, args.trot).items():
         count, m = lhs.shape[:2]
         out = np.empty((count, n))

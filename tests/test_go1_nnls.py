@@ -129,6 +129,25 @@ def test_too_few_iterations_is_reported() -> None:
     assert stepped_back > 5
 
 
+@pytest.mark.parametrize("kind", ["tall", "wide", "rank_deficient", "ill_conditioned"])
+def test_general_problems_reach_scipys_residual(kind: str) -> None:
+    """Beyond the trot's problems: Gaussian A, wide (m < n), with a repeated direction, or with
+    columns scaled over six decades; the solution may not be unique, its residual is."""
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        m, n = (int(rng.integers(4, 12)), 12) if kind == "wide" else (20, 10)
+        lhs = rng.normal(size=(m, n))
+        if kind == "rank_deficient":
+            lhs[:, -1] = lhs[:, 0] + lhs[:, 1]
+        if kind == "ill_conditioned":
+            lhs *= np.logspace(0, -6, n)
+        rhs = rng.normal(size=m)
+        x, iterations = solve(lhs, rhs, 1000)
+        _, residual = scipy_nnls(lhs, rhs, maxiter=1000)
+        assert iterations >= 0 and np.all(x >= 0.0)
+        assert np.linalg.norm(lhs @ x - rhs) <= residual + 1e-12 * np.linalg.norm(rhs)
+
+
 def test_mismatched_shapes_are_refused() -> None:
     lhs, rhs = problems(1)[0]
     with pytest.raises(ValueError, match="rhs"):
@@ -137,7 +156,8 @@ def test_mismatched_shapes_are_refused() -> None:
         nnls(lhs, rhs, np.empty(lhs.shape[1] + 1), 200)
 
 
-@numba.njit(cache=True)
+# not cached: numba's cache of a caller does not notice a change to nnls.py, and would keep the old code
+@numba.njit
 def _solve_all(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray) -> int:
     """Solves problem i of the stacks lhs (k, m, n), rhs (k, m) into out (k, n); the total iterations."""
     total = 0

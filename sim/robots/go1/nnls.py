@@ -23,6 +23,8 @@ EPS = float(np.finfo(np.float64).eps)
 # the states of a column: in the zero set Z, in the passive set P, or in Z but passed over until x
 # next changes (its dual was positive but it could not enter, numerically)
 _ZERO, _PASSIVE, _SKIPPED = 0, 1, 2
+# the loops below fill and copy arrays entry by entry: slice assignments double numba's compile
+# time (4 s against 2 s on the 2-core machine)
 
 
 @numba.njit(cache=True)
@@ -31,8 +33,10 @@ def _gram(lhs: np.ndarray, rhs: np.ndarray, gram: np.ndarray, lhs_rhs: np.ndarra
     skipping A's zero entries (most of the regulariser's rows). Exactly symmetric: entries (p, q)
     and (q, p) add the same products in the same order."""
     m, n = lhs.shape
-    gram[:] = 0.0
-    lhs_rhs[:] = 0.0
+    for p in range(n):
+        lhs_rhs[p] = 0.0
+        for q in range(n):
+            gram[p, q] = 0.0
     for i in range(m):
         row = lhs[i]
         for p in range(n):
@@ -87,13 +91,14 @@ def _forward_substitute(chol: np.ndarray, start: int, k: int, vector: np.ndarray
 
 
 @numba.njit(cache=True)
-def _back_substitute(chol: np.ndarray, k: int, vector: np.ndarray) -> None:
-    """Solves L^T z = y in place, L = ``chol[:k, :k]``."""
+def _back_substitute(chol: np.ndarray, k: int, vector: np.ndarray, solution: np.ndarray) -> None:
+    """Solves L^T z = y for z = ``solution[:k]``, y = ``vector[:k]`` (the same array or not),
+    L = ``chol[:k, :k]``."""
     for q in range(k - 1, -1, -1):
         s = vector[q]
         for r in range(q + 1, k):
-            s -= chol[r, q] * vector[r]
-        vector[q] = s / chol[q, q]
+            s -= chol[r, q] * solution[r]
+        solution[q] = s / chol[q, q]
 
 
 @numba.njit(cache=True)
@@ -124,7 +129,7 @@ def _refine(
             s += lhs[i, p] * residual[i]
         correction[q] = s
     _forward_substitute(chol, 0, k, correction)
-    _back_substitute(chol, k, correction)
+    _back_substitute(chol, k, correction, correction)
     for q in range(k):
         p = order[q]
         x[p] = max(x[p] + correction[q], 0.0)
@@ -135,7 +140,8 @@ def nnls(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray, max_iterations: int)
     """Writes argmin ||lhs x - rhs||_2 over x >= 0 into ``out`` (n,) and returns the iteration count.
 
     Args:
-        lhs: (m, n) float64, C-contiguous, finite, of full column rank.
+        lhs: (m, n) float64, C-contiguous, finite; of any rank (a column numerically dependent on
+            the passive ones is not let in).
         rhs: (m,) float64, finite.
         out: (n,) float64, overwritten with the solution.
         max_iterations: the most least-squares solves allowed (one per column entering the passive
@@ -161,7 +167,8 @@ def nnls(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray, max_iterations: int)
     state = states[:n]
     order = states[n:]  # order[:k]: the passive set, in the order its columns entered
     x = out
-    x[:] = 0.0
+    for j in range(n):
+        x[j] = 0.0
 
     _gram(lhs, rhs, gram, lhs_rhs)
     column_norm = 0.0
@@ -173,7 +180,8 @@ def nnls(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray, max_iterations: int)
     # the dual w = A^T (b - A x) is zero on P at the solution; entries within rounding of zero,
     # about eps m ||a_j|| ||b||, are not taken as positive
     tolerance = 16.0 * max(m, n) * EPS * np.sqrt(column_norm * rhs_norm)
-    dual[:] = lhs_rhs
+    for j in range(n):
+        dual[j] = lhs_rhs[j]
 
     k = 0
     iterations = 0
@@ -196,8 +204,7 @@ def nnls(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray, max_iterations: int)
         forward[k] = lhs_rhs[t]
         _forward_substitute(chol, k, k + 1, forward)
         k += 1
-        z[:k] = forward[:k]
-        _back_substitute(chol, k, z)
+        _back_substitute(chol, k, forward, z)
         if not z[k - 1] > 0.0:
             # in exact arithmetic a column with a positive dual enters with a positive value
             k -= 1
@@ -243,9 +250,9 @@ def nnls(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray, max_iterations: int)
             for q in range(first, k):
                 forward[q] = lhs_rhs[order[q]]
             _forward_substitute(chol, first, k, forward)
-            z[:k] = forward[:k]
-            _back_substitute(chol, k, z)
-        dual[:] = lhs_rhs
+            _back_substitute(chol, k, forward, z)
+        for j in range(n):
+            dual[j] = lhs_rhs[j]
         for q in range(k):
             p = order[q]
             x[p] = z[q]
