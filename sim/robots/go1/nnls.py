@@ -150,7 +150,8 @@ def nnls(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray, max_iterations: int)
 
     Returns:
         The number of least-squares solves made, or -1 if the solution needed more than
-        ``max_iterations`` (``out`` then holds the last iterate: x >= 0, not optimal).
+        ``max_iterations``, or if rounding made the passive columns dependent (``out`` then holds
+        the last iterate: x >= 0, not optimal).
     """
     m, n = lhs.shape
     if rhs.shape[0] != m:
