@@ -1,13 +1,15 @@
 """Speed of the stance-force NNLS: scipy's Lawson-Hanson routine against ``sim.robots.go1.nnls``.
 
-The problems are the Go1 trot controller's own, recorded on the way to its solver: ``--stand``
-seconds standing (four feet, 22 x 16) and ``--trot`` seconds of a turning trot (two feet, 14 x 8).
+The problems are the Go1 trot controller's own (``Go1Controller.stance_problem`` after each
+physics step): ``--stand`` seconds standing (four feet, 22 x 16) and ``--trot`` seconds of a
+turning trot (two feet, 14 x 8).
 Each repeat solves every recorded problem of a size once by each route, in turn:
 
-- scipy: ``scipy.optimize._slsqplib.nnls`` called from Python (what the controller calls today);
+- scipy: ``scipy.optimize._slsqplib.nnls`` called from Python (what the controller called before
+  its kernels were compiled);
 - numba, from Python: ``sim.robots.go1.nnls.nnls`` called from a Python loop;
-- numba, in a jitted loop: the same function called from compiled code (where the controller's
-  kernels will call it).
+- numba, in a jitted loop: the same function called from compiled code (as the controller's
+  kernels call it).
 
 Printed: microseconds per solve, the median over the repeats, and the iterations per solve.
 
@@ -33,27 +35,19 @@ from sim.robots.go1 import model as go1  # noqa: E402
 from sim.robots.go1 import trot  # noqa: E402
 from sim.robots.go1.nnls import nnls  # noqa: E402
 
-CONTROL_PERIOD = 0.02  # s
 MAX_ITERATIONS = 200
 
 
 def record_problems(stand: float, trot_seconds: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """The controller's NNLS problems by column count: {n: (lhs (k, m, n), rhs (k, m))}."""
-    recorded: list[tuple[np.ndarray, np.ndarray]] = []
-    solver = trot._nnls
-
-    def recording(lhs: np.ndarray, rhs: np.ndarray, max_iterations: int = MAX_ITERATIONS) -> list[float]:
-        recorded.append((lhs.copy(), rhs.copy()))
-        return solver(lhs, rhs, max_iterations)
-
-    trot._nnls = recording
-    try:
-        spec = SceneSpec(np.zeros((0, 3)), obstacle_height=go1.OBSTACLE_HEIGHT, start=(0.0, 0.0, 0.0))
-        controller = trot.Go1Controller(go1.Go1Scene.build(spec), CONTROL_PERIOD)
-        for i in range(round((stand + trot_seconds) / CONTROL_PERIOD)):
-            controller.step(np.array([0.0, 0.0]) if i * CONTROL_PERIOD < stand else np.array([0.8, 1.0]))
-    finally:
-        trot._nnls = solver
+    """The controller's NNLS problems by column count: {n: (lhs (k, m, n), rhs (k, m))}, one per
+    physics step (the controller stepped one physics step at a time)."""
+    spec = SceneSpec(np.zeros((0, 3)), obstacle_height=go1.OBSTACLE_HEIGHT, start=(0.0, 0.0, 0.0))
+    scene = go1.Go1Scene.build(spec)
+    dt = float(scene.model.opt.timestep)
+    controller, recorded = trot.Go1Controller(scene, dt), []
+    for i in range(round((stand + trot_seconds) / dt)):
+        controller.step(np.array([0.0, 0.0]) if i * dt < stand else np.array([0.8, 1.0]))
+        recorded.append(controller.stance_problem)
     sizes = sorted({lhs.shape[1] for lhs, _ in recorded})
     return {
         n: (

@@ -67,7 +67,7 @@ def run(spec: EpisodeSpec, value_function: ValueFunction | None) -> tuple[np.nda
     truth = TrueState(state.scene, state.jacobians[:12])
     read, rows = state.read, []
 
-    def read_and_log(stance: tuple[int, ...]) -> TrunkState:
+    def read_and_log(stance: np.ndarray) -> TrunkState:
         mine = read(stance)
         rows.append(log_row(mine, truth.read(stance)))
         return mine

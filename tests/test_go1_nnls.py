@@ -180,26 +180,20 @@ def test_callable_from_jitted_code() -> None:
 
 
 @pytest.mark.skipif(importlib.util.find_spec("mujoco_playground") is None, reason="no Go1 model")
-def test_agrees_with_scipy_on_the_controllers_own_problems(monkeypatch) -> None:
-    """The problems a trotting ``Go1Controller`` poses (standing, then a turning trot), recorded on
-    the way to its own solver."""
+def test_agrees_with_scipy_on_the_controllers_own_problems() -> None:
+    """The problems a ``Go1Controller`` poses (standing, then a turning trot), one per physics step."""
     from sim.arena import SceneSpec
     from sim.robots.go1 import model as go1
     from sim.robots.go1 import trot
     from sim.robots.go1.model import Go1Scene
 
-    recorded = []
-    original = trot._nnls
-
-    def recording(lhs: np.ndarray, rhs: np.ndarray, max_iterations: int = 200) -> list[float]:
-        recorded.append((lhs.copy(), rhs.copy()))
-        return original(lhs, rhs, max_iterations)
-
-    monkeypatch.setattr(trot, "_nnls", recording)
     spec = SceneSpec(np.zeros((0, 3)), obstacle_height=go1.OBSTACLE_HEIGHT, start=(0.0, 0.0, 0.0))
-    controller = trot.Go1Controller(Go1Scene.build(spec), 0.02)
-    for i in range(25):
-        controller.step(np.array([0.0, 0.0]) if i < 5 else np.array([0.8, 1.0]))
+    scene = Go1Scene.build(spec)
+    dt = float(scene.model.opt.timestep)
+    controller, recorded = trot.Go1Controller(scene, dt), []  # one physics step per call
+    for i in range(250):
+        controller.step(np.array([0.0, 0.0]) if i < 50 else np.array([0.8, 1.0]))
+        recorded.append(controller.stance_problem)
     assert {lhs.shape for lhs, _ in recorded} == {(14, 8), (22, 16)}
     for lhs, rhs in recorded[::5]:
         x, iterations = solve(lhs, rhs)

@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 
 from ocr_vn.utils import wrap_angle
@@ -57,7 +58,6 @@ LEGS = ("FR", "FL", "RR", "RL")  # the model's leg order (joints, actuators, fee
 # that description (30.1 rad/s at abduction and hip, 20.06 rad/s at the knee, URDF <limit velocity>)
 TORQUE_LIMITS = np.array([23.7, 23.7, 35.55] * 4)  # N m
 SPEED_LIMITS = np.array([30.1, 30.1, 20.06] * 4)  # rad/s
-_TORQUE_LIMITS, _SPEED_LIMITS = TORQUE_LIMITS.tolist(), SPEED_LIMITS.tolist()
 STAND_JOINTS = np.array([0.0, 0.9, -1.8] * 4)  # rad, abduction, hip, knee of every leg
 FOOT_RADIUS = 0.023  # m, the foot spheres of the model
 OBSTACLE_HEIGHT = 1.0  # m, the Go1 arena's obstacles (``SceneSpec.obstacle_height``), well above the LiDAR
@@ -309,28 +309,15 @@ class Go1Scene:
         motion falls from the limit at rest to zero at the speed limit; braking torque stays at the
         limit. Without it the torque motors would spin the knees past what the real ones can.
         """
-        lo, hi = self._torque_bounds()
-        return np.array(lo), np.array(hi)
+        lo, hi = np.empty(12), np.empty(12)
+        for j, speed in enumerate(self.data.qvel[6:18].tolist()):
+            lo[j], hi[j] = motor_bounds(speed, TORQUE_LIMITS[j], SPEED_LIMITS[j])
+        return lo, hi
 
     def apply_torques(self, tau: np.ndarray | list[float]) -> None:
         """Writes joint torques (12,) N m (``LEGS`` order, abduction, hip, knee) to the motors, clipped to
         ``torque_bounds``."""
-        lo, hi = self._torque_bounds()
-        self.data.ctrl[:] = [
-            low if t < low else high if t > high else t for t, low, high in zip(tau, lo, hi, strict=True)
-        ]
-
-    def _torque_bounds(self) -> tuple[list[float], list[float]]:
-        """``torque_bounds`` as lists, in Python floats: at the physics rate, numpy's overhead on
-        12-vectors would cost twice the arithmetic."""
-        lo, hi = [], []
-        for speed, limit, top in zip(
-            self.data.qvel[6:18].tolist(), _TORQUE_LIMITS, _SPEED_LIMITS, strict=True
-        ):
-            drive, brake = 1.0 - speed / top, 1.0 + speed / top
-            hi.append(limit * (0.0 if drive < 0.0 else 1.0 if drive > 1.0 else drive))
-            lo.append(-limit * (0.0 if brake < 0.0 else 1.0 if brake > 1.0 else brake))
-        return lo, hi
+        apply_motor_torques(np.asarray(tau, dtype=float), self.data.qvel, self.data.ctrl)
 
     def feet_in_contact(self) -> np.ndarray:
         """(4,) bool, whether each foot (``LEGS`` order) touches the floor."""
@@ -340,3 +327,23 @@ class Go1Scene:
             geoms = np.concatenate([self.data.contact.geom1[:n], self.data.contact.geom2[:n]])
             touching = np.isin(self.foot_geoms, geoms)
         return touching
+
+
+@numba.njit(cache=True)
+def motor_bounds(speed: float, limit: float, top: float) -> tuple[float, float]:
+    """(lowest, highest) torque N m a motor of torque ``limit`` and speed limit ``top`` delivers at
+    joint ``speed`` rad/s (``Go1Scene.torque_bounds``)."""
+    drive, brake = 1.0 - speed / top, 1.0 + speed / top
+    high = limit * (0.0 if drive < 0.0 else 1.0 if drive > 1.0 else drive)
+    low = -limit * (0.0 if brake < 0.0 else 1.0 if brake > 1.0 else brake)
+    return low, high
+
+
+@numba.njit(cache=True)
+def apply_motor_torques(tau: np.ndarray, qvel: np.ndarray, ctrl: np.ndarray) -> None:
+    """Writes ``tau`` (12,) N m into ``ctrl`` (12,), clipped to the motors' bounds at the leg joints'
+    speeds ``qvel[6:18]`` (``Go1Scene.apply_torques``)."""
+    for j in range(12):
+        low, high = motor_bounds(qvel[6 + j], TORQUE_LIMITS[j], SPEED_LIMITS[j])
+        t = tau[j]
+        ctrl[j] = low if t < low else high if t > high else t

@@ -1,7 +1,8 @@
 """A model-based trot for the Go1 that tracks a twist (v, w) (issue 15; the analogue of Unitree's MPC).
 
-Everything runs at the physics rate (500 Hz at the default 2 ms step), on Python floats (the vectors
-are 3-vectors, too small for numpy's per-call overhead to pay), with numpy for the feet's Jacobians:
+Everything runs at the physics rate (500 Hz at the default 2 ms step), compiled with numba (the
+vectors are 3-vectors, too small for numpy's per-call overhead to pay), with MuJoCo for the feet's
+Jacobians:
 
 1. Command shaping: the twist is clipped to the box [0, v_max] x [-w_max, w_max], the speed is
    lowered where a turn's centripetal acceleration v |w| would pass ``GaitSpec.lateral_accel``
@@ -18,7 +19,7 @@ are 3-vectors, too small for numpy's per-call overhead to pay), with numpy for t
 4. Stance forces: the ground reaction forces of the stance feet that best produce that wrench,
    each a non-negative combination of the four edges of a friction pyramid of ``GaitSpec.mu``
    (a friction cone the forces cannot leave): a non-negative least-squares problem (a QP) solved
-   by the Lawson-Hanson routine of ``scipy.optimize.nnls``, mapped to joint torques by tau = -J^T f.
+   by the Lawson-Hanson method (``sim.robots.go1.nnls``), mapped to joint torques by tau = -J^T f.
 5. Swing legs: Raibert foot placement with velocity feedback, x_td = hip_td + v T_st / 2 +
    k (v - v_cmd) + centripetal term, on a smooth lift-and-place trajectory tracked by a Cartesian
    PD through J^T plus gravity and Coriolis compensation of the leg.
@@ -54,13 +55,26 @@ import math
 from dataclasses import dataclass
 
 import mujoco
+import numba
 import numpy as np
-from scipy.optimize._slsqplib import nnls as lawson_hanson  # scipy >= 1.16
 
 from ocr_vn.spec import ControlBox
-from ocr_vn.utils import wrap_angle
-from sim.robots.go1.model import FOOT_RADIUS, STAND_HEIGHT, Go1Scene
-from sim.robots.go1.state import EstimatedState, SensorSpec, TrueState, TrunkState
+from sim.robots.go1.model import FOOT_RADIUS, STAND_HEIGHT, Go1Scene, apply_motor_torques
+from sim.robots.go1.nnls import nnls
+from sim.robots.go1.state import (
+    COM,
+    FEET,
+    FOOT_VEL,
+    JOINT_VEL,
+    OMEGA,
+    POS,
+    ROT,
+    TO_WORLD,
+    VEL,
+    EstimatedState,
+    SensorSpec,
+    TrueState,
+)
 
 GRAVITY = 9.81
 # (4, 2) m, nominal foot positions under the hips in the trunk frame (x, y; z = 0)
@@ -131,28 +145,35 @@ def tracked_box(gait: GaitSpec) -> ControlBox:
     )
 
 
-def _nnls(lhs: np.ndarray, rhs: np.ndarray, max_iterations: int = 200) -> list[float]:
-    """argmin ||lhs x - rhs|| over x >= 0, lhs (m, n) and rhs (m,) float64, C-contiguous and finite.
-
-    The Lawson-Hanson routine that ``scipy.optimize.nnls`` wraps, called directly: the wrapper's
-    input checks cost more than solving these 14 x 8 problems (5 us against 3.5 us, 500 times a
-    simulated second); the inputs here are built by the controller from MuJoCo's state.
-    """
-    x, _, info = lawson_hanson(lhs, rhs, max_iterations)
-    if info != 1:
-        raise RuntimeError(
-            f"the stance-force NNLS did not converge in {max_iterations} iterations (info {info})"
-        )
-    return x.tolist()
-
-
-def _clip(x: float, bound: float) -> float:
-    """x clipped to [-bound, bound] (bound >= 0)."""
-    return min(max(x, -bound), bound)
+# the layout of the controller's memory (``Go1Controller._memory``): the shaped command, its target,
+# the gait clock, the position and yaw references, each leg's stance age (s), liftoff point and swing
+V, W, TARGET_V, TARGET_W, PHASE, STANDING, REF_X, REF_Y, REF_YAW = 0, 1, 2, 3, 4, 5, 6, 7, 8
+AGE, LIFTOFF, SWINGING, LAST_STANCE, MEMORY_SIZE = 9, 13, 25, 29, 30
+# the layout of the controller's constants (``Go1Controller._settings``)
+(PERIOD, HEIGHT, SWING_HEIGHT, MU, V_MAX, V_MIN, W_MAX, ACCEL, YAW_ACCEL, RAIBERT, TURN, LATERAL, COMPENSATE,
+ MAX_REACH, SWING_KP, SWING_KD) = range(16)  # fmt: skip
+KP_POS, KD_POS, KP_ROT, KD_ROT, PLANTED_AFTER_S, DT, MASS, INERTIA, WEIGHTS, SETTINGS_SIZE = (
+    16,
+    19,
+    22,
+    25,
+    28,
+    29,
+    30,
+    31,
+    40,
+    46,
+)
+# the stance sets the gait clock returns: the pair FL + RR, the pair FR + RL, all four feet
+STANCE_B, STANCE_A, STANCE_ALL = 0, 1, 2
 
 
 class Go1Controller:
     """The trot controller on a ``Go1Scene``; call ``step(twist)`` once per control period.
+
+    The control law runs compiled (numba), on the controller's memory and constants in arrays; each
+    physics step calls MuJoCo for the feet's Jacobians, ``state.read`` for the trunk's state, and the
+    compiled law for the motors' torques.
 
     Attributes:
         max_speed: m/s, the forward speed the trot reaches and holds, straight, on every floor
@@ -175,78 +196,70 @@ class Go1Controller:
         self.control_period = control_period
         self.dt = float(scene.model.opt.timestep)
         self.substeps = max(1, round(control_period / self.dt))
-        # s of stance before a foot is planted (a trot's stance is half a cycle)
-        self._planted_after = PLANTED_AFTER * 0.5 * g.period - 1e-9
         self.max_speed = g.v_max
         self.max_yaw_rate = g.w_max
         model, data = scene.model, scene.data
-        self._trunk = scene.robot_body
+        trunk = scene.robot_body
         # nominal mass and composite inertia: the controller's model excludes the payload
-        base = model.body_mass[self._trunk] - scene.spec.payload
-        self._mass = float(model.body_subtreemass[self._trunk] - model.body_mass[self._trunk] + base)
+        base = model.body_mass[trunk] - scene.spec.payload
+        mass = float(model.body_subtreemass[trunk] - model.body_mass[trunk] + base)
         full = np.zeros((model.nv, model.nv))
         mujoco.mj_fullM(model, data, full)
-        inertia = full[3:6, 3:6] * (self._mass / float(model.body_subtreemass[self._trunk]))
-        self._inertia_body = inertia.tolist()  # (3, 3) about the trunk origin in the trunk frame, kg m^2
-        # views into MjData's buffers (which never move), read once per physics step
-        self._bias = data.qfrc_bias
+        inertia = full[3:6, 3:6] * (mass / float(model.body_subtreemass[trunk]))  # kg m^2, trunk frame
+        self._settings = np.array(
+            (g.period, g.height, g.swing_height, g.mu, g.v_max, g.v_min, g.w_max, g.accel, g.yaw_accel,
+             g.raibert_gain, g.turn_gain, g.lateral_accel, float(g.compensate), g.max_reach, g.swing_kp,
+             g.swing_kd, *g.kp_pos, *g.kd_pos, *g.kp_rot, *g.kd_rot,
+             PLANTED_AFTER * 0.5 * g.period - 1e-9,  # s of stance before a foot is planted
+             self.dt, mass, *inertia.ravel(),
+             *np.sqrt([1.0, 1.0, 1.0, 20.0, 20.0, 10.0]))  # square roots of the wrench weights (N, N m)
+        )  # fmt: skip
         self._model, self._data = model, data
-        self._sites = scene.foot_sites.tolist()
         # rows 3i to 3i + 2: foot i's translational Jacobian; rows 12 + 3i to 14 + 3i its rotational
         # one, which only the state estimate reads (its feet roll)
-        jacobians = np.zeros((24, model.nv))
-        self._jacobian = jacobians[:12]
+        self._jacobians = jacobians = np.zeros((24, model.nv))
         # what the controller knows of the trunk: the truth, or the IMU and leg-kinematics estimate
         self.state = (
-            TrueState(scene, self._jacobian)
+            TrueState(scene, jacobians[:12])
             if sensors is None
             else EstimatedState(scene, jacobians, sensors, self.dt)
         )
         self._jacobian_rows = [
             (jacobians[3 * i : 3 * i + 3], jacobians[12 + 3 * i : 15 + 3 * i] if sensors else None, site)
-            for i, site in enumerate(self._sites)
+            for i, site in enumerate(scene.foot_sites.tolist())
         ]
-        # (12, 12) the feet's Jacobian on the leg joints; block diagonal (a foot moves with its own
-        # leg's joints only), so that tau = J_legs^T f maps every leg's foot force at once
-        self._leg_jacobian = self._jacobian[:, 6:18]
-        self._damping = model.dof_damping[6:18].tolist()
-        self._friction = model.dof_frictionloss[6:18].tolist()
+        # the leg joints' modelled viscous damping and dry friction, which stance torques cancel
+        self._joint_losses = np.stack([model.dof_damping[6:18], model.dof_frictionloss[6:18]])
         # the NNLS of the stance forces over the friction pyramid's edges (mu, 0, 1), (-mu, 0, 1),
         # (0, mu, 1), (0, -mu, 1), for 2 (trot) or 4 (standing) stance legs: the rows of the net
         # force (weighted) and of the regulariser (keeping forces small) are the same every step
-        mu = g.mu
-        edges = np.array([[mu, 0.0, 1.0], [-mu, 0.0, 1.0], [0.0, mu, 1.0], [0.0, -mu, 1.0]]).T
-        # square roots of the wrench weights (force N, torque N m)
-        self._weights = np.sqrt(np.array([1.0, 1.0, 1.0, 20.0, 20.0, 10.0])).tolist()
-        self._problems = {}
+        edges = np.array([[g.mu, 0.0, 1.0], [-g.mu, 0.0, 1.0], [0.0, g.mu, 1.0], [0.0, -g.mu, 1.0]]).T
+        self._problems = []
         for n in (2, 4):
             lhs = np.zeros((6 + 4 * n, 4 * n))
-            lhs[:3] = np.tile(edges, n) * np.array(self._weights[:3])[:, None]
+            lhs[:3] = np.tile(edges, n) * self._settings[WEIGHTS : WEIGHTS + 3, None]
             lhs[6:] = 1e-2 * np.eye(4 * n)
-            self._problems[n] = (lhs, np.zeros(6 + 4 * n))
-        self._kp_pos, self._kd_pos = tuple(map(float, g.kp_pos)), tuple(map(float, g.kd_pos))
-        self._kp_rot, self._kd_rot = tuple(map(float, g.kp_rot)), tuple(map(float, g.kd_rot))
+            self._problems += [lhs, np.zeros(6 + 4 * n)]
+        self._forces = np.zeros(16)  # the NNLS's solution
+        self._memory = np.zeros(MEMORY_SIZE)
+        self._planted = np.zeros(4)
         self.reset()
 
     def reset(self) -> None:
         """Restarts the gait standing, with the current pose as the reference."""
-        self._v, self._w = 0.0, 0.0  # the shaped command
-        self._target_v, self._target_w = 0.0, 0.0
-        self._phase = 0.0
-        self._standing = True
-        # s each leg has been in stance (standing at rest: all four planted), and the legs whose feet
-        # the state estimate may take to stand still
-        self._stance_age = [self._planted_after] * 4
-        self._planted = ALL_LEGS
+        m = self._memory
+        m[:] = 0.0  # the shaped command and its target, the clock, the liftoff points, no swing
+        m[STANDING], m[LAST_STANCE] = 1.0, STANCE_ALL
+        # standing at rest: all four planted, as if each had stood for the time that takes
+        m[AGE : AGE + 4] = self._settings[PLANTED_AFTER_S]
+        self._planted[:] = 1.0
         self.state.reset()
-        self._ref_x, self._ref_y, self._ref_yaw = self.state.pose.tolist()
-        self._liftoff = [[0.0, 0.0, 0.0] for _ in range(4)]  # each foot's, set as its swing starts
-        self._swinging = [False] * 4
+        m[REF_X : REF_YAW + 1] = self.state.pose
 
     @property
     def command(self) -> np.ndarray:
         """(2,) the shaped (rate-limited) twist (v m/s, w rad/s) the trunk is tracking now."""
-        return np.array([self._v, self._w])
+        return self._memory[V : W + 1].copy()
 
     @property
     def pose_estimate(self) -> np.ndarray | None:
@@ -255,11 +268,17 @@ class Go1Controller:
         return self.state.pose if self.state.estimated else None
 
     @property
+    def stance_problem(self) -> tuple[np.ndarray, np.ndarray]:
+        """The stance-force NNLS of the last physics step, copies: lhs (6 + 4n, 4n) and rhs (6 + 4n,)
+        for its n = 2 or 4 stance feet (before the first step: a standing problem of zero wrench)."""
+        lhs2, rhs2, lhs4, rhs4 = self._problems
+        lhs, rhs = (lhs4, rhs4) if self._memory[LAST_STANCE] == STANCE_ALL else (lhs2, rhs2)
+        return lhs.copy(), rhs.copy()
+
+    @property
     def standing(self) -> bool:
         """Whether the robot stands on all four feet (the gait is paused)."""
-        return self._standing
-
-    # -- the public step ---------------------------------------------------------------------------
+        return bool(self._memory[STANDING])
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics steps.
@@ -270,239 +289,296 @@ class Go1Controller:
         if not np.all(np.isfinite(twist)):
             raise ValueError(f"twist must be finite, got {twist}")
         g = self.gait
-        v, w = min(max(float(twist[0]), g.v_min), g.v_max), _clip(float(twist[1]), g.w_max)
+        v, w = min(max(float(twist[0]), g.v_min), g.v_max), min(max(float(twist[1]), -g.w_max), g.w_max)
         # the turn's centripetal acceleration v |w| is capped by slowing down, never by turning less
         if abs(v * w) > g.lateral_accel:
             v = g.lateral_accel / abs(w)
-        self._target_v, self._target_w = v, w
-        model, data, apply_torques = self.scene.model, self.scene.data, self.scene.apply_torques
+        self._memory[TARGET_V], self._memory[TARGET_W] = v, w
+        model, data, read, jac_site = self._model, self._data, self.state.read, mujoco.mj_jacSite
+        memory, planted, settings, jacobians = self._memory, self._planted, self._settings, self._jacobians
+        lhs2, rhs2, lhs4, rhs4 = self._problems
+        estimated, forces, losses = self.state.estimated, self._forces, self._joint_losses
+        qfrc_bias, qvel, ctrl = data.qfrc_bias, data.qvel, data.ctrl
         for _ in range(self.substeps):
             mujoco.mj_step1(model, data)
-            apply_torques(self._torques())
+            for rows, rotational, site in self._jacobian_rows:
+                jac_site(model, data, rows, rotational, site)
+            trunk = read(planted).values
+            iterations = _control(
+                memory, planted, settings, trunk, lhs2, rhs2, lhs4, rhs4, forces, jacobians, losses,
+                qfrc_bias, qvel, ctrl, estimated,
+            )  # fmt: skip
+            if iterations < 0:
+                raise RuntimeError(f"the stance-force NNLS did not converge in {NNLS_ITERATIONS} iterations")
             mujoco.mj_step2(model, data)
         mujoco.mj_forward(model, data)
 
-    # -- one physics step of control ---------------------------------------------------------------
 
-    def _shape_command(self, rot: list[float], vx: float, vy: float) -> None:
-        """Rate-limits the command towards the target; rot (9,) the trunk's rotation, row-major."""
-        g, dt = self.gait, self.dt
-        v = self._v + _clip(self._target_v - self._v, g.accel * dt)
-        w = self._w + _clip(self._target_w - self._w, g.yaw_accel * dt)
-        # while the speed ramps down, the turn may only tighten as far as the lateral cap allows
-        speed = max(v, vx * rot[0] + vy * rot[3])
-        if abs(speed * w) > g.lateral_accel:
-            w = _clip(w, g.lateral_accel / speed)
-        self._v, self._w = v, w
+NNLS_ITERATIONS = 200
 
-    def _advance_gait(self, state: TrunkState, speed: float, yaw_rate: float) -> tuple[int, ...]:
-        """Moves the gait clock one step; returns the legs in stance (indices into ``LEGS``)."""
-        idle = abs(self._target_v) < 0.02 and abs(self._target_w) < 0.05 and self._v == 0.0 and self._w == 0.0
-        if self._standing:
-            if idle:
-                return ALL_LEGS
-            self._standing, self._phase = False, 0.0
+# The kernels below are compiled once per process (about 5 s), not cached on disk: they call jitted
+# code of other modules (the NNLS, the motors' clip) and read the state's layout, and numba's cache
+# would not see a change there (it checks the caller's own file only).
+
+
+@numba.njit
+def _clip(x: float, bound: float) -> float:
+    """x clipped to [-bound, bound] (bound >= 0)."""
+    return min(max(x, -bound), bound)
+
+
+@numba.njit
+def _wrap(theta: float) -> float:
+    """theta wrapped to [-pi, pi) (``ocr_vn.utils.wrap_angle``)."""
+    return (theta + math.pi) % (2 * math.pi) - math.pi
+
+
+@numba.njit
+def _in_stance(leg: int, stance: int) -> bool:
+    """Whether ``leg`` (index into ``LEGS``) stands in the stance set ``stance`` (``STANCE_*``)."""
+    if stance == STANCE_ALL:
+        return True
+    in_a = leg == PAIR_A[0] or leg == PAIR_A[1]
+    return in_a if stance == STANCE_A else not in_a
+
+
+@numba.njit
+def _control(
+    memory, planted, settings, trunk, lhs2, rhs2, lhs4, rhs4, forces, jacobians, losses, qfrc_bias, qvel,
+    ctrl, estimated,
+) -> int:  # fmt: skip
+    """One physics step of the trot: shapes the command, moves the gait clock, and writes the motors'
+    torques (N m) into ``ctrl`` (12,) for the reading ``trunk`` (``state.TrunkState.values``).
+
+    Returns the stance-force NNLS's iteration count (negative: it did not converge).
+    """
+    dt = settings[DT]
+    rot, vel, omega, pos = trunk[ROT:POS], trunk[VEL:OMEGA], trunk[OMEGA:FEET], trunk[POS:VEL]
+    # 1. command shaping: rate limits towards the target; while the speed ramps down, the turn may
+    # only tighten as far as the lateral cap allows
+    v = memory[V] + _clip(memory[TARGET_V] - memory[V], settings[ACCEL] * dt)
+    w = memory[W] + _clip(memory[TARGET_W] - memory[W], settings[YAW_ACCEL] * dt)
+    speed = max(v, vel[0] * rot[0] + vel[1] * rot[3])
+    if abs(speed * w) > settings[LATERAL]:
+        w = _clip(w, settings[LATERAL] / speed)
+    memory[V], memory[W] = v, w
+    yaw = math.atan2(rot[3], rot[0])
+    vel_cmd = (v * math.cos(yaw), v * math.sin(yaw), 0.0)
+    yaw_rate = rot[6] * omega[0] + rot[7] * omega[1] + rot[8] * omega[2]
+    # 2. the gait clock; the feet the state estimate may take to stand still next step: past the
+    # touchdown's slip (the first 30 % of a stance, where the feet still move at 0.1-0.9 m/s)
+    stance = _advance_gait(memory, settings, pos, yaw, math.hypot(vel[0], vel[1]), yaw_rate)
+    memory[LAST_STANCE] = stance
+    for i in range(4):
+        if _in_stance(i, stance):
+            memory[AGE + i] += dt
         else:
-            before = self._phase
-            self._phase = (self._phase + self.dt / self.gait.period) % 1.0
-            touchdown = (before < 0.5 <= self._phase) or self._phase < before
-            if touchdown and idle and speed < 0.15 and abs(yaw_rate) < 0.3:
-                # stand where the robot is: pulling back to the integrated reference would walk it
-                self._standing, self._phase = True, 0.0
-                self._ref_x, self._ref_y, self._ref_yaw = state.pos[0], state.pos[1], state.yaw
-                return ALL_LEGS
-        return PAIR_B if self._phase < 0.5 else PAIR_A
+            memory[AGE + i] = 0.0
+        planted[i] = 1.0 if _in_stance(i, stance) and memory[AGE + i] >= settings[PLANTED_AFTER_S] else 0.0
+    # 3.-5. (12,) N, the force each leg is to exert at its foot, (x, y, z) per leg in the state's frame
+    force, torque = _wrench(memory, settings, rot, yaw, pos, vel, omega, vel_cmd, w)
+    foot_forces = np.zeros(12)
+    iterations = _stance_forces(
+        foot_forces, stance, trunk, settings, force, torque, lhs2, rhs2, lhs4, rhs4, forces
+    )
+    _swing_forces(foot_forces, stance, trunk, memory, settings, vel_cmd, w)
+    if estimated:  # into MuJoCo's world frame, where the Jacobians are
+        m = trunk[TO_WORLD : TO_WORLD + 9]
+        for i in range(4):
+            fx, fy, fz = foot_forces[3 * i], foot_forces[3 * i + 1], foot_forces[3 * i + 2]
+            for r in range(3):
+                foot_forces[3 * i + r] = m[3 * r] * fx + m[3 * r + 1] * fy + m[3 * r + 2] * fz
+    # tau = J_legs^T f: the feet's Jacobian on the leg joints is block diagonal (a foot moves with its
+    # own leg's joints only)
+    tau = np.zeros(12)
+    for i in range(4):
+        for j in range(3 * i, 3 * i + 3):
+            total = 0.0
+            for r in range(3 * i, 3 * i + 3):
+                total += foot_forces[r] * jacobians[r, 6 + j]
+            tau[j] = total
+    for i in range(4):
+        for j in range(3 * i, 3 * i + 3):
+            if not _in_stance(i, stance):  # gravity and Coriolis of the swing legs
+                tau[j] += qfrc_bias[6 + j]
+            elif settings[COMPENSATE]:  # the stance joints' viscous and dry friction, from the model
+                qd = trunk[JOINT_VEL + j]
+                tau[j] += losses[0, j] * qd + losses[1, j] * math.tanh(qd / 0.05)
+    apply_motor_torques(tau, qvel, ctrl)
+    return iterations
 
-    def _torques(self) -> list[float]:
-        """(12,) joint torques (N m) for the current state; advances the gait clock by one step."""
-        for rows, rotational, site in self._jacobian_rows:
-            mujoco.mj_jacSite(self._model, self._data, rows, rotational, site)
-        state = self.state.read(self._planted)
-        rot, vel, omega, pos = state.rot, state.vel, state.omega, state.pos
-        self._shape_command(rot, vel[0], vel[1])
-        yaw = math.atan2(rot[3], rot[0])
-        v_cmd, w_cmd = self._v, self._w
-        vel_cmd = (v_cmd * math.cos(yaw), v_cmd * math.sin(yaw), 0.0)
-        yaw_rate = rot[6] * omega[0] + rot[7] * omega[1] + rot[8] * omega[2]
-        stance = self._advance_gait(state, math.hypot(vel[0], vel[1]), yaw_rate)
-        # the feet the state estimate may take to stand still next step: past the touchdown's slip
-        # (the first 30 % of a stance, where the feet still move at 0.1-0.9 m/s), also at a stop
-        ages, dt = self._stance_age, self.dt
-        for i in ALL_LEGS:
-            ages[i] = ages[i] + dt if i in stance else 0.0
-        self._planted = tuple(i for i in stance if ages[i] >= self._planted_after)
-        force, torque = self._wrench(rot, yaw, pos, vel, omega, vel_cmd, w_cmd)
-        feet = state.feet
-        # (12,) N, the force each leg is to exert at its foot, (x, y, z) per leg in the state's frame
-        foot_forces = [0.0] * 12
-        self._stance_forces(foot_forces, stance, feet, state.com, force, torque)
-        self._swing_forces(foot_forces, stance, feet, state.foot_velocities, rot, pos, vel, vel_cmd, w_cmd)
-        if self.state.estimated:  # into MuJoCo's world frame, where the Jacobians are
-            m = state.to_world
-            for i in range(4):
-                fx, fy, fz = foot_forces[3 * i : 3 * i + 3]
-                foot_forces[3 * i : 3 * i + 3] = (
-                    m[0] * fx + m[1] * fy + m[2] * fz,
-                    m[3] * fx + m[4] * fy + m[5] * fz,
-                    m[6] * fx + m[7] * fy + m[8] * fz,
-                )
-        tau = (np.array(foot_forces) @ self._leg_jacobian).tolist()
-        if self.gait.compensate:  # the stance joints' viscous and dry friction, known from the model
-            damping, friction, qvel = self._damping, self._friction, state.joint_velocities
-            for i in stance:
-                for j in range(3 * i, 3 * i + 3):
-                    qd = qvel[j]
-                    tau[j] += damping[j] * qd + friction[j] * math.tanh(qd / 0.05)
-        if len(stance) < 4:  # gravity and Coriolis of the swing legs
-            bias = self._bias[6:18].tolist()
-            for i in PAIR_A if stance is PAIR_B else PAIR_B:
-                for j in range(3 * i, 3 * i + 3):
-                    tau[j] += bias[j]
-        return tau
 
-    def _wrench(
-        self,
-        rot: list[float],
-        yaw: float,
-        pos: list[float],
-        vel: list[float],
-        omega: list[float],
-        vel_cmd: tuple[float, float, float],
-        w_cmd: float,
-    ) -> tuple[list[float], list[float]]:
-        """The desired net force (3,) N and torque (3,) N m on the trunk in the state's frame (the
-        world's as the robot knows it); ``rot`` (9,) the trunk's rotation (row-major), ``omega`` (3,)
-        its angular velocity in the trunk frame."""
-        g, dt = self.gait, self.dt
-        # references integrated from the shaped command, kept within reach of the trunk
-        self._ref_x += vel_cmd[0] * dt
-        self._ref_y += vel_cmd[1] * dt
-        ex, ey = self._ref_x - pos[0], self._ref_y - pos[1]
-        distance = math.hypot(ex, ey)
-        if distance > 0.1:
-            ex, ey = ex * (0.1 / distance), ey * (0.1 / distance)
-            self._ref_x, self._ref_y = pos[0] + ex, pos[1] + ey
-        self._ref_yaw = wrap_angle(self._ref_yaw + w_cmd * dt)
-        yaw_error = _clip(wrap_angle(self._ref_yaw - yaw), 0.2)
-        self._ref_yaw = wrap_angle(yaw + yaw_error)
-        # plus the centripetal acceleration of the commanded arc, w x v, as a feedforward
-        kp, kd, m = self._kp_pos, self._kd_pos, self._mass
-        force = [
-            m * (kp[0] * ex + kd[0] * (vel_cmd[0] - vel[0]) - w_cmd * vel_cmd[1]),
-            m * (kp[1] * ey + kd[1] * (vel_cmd[1] - vel[1]) + w_cmd * vel_cmd[0]),
-            m * (kp[2] * (g.height - pos[2]) + kd[2] * (vel_cmd[2] - vel[2]) + GRAVITY),
-        ]
-        # attitude error: the rotation vector from the trunk to the level frame of the reference yaw,
-        # the skew part of Rz(yaw + yaw_error) rot^T, in the state's frame
-        c, s = math.cos(yaw + yaw_error), math.sin(yaw + yaw_error)
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rot
-        ax = 0.5 * (r12 - (s * r20 + c * r21))
-        ay = 0.5 * ((c * r20 - s * r21) - r02)
-        az = 0.5 * ((s * r00 + c * r01) - (c * r10 - s * r11))
-        kp, kd = self._kp_rot, self._kd_rot
-        alpha = (
-            kp[0] * (r00 * ax + r10 * ay + r20 * az) + kd[0] * (r20 * w_cmd - omega[0]),
-            kp[1] * (r01 * ax + r11 * ay + r21 * az) + kd[1] * (r21 * w_cmd - omega[1]),
-            kp[2] * (r02 * ax + r12 * ay + r22 * az) + kd[2] * (r22 * w_cmd - omega[2]),
+@numba.njit
+def _advance_gait(memory, settings, pos, yaw, speed, yaw_rate) -> int:
+    """Moves the gait clock one step; returns the stance set (``STANCE_*``).
+
+    With a zero command and a trunk nearly at rest the robot stands at the next touchdown, and
+    trots again from a standstill when a command arrives."""
+    idle = (
+        abs(memory[TARGET_V]) < 0.02
+        and abs(memory[TARGET_W]) < 0.05
+        and memory[V] == 0.0
+        and memory[W] == 0.0
+    )
+    if memory[STANDING]:
+        if idle:
+            return STANCE_ALL
+        memory[STANDING], memory[PHASE] = 0.0, 0.0
+    else:
+        before = memory[PHASE]
+        phase = (before + settings[DT] / settings[PERIOD]) % 1.0
+        memory[PHASE] = phase
+        touchdown = (before < 0.5 <= phase) or phase < before
+        if touchdown and idle and speed < 0.15 and abs(yaw_rate) < 0.3:
+            # stand where the robot is: pulling back to the integrated reference would walk it
+            memory[STANDING], memory[PHASE] = 1.0, 0.0
+            memory[REF_X], memory[REF_Y], memory[REF_YAW] = pos[0], pos[1], yaw
+            return STANCE_ALL
+    return STANCE_B if memory[PHASE] < 0.5 else STANCE_A
+
+
+@numba.njit
+def _wrench(memory, settings, rot, yaw, pos, vel, omega, vel_cmd, w_cmd):
+    """The desired net force (3-tuple) N and torque (3-tuple) N m on the trunk in the state's frame
+    (the world's as the robot knows it): a PD on the height, attitude, planar velocity and (lightly)
+    on the position and yaw integrated from the shaped command; ``omega`` is in the trunk frame."""
+    dt, mass = settings[DT], settings[MASS]
+    # references integrated from the shaped command, kept within reach of the trunk
+    memory[REF_X] += vel_cmd[0] * dt
+    memory[REF_Y] += vel_cmd[1] * dt
+    ex, ey = memory[REF_X] - pos[0], memory[REF_Y] - pos[1]
+    distance = math.hypot(ex, ey)
+    if distance > 0.1:
+        ex, ey = ex * (0.1 / distance), ey * (0.1 / distance)
+        memory[REF_X], memory[REF_Y] = pos[0] + ex, pos[1] + ey
+    memory[REF_YAW] = _wrap(memory[REF_YAW] + w_cmd * dt)
+    yaw_error = _clip(_wrap(memory[REF_YAW] - yaw), 0.2)
+    memory[REF_YAW] = _wrap(yaw + yaw_error)
+    # plus the centripetal acceleration of the commanded arc, w x v, as a feedforward
+    kp, kd = settings[KP_POS : KP_POS + 3], settings[KD_POS : KD_POS + 3]
+    force = (
+        mass * (kp[0] * ex + kd[0] * (vel_cmd[0] - vel[0]) - w_cmd * vel_cmd[1]),
+        mass * (kp[1] * ey + kd[1] * (vel_cmd[1] - vel[1]) + w_cmd * vel_cmd[0]),
+        mass * (kp[2] * (settings[HEIGHT] - pos[2]) + kd[2] * (vel_cmd[2] - vel[2]) + GRAVITY),
+    )
+    # attitude error: the rotation vector from the trunk to the level frame of the reference yaw,
+    # the skew part of Rz(yaw + yaw_error) rot^T, in the state's frame
+    c, s = math.cos(yaw + yaw_error), math.sin(yaw + yaw_error)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
+        rot[0],
+        rot[1],
+        rot[2],
+        rot[3],
+        rot[4],
+        rot[5],
+        rot[6],
+        rot[7],
+        rot[8],
+    )
+    ax = 0.5 * (r12 - (s * r20 + c * r21))
+    ay = 0.5 * ((c * r20 - s * r21) - r02)
+    az = 0.5 * ((s * r00 + c * r01) - (c * r10 - s * r11))
+    kp, kd = settings[KP_ROT : KP_ROT + 3], settings[KD_ROT : KD_ROT + 3]
+    alpha0 = kp[0] * (r00 * ax + r10 * ay + r20 * az) + kd[0] * (r20 * w_cmd - omega[0])
+    alpha1 = kp[1] * (r01 * ax + r11 * ay + r21 * az) + kd[1] * (r21 * w_cmd - omega[1])
+    alpha2 = kp[2] * (r02 * ax + r12 * ay + r22 * az) + kd[2] * (r22 * w_cmd - omega[2])
+    inertia = settings[INERTIA : INERTIA + 9]
+    i0 = inertia[0] * alpha0 + inertia[1] * alpha1 + inertia[2] * alpha2
+    i1 = inertia[3] * alpha0 + inertia[4] * alpha1 + inertia[5] * alpha2
+    i2 = inertia[6] * alpha0 + inertia[7] * alpha1 + inertia[8] * alpha2
+    torque = (r00 * i0 + r01 * i1 + r02 * i2, r10 * i0 + r11 * i1 + r12 * i2, r20 * i0 + r21 * i1 + r22 * i2)
+    return force, torque
+
+
+@numba.njit
+def _stance_forces(foot_forces, stance, trunk, settings, force, torque, lhs2, rhs2, lhs4, rhs4, beta) -> int:
+    """Writes the stance feet's forces into ``foot_forces`` (12,): minus the ground reaction forces
+    of the friction-pyramid NNLS (so that tau = -J^T f). Returns the NNLS's iteration count."""
+    lhs, rhs = (lhs4, rhs4) if stance == STANCE_ALL else (lhs2, rhs2)
+    mu, weights = settings[MU], settings[WEIGHTS : WEIGHTS + 6]
+    w3, w4, w5 = weights[3], weights[4], weights[5]
+    cx, cy, cz = trunk[COM], trunk[COM + 1], trunk[COM + 2]
+    # the torque rows: (foot - com) x edge for each stance foot's four edges, weighted
+    k = 0
+    for i in range(4):
+        if not _in_stance(i, stance):
+            continue
+        a, b, c = trunk[FEET + 3 * i] - cx, trunk[FEET + 3 * i + 1] - cy, trunk[FEET + 3 * i + 2] - cz
+        col = 4 * k
+        lhs[3, col], lhs[3, col + 1], lhs[3, col + 2], lhs[3, col + 3] = (
+            w3 * b,
+            w3 * b,
+            w3 * (b - c * mu),
+            w3 * (b + c * mu),
         )
-        i0, i1, i2 = (row[0] * alpha[0] + row[1] * alpha[1] + row[2] * alpha[2] for row in self._inertia_body)
-        torque = [
-            r00 * i0 + r01 * i1 + r02 * i2,
-            r10 * i0 + r11 * i1 + r12 * i2,
-            r20 * i0 + r21 * i1 + r22 * i2,
-        ]
-        return force, torque
+        lhs[4, col], lhs[4, col + 1] = w4 * (c * mu - a), w4 * (-c * mu - a)
+        lhs[4, col + 2], lhs[4, col + 3] = w4 * -a, w4 * -a
+        lhs[5, col], lhs[5, col + 1] = w5 * -(b * mu), w5 * (b * mu)
+        lhs[5, col + 2], lhs[5, col + 3] = w5 * (a * mu), w5 * -(a * mu)
+        k += 1
+    for r in range(3):
+        rhs[r] = weights[r] * force[r]
+        rhs[3 + r] = weights[3 + r] * torque[r]
+    beta = beta[: lhs.shape[1]]
+    iterations = nnls(lhs, rhs, beta, NNLS_ITERATIONS)
+    k = 0
+    for i in range(4):
+        if not _in_stance(i, stance):
+            continue
+        b0, b1, b2, b3 = beta[4 * k], beta[4 * k + 1], beta[4 * k + 2], beta[4 * k + 3]
+        foot_forces[3 * i] = -(mu * b0 - mu * b1)
+        foot_forces[3 * i + 1] = -(mu * b2 - mu * b3)
+        foot_forces[3 * i + 2] = -(b0 + b1 + b2 + b3)
+        k += 1
+    return iterations
 
-    def _stance_forces(
-        self,
-        foot_forces: list[float],
-        stance: tuple[int, ...],
-        feet: list[list[float]],
-        com: list[float],
-        force: list[float],
-        torque: list[float],
-    ) -> None:
-        """Writes the stance feet's forces into ``foot_forces`` (12,): minus the ground reaction forces
-        of the friction-pyramid NNLS (so that tau = -J^T f)."""
-        lhs, rhs = self._problems[len(stance)]
-        mu, (w0, w1, w2, w3, w4, w5) = self.gait.mu, self._weights
-        cx, cy, cz = com
-        # the torque rows: (foot - com) x edge for each stance foot's four edges, weighted
-        row_x, row_y, row_z = [], [], []
-        for i in stance:
-            a, b, c = feet[i][0] - cx, feet[i][1] - cy, feet[i][2] - cz
-            row_x += (w3 * b, w3 * b, w3 * (b - c * mu), w3 * (b + c * mu))
-            row_y += (w4 * (c * mu - a), w4 * (-c * mu - a), w4 * -a, w4 * -a)
-            row_z += (w5 * -(b * mu), w5 * (b * mu), w5 * (a * mu), w5 * -(a * mu))
-        lhs[3:6] = (row_x, row_y, row_z)
-        rhs[:6] = (
-            w0 * force[0],
-            w1 * force[1],
-            w2 * force[2],
-            w3 * torque[0],
-            w4 * torque[1],
-            w5 * torque[2],
-        )
-        beta = _nnls(lhs, rhs)
-        for k, i in enumerate(stance):
-            b0, b1, b2, b3 = beta[4 * k : 4 * k + 4]
-            foot_forces[3 * i : 3 * i + 3] = (
-                -(mu * b0 - mu * b1),
-                -(mu * b2 - mu * b3),
-                -(b0 + b1 + b2 + b3),
-            )
 
-    def _swing_forces(
-        self,
-        foot_forces: list[float],
-        stance: tuple[int, ...],
-        feet: list[list[float]],
-        foot_velocities: list[float],
-        rot: list[float],
-        pos: list[float],
-        vel: list[float],
-        vel_cmd: tuple[float, float, float],
-        w_cmd: float,
-    ) -> None:
-        """Writes the swing feet's forces into ``foot_forces`` (12,): Raibert targets, a Cartesian PD."""
-        for i in stance:
-            self._swinging[i] = False
-        if len(stance) == 4:
-            return
-        g = self.gait
-        swing_time, kp, kd = 0.5 * g.period, g.swing_kp, g.swing_kd
-        for i in PAIR_A if stance is PAIR_B else PAIR_B:
-            leg_phase = (self._phase if i in PAIR_A else self._phase - 0.5) / 0.5  # in [0, 1)
-            foot = feet[i]
-            if not self._swinging[i]:
-                self._swinging[i] = True
-                self._liftoff[i] = foot
-            # the hip's position and velocity at touchdown, the trunk moving on the commanded twist
-            remaining = (1.0 - leg_phase) * swing_time
-            hx, hy = HIP_OFFSETS[i]
-            ox, oy = rot[0] * hx + rot[1] * hy, rot[3] * hx + rot[4] * hy
-            c, s = math.cos(w_cmd * remaining), math.sin(w_cmd * remaining)
-            ox, oy = c * ox - s * oy, s * ox + c * oy
-            hip_x, hip_y = pos[0] + vel_cmd[0] * remaining + ox, pos[1] + vel_cmd[1] * remaining + oy
-            # Raibert: the neutral point, velocity feedback and a shift out of the turn (v x w)
-            tx = hip_x + (vel_cmd[0] - w_cmd * oy) * (swing_time / 2) + g.raibert_gain * (vel[0] - vel_cmd[0])
-            ty = hip_y + (vel_cmd[1] + w_cmd * ox) * (swing_time / 2) + g.raibert_gain * (vel[1] - vel_cmd[1])
-            tx, ty = tx + g.turn_gain * vel[1] * w_cmd, ty - g.turn_gain * vel[0] * w_cmd
-            reach_x, reach_y = tx - hip_x, ty - hip_y
-            norm = math.hypot(reach_x, reach_y)
-            if norm > g.max_reach:
-                tx, ty = hip_x + reach_x * (g.max_reach / norm), hip_y + reach_y * (g.max_reach / norm)
-            # smoothstep from the liftoff point to the target on the ground, a raised cosine of
-            # swing_height on top
-            s = leg_phase * leg_phase * (3.0 - 2.0 * leg_phase)
-            ds = 6.0 * leg_phase * (1.0 - leg_phase) / swing_time
-            x0, y0, z0 = self._liftoff[i]
-            dx, dy, dz = tx - x0, ty - y0, FOOT_RADIUS - z0
-            angle = 2.0 * math.pi * leg_phase
-            lift = 0.5 * g.swing_height * (1.0 - math.cos(angle))
-            lift_vel = g.swing_height * math.pi * math.sin(angle) / swing_time
-            vx, vy, vz = foot_velocities[3 * i : 3 * i + 3]
-            cart_x = kp * (x0 + dx * s - foot[0]) + kd * (dx * ds - vx)
-            cart_y = kp * (y0 + dy * s - foot[1]) + kd * (dy * ds - vy)
-            cart_z = kp * (z0 + dz * s + lift - foot[2]) + kd * (dz * ds + lift_vel - vz)
-            foot_forces[3 * i : 3 * i + 3] = (cart_x, cart_y, cart_z)
+@numba.njit
+def _swing_forces(foot_forces, stance, trunk, memory, settings, vel_cmd, w_cmd) -> None:
+    """Writes the swing feet's forces into ``foot_forces`` (12,): Raibert targets, a Cartesian PD."""
+    for i in range(4):
+        if _in_stance(i, stance):
+            memory[SWINGING + i] = 0.0
+    if stance == STANCE_ALL:
+        return
+    rot, pos, vel = trunk[ROT:POS], trunk[POS:VEL], trunk[VEL:OMEGA]
+    period, phase = settings[PERIOD], memory[PHASE]
+    swing_time, kp, kd = 0.5 * period, settings[SWING_KP], settings[SWING_KD]
+    raibert, turn, reach = settings[RAIBERT], settings[TURN], settings[MAX_REACH]
+    for i in range(4):
+        if _in_stance(i, stance):
+            continue
+        leg_phase = (phase if _in_stance(i, STANCE_A) else phase - 0.5) / 0.5  # in [0, 1)
+        foot = trunk[FEET + 3 * i : FEET + 3 * i + 3]
+        liftoff = memory[LIFTOFF + 3 * i : LIFTOFF + 3 * i + 3]
+        if not memory[SWINGING + i]:
+            memory[SWINGING + i] = 1.0
+            liftoff[:] = foot
+        # the hip's position and velocity at touchdown, the trunk moving on the commanded twist
+        remaining = (1.0 - leg_phase) * swing_time
+        hx, hy = HIP_OFFSETS[i]
+        ox, oy = rot[0] * hx + rot[1] * hy, rot[3] * hx + rot[4] * hy
+        c, s = math.cos(w_cmd * remaining), math.sin(w_cmd * remaining)
+        ox, oy = c * ox - s * oy, s * ox + c * oy
+        hip_x, hip_y = pos[0] + vel_cmd[0] * remaining + ox, pos[1] + vel_cmd[1] * remaining + oy
+        # Raibert: the neutral point, velocity feedback and a shift out of the turn (v x w)
+        tx = hip_x + (vel_cmd[0] - w_cmd * oy) * (swing_time / 2) + raibert * (vel[0] - vel_cmd[0])
+        ty = hip_y + (vel_cmd[1] + w_cmd * ox) * (swing_time / 2) + raibert * (vel[1] - vel_cmd[1])
+        tx, ty = tx + turn * vel[1] * w_cmd, ty - turn * vel[0] * w_cmd
+        reach_x, reach_y = tx - hip_x, ty - hip_y
+        norm = math.hypot(reach_x, reach_y)
+        if norm > reach:
+            tx, ty = hip_x + reach_x * (reach / norm), hip_y + reach_y * (reach / norm)
+        # smoothstep from the liftoff point to the target on the ground, a raised cosine of
+        # swing_height on top
+        s = leg_phase * leg_phase * (3.0 - 2.0 * leg_phase)
+        ds = 6.0 * leg_phase * (1.0 - leg_phase) / swing_time
+        x0, y0, z0 = liftoff[0], liftoff[1], liftoff[2]
+        dx, dy, dz = tx - x0, ty - y0, FOOT_RADIUS - z0
+        angle = 2.0 * math.pi * leg_phase
+        lift = 0.5 * settings[SWING_HEIGHT] * (1.0 - math.cos(angle))
+        lift_vel = settings[SWING_HEIGHT] * math.pi * math.sin(angle) / swing_time
+        vx, vy, vz = trunk[FOOT_VEL + 3 * i], trunk[FOOT_VEL + 3 * i + 1], trunk[FOOT_VEL + 3 * i + 2]
+        foot_forces[3 * i] = kp * (x0 + dx * s - foot[0]) + kd * (dx * ds - vx)
+        foot_forces[3 * i + 1] = kp * (y0 + dy * s - foot[1]) + kd * (dy * ds - vy)
+        foot_forces[3 * i + 2] = kp * (z0 + dz * s + lift - foot[2]) + kd * (dz * ds + lift_vel - vz)
