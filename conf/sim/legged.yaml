@@ -9,4 +9,4 @@ output_dir: ${paths.artifacts}/sim_legged
 policies: [go1, go1_slow]   # two trots of one controller (sim.robots.go1.trot: TROT, SLOW_TROT), on their state estimate
 filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, cbf]
 trials: 4          # scenes per difficulty
-engine: serial     # the trot runs per robot, so lockstep measured 0.70-1.05x here (README, "Episodes in lockstep")
+engine: lockstep   # 1.41x the serial engine on the compiled trot (bench_lockstep.py, README "Episodes in lockstep")
