@@ -1,6 +1,6 @@
 # @package benchmark
 # The walking Go1 (sim.robots.go1: model, trot) under every planner: python -m sim.benchmark sim=legged.
-# A legged episode costs about 10x a disc one, so this is its own, smaller table (README).
+# A legged episode costs about 2x a disc one (compiled trot), so this is its own, smaller table (README).
 defaults:
   - default
   - _self_

@@ -37,8 +37,8 @@ trot holds every v in [0, 2] m/s within 0.01 m/s; in place, every |w| <= 2 rad/s
 v in [0, 1] m/s x |w| <= 2 rad/s. Transients follow the rate limits (2 m/s^2, 6 rad/s^2), and the
 trot itself makes the yaw rate wobble by about +-0.15 rad/s at the step frequency (all of these on
 the true state). Speed (``bench/bench_go1.py --policies go1 go1_true_state``, one thread, a 2-core
-x86_64, medians of three): whole episodes at 17.6x real time unfiltered and 15.4x under the CBF on
-the state estimate, 27.9x and 23.0x on the true state.
+x86_64, medians of three rounds): whole episodes at 50.5x real time unfiltered, 38.1x under the CBF
+and 23.2x under OCR on the state estimate (17.0x, 15.2x and 11.4x before the law was compiled).
 
 Two gaits of this controller are registered (``sim.robots.POLICIES``): ``TROT`` (``go1``, the
 defaults above) and ``SLOW_TROT`` (``go1_slow``): a 0.4 s cycle, the box v in [0, 0.8] m/s x
