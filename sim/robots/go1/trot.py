@@ -152,18 +152,10 @@ AGE, LIFTOFF, SWINGING, LAST_STANCE, MEMORY_SIZE = 9, 13, 25, 29, 30
 # the layout of the controller's constants (``Go1Controller._settings``)
 (PERIOD, HEIGHT, SWING_HEIGHT, MU, V_MAX, V_MIN, W_MAX, ACCEL, YAW_ACCEL, RAIBERT, TURN, LATERAL, COMPENSATE,
  MAX_REACH, SWING_KP, SWING_KD) = range(16)  # fmt: skip
-KP_POS, KD_POS, KP_ROT, KD_ROT, PLANTED_AFTER_S, DT, MASS, INERTIA, WEIGHTS, SETTINGS_SIZE = (
-    16,
-    19,
-    22,
-    25,
-    28,
-    29,
-    30,
-    31,
-    40,
-    46,
-)
+# gains (3 each), then the planted time (s), the physics step, the nominal mass, the inertia (9), the
+# wrench weights' square roots (6)
+KP_POS, KD_POS, KP_ROT, KD_ROT, PLANTED_AFTER_S, DT, MASS = 16, 19, 22, 25, 28, 29, 30
+INERTIA, WEIGHTS, SETTINGS_SIZE = 31, 40, 46
 # the stance sets the gait clock returns: the pair FL + RR, the pair FR + RL, all four feet
 STANCE_B, STANCE_A, STANCE_ALL = 0, 1, 2
 
@@ -214,6 +206,7 @@ class Go1Controller:
              self.dt, mass, *inertia.ravel(),
              *np.sqrt([1.0, 1.0, 1.0, 20.0, 20.0, 10.0]))  # square roots of the wrench weights (N, N m)
         )  # fmt: skip
+        assert len(self._settings) == SETTINGS_SIZE, "the settings' layout and their tuple disagree"
         self._model, self._data = model, data
         # rows 3i to 3i + 2: foot i's translational Jacobian; rows 12 + 3i to 14 + 3i its rotational
         # one, which only the state estimate reads (its feet roll)
