@@ -205,6 +205,9 @@ class EstimatedState:
             has the robot's start pose here; (0, 0, 0), the default, is the world's frame, which
             the benchmark's goals are given in).
         gyro_bias, accel_bias: (3,) rad/s and m/s^2, this episode's sensor biases (body frame).
+        memory: (30,) the estimate between steps (layout: ``QUAT`` ... ``ACCEL_BIAS``), which the
+            compiled step updates in place.
+        reading: the ``TrunkState`` that ``read`` fills and returns (the same object every step).
     """
 
     estimated = True
@@ -215,9 +218,10 @@ class EstimatedState:
         data = scene.data
         self.jacobians = jacobians
         s = sensors
-        gains = (s.gyro_noise, s.accel_noise, s.joint_noise, s.joint_velocity_noise, s.tilt_gain)
+        # the compiled step's constants, in the order ``_estimate`` unpacks them
         self._settings = np.array(
-            (*gains, s.velocity_gain, s.offset_gain, s.height_bandwidth, self.dt,
+            (s.gyro_noise, s.accel_noise, s.joint_noise, s.joint_velocity_noise, s.tilt_gain,
+             s.velocity_gain, s.offset_gain, s.height_bandwidth, self.dt,
              float(-scene.model.opt.gravity[2]), ROLLING_RADIUS, FOOT_RADIUS)
         )  # fmt: skip
         self._arrays = (
@@ -233,10 +237,12 @@ class EstimatedState:
 
     @property
     def gyro_bias(self) -> np.ndarray:
+        """(3,) rad/s, a view into ``memory``."""
         return self.memory[GYRO_BIAS:ACCEL_BIAS]
 
     @property
     def accel_bias(self) -> np.ndarray:
+        """(3,) m/s^2, a view into ``memory``."""
         return self.memory[ACCEL_BIAS:MEMORY_SIZE]
 
     def reset(self) -> None:
