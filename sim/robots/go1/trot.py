@@ -81,7 +81,6 @@ GRAVITY = 9.81
 HIP_OFFSETS = ((0.1881, -0.12675), (0.1881, 0.12675), (-0.1881, -0.12675), (-0.1881, 0.12675))
 # the trot's diagonal pairs (indices into LEGS): FR and RL swing in the first half of the cycle
 PAIR_A, PAIR_B = (0, 3), (1, 2)
-ALL_LEGS = (0, 1, 2, 3)
 PLANTED_AFTER = 0.3  # the fraction of a stance after which its feet stand still (the leg odometry's)
 
 
