@@ -276,7 +276,7 @@ def test_boundary_weighted_cosine_training_with_the_clearance_prior(
     trainer = objects["trainer"]
     # 4 steps: warm-up to the peak over 2, then the cosine decays it to zero at the end
     schedule = trainer.lr_scheduler_configs[0].scheduler
-    assert schedule.base_lrs[0] == pytest.approx(1e-4) and trainer.global_step == 4
+    assert schedule.base_lrs[0] == pytest.approx(2e-4) and trainer.global_step == 4
     assert [schedule.lr_lambdas[0](step) for step in range(5)] == pytest.approx([0.5, 1.0, 1.0, 0.5, 0.0])
     net = load_network(objects["best_checkpoint"]).net
     assert net.config["clearance_prior"] and net.config["robot_radius"] == 0.3

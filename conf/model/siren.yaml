@@ -15,7 +15,7 @@ net:
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
-  lr: 1.0e-4
+  lr: 2.0e-4
 grad_weight: 1.0
 boundary_weight: 4.0   # extra loss weight near V = 0 (0: the paper's plain mean)
 boundary_width: 0.3    # m
