@@ -231,6 +231,29 @@ def test_shards_of_a_joblib_multirun_merge_into_the_tables_of_one_run(compose_co
     assert len(read(tmp_path / "sharded" / "trials.csv")) == 3 * 2 * 2
 
 
+def test_a_held_out_run_from_first_trial_repeats_those_scenes_of_a_longer_run(
+    compose_config, tmp_path: Path
+) -> None:
+    """Scenes first_trial, ... of a held-out run are the same episodes as in a run from scene 0, and
+    a folder holding both ranges reports them together."""
+    overrides = ("benchmark.filters=[none,cbf]", "benchmark.difficulties=[hard]", "benchmark.planners=[PS]")
+    benchmark(smoke_benchmark(compose_config, tmp_path, tmp_path / "whole", *overrides, "benchmark.trials=3"))
+    held_out = smoke_benchmark(
+        compose_config, tmp_path, tmp_path / "held_out", *overrides, "benchmark.trials=1", "benchmark.first_trial=2"
+    )
+    assert BenchmarkSpec.from_config(held_out).scenes() == [("hard", 2)]
+    benchmark(held_out)
+    (scene,) = [p.name for p in (tmp_path / "held_out" / "trials").glob("*.csv")]
+    assert scene == "hard_0002.csv"
+    assert (tmp_path / "held_out" / "trials" / scene).read_text() == (tmp_path / "whole" / "trials" / scene).read_text()
+    summary = benchmark(
+        smoke_benchmark(compose_config, tmp_path, tmp_path / "held_out", *overrides, "benchmark.trials=2")
+    )
+    assert {s["trials"] for s in summary} == {3}  # scenes 0, 1 added beside 2
+    with pytest.raises(ValueError, match=r"benchmark.first_trial must be an integer >= 0, got -1"):
+        BenchmarkSpec.from_config(smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.first_trial=-1"))
+
+
 def test_a_shard_outside_the_shards_is_refused(compose_config, tmp_path: Path) -> None:
     cfg = smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.shards=2", "benchmark.shard=2")
     with pytest.raises(ValueError, match=r"benchmark.shard must be in \[0, 1\] \(shards 2\), got 2"):

@@ -37,6 +37,9 @@ class BenchmarkSpec:
         difficulties: names of ``sim.benchmark.conditions.DIFFICULTIES``.
         planners, policies, filters: names of their registries.
         trials: scenes per difficulty; each runs every controller and filter.
+        first_trial: the first scene's index per difficulty (scenes first_trial, ...,
+            first_trial + trials - 1): a held-out run takes scenes that no choice was made on. Like
+            the shards, not among the settings a folder stores (a folder may hold both ranges).
         timeout: s per episode.
         seed: the scenes' seed.
         workers: joblib processes.
@@ -63,6 +66,7 @@ class BenchmarkSpec:
     policies: tuple[str, ...] = ("agile", "smooth")
     filters: tuple[str, ...] = ("none", "ocr", "ocr_no_de", "ocr_no_cal", "oracle", "oracle_fixed", "cbf")
     trials: int = 8
+    first_trial: int = 0
     timeout: float = 60.0
     seed: int = 0
     workers: int = 2
@@ -91,6 +95,7 @@ class BenchmarkSpec:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"filter.objective {self.objective!r} not found; available: {OBJECTIVES}")
         check_integer("benchmark.trials", self.trials)
+        check_integer("benchmark.first_trial", self.first_trial, least=0)
         check_integer("benchmark.workers", self.workers)
         check_integer("benchmark.saved_scenes", self.saved_scenes, least=0)
         check_integer("benchmark.lockstep_scenes", self.lockstep_scenes)
@@ -134,7 +139,8 @@ class BenchmarkSpec:
 
     def scenes(self) -> list[tuple[str, int]]:
         """This job's scenes, (difficulty, trial): its shard of every difficulty's trials."""
-        every = [(difficulty, trial) for difficulty in self.difficulties for trial in range(self.trials)]
+        indices = range(self.first_trial, self.first_trial + self.trials)
+        every = [(difficulty, trial) for difficulty in self.difficulties for trial in indices]
         return every[self.shard :: self.shards]
 
     def episodes(self, condition: Condition, trial: int) -> Iterator[EpisodeSpec]:
