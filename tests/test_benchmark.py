@@ -239,19 +239,22 @@ def test_a_held_out_run_from_first_trial_repeats_those_scenes_of_a_longer_run(
     overrides = ("benchmark.filters=[none,cbf]", "benchmark.difficulties=[hard]", "benchmark.planners=[PS]")
     benchmark(smoke_benchmark(compose_config, tmp_path, tmp_path / "whole", *overrides, "benchmark.trials=3"))
     held_out = smoke_benchmark(
-        compose_config, tmp_path, tmp_path / "held_out", *overrides, "benchmark.trials=1", "benchmark.first_trial=2"
-    )
+        compose_config, tmp_path, tmp_path / "held_out", *overrides, "benchmark.trials=1",
+        "benchmark.first_trial=2",
+    )  # fmt: skip
     assert BenchmarkSpec.from_config(held_out).scenes() == [("hard", 2)]
     benchmark(held_out)
-    (scene,) = [p.name for p in (tmp_path / "held_out" / "trials").glob("*.csv")]
-    assert scene == "hard_0002.csv"
-    assert (tmp_path / "held_out" / "trials" / scene).read_text() == (tmp_path / "whole" / "trials" / scene).read_text()
+    (scene,) = (tmp_path / "held_out" / "trials").glob("*.csv")
+    assert scene.name == "hard_0002.csv"
+    assert scene.read_text() == (tmp_path / "whole" / "trials" / scene.name).read_text()
     summary = benchmark(
         smoke_benchmark(compose_config, tmp_path, tmp_path / "held_out", *overrides, "benchmark.trials=2")
     )
     assert {s["trials"] for s in summary} == {3}  # scenes 0, 1 added beside 2
     with pytest.raises(ValueError, match=r"benchmark.first_trial must be an integer >= 0, got -1"):
-        BenchmarkSpec.from_config(smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.first_trial=-1"))
+        BenchmarkSpec.from_config(
+            smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.first_trial=-1")
+        )
 
 
 def test_a_shard_outside_the_shards_is_refused(compose_config, tmp_path: Path) -> None:
