@@ -94,6 +94,10 @@ def test_heading_disturbance_aliases_beyond_pi_over_the_rollout() -> None:
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="control_period"):
         DisturbanceEstimator(0.0, LO, HI)
+    with pytest.raises(ValueError, match="rollout_time must be a positive time in s, got 0.0"):
+        DisturbanceEstimator(ETA, LO, HI, rollout_time=0.0)
+    with pytest.raises(ValueError, match="window_time must be a positive time in s, got -1"):
+        DisturbanceEstimator(ETA, LO, HI, window_time=-1)
     estimator = DisturbanceEstimator(ETA, LO, HI)
     with pytest.raises(ValueError, match=r"state must have shape \(3,\)"):
         estimator.update(np.zeros(2), None)

@@ -65,6 +65,9 @@ class DisturbanceEstimator:
     ):
         if not control_period > 0:
             raise ValueError(f"control_period must be positive (s), got {control_period}")
+        for name, value in (("rollout_time", rollout_time), ("window_time", window_time)):
+            if not value > 0:
+                raise ValueError(f"{name} must be a positive time in s, got {value}")
         if not 0 < middle_fraction <= 1:
             raise ValueError(f"middle_fraction must lie in (0, 1], got {middle_fraction}")
         self.eta = float(control_period)
