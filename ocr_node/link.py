@@ -154,14 +154,11 @@ def in_process_filter(
     box: ControlBox | None = None,
     link: type[RobotLink] = RobotLink,
     record: Path | str | None = None,
-    estimator_rollout: float = 2.0,
 ) -> NodeFilter:
     """A ``NodeFilter`` whose node (the ``ocr`` mode of the runtime filter) runs in this process on
     memq://, in message time (the episode's); ``record`` writes every message to an event log."""
     lc = lcm.LCM("memq://")
-    node = SafetyNode.from_model(
-        value_function, control_period, "ocr", objective, delta, box, estimator_rollout=estimator_rollout
-    )
+    node = SafetyNode.from_model(value_function, control_period, "ocr", objective, delta, box)
     NodeLoop(node, lc, clock=None)
     node_filter = NodeFilter(link(lc, value_function.spec.lidar), control_period, node.filter.delta)
     if record is not None:

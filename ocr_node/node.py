@@ -134,22 +134,18 @@ class SafetyNode:
         delta: float | None = None,
         box: ControlBox | None = None,
         limits: Limits | None = None,
-        estimator_rollout: float = 2.0,
     ) -> SafetyNode:
         """The node of an exported model, its filter built as the episodes build theirs.
 
         ``box`` is the twists the robot tracks (inside the model's; None: the model's), ``delta``
         overrides the calibrated level, ``mode`` and ``objective`` (an ``Objective`` or its name)
-        are ``SafetyFilter``'s, ``estimator_rollout`` (s) is the estimator's prediction horizon
-        (the paper's 2 s; the low-level policy's, ``sim.robots.PolicyKind.estimator_rollout``).
+        are ``SafetyFilter``'s.
         """
         spec = value_function.spec
         box = spec.control if box is None else box
         estimator = None  # ocr_no_de fixes the bound at zero; ocr_no_cal keeps the estimator
         if mode != "ocr_no_de":
-            estimator = DisturbanceEstimator(
-                control_period, spec.disturbance_lo, spec.disturbance_hi, rollout_time=estimator_rollout
-            )
+            estimator = DisturbanceEstimator(control_period, spec.disturbance_lo, spec.disturbance_hi)
         safety = SafetyFilter(
             value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box
         )

@@ -76,11 +76,9 @@ class Episode:
         self.lidar = MujocoLidar(self.scene, self.deployment.lidar)
         self.planner = planner.build(spec, self.deployment)
         grids = OracleGrids() if grids is None else grids
-        context = FilterContext(
-            spec, self.deployment, value_function, grids, lambda: self.scene.pose,
-            estimator_rollout=low_level.estimator_rollout,
-        )  # fmt: skip
-        self.filter = safety.build(context)
+        self.filter = safety.build(
+            FilterContext(spec, self.deployment, value_function, grids, lambda: self.scene.pose)
+        )
         self.goal = np.asarray(spec.goal, dtype=float)
         self.index = 0
         self._rng = np.random.default_rng([spec.seed, 7])

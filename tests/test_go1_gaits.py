@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -68,18 +67,6 @@ def test_an_episode_plans_and_filters_within_the_slow_trots_box() -> None:
     episode = Episode(spec)
     assert episode.deployment.control == policy_kind("go1_slow").box
     assert episode.controller.gait == SLOW_TROT
-
-
-def test_each_trot_predicts_its_disturbance_over_its_own_rollout() -> None:
-    """The slow trot's filters estimate over 3 s, every other policy's over the paper's 2 s (the
-    oracle's lattice estimator included)."""
-    for policy, rollout in (("agile", 2.0), ("go1", 2.0), ("go1_slow", 3.0)):
-        spec = EpisodeSpec(np.array([[0.0, 0.0, 0.5]]), planner="NVE", policy=policy, filter="oracle")
-        estimator = Episode(spec).filter.safety.estimator.estimator
-        assert estimator.k * estimator.eta == pytest.approx(rollout), policy
-        assert policy_kind(policy).estimator_rollout == rollout, policy
-    with pytest.raises(ValueError, match="estimator_rollout must be a positive time in s, got 0.0"):
-        replace(policy_kind("go1"), estimator_rollout=0.0)
 
 
 @pytest.mark.parametrize("policy", [*LEGGED, "go1_true_state"])

@@ -63,7 +63,6 @@ def register_node_filter(monkeypatch, record: Path | None = None, link=RobotLink
                 context.deployment.control,
                 link,
                 record,
-                context.estimator_rollout,
             )  # fmt: skip
         )
         return built[-1]
@@ -78,13 +77,12 @@ def register_node_filter(monkeypatch, record: Path | None = None, link=RobotLink
         ("agile", "paper", (0.0, 0.0, 0.0)),
         ("agile", "turn", (0.02, 0.02, 0.01)),
         ("go1", "paper", (0.0, 0.0, 0.0)),
-        ("go1_slow", "paper", (0.0, 0.0, 0.0)),  # its estimator's 3 s rollout, through the node too
     ],
 )
 def test_an_episode_through_the_node_is_the_episode_through_the_runtime(
     value_function: ValueFunction, monkeypatch, policy: str, objective: str, pose_noise: tuple
 ) -> None:
-    if policy.startswith("go1") and importlib.util.find_spec("mujoco_playground") is None:
+    if policy == "go1" and importlib.util.find_spec("mujoco_playground") is None:
         pytest.skip("the Go1 model needs `pip install --no-deps playground==0.2.0`")
     register_node_filter(monkeypatch)
     spec = EpisodeSpec(

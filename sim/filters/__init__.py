@@ -52,8 +52,6 @@ class FilterContext:
         value_function: the exported network, None without one.
         grids: the oracle's exact grids, shared by the episodes of one scene.
         true_pose: () -> (3,) the simulator's true pose now; only the oracle's factory reads it.
-        estimator_rollout: s, the estimator's prediction horizon for this robot's low-level policy
-            (``sim.robots.PolicyKind.estimator_rollout``).
     """
 
     spec: EpisodeSpec
@@ -61,7 +59,6 @@ class FilterContext:
     value_function: ValueFunction | None
     grids: OracleGrids
     true_pose: Callable[[], np.ndarray]
-    estimator_rollout: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -80,13 +77,9 @@ class FilterKind:
 
 
 def _estimator(context: FilterContext) -> DisturbanceEstimator:
-    """OCR's disturbance estimator over the contract's trained ranges, at the control rate, over the
-    low-level policy's rollout."""
+    """OCR's disturbance estimator over the contract's trained ranges, at the control rate."""
     ranges = context.deployment
-    return DisturbanceEstimator(
-        context.spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi,
-        rollout_time=context.estimator_rollout,
-    )  # fmt: skip
+    return DisturbanceEstimator(context.spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
 
 
 def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:

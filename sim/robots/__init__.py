@@ -38,9 +38,6 @@ class PolicyKind:
         articulated: whether the robot has links that its planar pose does not place (the Go1's
             legs, its trunk's height and attitude): its episodes then record the scene's
             generalized coordinates (``EpisodeResult.qpos``) for the video and the log.
-        estimator_rollout: s, the disturbance estimator's prediction horizon eta k (paper eq. 5,
-            2 s) for this policy's filters: a policy that reverses its yaw rate slowly needs a
-            longer prediction, over which its lag averages out (``go1_slow``, README).
     """
 
     build_scene: Callable[[SceneSpec], Scene]
@@ -49,11 +46,6 @@ class PolicyKind:
     obstacle_height: float
     lidar_height: float
     articulated: bool = False
-    estimator_rollout: float = 2.0
-
-    def __post_init__(self) -> None:
-        if not self.estimator_rollout > 0:
-            raise ValueError(f"estimator_rollout must be a positive time in s, got {self.estimator_rollout}")
 
     def arena(self, spec: EpisodeSpec) -> SceneSpec:
         """The scene of episode ``spec`` for this robot (its obstacles' and LiDAR's heights)."""
@@ -71,7 +63,7 @@ def _disc_tracker(name: str) -> PolicyKind:
     return PolicyKind(disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT)
 
 
-def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None, estimator_rollout: float = 2.0) -> PolicyKind:
+def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None) -> PolicyKind:
     """The Go1 driven by the trot of ``gait``, planned and filtered within the box that gait tracks,
     on the state its IMU and legs estimate with ``sensors`` (None: the simulator's true state)."""
     controller = partial(Go1Controller, gait=gait, sensors=sensors)
@@ -82,7 +74,6 @@ def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None, estimator_rollout: flo
         go1.OBSTACLE_HEIGHT,
         go1.LIDAR_HEIGHT,
         articulated=True,
-        estimator_rollout=estimator_rollout,
     )
 
 
@@ -92,9 +83,7 @@ POLICIES: dict[str, PolicyKind] = {
     # two trots of one controller with different tracking characters (sim.robots.go1.trot), each on
     # the state its IMU and legs estimate (sim.robots.go1.state); go1_true_state reads the simulator's
     "go1": _go1_trot(TROT, SensorSpec()),
-    # go1_slow reverses a 1.5 rad/s turn in 1.2 s (2.5 rad/s^2): its estimator predicts over 3 s,
-    # not 2, so that the lag is a smaller part of each prediction (README, the Go1's standoffs)
-    "go1_slow": _go1_trot(SLOW_TROT, SensorSpec(), estimator_rollout=3.0),
+    "go1_slow": _go1_trot(SLOW_TROT, SensorSpec()),
     "go1_true_state": _go1_trot(TROT, sensors=None),
 }
 
