@@ -138,7 +138,8 @@ class BenchmarkSpec:
         }
 
     def scenes(self) -> list[tuple[str, int]]:
-        """This job's scenes, (difficulty, trial): its shard of every difficulty's trials."""
+        """This job's scenes, (difficulty, trial): its shard of every difficulty's scenes
+        ``first_trial``, ..., ``first_trial + trials - 1``."""
         indices = range(self.first_trial, self.first_trial + self.trials)
         every = [(difficulty, trial) for difficulty in self.difficulties for trial in indices]
         return every[self.shard :: self.shards]
