@@ -6,6 +6,7 @@ error naming the value and the expected range before any solve starts.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -78,12 +79,20 @@ class GridSpec:
         )
 
     def spacings(self) -> np.ndarray:
-        """Node spacing per axis (3,), in m, m, rad."""
-        return np.array([c[1] - c[0] for c in self.coordinate_vectors()])
+        """Node spacing per axis (3,), in m, m, rad (read-only: made once per grid, since every
+        interpolation asks for it)."""
+        return _spacings(self)
 
     def states(self) -> np.ndarray:
         """All grid states (Nx, Ny, Ntheta, 3), float64."""
         return np.stack(np.meshgrid(*self.coordinate_vectors(), indexing="ij"), axis=-1)
+
+
+@functools.lru_cache(maxsize=16)
+def _spacings(grid: GridSpec) -> np.ndarray:
+    spacings = np.array([c[1] - c[0] for c in grid.coordinate_vectors()])
+    spacings.flags.writeable = False
+    return spacings
 
 
 @dataclass(frozen=True)

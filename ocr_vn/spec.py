@@ -11,6 +11,7 @@ JSON form, with a version number; a mismatch is one ``SpecMismatchError`` naming
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
@@ -30,6 +31,14 @@ class SpecError(ValueError):
 
 class SpecMismatchError(ValueError):
     """Two stages that disagree on the contract; the message names every differing field."""
+
+
+@functools.lru_cache(maxsize=8)
+def _bearings(num_rays: int) -> np.ndarray:
+    """``LidarSpec.bearings``, made once per ray count (a control step asks for it several times)."""
+    bearings = np.linspace(-np.pi, np.pi, num_rays, endpoint=False)
+    bearings.flags.writeable = False
+    return bearings
 
 
 @dataclass(frozen=True)
@@ -64,8 +73,8 @@ class LidarSpec:
         object.__setattr__(self, "mounting_offset", tuple(float(v) for v in self.mounting_offset))
 
     def bearings(self) -> np.ndarray:
-        """Ray bearings relative to the heading (num_rays,), rad."""
-        return np.linspace(-np.pi, np.pi, self.num_rays, endpoint=False)
+        """Ray bearings relative to the heading (num_rays,), rad (read-only: one array per ray count)."""
+        return _bearings(self.num_rays)
 
     def sensor_positions(self, poses: np.ndarray) -> np.ndarray:
         """Sensor positions (..., 2) of robot poses (..., 3)."""

@@ -29,13 +29,15 @@ class MujocoLidar:
         self._groups[OBSTACLE_GROUP] = 1
         self._ids = np.zeros(spec.num_rays, dtype=np.int32)
         self._dist = np.zeros(spec.num_rays, dtype=np.float64)
+        self._directions = np.zeros((spec.num_rays, 3))  # flat rays: z stays 0
 
     def scan(self, pose: np.ndarray | None = None) -> np.ndarray:
         """(num_rays,) ranges in m from ``pose`` (default: the robot's true pose)."""
         pose = self.scene.pose if pose is None else np.asarray(pose, dtype=np.float64)
         sensor = self.spec.sensor_positions(pose)
         angles = pose[2] + self.spec.bearings()
-        directions = np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
+        directions = self._directions
+        directions[:, 0], directions[:, 1] = np.cos(angles), np.sin(angles)
         origin = np.array([sensor[0], sensor[1], self.scene.lidar_height])
         mujoco.mj_multiRay(
             self.scene.model, self.scene.data, origin, directions.ravel(), self._groups, True,

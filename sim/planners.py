@@ -23,6 +23,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ocr_vn.spec import ControlBox, DeploymentSpec, LidarSpec
@@ -184,6 +185,7 @@ class PredictiveSampling:
         # seeded at the centre of the control range, then warm-started with the best sequence
         self.best = np.repeat((self._lo + self._hi)[:, 0] / 2, steps, axis=1)[..., None]  # (2, steps, 1)
         self.replan_every, self._calls = replan_every, 0
+        self._mapped = b""  # the (pose, scan) last mapped: a scan outlives replans (10 Hz to 17 Hz)
 
     def rollout_cost(self, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Cost (N,) of control sequences, speeds ``v`` and turn rates ``w`` (steps, N), from
@@ -191,7 +193,10 @@ class PredictiveSampling:
         ``collision_cost`` per step in a blocked cell.
 
         The rollout runs in the controls' float type; the cost is float64, so that the collision
-        count and the distance stay apart (1e9 + 50 m is not representable in float32)."""
+        count and the distance stay apart (1e9 + 50 m is not representable in float32). The
+        headings' cosines and sines are numpy's; the rest runs in one compiled pass
+        (``_unicycle_cost``) with the same floating-point operations in the same order as the
+        array code it replaced, so the plans are unchanged bit for bit."""
         real = v.dtype.type
         dt, x0, y0, theta0 = (real(value) for value in (self.step_time, *pose))
         turned = cumulative_sum(w)
@@ -199,22 +204,22 @@ class PredictiveSampling:
         heading[0] = theta0
         np.multiply(turned[:-1], dt, out=heading[1:])
         heading[1:] += theta0
-        step = v * dt
-        x = cumulative_sum(step * np.cos(heading))
-        x += x0
-        y = cumulative_sum(step * np.sin(heading))
-        y += y0
-        dx, dy = x - real(self.goal[0]), y - real(self.goal[1])
-        distance = np.sqrt(dx * dx + dy * dy).sum(axis=0).astype(np.float64)
-        collisions = self.map.occupied_xy(x, y).sum(axis=0)
-        return distance + self.collision_cost * collisions
+        grid = self.map
+        return _unicycle_cost(
+            v, np.cos(heading), np.sin(heading), dt, x0, y0, real(self.goal[0]), real(self.goal[1]),
+            real(grid.lo[0]), real(grid.lo[1]), real(1 / grid.resolution), grid._padded, self.collision_cost,
+        )  # fmt: skip
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
         """The plan's first twist (2,) from the pose estimate (3,) now; ``scan`` is mapped at the
         pose it was taken at, ``scan_pose`` (3,) (None: at ``pose``, a scan taken now)."""
         self._calls += 1
         if (self._calls - 1) % self.replan_every == 0:
-            self.map.add_scan(pose if scan_pose is None else scan_pose, scan, self.lidar)
+            origin = pose if scan_pose is None else scan_pose
+            mapped = np.asarray(origin, dtype=float).tobytes() + np.asarray(scan, dtype=float).tobytes()
+            if mapped != self._mapped:  # marking is idempotent: the same scan again changes nothing
+                self.map.add_scan(origin, scan, self.lidar)
+                self._mapped = mapped
             warm = np.concatenate([self.best[:, 1:], self.best[:, -1:]], axis=1)  # (2, steps, 1)
             candidates = standard_normal_planes(self.rng, (self.steps, self.samples))
             candidates *= self._spread
@@ -225,6 +230,51 @@ class PredictiveSampling:
             self.best = candidates[..., best : best + 1].copy()
         # the first control of the plan (held between replans), in float64 and inside the box
         return np.clip(self.best[:, 0, 0].astype(float), self.box.lo, self.box.hi)
+
+
+@numba.njit(cache=True, inline="always")
+def _floor(value: float) -> int:
+    """floor(value) as an integer, inline (numba's ``math.floor`` calls the C library's, which
+    keeps the loop around it from vectorising)."""
+    whole = np.int64(value)  # towards zero
+    return whole - (value < whole)
+
+
+@numba.njit(cache=True)
+def _unicycle_cost(
+    v: np.ndarray, cos: np.ndarray, sin: np.ndarray, dt: float, x0: float, y0: float, gx: float, gy: float,
+    lo_x: float, lo_y: float, per_cell: float, padded: np.ndarray, collision_cost: float,
+) -> np.ndarray:  # fmt: skip
+    """``PredictiveSampling.rollout_cost`` after the headings: cost (N,) float64 of speeds ``v`` and
+    headings' ``cos``, ``sin`` (steps, N), every operation in their float type, in the order of the
+    array code (cumulative sums row by row, the start added after, the distance summed over time in
+    float32, map cells by ``OccupancyGrid.occupied_xy``'s floor, shift and clip)."""
+    steps, samples = v.shape
+    last_x, last_y = padded.shape[0] - 1, padded.shape[1] - 1
+    columns = padded.shape[1]
+    cells = padded.ravel()
+    sum_x, sum_y, distance = np.zeros_like(v[0]), np.zeros_like(v[0]), np.zeros_like(v[0])
+    cell = np.empty(samples, dtype=np.int64)
+    hits = np.zeros(samples, dtype=np.int64)
+    for i in range(steps):  # time outside, samples inside: the inner loops run along memory
+        for j in range(samples):  # the arithmetic (no lookups: it vectorises)
+            step = v[i, j] * dt
+            # row 0 of a cumulative sum is the value itself (0 + a == a, so the sums start at zero)
+            sum_x[j] += step * cos[i, j]
+            sum_y[j] += step * sin[i, j]
+            x, y = sum_x[j] + x0, sum_y[j] + y0
+            dx, dy = x - gx, y - gy
+            distance[j] += np.sqrt(dx * dx + dy * dy)
+            # floor, shift by the border, clip: on whole numbers, occupied_xy's float32 steps
+            cx = min(max(_floor((x - lo_x) * per_cell) + 1, 0), last_x)
+            cy = min(max(_floor((y - lo_y) * per_cell) + 1, 0), last_y)
+            cell[j] = cx * columns + cy
+        for j in range(samples):
+            hits[j] += cells[cell[j]]
+    cost = np.empty(samples)
+    for j in range(samples):
+        cost[j] = np.float64(distance[j]) + collision_cost * hits[j]
+    return cost
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,11 @@ def test_the_grid_of_a_scene_is_solved_once_for_every_episode(tmp_path: Path) ->
     second = run_episode(EpisodeSpec(PILLAR, planner="NVE", filter="oracle_fixed", timeout=3.0), grids=again)
     assert (again.solves, again.loads) == (0, 1)
     np.testing.assert_array_equal(first.poses, second.poses)
+    # another bound of the scene is another grid, solved once however often it is asked for
+    fixed = grids.field(PILLAR, np.array([0.3, 0.5]), ControlBox(), 0.3)
+    calm = grids.field(PILLAR, np.zeros(2), ControlBox(), 0.3)
+    assert grids.solves == 2 and (calm[..., 0] > fixed[..., 0]).any()
+    assert grids.field(PILLAR, np.zeros(2), ControlBox(), 0.3) is calm and grids.solves == 2
     # a different problem is a different key
     key = grids.key(PILLAR, np.array([0.3, 0.5]), ControlBox(), 0.3)
     assert key != grids.key(PILLAR + 1e-9, np.array([0.3, 0.5]), ControlBox(), 0.3)

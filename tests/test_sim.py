@@ -193,6 +193,50 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
     assert planner(np.zeros(3), np.full(100, 10.0)).shape == (2,)
 
 
+def _array_rollout_cost(planner: PredictiveSampling, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The rollout cost as float32 array code: the definition the compiled pass must reproduce."""
+    real = np.float32
+    dt, x0, y0, theta0 = (real(value) for value in (planner.step_time, *pose))
+    heading = np.concatenate([np.zeros((1, v.shape[1]), real), np.cumsum(w, axis=0)[:-1] * dt]) + theta0
+    x = np.cumsum(v * dt * np.cos(heading), axis=0) + x0
+    y = np.cumsum(v * dt * np.sin(heading), axis=0) + y0
+    dx, dy = x - real(planner.goal[0]), y - real(planner.goal[1])
+    distance = np.sqrt(dx * dx + dy * dy).sum(axis=0).astype(np.float64)
+    return distance + planner.collision_cost * planner.map.occupied_xy(x, y).sum(axis=0)
+
+
+def test_predictive_sampling_costs_equal_the_array_code_bit_for_bit() -> None:
+    """The compiled rollout keeps every float32 operation and its order (so plans, and the
+    benchmark's trials, do not change with it), on rollouts that cross blocked cells and leave the
+    map on every side."""
+    rng, lidar = np.random.default_rng(3), LidarSpec()
+    planner = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=400)
+    for _ in range(5):
+        pose = np.array([*rng.uniform(-6.5, 6.5, 2), rng.uniform(-np.pi, np.pi)])
+        planner.map.add_scan(pose, rng.uniform(0.5, 12.0, lidar.num_rays).clip(0.2, 10.0), lidar)
+    assert planner.map.blocked.any()
+    for scale in (1.0, 4.0):  # 4x the box's speeds leaves the map within the horizon
+        v = rng.uniform(0.0, 2.0 * scale, (20, 400)).astype(np.float32)
+        w = rng.uniform(-2.0, 2.0, (20, 400)).astype(np.float32)
+        pose = np.array([*rng.uniform(-6.0, 6.0, 2), rng.uniform(-np.pi, np.pi)])
+        cost = planner.rollout_cost(pose, v, w)
+        assert cost.dtype == np.float64
+        assert (cost >= planner.collision_cost).any() and (cost < planner.collision_cost).any()
+        assert np.array_equal(cost, _array_rollout_cost(planner, pose, v, w))
+
+
+def test_predictive_sampling_maps_a_scan_again_only_from_another_pose() -> None:
+    lidar, obstacles = LidarSpec(), np.array([[3.0, 0.0, 0.3]])
+    scan = render_scan(np.zeros(3), obstacles, lidar)
+    planner = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=50, replan_every=1)
+    planner(np.zeros(3), scan, np.zeros(3))
+    once = planner.map.blocked.copy()
+    planner(np.array([0.1, 0.0, 0.0]), scan, np.zeros(3))  # the same scan at the next replan
+    assert np.array_equal(planner.map.blocked, once)
+    planner(np.zeros(3), scan, np.array([0.0, 0.0, 0.5]))  # the same ranges, read at another heading
+    assert (planner.map.blocked & ~once).any()
+
+
 def _phantom_cells(grid: OccupancyGrid, obstacles: np.ndarray, inflation: float) -> int:
     """Blocked cells whose centre lies farther from every obstacle than a true hit could mark:
     the inflation plus half a cell's diagonal."""

@@ -62,6 +62,7 @@ class OracleGrids:
         self.solver = SolverSpec() if solver is None else solver
         self.solves, self.loads = 0, 0
         self._fields: dict[str, np.ndarray] = {}
+        self._keys: dict[tuple, str] = {}  # (obstacles, bound, controls, radius) -> key: a step asks again
 
     def problem(self, controls: ControlBox, robot_radius: float) -> dict:
         """Everything but the obstacles and the bound that a value grid depends on (JSON-ready)."""
@@ -97,7 +98,10 @@ class OracleGrids:
         """
         obstacles = np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)
         bound = np.asarray(bound, dtype=np.float64)
-        key = self.key(obstacles, bound, controls, robot_radius)
+        asked = (obstacles.tobytes(), bound.tobytes(), controls, float(robot_radius))
+        key = self._keys.get(asked)
+        if key is None:
+            key = self._keys[asked] = self.key(obstacles, bound, controls, robot_radius)
         if key not in self._fields:
             problem = self.problem(controls, robot_radius)
             path = None if self.folder is None else self.folder / f"{key}.npz"
