@@ -193,7 +193,9 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
     assert planner(np.zeros(3), np.full(100, 10.0)).shape == (2,)
 
 
-def _array_rollout_cost(planner: PredictiveSampling, pose: np.ndarray, v: np.ndarray, w: np.ndarray) -> np.ndarray:
+def _array_rollout_cost(
+    planner: PredictiveSampling, pose: np.ndarray, v: np.ndarray, w: np.ndarray
+) -> np.ndarray:
     """The rollout cost as float32 array code: the definition the compiled pass must reproduce."""
     real = np.float32
     dt, x0, y0, theta0 = (real(value) for value in (planner.step_time, *pose))
