@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import sim.benchmark.runner
+import sim.filters.grids
 from ocr_vn.utils import wilson_interval
 from sim.benchmark.conditions import trial_condition
 from sim.benchmark.replay import SEVERITY, replay
@@ -159,6 +160,29 @@ def test_a_killed_lockstep_batch_keeps_the_scenes_it_finished(
     benchmark(cfg)
     assert len(episode_counter) == 2 * 3 + 3  # the rerun ran the unfinished scene alone
     assert {s.seed for s in episode_counter[6:]} == {1 - int(finished[-5])}
+
+
+def test_benchmark_folders_share_the_oracles_grids(
+    compose_config, exported_smoke: Path, tmp_path: Path, monkeypatch
+) -> None:
+    """The grids do not depend on the model or the folder: a second benchmark, into another
+    folder, reads every grid the first solved and solves none."""
+    shared, first, second = tmp_path / "oracle", tmp_path / "first", tmp_path / "second"
+    overrides = ["benchmark.filters=[oracle_fixed]", f"benchmark.oracle_dir={shared}"]
+    benchmark(smoke_benchmark(compose_config, exported_smoke, first, *overrides))
+    solved = sorted(p.name for p in shared.glob("*.npz"))
+    assert len(solved) == 2  # one scene each, at the fixed bound
+
+    def no_solve(*args, **kwargs):
+        raise AssertionError("a grid on disk was solved again")
+
+    monkeypatch.setattr(sim.filters.grids, "_solver", no_solve)
+    benchmark(smoke_benchmark(compose_config, exported_smoke, second, *overrides))
+    assert sorted(p.name for p in shared.glob("*.npz")) == solved
+    assert not (first / "oracle").exists() and not (second / "oracle").exists()
+    assert (second / "trials.csv").read_text() == (first / "trials.csv").read_text()
+    default = BenchmarkSpec.from_config(smoke_benchmark(compose_config, exported_smoke, second))
+    assert default.oracle_folder == exported_smoke / "oracle"
 
 
 def test_scenes_are_a_pure_function_of_seed_difficulty_and_index() -> None:

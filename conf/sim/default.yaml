@@ -2,6 +2,7 @@
 # The benchmark's settings (sim.benchmark.spec.BenchmarkSpec); experiment files override benchmark.*.
 onnx: ${paths.artifacts}/export/ocr_vn.onnx
 output_dir: ${paths.artifacts}/sim
+oracle_dir: ${paths.artifacts}/oracle  # the oracle's exact grids, named by problem: every benchmark shares them
 difficulties: [easy, medium, hard]
 planners: [PS, NVE, HMN]
 policies: [agile, smooth]

@@ -5,7 +5,9 @@ Layout of the benchmark folder:
 - ``settings.json``: ``BenchmarkSpec.stored()`` of the run that made the trials.
 - ``trials/<difficulty>_<iiii>.csv``: one row per episode of one scene (``TRIAL_FIELDS``).
 - ``trajectories/<difficulty>_<iiii>.npz``: the saved scenes' episodes (``write_trajectories``).
-- ``oracle/<key>.npz``: the oracle's exact grids (``sim.filters.grids``).
+- ``oracle/<key>.npz``: the oracle's exact grids (``sim.filters.grids``), unless
+  ``benchmark.oracle_dir`` keeps them elsewhere (by default ``artifacts/oracle``, shared by every
+  benchmark folder).
 - ``trials.csv``, ``summary.csv``, ``calibration_levels.json``: the aggregation's inputs to the
   report; ``report.md`` and the figures.
 

@@ -6,8 +6,8 @@ one scene (``sim.benchmark.conditions``), shared by every controller and filter.
 task runs every episode of its scene (with ``benchmark.engine=lockstep``, the default, one task
 runs a batch of ``lockstep_scenes`` scenes whose episodes advance together,
 ``sim.benchmark.lockstep``, with the same trials as the serial engine bit for bit), sharing the
-oracle's exact grids (cached under ``oracle/``), saves the trajectories of the first
-``saved_scenes`` scenes and writes ``trials/<difficulty>_<i>.csv`` last (in lockstep, as soon as
+oracle's exact grids (kept in ``oracle_dir``, which every benchmark shares), saves the trajectories
+of the first ``saved_scenes`` scenes and writes ``trials/<difficulty>_<i>.csv`` last (in lockstep, as soon as
 the scene's last episode ends), so a rerun runs only the scenes without one and never
 duplicates one. The aggregation reads every scene file in the folder and writes ``trials.csv``,
 ``summary.csv`` and the calibrated levels, and ``sim.benchmark.report`` turns what is on disk into
@@ -67,10 +67,9 @@ def _row(difficulty: str, trial: int, spec: EpisodeSpec, result: EpisodeResult) 
 
 def run_scene(settings: BenchmarkSpec, difficulty: str, trial: int) -> Path:
     """Every episode of one scene, one after another; writes the scene's files (``write_scene``)."""
-    out = Path(settings.output_dir)
     condition = trial_condition(settings.seed, difficulty, trial)
     value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
-    grids = OracleGrids(out / "oracle")
+    grids = OracleGrids(settings.oracle_folder)
     specs = list(settings.episodes(condition, trial))
     results = [run_episode(spec, value_function, grids) for spec in specs]
     return write_scene(settings, difficulty, trial, condition, specs, results)
@@ -79,7 +78,6 @@ def run_scene(settings: BenchmarkSpec, difficulty: str, trial: int) -> Path:
 def run_scenes_in_lockstep(settings: BenchmarkSpec, scenes: list[tuple[str, int]]) -> list[Path]:
     """Every episode of ``scenes`` (difficulty, trial) in lockstep (``sim.benchmark.lockstep``);
     each scene's files are written as soon as its last episode ends, so a killed run keeps them."""
-    out = Path(settings.output_dir)
     value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
     conditions = {scene: trial_condition(settings.seed, *scene) for scene in scenes}
     specs, owners = [], []
@@ -90,7 +88,7 @@ def run_scenes_in_lockstep(settings: BenchmarkSpec, scenes: list[tuple[str, int]
     pending = Counter(owners)
     finished: dict[tuple[str, int], dict[int, EpisodeResult]] = {scene: {} for scene in scenes}
     written = []
-    for index, result in lockstep_results(specs, value_function, OracleGrids(out / "oracle")):
+    for index, result in lockstep_results(specs, value_function, OracleGrids(settings.oracle_folder)):
         scene = owners[index]
         finished[scene][index] = result
         pending[scene] -= 1

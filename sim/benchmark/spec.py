@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 from omegaconf import OmegaConf
@@ -33,7 +34,10 @@ class BenchmarkSpec:
 
     Attributes:
         onnx: the exported model (read when a filter needs it).
-        output_dir: the benchmark's folder (trials, oracle grids, trajectories, report).
+        output_dir: the benchmark's folder (trials, trajectories, report).
+        oracle_dir: where the oracle's exact grids are kept. A grid's file is named by the problem it
+            solves (``sim.filters.grids``) and no model enters it, so benchmarks of any folder and any
+            model share one: a rerun after retraining solves none. None: ``<output_dir>/oracle``.
         difficulties: names of ``sim.benchmark.conditions.DIFFICULTIES``.
         planners, policies, filters: names of their registries.
         trials: scenes per difficulty; each runs every controller and filter.
@@ -61,6 +65,7 @@ class BenchmarkSpec:
 
     onnx: str
     output_dir: str
+    oracle_dir: str | None = None
     difficulties: tuple[str, ...] = tuple(DIFFICULTIES)
     planners: tuple[str, ...] = ("PS", "NVE", "HMN")
     policies: tuple[str, ...] = ("agile", "smooth")
@@ -122,6 +127,11 @@ class BenchmarkSpec:
         node = cfg["benchmark"]
         values = dict(OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
         return cls(**values, objective=str(cfg["filter"]["objective"]))
+
+    @property
+    def oracle_folder(self) -> Path:
+        """The folder of the oracle's grids (``oracle_dir``, or ``<output_dir>/oracle``)."""
+        return Path(self.output_dir) / "oracle" if self.oracle_dir is None else Path(self.oracle_dir)
 
     @property
     def needs_model(self) -> bool:
