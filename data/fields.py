@@ -7,6 +7,9 @@ trilinear interpolation returns V and grad V together.
 
 from __future__ import annotations
 
+import functools
+
+import numba
 import numpy as np
 
 from data.settings import GridSpec
@@ -44,7 +47,8 @@ def interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.nda
     """Trilinear interpolation of a (Nx, Ny, Ntheta, C) field at states (..., 3).
 
     Periodic axes wrap; on the others the states must be in bounds (see ``in_bounds``), or a
-    ValueError names the first one that is not.
+    ValueError names the first one that is not. The weights are float32, multiplied out per corner
+    and summed corner by corner in float32 (``_trilinear``).
 
     Returns:
         (..., C) float32.
@@ -54,28 +58,48 @@ def interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.nda
     if not np.all(inside):
         bad = states[~inside][0]
         raise ValueError(f"state {bad.tolist()} lies outside the grid [{grid.lo}, {grid.hi}]")
-    shape, spacings = grid.shape, grid.spacings()
-    corners_index, corners_weight = [], []
-    for axis in range(3):
-        position = (states[..., axis] - grid.lo[axis]) / spacings[axis]
-        if axis in grid.periodic_dims:
+    flat = np.ascontiguousarray(field, dtype=np.float32).reshape(-1, field.shape[-1])
+    out = _trilinear(flat, *_lattice(grid), states.reshape(-1, 3))
+    return out.reshape(states.shape[:-1] + (field.shape[-1],))
+
+
+@functools.lru_cache(maxsize=16)
+def _lattice(grid: GridSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``_trilinear``'s description of ``grid``: shape, lo, spacings and which axes are periodic."""
+    periodic = np.array([axis in grid.periodic_dims for axis in range(3)])
+    return np.array(grid.shape), np.array(grid.lo), np.array(grid.spacings()), periodic
+
+
+@numba.njit(cache=True)
+def _trilinear(
+    flat: np.ndarray, shape: np.ndarray, lo: np.ndarray, spacings: np.ndarray, periodic: np.ndarray,
+    states: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """``interpolate`` of the field ``flat`` (Nx Ny Ntheta, C) at in-bounds ``states`` (N, 3): (N, C)."""
+    one = np.float32(1.0)
+    out = np.zeros((len(states), flat.shape[1]), dtype=np.float32)
+    index = np.empty((3, 2), dtype=np.int64)
+    weight = np.empty((3, 2), dtype=np.float32)
+    for n in range(len(states)):
+        for axis in range(3):
+            position = (states[n, axis] - lo[axis]) / spacings[axis]
             lower = np.floor(position)
-            i0 = lower.astype(np.int64) % shape[axis]
-            i1 = (i0 + 1) % shape[axis]
-        else:
-            lower = np.clip(np.floor(position), 0, shape[axis] - 2)
-            i0 = lower.astype(np.int64)
-            i1 = i0 + 1
-        weight = (position - lower).astype(np.float32)
-        corners_index.append((i0, i1))
-        corners_weight.append((1 - weight, weight))
-    flat = field.reshape(-1, field.shape[-1])
-    out = np.zeros(states.shape[:-1] + (field.shape[-1],), dtype=np.float32)
-    for a in (0, 1):
-        for b in (0, 1):
-            base = (corners_index[0][a] * shape[1] + corners_index[1][b]) * shape[2]
-            wab = corners_weight[0][a] * corners_weight[1][b]
-            for c in (0, 1):
-                w = wab * corners_weight[2][c]
-                out += w[..., None] * flat[base + corners_index[2][c]]
+            if periodic[axis]:
+                index[axis, 0] = np.int64(lower) % shape[axis]
+                index[axis, 1] = (index[axis, 0] + 1) % shape[axis]
+            else:
+                lower = min(max(lower, 0.0), shape[axis] - 2.0)
+                index[axis, 0] = np.int64(lower)
+                index[axis, 1] = index[axis, 0] + 1
+            weight[axis, 1] = np.float32(position - lower)
+            weight[axis, 0] = one - weight[axis, 1]
+        for a in range(2):
+            for b in range(2):
+                base = (index[0, a] * shape[1] + index[1, b]) * shape[2]
+                wab = weight[0, a] * weight[1, b]
+                for c in range(2):
+                    w = wab * weight[2, c]
+                    row = base + index[2, c]
+                    for k in range(flat.shape[1]):
+                        out[n, k] += w * flat[row, k]
     return out

@@ -62,3 +62,39 @@ def test_out_of_bounds_states_are_refused() -> None:
     field = np.zeros(GRID.shape + (1,), dtype=np.float32)
     with pytest.raises(ValueError, match="outside the grid"):
         interpolate(field, GRID, states)
+
+
+def _array_interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.ndarray:
+    """Trilinear interpolation as float32 array code: the definition the compiled loop keeps."""
+    index, weights = [], []
+    for axis in range(3):
+        position = (states[:, axis] - grid.lo[axis]) / grid.spacings()[axis]
+        lower = np.floor(position)
+        if axis not in grid.periodic_dims:
+            lower = np.clip(lower, 0, grid.shape[axis] - 2)
+        i0 = lower.astype(np.int64) % grid.shape[axis]
+        weight = (position - lower).astype(np.float32)
+        index.append((i0, (i0 + 1) % grid.shape[axis]))
+        weights.append((1 - weight, weight))
+    out = np.zeros((len(states), field.shape[-1]), dtype=np.float32)
+    for a in (0, 1):
+        for b in (0, 1):
+            for c in (0, 1):
+                w = weights[0][a] * weights[1][b] * weights[2][c]
+                out += w[:, None] * field[index[0][a], index[1][b], index[2][c]]
+    return out
+
+
+def test_interpolation_equals_the_float32_formula_bit_for_bit() -> None:
+    """Every corner's float32 weight and sum, in order (the oracle's values do not change with the
+    compiled loop), on states that reach every edge and wrap in theta."""
+    rng = np.random.default_rng(4)
+    field = rng.normal(size=(*GRID.shape, 4)).astype(np.float32)
+    states = np.stack(
+        [rng.uniform(GRID.lo[i], GRID.hi[i], 5000) for i in (0, 1)] + [rng.uniform(-10.0, 10.0, 5000)],
+        axis=-1,
+    )
+    states[:50, 0], states[50:100, 1], states[100:150, 2] = GRID.hi[0], GRID.lo[1], np.pi
+    out = interpolate(field, GRID, states.reshape(50, 100, 3))
+    assert out.shape == (50, 100, 4) and out.dtype == np.float32
+    assert np.array_equal(out.reshape(-1, 4), _array_interpolate(field, GRID, states))
