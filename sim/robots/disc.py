@@ -24,9 +24,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
+import numba
 import numpy as np
 
 from ocr_vn.utils import wrap_angle
+from sim import native
 from sim.arena import DISC_HEIGHT, OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
 
 DISC_MASS = 12.0  # kg, the disc robot's nominal mass (about a Go1's)
@@ -190,6 +192,19 @@ class Tracker:
         self._inertia = DISC_MASS * scene.spec.robot_radius**2 / 2
         # views of the state and controls (MjData's buffers stay put): a third of an attribute's cost
         self._qpos, self._qvel, self._ctrl = scene.data.qpos, scene.data.qvel, scene.data.ctrl
+        # for the compiled substeps of step_many: the buffers' addresses and the force law's constants
+        if (scene.model.nq, scene.model.nv, scene.model.nu) != (3, 3, 3):
+            raise ValueError(
+                f"a disc scene has 3 planar joints and 3 motors, got nq, nv, nu "
+                f"{scene.model.nq}, {scene.model.nv}, {scene.model.nu}"
+            )
+        self._native = native.addresses(scene.model, scene.data, "qpos", "qvel", "ctrl")
+        self._law = (
+            self._mass * self.spec.gain,
+            self._inertia * self.spec.yaw_gain,
+            self._force_limit,
+            self._torque_limit,
+        )
 
     pose_estimate = None  # the disc has no state estimator: the episode reads its true pose
 
@@ -223,52 +238,48 @@ class Tracker:
     def step_many(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
         """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
 
-        The force law runs once for all robots per substep (each scene then takes its own
-        ``mj_step``), with ``step``'s floating-point operations per robot, so each robot moves
-        exactly as ``step`` moves it (``tests/test_lockstep.py``). One robot alone takes ``step``:
-        its scalar operations cost half of the array path's overhead at one row.
+        The command filter runs here; the substeps of every robot then run in one compiled loop
+        (``_follow``) with ``step``'s floating-point operations in its order and MuJoCo's own C
+        ``mj_step``, so each robot moves exactly as ``step`` moves it (``tests/test_lockstep.py``).
         """
-        groups: dict[int, list[int]] = {}
-        for i, tracker in enumerate(trackers):
-            groups.setdefault(tracker.substeps, []).append(i)
         twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
-        for substeps, members in groups.items():
-            if len(members) == 1:
-                trackers[members[0]].step(twists[members[0]])
+        for tracker, twist in zip(trackers, twists, strict=True):
+            if tracker.spec.lag > 0:
+                alpha = tracker.control_period / (tracker.spec.lag + tracker.control_period)
+                tracker._command = tracker._command + alpha * (twist - tracker._command)
             else:
-                _follow([trackers[i] for i in members], twists[members], substeps)
+                tracker._command = twist.copy()
+        _follow(
+            np.array([t._native for t in trackers], dtype=np.intp),
+            np.array([(*t._command, *t._law) for t in trackers]),
+            np.array([t.substeps for t in trackers], dtype=np.intp),
+            native.STEP,
+            native.FORWARD,
+        )
 
 
-def _follow(trackers: list[Tracker], twists: np.ndarray, substeps: int) -> None:
-    """``Tracker.step_many`` for trackers of ``substeps`` physics steps per control period."""
-    for tracker, twist in zip(trackers, twists, strict=True):
-        if tracker.spec.lag > 0:
-            alpha = tracker.control_period / (tracker.spec.lag + tracker.control_period)
-            tracker._command = tracker._command + alpha * (twist - tracker._command)
-        else:
-            tracker._command = twist.copy()
-    commands = np.array([t._command for t in trackers])
-    v, w = commands[:, 0], commands[:, 1]
-    force_gain = np.array([t._mass * t.spec.gain for t in trackers])
-    torque_gain = np.array([t._inertia * t.spec.yaw_gain for t in trackers])
-    force_limit = np.array([t._force_limit for t in trackers])
-    torque_limit = np.array([t._torque_limit for t in trackers])
-    scenes = [(t.scene.model, t.scene.data, t._ctrl) for t in trackers]
-    states = [(t._qpos, t._qvel) for t in trackers]
-    for _ in range(substeps):
-        state = np.array([(qpos[2], qvel[0], qvel[1], qvel[2]) for qpos, qvel in states]).T
-        yaw, vx, vy, yaw_rate = state
-        # force = gain (v (cos, sin) - velocity), scaled back to the limit where it exceeds it
-        fx, fy = force_gain * (v * np.cos(yaw) - vx), force_gain * (v * np.sin(yaw) - vy)
-        norm = np.hypot(fx, fy)
-        scale = np.divide(force_limit, norm, out=np.ones(len(norm)), where=norm > force_limit)
-        fx, fy = fx * scale, fy * scale
-        torque = np.clip(torque_gain * (w - yaw_rate), -torque_limit, torque_limit)
-        for (model, data, ctrl), control in zip(
-            scenes, zip(fx.tolist(), fy.tolist(), torque.tolist(), strict=True), strict=True
-        ):
-            ctrl[:] = control
-            mujoco.mj_step(model, data)
-    # contacts after mj_step describe the state before integration; refresh them
-    for model, data, _ in scenes:
-        mujoco.mj_forward(model, data)
+@numba.njit(cache=True)
+def _follow(robots: np.ndarray, laws: np.ndarray, substeps: np.ndarray, step: int, forward: int) -> None:
+    """``Tracker.step_many``'s physics: for robot k, ``robots[k]`` holds the addresses of its model,
+    data, qpos, qvel and ctrl (``sim.native.addresses``), ``laws[k]`` its command (v, w), force and
+    torque gains and limits, ``substeps[k]`` its physics steps per control period."""
+    for k in range(len(robots)):
+        model, data = robots[k, 0], robots[k, 1]
+        qpos, qvel, ctrl = (
+            native.doubles(robots[k, 2], 3),
+            native.doubles(robots[k, 3], 3),
+            native.doubles(robots[k, 4], 3),
+        )
+        v, w, force_gain, torque_gain, force_limit, torque_limit = laws[k]
+        for _ in range(substeps[k]):
+            yaw = qpos[2]
+            fx, fy = force_gain * (v * np.cos(yaw) - qvel[0]), force_gain * (v * np.sin(yaw) - qvel[1])
+            norm = np.hypot(fx, fy)
+            if norm > force_limit:
+                scale = force_limit / norm
+                fx, fy = fx * scale, fy * scale
+            ctrl[0], ctrl[1] = fx, fy
+            ctrl[2] = min(max(torque_gain * (w - qvel[2]), -torque_limit), torque_limit)
+            native.call(step, model, data)
+        # contacts after mj_step describe the state before integration; refresh them
+        native.call(forward, model, data)
