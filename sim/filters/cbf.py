@@ -40,7 +40,11 @@ class BarrierFilter:
         self.lo, self.hi, self.alpha, self.margin = lo, hi, alpha, margin
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
-        return self.decide_many([self], [nominal], [observation])[0]
+        a, b = self.condition(observation)
+        if a @ nominal >= b:
+            return Decision(nominal, False)
+        twists, _ = solve_halfspace_qp(np.array([nominal]), np.array([a]), np.array([b]), self.lo, self.hi)
+        return Decision(twists[0], True)
 
     def condition(self, observation: Observation) -> tuple[np.ndarray, float]:
         """The barrier condition a . u >= b of this step: a (2,) and b (m/s)."""
@@ -56,12 +60,13 @@ class BarrierFilter:
         nominals: Sequence[np.ndarray],
         observations: Sequence[Observation],
     ) -> list[Decision]:
-        """The decisions of many episodes' CBFs at one step: one QP call for all that intervene
-        (per control box). The QP's rows do not mix, so each decision is its own call's."""
+        """The decisions of many episodes' CBFs at one step: their conditions in array operations
+        (``_conditions``), then one QP call for all that intervene (per control box). The QP's rows
+        do not mix, so each decision is the one ``__call__`` makes (``tests/test_lockstep.py``)."""
         decisions: list[Decision | None] = [None] * len(filters)
         boxes: dict[tuple, list[tuple[int, np.ndarray, float]]] = {}
-        for i, (f, nominal, observation) in enumerate(zip(filters, nominals, observations, strict=True)):
-            a, b = f.condition(observation)
+        conditions = _conditions(filters, observations)
+        for i, (f, nominal, (a, b)) in enumerate(zip(filters, nominals, conditions, strict=True)):
             if a @ nominal >= b:
                 decisions[i] = Decision(nominal, False)
             else:
@@ -75,3 +80,20 @@ class BarrierFilter:
             for i, twist in zip(rows, twists, strict=True):
                 decisions[i] = Decision(twist, True)
         return decisions
+
+
+def _conditions(
+    filters: Sequence[BarrierFilter], observations: Sequence[Observation]
+) -> list[tuple[np.ndarray, float]]:
+    """Every filter's ``condition``, in array operations over the filters when their scans have one
+    size (each row takes ``condition``'s floating-point operations), else one by one."""
+    if len({len(o.scan) for o in observations} | {len(f.bearings) for f in filters}) != 1:
+        return [f.condition(o) for f, o in zip(filters, observations, strict=True)]
+    scans = np.array([o.scan for o in observations])
+    scans = np.where(np.isfinite(scans), scans, 0.0)
+    nearest = np.argmin(scans, axis=1)
+    h = scans[np.arange(len(scans)), nearest] - np.array([f.robot_radius for f in filters])
+    h = h - np.array([f.margin for f in filters])
+    lateral = -np.cos([f.bearings[i] for f, i in zip(filters, nearest.tolist(), strict=True)])
+    b = -np.array([f.alpha for f in filters]) * h
+    return [(np.array([a, 0.0]), c) for a, c in zip(lateral.tolist(), b.tolist(), strict=True)]
