@@ -79,14 +79,18 @@ class OccupancyGrid:
         lo, hi: (2,) corners of the mapped square (m).
         resolution: cell size (m).
         inflation: radius (m) within which a state next to a hit counts as colliding.
+
+    Attributes:
+        blocked: (nx, ny) bool, the map's cells.
+        padded: (nx + 2, ny + 2) bool, the map inside a free border of one cell (what lookups read).
     """
 
     def __init__(self, lo: np.ndarray, hi: np.ndarray, resolution: float, inflation: float):
         self.lo, self.resolution = np.asarray(lo, dtype=float), resolution
         self.shape = tuple(np.ceil((np.asarray(hi) - self.lo) / resolution).astype(int))
         # a free border of one cell round the map: a lookup clips into it instead of testing bounds
-        self._padded = np.zeros((self.shape[0] + 2, self.shape[1] + 2), dtype=bool)
-        self.blocked = self._padded[1:-1, 1:-1]  # a view: marking it marks the padded grid
+        self.padded = np.zeros((self.shape[0] + 2, self.shape[1] + 2), dtype=bool)
+        self.blocked = self.padded[1:-1, 1:-1]  # a view: marking it marks the padded grid
         reach = int(math.ceil(inflation / resolution))
         dx, dy = np.meshgrid(np.arange(-reach, reach + 1), np.arange(-reach, reach + 1), indexing="ij")
         keep = np.hypot(dx, dy) * resolution <= inflation
@@ -113,11 +117,11 @@ class OccupancyGrid:
         """``occupied`` for the points' x (...) and y (...) coordinates given apart (m), in their
         own float type (the planner's rollouts are float32)."""
         index = []
-        for coordinate, lo, cells in zip((px, py), self.lo, self._padded.shape, strict=True):
+        for coordinate, lo, cells in zip((px, py), self.lo, self.padded.shape, strict=True):
             scaled = (coordinate - coordinate.dtype.type(lo)) * coordinate.dtype.type(1 / self.resolution)
             # cell i of the map is padded cell i + 1; everything outside lands on the free border
             index.append(np.clip(np.floor(scaled) + 1, 0, cells - 1).astype(np.intp))
-        return self._padded.ravel()[index[0] * self._padded.shape[1] + index[1]]
+        return self.padded.ravel()[index[0] * self.padded.shape[1] + index[1]]
 
 
 def standard_normal_planes(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -207,7 +211,7 @@ class PredictiveSampling:
         grid = self.map
         return _unicycle_cost(
             v, np.cos(heading), np.sin(heading), dt, x0, y0, real(self.goal[0]), real(self.goal[1]),
-            real(grid.lo[0]), real(grid.lo[1]), real(1 / grid.resolution), grid._padded, self.collision_cost,
+            real(grid.lo[0]), real(grid.lo[1]), real(1 / grid.resolution), grid.padded, self.collision_cost,
         )  # fmt: skip
 
     def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
