@@ -22,6 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from data.failure import signed_distance
 from data.geometry import to_origin_frame
 from ocr_vn.runtime import StallDetector, ValueFunction
 from ocr_vn.spec import DeploymentSpec
@@ -79,8 +80,6 @@ class Episode:
             FilterContext(spec, self.deployment, value_function, grids, lambda: self.scene.pose)
         )
         self.goal = np.asarray(spec.goal, dtype=float)
-        obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
-        self._obstacles = obstacles if len(obstacles) else None
         self.index = 0
         self._rng = np.random.default_rng([spec.seed, 7])
         self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
@@ -88,13 +87,10 @@ class Episode:
         self._previous: np.ndarray | None = None
 
     def _clearance(self, xy: np.ndarray) -> float:
-        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena):
-        ``data.failure.signed_distance``'s operations on one point, without its checks."""
-        if self._obstacles is None:
+        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena)."""
+        if len(self.spec.obstacles) == 0:
             return float("inf")
-        offsets = xy - self._obstacles[:, :2]
-        gaps = np.hypot(offsets[..., 0], offsets[..., 1]) - self._obstacles[:, 2]
-        return float(gaps.min(axis=-1) - self.spec.robot_radius)
+        return float(signed_distance(xy, self.spec.obstacles, self.spec.robot_radius))
 
     @property
     def max_steps(self) -> int:

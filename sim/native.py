@@ -28,11 +28,7 @@ def _library() -> ctypes.CDLL:
     found = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
     if not found:
         raise ImportError(f"no libmujoco.so* beside {mujoco.__file__}: the compiled physics needs it")
-    library = ctypes.CDLL(str(found[0]))
-    for name in ("mj_step", "mj_forward"):
-        function = getattr(library, name)
-        function.argtypes, function.restype = [ctypes.c_void_p, ctypes.c_void_p], None
-    return library
+    return ctypes.CDLL(str(found[0]))
 
 
 _MUJOCO = _library()
