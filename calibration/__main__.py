@@ -20,6 +20,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
+from calibration.breakdown import boundary_breakdown, near_boundary
 from calibration.conformal import outlier_count, smallest_sample_size
 from calibration.report import plot_predicted_vs_true, plot_scores, plot_value_slices, write_report
 from calibration.scoring import Scores, equal_counts, independent_counts, score
@@ -188,7 +189,7 @@ def _summary(
     """What ``calibration.json`` holds: settings, statistics, the deployed level, accuracy, provenance."""
     settings = cfg.calibration
     true, predicted = scores.true, scores.predicted
-    near = (true > -0.3) & (true < 0.5)
+    near = near_boundary(true)
     return {
         "num_points": settings.num_points,
         "beta": beta,
@@ -208,6 +209,7 @@ def _summary(
         "unsafe_fraction": float(np.mean(true <= 0)),
         "unsafe_predicted_safe": float(np.mean(predicted[true <= 0] > 0)) if np.any(true <= 0) else None,
         "near_boundary_mae": float(np.mean(np.abs(predicted[near] - true[near]))) if near.any() else None,
+        "near_boundary_breakdown": boundary_breakdown(scores),
         "score_mean": float(np.mean(scores.scores)),
         "score_std": float(np.std(scores.scores)),
         "score_max": float(np.max(scores.scores)),

@@ -160,6 +160,31 @@ def _held_out(row: dict[str, Any]) -> str:
     )
 
 
+def _bin(row: dict[str, Any], unit: str) -> str:
+    lo, hi = row["lo"], row["hi"]
+    if lo is None:
+        return f"below {hi:g} {unit}"
+    return f"{lo:g} {unit} and above" if hi is None else f"{lo:g}-{hi:g} {unit}"
+
+
+def _breakdown_lines(breakdown: dict[str, Any]) -> list[str]:
+    """The near-boundary error by dbar_xy and by deficit l - V, as two markdown tables."""
+    lines = [
+        "Where that error lies: the near-boundary points split by their environment's dbar_xy and by the "
+        "deficit l - V, the part of the state's clearance l that the disturbance costs (V <= l, up to the "
+        "grid's interpolation). A positive bias rates states safer than they are.",
+        "",
+    ]
+    for key, title, unit in (("by_disturbance", "dbar_xy", "m/s"), ("by_deficit", "l - V", "m")):
+        lines += [f"| {title} | points | mean abs error (m) | bias (m) |", "| --- | --- | --- | --- |"]
+        for row in breakdown[key]:
+            mae = "n/a" if row["mae"] is None else f"{row['mae']:.3f}"
+            bias = "n/a" if row["bias"] is None else f"{row['bias']:+.3f}"
+            lines.append(f"| {_bin(row, unit)} | {row['points']:,} | {mae} | {bias} |")
+        lines.append("")
+    return lines
+
+
 def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -> None:
     """``report.md``: every statistic for each eps (the paper's Table II layout) with the bootstrap
     interval of its delta, what each guarantees, and its event's frequency on the test split."""
@@ -200,6 +225,7 @@ def write_report(summary: dict[str, Any], figures: dict[str, str], path: Path) -
         f"mean |V_psi - V| near the boundary (-0.3 < V < 0.5 m): "
         f"{'n/a' if mae is None else f'{mae:.3f} m'}.",
         "",
+        *_breakdown_lines(summary["near_boundary_breakdown"]),
         f"Model: `{summary['model']}` (sha256 {summary['model_sha256'][:16]}...); calib manifest sha256 "
         f"{summary['data_manifest_sha256'][:16]}..., test manifest sha256 "
         f"{summary['test_manifest_sha256'][:16]}....",

@@ -19,6 +19,8 @@ import torch
 from tqdm import tqdm
 
 from data.environments import SPLITS
+from data.failure import signed_distance
+from data.geometry import from_origin_frame
 from data.pairs import GridCache, Pairs, PairSampler, SamplingSpec
 from data.store import GridStore
 from ocr_vn.siren import OCRValueNetwork
@@ -33,6 +35,9 @@ class Scores:
         environment: (N,) int64 the store index of each point's environment.
         origin: (N, 3) float64 the world pose (m, m, rad) at which each point's scan was taken.
         state: (N, 3) float32 each point's x_r in its origin's frame (m, m, rad).
+        disturbance_bound: (N, 2) float32 its environment's (dbar_xy m/s, dbar_theta rad/s).
+        clearance: (N,) float64 l at the point's state: the robot disc's distance to the nearest
+            obstacle (m), which bounds V from above; clearance - V is what the disturbance costs.
     """
 
     predicted: np.ndarray
@@ -40,6 +45,8 @@ class Scores:
     environment: np.ndarray
     origin: np.ndarray
     state: np.ndarray
+    disturbance_bound: np.ndarray
+    clearance: np.ndarray
 
     @property
     def scores(self) -> np.ndarray:
@@ -79,14 +86,18 @@ def predict(
 
 def _draws(
     store: GridStore, sampling: SamplingSpec, counts: Mapping[int, int], seed: int
-) -> Iterator[tuple[int, Pairs]]:
-    """(environment index, its ``counts[index]`` points with one origin and scan each)."""
+) -> Iterator[tuple[int, Pairs, np.ndarray]]:
+    """(environment index, its ``counts[index]`` points with one origin and scan each, their l (m))."""
     cache = GridCache(store, 1)
     split = SPLITS.index(store.manifest["split"])  # environment i of two splits: unrelated draws
+    radius = store.spec.environments.robot_radius
     for index, count in counts.items():
         spec = replace(sampling, origins_per_environment=count, states_per_origin=1)
-        sampler = PairSampler(store.spec.grid, store.spec.environments.robot_radius, spec)
-        yield index, sampler.sample(cache[index], np.random.default_rng([seed, 1 + split, index]))
+        sampler = PairSampler(store.spec.grid, radius, spec)
+        environment = cache[index]
+        pairs = sampler.sample(environment, np.random.default_rng([seed, 1 + split, index]))
+        world = from_origin_frame(pairs.state.astype(np.float64), pairs.origin)
+        yield index, pairs, signed_distance(world[:, :2], environment.obstacles, radius)
 
 
 def score(
@@ -109,7 +120,7 @@ def score(
     total = sum(counts.values())
     if total < 1:
         raise ValueError(f"no points to score in {store.root}: counts {dict(counts)}")
-    keys = ("predicted", "true", "environment", "origin", "state")
+    keys = ("predicted", "true", "environment", "origin", "state", "disturbance_bound", "clearance")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     pending: list[Pairs] = []
 
@@ -122,12 +133,14 @@ def score(
         pending.clear()
 
     with tqdm(total=total, unit="pt", unit_scale=True, desc=desc, disable=not progress) as bar:
-        for index, pairs in _draws(store, sampling, counts, seed):
+        for index, pairs, clearance in _draws(store, sampling, counts, seed):
             pending.append(pairs)
             parts["true"].append(pairs.value)
             parts["environment"].append(np.full(len(pairs.value), index, dtype=np.int64))
             parts["origin"].append(pairs.origin)
             parts["state"].append(pairs.state)
+            parts["disturbance_bound"].append(pairs.disturbance_bound)
+            parts["clearance"].append(clearance)
             if sum(len(p.value) for p in pending) >= chunk_points:
                 flush()
             bar.update(len(pairs.value))

@@ -13,8 +13,9 @@ import pytest
 from scipy.special import gammaln, ndtr
 
 from calibration.__main__ import calibrate
+from calibration.breakdown import boundary_breakdown
 from calibration.conformal import calibration_level, outlier_count, smallest_sample_size
-from calibration.scoring import independent_counts, predict, score
+from calibration.scoring import Scores, independent_counts, predict, score
 from calibration.statistics import (
     Level,
     bootstrap_levels,
@@ -25,7 +26,8 @@ from calibration.statistics import (
     statistic,
     violated,
 )
-from data.geometry import render_scan
+from data.failure import signed_distance
+from data.geometry import from_origin_frame, render_scan
 from data.pairs import SamplingSpec
 from data.store import GridStore
 from ocr_vn.checkpoint import file_sha256, load_network
@@ -249,6 +251,11 @@ def test_calibration_stage_writes_every_output(compose_config, smoke_artifacts: 
     assert check["lo"] <= check["rate"] <= check["hi"]
     assert stored["model_sha256"] == file_sha256(smoke_artifacts / "model" / "best.ckpt")
     assert "| paper | 0.1 |" in (tmp_path / "report.md").read_text()
+    breakdown = stored["near_boundary_breakdown"]
+    for key in ("by_disturbance", "by_deficit"):
+        assert sum(row["points"] for row in breakdown[key]) == breakdown["points"] > 0
+    assert breakdown["mae"] == pytest.approx(stored["near_boundary_mae"])
+    assert "| l - V | points | mean abs error (m) | bias (m) |" in (tmp_path / "report.md").read_text()
     # the same settings draw the same points
     again = calibrate(smoke_calibration(compose_config, smoke_artifacts, tmp_path / "again"))
     assert again["statistics"] == summary["statistics"]
@@ -269,6 +276,36 @@ def test_another_score_and_distribution_are_deployed_with_their_description(
     # origins near obstacles see more unsafe states than origins anywhere in free space
     uniform = calibrate(smoke_calibration(compose_config, smoke_artifacts, tmp_path / "uniform"))
     assert summary["unsafe_fraction"] > uniform["unsafe_fraction"]
+
+
+def hand_made_scores(predicted, true, dbar_xy, clearance) -> Scores:
+    n = len(true)
+    return Scores(
+        predicted=np.asarray(predicted, dtype=np.float32), true=np.asarray(true, dtype=np.float32),
+        environment=np.zeros(n, dtype=np.int64), origin=np.zeros((n, 3)), state=np.zeros((n, 3), np.float32),
+        disturbance_bound=np.stack([dbar_xy, np.ones(n)], axis=1).astype(np.float32),
+        clearance=np.asarray(clearance, dtype=np.float64),
+    )  # fmt: skip
+
+
+def test_the_boundary_breakdown_bins_by_bound_and_deficit() -> None:
+    scores = hand_made_scores(
+        predicted=[0.2, -0.2, 0.5, 0.45, 3.0, -2.0],
+        true=[0.1, -0.1, 0.3, 0.4, 2.0, -1.0],  # the last two lie outside -0.3 < V < 0.5: not counted
+        dbar_xy=[0.1, 0.1, 0.6, 0.9, 0.1, 0.1],
+        clearance=[0.2, 0.0, 1.5, 0.45, 2.0, 0.0],
+    )
+    breakdown = boundary_breakdown(scores)
+    assert breakdown["points"] == 4
+    assert breakdown["mae"] == pytest.approx((0.1 + 0.1 + 0.2 + 0.05) / 4, abs=1e-6)
+    by_bound = breakdown["by_disturbance"]
+    assert [row["points"] for row in by_bound] == [2, 0, 1, 1]
+    assert by_bound[0]["mae"] == pytest.approx(0.1, abs=1e-6)
+    assert by_bound[0]["bias"] == pytest.approx(0.0, abs=1e-6)
+    assert by_bound[1]["mae"] is None and by_bound[3]["hi"] is None
+    by_deficit = breakdown["by_deficit"]  # deficits 0.1, 0.1, 1.2, 0.05
+    assert [row["points"] for row in by_deficit] == [3, 0, 0, 1] and by_deficit[0]["lo"] is None
+    assert by_deficit[3]["bias"] == pytest.approx(0.2, abs=1e-6)
 
 
 def test_no_two_points_share_a_scan(smoke_artifacts: Path) -> None:
@@ -292,6 +329,12 @@ def test_no_two_points_share_a_scan(smoke_artifacts: Path) -> None:
         dbar = environment.disturbance_bound.astype(np.float32)
         value = predict(trained.net, scores.state[i][None], dbar[None], scan[None])
         np.testing.assert_allclose(value, scores.predicted[i], atol=1e-5)
+        # its bound is its environment's, its clearance l that of its own state in the world
+        np.testing.assert_array_equal(scores.disturbance_bound[i], dbar)
+        world = from_origin_frame(scores.state[i].astype(np.float64), scores.origin[i])
+        expected = signed_distance(world[:2], environment.obstacles, store.spec.environments.robot_radius)
+        np.testing.assert_allclose(scores.clearance[i], expected, atol=1e-6)
+        assert scores.true[i] <= scores.clearance[i] + 0.05  # V <= l, up to the grid's interpolation
     again = score(trained.net, store, sampling, counts, seed=0, chunk_points=700, progress=False)
     # chunking changes nothing but the matmul's blocking: float32 rounding, never another point's value
     np.testing.assert_allclose(again.predicted, scores.predicted, rtol=0, atol=1e-6)

@@ -1,0 +1,66 @@
+"""The README's near-boundary error figures: does the network fit the points it was trained on
+better than new ones, and where is its error?
+
+    python docs/boundary_error.py artifacts [points]
+
+Scores ``points`` (default 100,000) independent points of the train split and as many of the calib
+split, drawn as the calibration draws them (``calibration.scoring``: one origin anywhere free, its
+scan and one state within 0.1 m of it per point), and prints for each split the near-boundary mean
+|V_psi - V| with its breakdown by dbar_xy and by the deficit l - V (``calibration.breakdown``).
+Equal figures on both splits mean the error is not a generalisation gap: more training
+environments alone would not lower it. Last, over all calib points with dbar_xy above 0.05 m/s,
+how the grid's deficit compares with dbar_xy T, the most a disturbance can push a robot that
+stops over the horizon T.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from calibration.breakdown import boundary_breakdown
+from calibration.scoring import independent_counts, score
+from data.pairs import SamplingSpec
+from data.store import GridStore
+from ocr_vn.checkpoint import load_network
+
+
+def _bin(row: dict) -> str:
+    lo, hi = row["lo"], row["hi"]
+    return f"below {hi:g}" if lo is None else f"{lo:g} and above" if hi is None else f"{lo:g}-{hi:g}"
+
+
+def main(artifacts: Path, points: int) -> None:
+    trained = load_network(artifacts / "model" / "best.ckpt")
+    sampling = SamplingSpec(rel_radius=0.1, lidar=trained.spec.lidar)
+    breakdowns = {}
+    for split in ("train", "calib"):
+        store = GridStore.open(artifacts, split)
+        scores = score(trained.net, store, sampling, independent_counts(store, points, 7), 7, desc=split)
+        breakdowns[split] = boundary_breakdown(scores)
+    horizon = store.spec.solver.horizon
+    train, calib = breakdowns["train"], breakdowns["calib"]
+    print(f"near-boundary points: train {train['points']:,}, calib {calib['points']:,}")
+    print(f"near-boundary mean |V_psi - V|: train {train['mae']:.4f} m, calib {calib['mae']:.4f} m")
+    for key, title in (("by_disturbance", "dbar_xy (m/s)"), ("by_deficit", "l - V (m)")):
+        print(f"\n{title:<16} {'train MAE':>10} {'bias':>8} {'calib MAE':>10} {'bias':>8} {'points':>8}")
+        for a, b in zip(train[key], calib[key], strict=True):
+            cells = f"{a['mae']:>10.4f} {a['bias']:>+8.4f} {b['mae']:>10.4f} {b['bias']:>+8.4f}"
+            print(f"{_bin(b):<16} {cells} {b['points']:>8,}")
+
+    pushed = scores.disturbance_bound[:, 0] > 0.05
+    ratio = (scores.clearance - scores.true)[pushed] / (horizon * scores.disturbance_bound[pushed, 0])
+    p50, p90, p99 = np.quantile(ratio, [0.5, 0.9, 0.99])
+    print(
+        f"\ncalib deficit / (dbar_xy T), T = {horizon:g} s, {pushed.sum():,} points with dbar_xy > 0.05 m/s: "
+        f"median {p50:.3f}, 90th {p90:.3f}, 99th {p99:.3f}; above 1 on {np.mean(ratio > 1):.2%}"
+    )
+    still = (scores.clearance - scores.true)[~pushed]
+    if len(still):
+        print(f"deficit at dbar_xy <= 0.05 m/s: 99th percentile {np.quantile(still, 0.99):.3f} m")
+
+
+if __name__ == "__main__":
+    main(Path(sys.argv[1]), int(sys.argv[2]) if len(sys.argv) > 2 else 100_000)
