@@ -4,8 +4,9 @@ For each grid preset it measures, in a fresh process:
 
 - s/env of ``data.generate.generate`` (sample, solve, record the residual, write), steady state;
 - s/env of a bare ``hj.solve`` of the same environments (one dynamics object per environment,
-  compiled before timing), and the generator's overhead over it, paired per environment, with
-  the part of it that is the solve's extra stop at T - window where the residual is recorded;
+  compiled before timing), and the generator's time relative to it, paired per environment
+  (negative where the generator is faster: at ``medium`` it solves with ``data.axis_solve``), with
+  the cost of the solve's extra stop at T - window where the residual is recorded;
 - s/env of a naive loop that builds a dynamics object per environment, so that ``hj.solve``
   (which hashes the dynamics by identity) compiles for every environment;
 - the process's peak resident memory.
@@ -90,7 +91,7 @@ def measure(preset: str, num_environments: int, rounds: int) -> dict:
         "bare_s_per_env": float(np.median(bare[0])),
         "naive_s_per_env": float(np.median(naive[0])),
         # paired per environment and round: solve times differ between environments
-        "overhead": float(np.median(generator / bare[0]) - 1),
+        "vs_bare": float(np.median(generator / bare[0]) - 1),
         "residual_stop": float(np.median(bare[1] / bare[0]) - 1),
         "compile_s": float(np.median(compile_seconds)),
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -113,9 +114,7 @@ def main() -> None:
         f"machine: {platform.machine()}, {multiprocessing.cpu_count()} CPU cores, {platform.python_version()}"
     )
     header = f"{'preset':8} {'grid':>10} {'accuracy':>9} {'envs':>4} {'gen s/env':>9} {'bare s/env':>10} "
-    header += (
-        f"{'overhead':>8} {'of it, residual stop':>20} {'compile s':>9} {'naive s/env':>11} {'peak MiB':>8}"
-    )
+    header += f"{'vs bare':>8} {'residual stop':>20} {'compile s':>9} {'naive s/env':>11} {'peak MiB':>8}"
     print(header)
     context = multiprocessing.get_context("spawn")
     for preset, n, k in zip(args.presets, envs, rounds, strict=True):
@@ -123,7 +122,7 @@ def main() -> None:
             r = pool.apply(measure, (preset, n, k))
         print(
             f"{r['preset']:8} {r['grid']:>10} {r['accuracy']:>9} {r['envs']:>4} "
-            f"{r['generator_s_per_env']:>9.3f} {r['bare_s_per_env']:>10.3f} {r['overhead']:>8.1%} "
+            f"{r['generator_s_per_env']:>9.3f} {r['bare_s_per_env']:>10.3f} {r['vs_bare']:>8.1%} "
             f"{r['residual_stop']:>20.1%} "
             f"{r['compile_s']:>9.2f} {r['naive_s_per_env']:>11.3f} {r['peak_rss_mib']:>8.0f}",
             flush=True,

@@ -1,7 +1,9 @@
 """Backward reachable tube solves with hj_reachability (SPEC section 4).
 
 One ``BRTSolver`` compiles the solve once for a grid, control box and solver setting; the
-disturbance bounds are traced arguments, so every environment reuses that compile.
+disturbance bounds are traced arguments, so every environment reuses that compile. The default
+accuracy ("medium") runs ``data.axis_solve``, hj_reachability's scheme in the grid's own layout
+(the same values, bit for bit, in about half the time); the others run ``hj.solve``.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from data import axis_solve
 from data.dynamics import DisturbedDubins
 from data.environments import Environment
 from data.failure import signed_distance
@@ -57,7 +60,8 @@ class BRTSolver:
         self.grid_spec = grid
         self.robot_radius = robot_radius
         self._positions = grid.states()[..., :2]
-        self._grid = make_hj_grid(grid)
+        in_layout = solver.accuracy == "medium"
+        self._grid = axis_solve.AxisGrid.of(make_hj_grid(grid)) if in_layout else make_hj_grid(grid)
         settings = hj.SolverSettings.with_accuracy(
             solver.accuracy, hamiltonian_postprocessor=hj.solver.backwards_reachable_tube
         )
@@ -69,7 +73,10 @@ class BRTSolver:
             failure_values: jax.Array, dbar: jax.Array, hj_grid: hj.Grid, times: jax.Array
         ) -> tuple[jax.Array, jax.Array]:
             dynamics = DisturbedDubins(controls, dbar[0], dbar[1])
-            values = hj.solve(settings, dynamics, hj_grid, times, failure_values, progress_bar=False)
+            if in_layout:
+                values = axis_solve.solve(settings, dynamics, hj_grid, times, failure_values)
+            else:
+                values = hj.solve(settings, dynamics, hj_grid, times, failure_values, progress_bar=False)
             return values[-1], values[-2]
 
         self._solve = jax.jit(solve)

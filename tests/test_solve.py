@@ -2,14 +2,24 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import hj_reachability as hj
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from hj_reachability.finite_differences import upwind_first
+from omegaconf import OmegaConf
 
+from data.axis_solve import AxisGrid
+from data.dynamics import DisturbedDubins
 from data.environments import Environment
 from data.failure import signed_distance
 from data.settings import GridSpec, SolverSpec
-from data.solve import BRTSolver
+from data.solve import BRTSolver, make_hj_grid
 from ocr_vn.spec import ControlBox
+from sim.filters.grids import ORACLE_GRID
 
 GRID = GridSpec(lo=(-5.0, -5.0, -np.pi), hi=(5.0, 5.0, np.pi), shape=(21, 21, 12))
 SOLVER = SolverSpec(accuracy="very_high")
@@ -104,3 +114,47 @@ def test_residual_is_recorded(solver: BRTSolver) -> None:
     assert solution.value.dtype == np.float32 and solution.value.shape == GRID.shape
     assert solution.residual_max_abs_change > 0
     assert 0 <= solution.residual_sign_change_fraction <= 1
+
+
+def test_axis_grid_gradients_equal_hj_reachabilitys_bit_for_bit() -> None:
+    grid = make_hj_grid(GRID)  # x and y extrapolated, theta periodic
+    values = jnp.asarray(np.random.default_rng(0).normal(size=GRID.shape).astype(np.float32))
+    expected = jax.jit(lambda v, g: g.upwind_grad_values(upwind_first.ENO2, v))(values, grid)
+    got = jax.jit(lambda v, g: g.upwind_grad_values(upwind_first.ENO2, v))(values, AxisGrid.of(grid))
+    for side_expected, side_got in zip(expected, got, strict=True):
+        np.testing.assert_array_equal(np.asarray(side_got), np.asarray(side_expected))
+    with pytest.raises(ValueError, match="ENO2 gradients only"):
+        AxisGrid.of(grid).upwind_grad_values(upwind_first.WENO5, values)
+
+
+def data_grid() -> GridSpec:
+    """The data stage's default grid (conf/grid/default.yaml)."""
+    conf = OmegaConf.load(Path(__file__).parents[1] / "conf" / "grid" / "default.yaml")
+    return GridSpec(tuple(conf.lo), tuple(conf.hi), tuple(conf.shape), tuple(conf.periodic_dims))
+
+
+@pytest.mark.parametrize("grid", [data_grid(), ORACLE_GRID], ids=["data", "oracle"])
+def test_the_default_solve_equals_hj_solve_bit_for_bit(grid: GridSpec) -> None:
+    # XLA fuses a multiply and an add into an FMA within a kernel only, so equal arithmetic in
+    # another layout could still round differently: the grids the store and the oracle hold are
+    # what this pins, on the two grid sizes they use
+    solver = SolverSpec()
+    assert solver.accuracy == "medium"
+    fast = BRTSolver(grid, ControlBox(), solver, ROBOT_RADIUS)
+    settings = hj.SolverSettings.with_accuracy(
+        "medium", hamiltonian_postprocessor=hj.solver.backwards_reachable_tube
+    )
+
+    @jax.jit
+    def reference(failure, dbar, hj_grid, times):  # hj.solve as BRTSolver compiled it
+        dynamics = DisturbedDubins(ControlBox(), dbar[0], dbar[1])
+        return hj.solve(settings, dynamics, hj_grid, times, failure, progress_bar=False)[-1]
+
+    times = jnp.array([0.0, -(solver.horizon - solver.convergence_window), -solver.horizon])
+    rng = np.random.default_rng(1)
+    obstacles = np.c_[rng.uniform(-4.0, 4.0, (6, 2)), rng.uniform(0.1, 1.0, 6)]
+    for dbar in [(0.0, 0.0), (0.37, 1.3), (1.0, 2.0)]:
+        environment = Environment(obstacles, np.array(dbar))
+        failure = jnp.asarray(fast.failure_values(environment))
+        expected = reference(failure, jnp.asarray(dbar, jnp.float32), make_hj_grid(grid), times)
+        np.testing.assert_array_equal(fast.solve(environment).value, np.asarray(expected))
