@@ -44,6 +44,14 @@ def _rows(values: np.ndarray, error: np.ndarray, edges: tuple[float, ...]) -> li
     return rows
 
 
+def bin_label(row: dict[str, Any], unit: str = "") -> str:
+    """A row's bin as text: "below hi", "lo-hi" or "lo and above", with ``unit`` after the numbers."""
+    unit = f" {unit}" if unit else ""
+    if row["lo"] is None:
+        return f"below {row['hi']:g}{unit}"
+    return f"{row['lo']:g}{unit} and above" if row["hi"] is None else f"{row['lo']:g}-{row['hi']:g}{unit}"
+
+
 def boundary_breakdown(scores: Scores) -> dict[str, Any]:
     """The near-boundary points' error by dbar_xy (m/s) and by deficit l - V (m).
 

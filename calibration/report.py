@@ -11,6 +11,7 @@ from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from calibration.breakdown import bin_label
 from calibration.scoring import Scores
 from calibration.statistics import statistic
 from data.fields import in_bounds, interpolate
@@ -160,13 +161,6 @@ def _held_out(row: dict[str, Any]) -> str:
     )
 
 
-def _bin(row: dict[str, Any], unit: str) -> str:
-    lo, hi = row["lo"], row["hi"]
-    if lo is None:
-        return f"below {hi:g} {unit}"
-    return f"{lo:g} {unit} and above" if hi is None else f"{lo:g}-{hi:g} {unit}"
-
-
 def _breakdown_lines(breakdown: dict[str, Any]) -> list[str]:
     """The near-boundary error by dbar_xy and by deficit l - V, as two markdown tables."""
     lines = [
@@ -180,7 +174,7 @@ def _breakdown_lines(breakdown: dict[str, Any]) -> list[str]:
         for row in breakdown[key]:
             mae = "n/a" if row["mae"] is None else f"{row['mae']:.3f}"
             bias = "n/a" if row["bias"] is None else f"{row['bias']:+.3f}"
-            lines.append(f"| {_bin(row, unit)} | {row['points']:,} | {mae} | {bias} |")
+            lines.append(f"| {bin_label(row, unit)} | {row['points']:,} | {mae} | {bias} |")
         lines.append("")
     return lines
 

@@ -20,16 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from calibration.breakdown import boundary_breakdown
+from calibration.breakdown import bin_label, boundary_breakdown
 from calibration.scoring import independent_counts, score
 from data.pairs import SamplingSpec
 from data.store import GridStore
 from ocr_vn.checkpoint import load_network
-
-
-def _bin(row: dict) -> str:
-    lo, hi = row["lo"], row["hi"]
-    return f"below {hi:g}" if lo is None else f"{lo:g} and above" if hi is None else f"{lo:g}-{hi:g}"
 
 
 def main(artifacts: Path, points: int) -> None:
@@ -48,7 +43,7 @@ def main(artifacts: Path, points: int) -> None:
         print(f"\n{title:<16} {'train MAE':>10} {'bias':>8} {'calib MAE':>10} {'bias':>8} {'points':>8}")
         for a, b in zip(train[key], calib[key], strict=True):
             cells = f"{a['mae']:>10.4f} {a['bias']:>+8.4f} {b['mae']:>10.4f} {b['bias']:>+8.4f}"
-            print(f"{_bin(b):<16} {cells} {b['points']:>8,}")
+            print(f"{bin_label(b):<16} {cells} {b['points']:>8,}")
 
     pushed = scores.disturbance_bound[:, 0] > 0.05
     ratio = (scores.clearance - scores.true)[pushed] / (horizon * scores.disturbance_bound[pushed, 0])
