@@ -30,13 +30,12 @@ from ocr_vn.checkpoint import load_network
 def main(artifacts: Path, points: int) -> None:
     trained = load_network(artifacts / "model" / "best.ckpt")
     sampling = SamplingSpec(rel_radius=0.1, lidar=trained.spec.lidar)
-    breakdowns = {}
-    for split in ("train", "calib"):
-        store = GridStore.open(artifacts, split)
-        scores = score(trained.net, store, sampling, independent_counts(store, points, 7), 7, desc=split)
-        breakdowns[split] = boundary_breakdown(scores)
-    horizon = store.spec.solver.horizon
-    train, calib = breakdowns["train"], breakdowns["calib"]
+    stores = {split: GridStore.open(artifacts, split) for split in ("train", "calib")}
+    scored = {
+        split: score(trained.net, store, sampling, independent_counts(store, points, 7), 7, desc=split)
+        for split, store in stores.items()
+    }
+    train, calib = (boundary_breakdown(scored[split]) for split in ("train", "calib"))
     print(f"near-boundary points: train {train['points']:,}, calib {calib['points']:,}")
     print(f"near-boundary mean |V_psi - V|: train {train['mae']:.4f} m, calib {calib['mae']:.4f} m")
     for key, title in (("by_disturbance", "dbar_xy (m/s)"), ("by_deficit", "l - V (m)")):
@@ -45,6 +44,7 @@ def main(artifacts: Path, points: int) -> None:
             cells = f"{a['mae']:>10.4f} {a['bias']:>+8.4f} {b['mae']:>10.4f} {b['bias']:>+8.4f}"
             print(f"{bin_label(b):<16} {cells} {b['points']:>8,}")
 
+    scores, horizon = scored["calib"], stores["calib"].spec.solver.horizon
     pushed = scores.disturbance_bound[:, 0] > 0.05
     ratio = (scores.clearance - scores.true)[pushed] / (horizon * scores.disturbance_bound[pushed, 0])
     p50, p90, p99 = np.quantile(ratio, [0.5, 0.9, 0.99])
