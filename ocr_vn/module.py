@@ -12,6 +12,7 @@ autograd method runs under ``torch.enable_grad()`` (the trainer must not use inf
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -23,8 +24,10 @@ from ocr_vn.siren import OCRValueNetwork
 from ocr_vn.spec import DeploymentSpec
 from ocr_vn.utils import check_integer
 
+log = logging.getLogger(__name__)
+
 GRAD_METHODS = ("explicit", "autograd")
-PRECISIONS = ("32", "bf16")
+PRECISIONS = ("32", "bf16", "auto")
 SCHEDULERS = ("constant", "cosine")
 Batch = dict[str, torch.Tensor]
 
@@ -37,9 +40,11 @@ class OCRVNModule(L.LightningModule):
         optimizer: a partial that takes the parameters (``_partial_: true`` in the config).
         grad_weight: weight of the gradient term (paper 1).
         grad_method: "explicit" (chain rule through the sine layers) or "autograd" (double backward).
-        precision: "32" (float32 throughout) or "bf16" (the hidden layers under bfloat16 autocast;
-            the first layer, the clearance prior and the loss stay float32: ocr_vn/siren.py).
-            Validation always scores the network as it is deployed, in float32.
+        precision: "32" (float32 throughout), "bf16" (the hidden layers under bfloat16 autocast;
+            the first layer, the clearance prior and the loss stay float32: ocr_vn/siren.py) or
+            "auto" (bf16 where the device has bf16 arithmetic units, else "32"; resolved when the
+            fit starts, see ``native_bf16``). Validation always scores the network as it is
+            deployed, in float32.
         compile: run the training and validation passes through ``torch.compile`` (the
             explicit gradient only: double backward does not compile).
         boundary_weight: extra weight of pairs near V = 0 (0: the paper's unweighted loss).
@@ -164,6 +169,11 @@ class OCRVNModule(L.LightningModule):
             )
         return loss
 
+    def on_fit_start(self) -> None:
+        if self.precision == "auto":
+            self.precision = "bf16" if native_bf16(self.device) else "32"
+            log.info("model.precision=auto: training in %s on this %s", self.precision, self.device.type)
+
     def setup(self, stage: str) -> None:
         # Lightning validates inside fit without inference mode, but trainer.validate and
         # trainer.test honour trainer.inference_mode, which enable_grad cannot lift
@@ -212,6 +222,19 @@ class OCRVNModule(L.LightningModule):
         if self.spec is not None:
             resumed = DeploymentSpec.from_dict(checkpoint.get("deployment_spec"), "the resumed checkpoint")
             resumed.require_match(self.spec, "the resumed checkpoint", "this run's data")
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` computes in bfloat16 natively: a CUDA GPU that supports it, or a CPU with
+    AMX-BF16 or AVX512-BF16 units. Elsewhere autocast emulates bf16, on an AVX2 CPU about 18x
+    slower than float32 (bench/bench_train.py).
+    """
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        capabilities = torch.cpu.get_capabilities()
+        return bool(capabilities.get("amx_bf16") or capabilities.get("avx512_bf16"))
+    return False
 
 
 def _rate(event: torch.Tensor, among: torch.Tensor) -> torch.Tensor:

@@ -15,6 +15,11 @@ where the polyline joins consecutive hit points (a gap wider than ``segment_gap`
 true value obeys V <= l (the tube only removes states; SPEC section 4), so this form puts the
 prior on the safe side: the deficit is what the disturbance costs, zero for dbar_xy = 0.
 
+With ``deficit_horizon`` = T > 0 the deficit's scale grows with the disturbance,
+value_scale + T dbar_xy in place of value_scale: a robot that stops is pushed at most dbar_xy T
+within the horizon T (SPEC section 4), so the deficit lies in about [0, T dbar_xy] and the SIREN
+learns its fraction of that bound, one range for every disturbance.
+
 ``value_and_grad`` returns V and dV/dx_r by the chain rule written out through the sine layers
 (reverse accumulation: one cotangent per layer, the layers' cosines reused from the forward
 pass). It is plain tensor algebra, so it exports to ONNX and trains with ordinary backprop;
@@ -77,6 +82,8 @@ class OCRValueNetwork(nn.Module):
         robot_radius: m, subtracted from the scan's distance (clearance prior).
         mounting_offset: (x, y) of the sensor in the scan origin's frame, m (clearance prior).
         segment_gap: m, consecutive hits farther apart than this are not joined (clearance prior).
+        deficit_horizon: s, the deficit's scale is value_scale + deficit_horizon * dbar_xy
+            (clearance prior; 0: value_scale alone).
     """
 
     def __init__(
@@ -95,6 +102,7 @@ class OCRValueNetwork(nn.Module):
         robot_radius: float = 0.3,
         mounting_offset: Sequence[float] = (0.0, 0.0),
         segment_gap: float = 0.5,
+        deficit_horizon: float = 0.0,
     ):
         super().__init__()
         if width < 1 or depth < 1:
@@ -106,6 +114,8 @@ class OCRValueNetwork(nn.Module):
                 f"bad normalisation: disturbance_bound [{lo.tolist()}, {hi.tolist()}], lidar_range "
                 f"{list(lidar_range)}, state_scale {list(state_scale)}, value_scale {value_scale}"
             )
+        if deficit_horizon < 0:
+            raise ValueError(f"deficit_horizon must be >= 0 s, got {deficit_horizon}")
         self.config: dict[str, Any] = {
             "width": int(width),
             "depth": int(depth),
@@ -121,6 +131,7 @@ class OCRValueNetwork(nn.Module):
             "robot_radius": float(robot_radius),
             "mounting_offset": [float(v) for v in mounting_offset],
             "segment_gap": float(segment_gap),
+            "deficit_horizon": float(deficit_horizon),
         }
         center = torch.cat(
             [torch.zeros(STATE_DIM), (lo + hi) / 2, torch.full((num_rays,), (lidar_lo + lidar_hi) / 2)]
@@ -192,6 +203,13 @@ class OCRValueNetwork(nn.Module):
         grad = torch.cat([direction, torch.zeros_like(direction[:, :1])], dim=-1)
         return closest - self.config["robot_radius"], grad
 
+    def deficit_scale(self, disturbance_bound: torch.Tensor) -> torch.Tensor:
+        """The deficit's scale in m: value_scale + deficit_horizon * dbar_xy, (B,) (a scalar for 0 s)."""
+        if not self.config["deficit_horizon"]:
+            return self.value_scale
+        dbar_xy = disturbance_bound[:, 0].clamp(min=0.0).to(self.value_scale.dtype)
+        return self.value_scale + self.config["deficit_horizon"] * dbar_xy
+
     def _first_preactivation(self, x: torch.Tensor) -> torch.Tensor:
         """The first layer's omega_0 (W x + b) in the parameters' dtype, even under autocast."""
         with torch.autocast(x.device.type, enabled=False):
@@ -216,7 +234,8 @@ class OCRValueNetwork(nn.Module):
             h = torch.sin(layer.preactivation(h))
         out = self.head(h).squeeze(-1).to(self.head.weight.dtype)
         if self.config["clearance_prior"]:
-            return self.clearance(state, lidar)[0] - self.value_scale * nn.functional.softplus(out)
+            deficit = self.deficit_scale(disturbance_bound) * nn.functional.softplus(out)
+            return self.clearance(state, lidar)[0] - deficit
         return out * self.value_scale + self.value_offset
 
     def value_and_grad(
@@ -240,8 +259,10 @@ class OCRValueNetwork(nn.Module):
         g = g * (self.value_scale / self.input_scale[:STATE_DIM])
         if self.config["clearance_prior"]:
             clearance, clearance_grad = self.clearance(state, lidar)
-            value = clearance - self.value_scale * nn.functional.softplus(out)
-            return value, clearance_grad - torch.sigmoid(out).unsqueeze(-1) * g
+            scale = self.deficit_scale(disturbance_bound)
+            value = clearance - scale * nn.functional.softplus(out)
+            slope = torch.sigmoid(out) * (scale / self.value_scale)  # d deficit / d out over value_scale
+            return value, clearance_grad - slope.unsqueeze(-1) * g
         return out * self.value_scale + self.value_offset, g
 
     def value_and_grad_autograd(

@@ -290,9 +290,14 @@ def test_runtime_imports_without_torch_jax_or_mujoco(exported: dict) -> None:
     assert "(3,)" in result.stdout
 
 
-def test_the_clearance_prior_exports_and_passes_every_self_check(tmp_path: Path) -> None:
+@pytest.mark.parametrize("deficit_horizon", [0.0, 2.0])
+def test_the_clearance_prior_exports_and_passes_every_self_check(
+    tmp_path: Path, deficit_horizon: float
+) -> None:
     torch.manual_seed(0)
-    net = OCRValueNetwork(width=32, depth=2, clearance_prior=True, mounting_offset=(0.1, 0.0)).eval()
+    net = OCRValueNetwork(
+        width=32, depth=2, clearance_prior=True, mounting_offset=(0.1, 0.0), deficit_horizon=deficit_horizon
+    ).eval()
     export_onnx(net, tmp_path / "prior.onnx")
     state, dbar, lidar = random_inputs(256, seed=4)
     lidar[:, 30:50] = 10.0  # misses split the scan's polyline

@@ -112,6 +112,30 @@ def test_clearance_prior_gradient_equals_autograd_and_the_value_never_exceeds_th
     assert torch.all(value <= clearance)
 
 
+def test_a_deficit_horizon_scales_the_deficit_by_the_disturbance_and_keeps_the_exact_gradient() -> None:
+    """deficit_horizon T: the same weights' deficit times (value_scale + T dbar_xy) / value_scale."""
+    torch.manual_seed(5)
+    plain = OCRValueNetwork(width=32, depth=2, value_scale=0.2, mounting_offset=(0.1, 0.0)).double()
+    scaled = OCRValueNetwork(
+        width=32, depth=2, value_scale=0.2, mounting_offset=(0.1, 0.0), deficit_horizon=2.0
+    )
+    scaled = scaled.double()
+    scaled.load_state_dict(plain.state_dict())
+    state, dbar, lidar = (x.double() for x in inputs(64, seed=6))
+    dbar[:8, 0] = 0.0  # no translational disturbance: the scale is value_scale alone
+    clearance, _ = plain.clearance(state, lidar)
+    ratio = (clearance - scaled(state, dbar, lidar)) / (clearance - plain(state, dbar, lidar))
+    value_scale = plain.value_scale  # 0.2 as float32 holds it, in float64
+    torch.testing.assert_close(ratio, (value_scale + 2.0 * dbar[:, 0]) / value_scale, rtol=1e-9, atol=0)
+    value, grad = scaled.value_and_grad(state, dbar, lidar)
+    reference_value, reference_grad = scaled.value_and_grad_autograd(state, dbar, lidar)
+    torch.testing.assert_close(value, reference_value, rtol=0, atol=1e-12)
+    torch.testing.assert_close(grad, reference_grad, rtol=1e-9, atol=1e-12)
+    assert torch.all(value <= clearance)
+    with pytest.raises(ValueError, match="deficit_horizon must be >= 0 s, got -1"):
+        OCRValueNetwork(width=8, depth=1, deficit_horizon=-1.0)
+
+
 def test_clearance_of_a_wall_scan_is_the_distance_to_the_wall() -> None:
     """A straight wall at x = 2 m seen by every forward ray: l = 2 - px - robot_radius."""
     net = OCRValueNetwork(width=8, depth=1, clearance_prior=True, robot_radius=0.3, segment_gap=0.5).double()

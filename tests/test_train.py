@@ -18,7 +18,7 @@ from data.datamodule import collate
 from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
 from data.store import GridStore
 from ocr_vn.checkpoint import load_network
-from ocr_vn.module import OCRVNModule
+from ocr_vn.module import OCRVNModule, native_bf16
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
 from train import train
 
@@ -176,6 +176,17 @@ def test_bad_module_settings(pair_grids: Path) -> None:
         OCRVNModule(net, optimizer=torch.optim.Adam, precision="fp16")
     with pytest.raises(ValueError, match="compile=true needs model.grad_method=explicit"):
         OCRVNModule(net, optimizer=torch.optim.Adam, grad_method="autograd", compile=True)
+
+
+@pytest.mark.skipif(not Path("/proc/cpuinfo").is_file(), reason="reads the CPU's flags from Linux")
+def test_auto_precision_takes_bf16_only_where_the_cpu_has_bf16_units() -> None:
+    """On an AVX2 CPU autocast emulates bf16 at a small fraction of float32's speed: auto picks "32"."""
+    flags = set(Path("/proc/cpuinfo").read_text().split("flags", 1)[1].split("\n", 1)[0].split())
+    expected = bool(flags & {"amx_bf16", "avx512_bf16"})
+    assert native_bf16(torch.device("cpu")) is expected
+    module = OCRVNModule(OCRValueNetwork(width=8, depth=1), optimizer=torch.optim.Adam, precision="auto")
+    module.on_fit_start()
+    assert module.precision == ("bf16" if expected else "32")
 
 
 def test_bf16_compiled_training_steps_follow_float32_eager_ones(pair_grids: Path) -> None:

@@ -12,6 +12,8 @@ net:
   # V = the scan's clearance minus a learned non-negative deficit (ocr_vn/siren.py); false: the paper's plain SIREN
   clearance_prior: true
   segment_gap: 0.5   # m, consecutive LiDAR hits farther apart are not joined
+  # s; > 0 scales the deficit by value_scale + deficit_horizon * dbar_xy (the horizon T bounds it by T dbar_xy)
+  deficit_horizon: 0.0
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
@@ -23,5 +25,8 @@ overestimate_weight: 0.0  # extra weight of the value error where V_psi > V (0: 
 scheduler: cosine      # constant (paper) | cosine (linear warm-up, then cosine decay)
 warmup_steps: 200
 grad_method: explicit  # or autograd (double backward); see bench/bench_train.py
-precision: bf16        # or "32"; bf16: the hidden layers under bfloat16 autocast (first layer, prior, loss float32)
+# auto: bf16 where the CPU (AMX / AVX512-BF16) or GPU has bf16 units, else "32" (emulated bf16 is
+# about 18x slower on an AVX2 CPU); bf16: the hidden layers under bfloat16 autocast (first layer,
+# prior, loss float32)
+precision: auto
 compile: true          # torch.compile the training and validation passes (explicit gradient only)
