@@ -30,7 +30,7 @@ import torch
 from data.datamodule import GridPairDataModule, collate
 from data.pairs import PairSampler, PreparedEnvironment
 from data.store import GridStore
-from ocr_vn.module import OCRVNModule
+from ocr_vn.module import OCRVNModule, native_bf16
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
 
 
@@ -134,6 +134,12 @@ def main() -> None:
     validation = sample_batch(GridStore(args.grids / "val"), sampler, args.environments, rng)
     pairs = len(batches[0]["value"])
     print(f"machine: {platform.machine()}, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    cpu = torch.cpu.get_capabilities()
+    auto = "bf16" if native_bf16(torch.device("cpu")) else "32"
+    print(
+        f"cpu: {cpu.get('cpu_name')}, capability {torch.backends.cpu.get_cpu_capability()}, "
+        f"model.precision=auto -> {auto}"
+    )
     print(
         f"network {args.depth} x {args.width}, batch {pairs} pairs; accuracy after {args.train_steps} steps "
         f"at lr {args.lr:g}, on {len(validation['value'])} validation pairs (float32)"
