@@ -20,7 +20,7 @@ from typing import Any
 import lightning as L
 import torch
 
-from ocr_vn.siren import OCRValueNetwork
+from ocr_vn.siren import ADDED_CONFIG_DEFAULTS, OCRValueNetwork
 from ocr_vn.spec import DeploymentSpec
 from ocr_vn.utils import check_integer
 
@@ -172,6 +172,7 @@ class OCRVNModule(L.LightningModule):
     def on_fit_start(self) -> None:
         if self.precision == "auto":
             self.precision = "bf16" if native_bf16(self.device) else "32"
+            self.hparams["precision"] = self.precision  # checkpoints record what ran
             log.info("model.precision=auto: training in %s on this %s", self.precision, self.device.type)
 
     def setup(self, stage: str) -> None:
@@ -213,6 +214,7 @@ class OCRVNModule(L.LightningModule):
         stored = checkpoint.get("net_config")
         if stored is None:
             raise ValueError("the checkpoint has no net_config: it was not written by OCRVNModule")
+        stored = {**ADDED_CONFIG_DEFAULTS, **stored}
         differences = {k: (stored.get(k), v) for k, v in self.net.config.items() if stored.get(k) != v}
         if differences:
             detail = ", ".join(
@@ -229,8 +231,8 @@ def native_bf16(device: torch.device) -> bool:
     AMX-BF16 or AVX512-BF16 units. Elsewhere autocast emulates bf16, on an AVX2 CPU about 18x
     slower than float32 (bench/bench_train.py).
     """
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
+    if device.type == "cuda":  # compute capability 8 (Ampere) and later; earlier GPUs emulate it
+        return torch.cuda.is_available() and torch.cuda.get_device_capability(device)[0] >= 8
     if device.type == "cpu":
         capabilities = torch.cpu.get_capabilities()
         return bool(capabilities.get("amx_bf16") or capabilities.get("avx512_bf16"))

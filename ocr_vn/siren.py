@@ -41,6 +41,8 @@ import torch
 from torch import nn
 
 STATE_DIM, DISTURBANCE_DIM = 3, 2
+# config keys added after checkpoints were first written, with the value those checkpoints ran with
+ADDED_CONFIG_DEFAULTS = {"deficit_horizon": 0.0}
 
 
 class SineLayer(nn.Module):

@@ -136,6 +136,25 @@ def test_a_deficit_horizon_scales_the_deficit_by_the_disturbance_and_keeps_the_e
         OCRValueNetwork(width=8, depth=1, deficit_horizon=-1.0)
 
 
+def test_without_a_deficit_horizon_value_and_gradient_are_the_fixed_scales_bit_for_bit() -> None:
+    """deficit_horizon 0 (every model trained before it existed) computes V = l - value_scale
+    softplus(out) and its gradient exactly as before, so their exported files do not change."""
+    torch.manual_seed(7)
+    net = OCRValueNetwork(width=32, depth=2, value_scale=0.7)
+    state, dbar, lidar = inputs(64, seed=8)
+    out, cosines = net._siren(net._inputs(state, dbar, lidar))
+    g = net.head.weight.expand(64, -1)
+    for layer, cosine in zip(reversed(net.layers[1:]), reversed(cosines[1:]), strict=True):
+        g = (g * cosine) @ (layer.omega_0 * layer.linear.weight)
+    g = (g * cosines[0]) @ (net.layers[0].omega_0 * net.layers[0].linear.weight[:, :3])
+    g = g * (net.value_scale / net.input_scale[:3])
+    clearance, clearance_grad = net.clearance(state, lidar)
+    value, grad = net.value_and_grad(state, dbar, lidar)
+    assert torch.equal(value, clearance - net.value_scale * torch.nn.functional.softplus(out))
+    assert torch.equal(grad, clearance_grad - torch.sigmoid(out).unsqueeze(-1) * g)
+    assert torch.equal(net(state, dbar, lidar), value)
+
+
 def test_clearance_of_a_wall_scan_is_the_distance_to_the_wall() -> None:
     """A straight wall at x = 2 m seen by every forward ray: l = 2 - px - robot_radius."""
     net = OCRValueNetwork(width=8, depth=1, clearance_prior=True, robot_radius=0.3, segment_gap=0.5).double()

@@ -101,6 +101,24 @@ def test_resume_continues_the_step_count(compose_config, pair_grids: Path, tmp_p
     )
     _, resumed = train(resumed_cfg)
     assert resumed["trainer"].global_step == 4 and resumed["trainer"].current_epoch == 2
+    checkpoint = torch.load(last, weights_only=True)
+    assert checkpoint["hyper_parameters"]["precision"] in ("32", "bf16")  # what ran, not "auto"
+    # a checkpoint from before deficit_horizon existed ran with its default, 0 s, and resumes
+    del checkpoint["net_config"]["deficit_horizon"]
+    torch.save(checkpoint, tmp_path / "older.ckpt")
+    older = smoke_train(
+        compose_config,
+        pair_grids,
+        tmp_path / "older",
+        f"ckpt_path={tmp_path / 'older.ckpt'}",
+        "trainer.max_epochs=2",
+    )
+    assert train(older)[1]["trainer"].global_step == 4
+    scaled = smoke_train(
+        compose_config, pair_grids, tmp_path / "scaled", f"ckpt_path={last}", "model.net.deficit_horizon=2.0"
+    )
+    with pytest.raises(ValueError, match="deficit_horizon: checkpoint 0.0, this model 2.0"):
+        train(scaled)
     other = smoke_train(
         compose_config, pair_grids, tmp_path / "other", f"ckpt_path={last}", "model.net.width=16"
     )
@@ -181,7 +199,10 @@ def test_bad_module_settings(pair_grids: Path) -> None:
 @pytest.mark.skipif(not Path("/proc/cpuinfo").is_file(), reason="reads the CPU's flags from Linux")
 def test_auto_precision_takes_bf16_only_where_the_cpu_has_bf16_units() -> None:
     """On an AVX2 CPU autocast emulates bf16 at a small fraction of float32's speed: auto picks "32"."""
-    flags = set(Path("/proc/cpuinfo").read_text().split("flags", 1)[1].split("\n", 1)[0].split())
+    lines = [line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("flags")]
+    if not lines:
+        pytest.skip("/proc/cpuinfo has no x86 flags line")
+    flags = set(lines[0].split(":", 1)[1].split())
     expected = bool(flags & {"amx_bf16", "avx512_bf16"})
     assert native_bf16(torch.device("cpu")) is expected
     module = OCRVNModule(OCRValueNetwork(width=8, depth=1), optimizer=torch.optim.Adam, precision="auto")
