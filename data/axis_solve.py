@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 from hj_reachability import boundary_conditions
+from hj_reachability.artificial_dissipation import global_lax_friedrichs
 from hj_reachability.finite_differences import upwind_first
 from hj_reachability.time_integration import (
     lax_friedrichs_numerical_hamiltonian,
@@ -124,10 +125,30 @@ def _euler_step(settings, dynamics, grid, time, values, time_step=None, max_time
     return time + time_step, values + time_step * dvalues_dt
 
 
-def _tvd_rk2(settings, dynamics, grid, time, values, target_time):
+def _fused_euler_step(settings, dynamics, grid, time, values, time_step=None, max_time_step=None):
+    """``_euler_step``'s scheme in whole-array operations: each axis's gradients stay a grid-shaped
+    array and H is ``dynamics.costate_hamiltonian``'s closed form, with no per-node map."""
+    direction = jnp.sign(max_time_step) if time_step is None else jnp.sign(time_step)
+    conditions = zip(grid.spacings, grid.boundary_conditions, strict=True)
+    sides = [
+        eno2(values, spacing, axis, condition is boundary_conditions.periodic)
+        for axis, (spacing, condition) in enumerate(conditions)
+    ]
+    theta = grid.coordinate_vectors[2]  # broadcasts over the last grid axis
+    speeds = dynamics.max_speeds(theta)  # global Lax-Friedrichs: the coefficients depend on theta only
+    hamiltonian = dynamics.costate_hamiltonian(theta, *[(left + right) / 2 for left, right in sides])
+    dissipation = sum(speed * (right - left) for speed, (left, right) in zip(speeds, sides, strict=True)) / 2
+    dvalues_dt = -settings.hamiltonian_postprocessor(direction * (direction * hamiltonian - dissipation))
+    if time_step is None:
+        bound = 1 / jnp.max(sum(speed / spacing for speed, spacing in zip(speeds, grid.spacings, strict=True)))
+        time_step = direction * jnp.minimum(settings.CFL_number * bound, jnp.abs(max_time_step))
+    return time + time_step, values + time_step * dvalues_dt
+
+
+def _tvd_rk2(euler_step, settings, dynamics, grid, time, values, target_time):
     """hj's second-order total-variation-diminishing Runge-Kutta step towards ``target_time``."""
-    time_1, values_1 = _euler_step(settings, dynamics, grid, time, values, max_time_step=target_time - time)
-    _, values_2 = _euler_step(settings, dynamics, grid, time_1, values_1, time_1 - time)
+    time_1, values_1 = euler_step(settings, dynamics, grid, time, values, max_time_step=target_time - time)
+    _, values_2 = euler_step(settings, dynamics, grid, time_1, values_1, time_1 - time)
     return time_1, settings.value_postprocessor(time_1, (values + values_2) / 2)
 
 
@@ -137,16 +158,31 @@ def solve(
     grid: AxisGrid,
     times: jax.Array,
     initial_values: jax.Array,
+    fused: bool = False,
 ) -> jax.Array:
-    """``hj.solve`` (without a progress bar): the values (len(times), *grid.shape) at ``times``."""
+    """``hj.solve`` (without a progress bar): the values (len(times), *grid.shape) at ``times``.
+
+    ``fused`` computes each step in whole-array operations (``DisturbedDubins`` on a 3-D grid
+    only): several times faster, the same scheme, but XLA fuses it differently and so rounds
+    differently, by up to a few mm after a whole solve (``tests/test_solve.py``).
+    """
     if settings.time_integrator is not second_order_total_variation_diminishing_runge_kutta:
         raise ValueError(f"the axis-layout solve runs TVD-RK2 only, got {settings.time_integrator}")
+    if fused and (
+        settings.upwind_scheme is not upwind_first.ENO2
+        or settings.artificial_dissipation_scheme is not global_lax_friedrichs
+    ):
+        raise ValueError(
+            "the fused solve runs ENO2 with global Lax-Friedrichs only, got "
+            f"{settings.upwind_scheme} with {settings.artificial_dissipation_scheme}"
+        )
+    euler_step = _fused_euler_step if fused else _euler_step
 
     def advance(carry, target_time):
         time, values = carry
         values = lax.while_loop(
             lambda state: jnp.abs(target_time - state[0]) > 0,
-            lambda state: _tvd_rk2(settings, dynamics, grid, state[0], state[1], target_time),
+            lambda state: _tvd_rk2(euler_step, settings, dynamics, grid, state[0], state[1], target_time),
             (time, values),
         )[1]
         return (target_time, values), values

@@ -36,6 +36,7 @@ class DisturbedDubins(hj.dynamics.Dynamics):
             -jnp.stack([dbar_xy, dbar_xy, dbar_theta]), jnp.stack([dbar_xy, dbar_xy, dbar_theta])
         )
         super().__init__("max", "min", control_space, disturbance_box)
+        self.controls = controls
         self.v_range = controls.v
         self.w_range = controls.w
         self.dbar_xy = dbar_xy
@@ -74,23 +75,41 @@ class DisturbedDubins(hj.dynamics.Dynamics):
     ) -> jax.Array:
         """Bound on |dH/dp_i| (3,): the largest speed each state component can reach."""
         del time, value, grad_value_box
+        return jnp.array(self.max_speeds(state[2]))
+
+    def max_speeds(self, theta: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """The largest |x'|, |y'| (m/s), of ``theta``'s shape, and |theta'| (rad/s), a scalar."""
         v_abs = max(abs(self.v_range[0]), abs(self.v_range[1]))
         w_abs = max(abs(self.w_range[0]), abs(self.w_range[1]))
-        theta = state[2]
-        return jnp.array(
-            [
-                v_abs * jnp.abs(jnp.cos(theta)) + self.dbar_xy,
-                v_abs * jnp.abs(jnp.sin(theta)) + self.dbar_xy,
-                w_abs + self.dbar_theta,
-            ]
+        return (
+            v_abs * jnp.abs(jnp.cos(theta)) + self.dbar_xy,
+            v_abs * jnp.abs(jnp.sin(theta)) + self.dbar_xy,
+            w_abs + self.dbar_theta,
         )
+
+    def costate_hamiltonian(self, theta: jax.Array, p1: jax.Array, p2: jax.Array, p3: jax.Array) -> jax.Array:
+        """H(x, p) of SPEC section 2 in whole-array operations; every argument broadcasts to the result."""
+        return costate_hamiltonian(theta, p1, p2, p3, self.controls, self.dbar_xy, self.dbar_theta)
 
 
 def hamiltonian(
     theta: jax.Array, grad_value: jax.Array, controls: ControlBox, dbar_xy: float, dbar_theta: float
 ) -> jax.Array:
-    """Closed-form H(x, p) of SPEC section 2, for checks. theta (...,), grad_value (..., 3)."""
+    """Closed-form H(x, p) of SPEC section 2. theta (...,), grad_value (..., 3)."""
     p1, p2, p3 = grad_value[..., 0], grad_value[..., 1], grad_value[..., 2]
+    return costate_hamiltonian(theta, p1, p2, p3, controls, dbar_xy, dbar_theta)
+
+
+def costate_hamiltonian(
+    theta: jax.Array,
+    p1: jax.Array,
+    p2: jax.Array,
+    p3: jax.Array,
+    controls: ControlBox,
+    dbar_xy: jax.Array | float,
+    dbar_theta: jax.Array | float,
+) -> jax.Array:
+    """H of heading ``theta`` and the costate's components (p1, p2, p3), all broadcast together."""
     a = p1 * jnp.cos(theta) + p2 * jnp.sin(theta)
     return (
         jnp.maximum(controls.v[0] * a, controls.v[1] * a)

@@ -54,13 +54,19 @@ class BRTSolver:
         controls: the control box.
         solver: accuracy, horizon T and convergence window.
         robot_radius: radius of the robot's disc (m), for the failure function.
+        fused: at ``accuracy="medium"``, each step in whole-array operations (``axis_solve.solve``):
+            several times faster, within a few mm of ``hj.solve`` but not bit for bit.
     """
 
-    def __init__(self, grid: GridSpec, controls: ControlBox, solver: SolverSpec, robot_radius: float):
+    def __init__(
+        self, grid: GridSpec, controls: ControlBox, solver: SolverSpec, robot_radius: float, fused: bool = False
+    ):
         self.grid_spec = grid
         self.robot_radius = robot_radius
         self._positions = grid.states()[..., :2]
         in_layout = solver.accuracy == "medium"
+        if fused and not in_layout:
+            raise ValueError(f"a fused solve runs accuracy 'medium' only, got {solver.accuracy!r}")
         self._grid = axis_solve.AxisGrid.of(make_hj_grid(grid)) if in_layout else make_hj_grid(grid)
         settings = hj.SolverSettings.with_accuracy(
             solver.accuracy, hamiltonian_postprocessor=hj.solver.backwards_reachable_tube
@@ -74,7 +80,7 @@ class BRTSolver:
         ) -> tuple[jax.Array, jax.Array]:
             dynamics = DisturbedDubins(controls, dbar[0], dbar[1])
             if in_layout:
-                values = axis_solve.solve(settings, dynamics, hj_grid, times, failure_values)
+                values = axis_solve.solve(settings, dynamics, hj_grid, times, failure_values, fused)
             else:
                 values = hj.solve(settings, dynamics, hj_grid, times, failure_values, progress_bar=False)
             return values[-1], values[-2]

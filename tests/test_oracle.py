@@ -66,6 +66,8 @@ def test_the_grid_of_a_scene_is_solved_once_for_every_episode(tmp_path: Path) ->
     key = grids.key(PILLAR, np.array([0.3, 0.5]), ControlBox(), 0.3)
     assert key != grids.key(PILLAR + 1e-9, np.array([0.3, 0.5]), ControlBox(), 0.3)
     assert key != grids.key(PILLAR, np.array([0.3, 0.5]), ControlBox(), 0.31)
+    # a grid solved bit for bit as the store solves (the oracle's before its fused solve) is another
+    assert key != OracleGrids(tmp_path, fused=False).key(PILLAR, np.array([0.3, 0.5]), ControlBox(), 0.3)
 
 
 def test_a_damaged_grid_file_is_refused_with_its_name(tmp_path: Path) -> None:

@@ -158,3 +158,23 @@ def test_the_default_solve_equals_hj_solve_bit_for_bit(grid: GridSpec) -> None:
         failure = jnp.asarray(fast.failure_values(environment))
         expected = reference(failure, jnp.asarray(dbar, jnp.float32), make_hj_grid(grid), times)
         np.testing.assert_array_equal(fast.solve(environment).value, np.asarray(expected))
+
+
+@pytest.mark.parametrize("grid", [data_grid(), ORACLE_GRID], ids=["data", "oracle"])
+def test_the_fused_solve_is_hj_solves_scheme_to_millimetres(grid: GridSpec) -> None:
+    # the oracle's solve: the same scheme in whole-array operations, rounded as XLA fuses it
+    exact = BRTSolver(grid, ControlBox(), SolverSpec(), ROBOT_RADIUS)
+    fused = BRTSolver(grid, ControlBox(), SolverSpec(), ROBOT_RADIUS, fused=True)
+    rng = np.random.default_rng(2)
+    obstacles = np.c_[rng.uniform(-4.0, 4.0, (6, 2)), rng.uniform(0.1, 1.0, 6)]
+    for dbar in [(0.0, 0.0), (0.37, 1.3), (1.0, 2.0)]:
+        environment = Environment(obstacles, np.array(dbar))
+        expected, got = exact.solve(environment), fused.solve(environment)
+        assert np.max(np.abs(got.value - expected.value)) < 5e-3, dbar
+        assert np.mean((got.value > 0) != (expected.value > 0)) < 1e-4, dbar
+        assert got.residual_max_abs_change == pytest.approx(expected.residual_max_abs_change, abs=5e-3)
+
+
+def test_the_fused_solve_refuses_another_scheme() -> None:
+    with pytest.raises(ValueError, match="accuracy 'medium' only, got 'very_high'"):
+        BRTSolver(GRID, ControlBox(), SOLVER, ROBOT_RADIUS, fused=True)

@@ -6,6 +6,10 @@ folder, stores it there as ``<key>.npz``: the key is the SHA-256 of the obstacle
 grid, the control box, the solver and the robot radius, so a file is only ever read back for the
 problem it solves. Files are written atomically (parallel benchmark workers may race to write one:
 both write the same grid); reads never unpickle and verify the stored value's checksum and problem.
+
+The oracle solves with ``BRTSolver(fused=True)``: hj_reachability's scheme in whole-array
+operations, several times faster than the store's bit-for-bit solve and within a few mm of it
+(``tests/test_solve.py``). A grid the bit-for-bit solve wrote has another key and is not read.
 """
 
 from __future__ import annotations
@@ -34,11 +38,11 @@ _KEYS = ("format", "obstacles", "bound", "problem", "value", "value_sha256")
 
 
 @functools.lru_cache(maxsize=2)
-def _solver(grid: GridSpec, controls: ControlBox, solver: SolverSpec, robot_radius: float):
+def _solver(grid: GridSpec, controls: ControlBox, solver: SolverSpec, robot_radius: float, fused: bool):
     """One compiled ``BRTSolver`` per process and problem shape (the bound is a traced argument)."""
     from data.solve import BRTSolver  # JAX only here, for the reference filter
 
-    return BRTSolver(grid, controls, solver, robot_radius)
+    return BRTSolver(grid, controls, solver, robot_radius, fused)
 
 
 class OracleGrids:
@@ -48,6 +52,8 @@ class OracleGrids:
         folder: where solved grids are kept across processes and runs (None: memory only).
         grid: the state grid (``ORACLE_GRID``).
         solver: the solver's settings (None: ``SolverSpec()``).
+        fused: solve in whole-array operations (``BRTSolver``'s ``fused``); False solves as the
+            grid store does, bit for bit ``hj.solve``.
 
     Attributes:
         solves: how many grids this object solved (the rest came from memory or ``folder``).
@@ -55,27 +61,31 @@ class OracleGrids:
     """
 
     def __init__(
-        self, folder: Path | str | None = None, grid: GridSpec = ORACLE_GRID, solver: SolverSpec | None = None
+        self,
+        folder: Path | str | None = None,
+        grid: GridSpec = ORACLE_GRID,
+        solver: SolverSpec | None = None,
+        fused: bool = True,
     ):
         self.folder = None if folder is None else Path(folder)
         self.grid = grid
         self.solver = SolverSpec() if solver is None else solver
+        self.fused = fused
         self.solves, self.loads = 0, 0
         self._fields: dict[str, np.ndarray] = {}
         self._keys: dict[tuple, str] = {}  # (obstacles, bound, controls, radius) -> key: a step asks again
 
     def problem(self, controls: ControlBox, robot_radius: float) -> dict:
         """Everything but the obstacles and the bound that a value grid depends on (JSON-ready)."""
-        return json.loads(
-            json.dumps(
-                {
-                    "grid": asdict(self.grid),
-                    "controls": asdict(controls),
-                    "solver": asdict(self.solver),
-                    "robot_radius": float(robot_radius),
-                }
-            )
-        )
+        problem = {
+            "grid": asdict(self.grid),
+            "controls": asdict(controls),
+            "solver": asdict(self.solver),
+            "robot_radius": float(robot_radius),
+        }
+        if self.fused:  # absent for the bit-for-bit solve, so the grids stored before it keep their keys
+            problem["fused"] = True
+        return json.loads(json.dumps(problem))
 
     def key(self, obstacles: np.ndarray, bound: np.ndarray, controls: ControlBox, robot_radius: float) -> str:
         """SHA-256 (hex) of the obstacles (n, 3), the bound (2,) and ``problem()``."""
@@ -109,7 +119,7 @@ class OracleGrids:
                 value = self._read(path, obstacles, bound, problem)
                 self.loads += 1
             else:
-                solver = _solver(self.grid, controls, self.solver, float(robot_radius))
+                solver = _solver(self.grid, controls, self.solver, float(robot_radius), self.fused)
                 value = solver.solve(Environment(obstacles, bound)).value
                 self.solves += 1
                 if path is not None:
