@@ -140,7 +140,8 @@ def _fused_euler_step(settings, dynamics, grid, time, values, time_step=None, ma
     dissipation = sum(speed * (right - left) for speed, (left, right) in zip(speeds, sides, strict=True)) / 2
     dvalues_dt = -settings.hamiltonian_postprocessor(direction * (direction * hamiltonian - dissipation))
     if time_step is None:
-        bound = 1 / jnp.max(sum(speed / spacing for speed, spacing in zip(speeds, grid.spacings, strict=True)))
+        rates = [speed / spacing for speed, spacing in zip(speeds, grid.spacings, strict=True)]
+        bound = 1 / jnp.max(sum(rates))
         time_step = direction * jnp.minimum(settings.CFL_number * bound, jnp.abs(max_time_step))
     return time + time_step, values + time_step * dvalues_dt
 

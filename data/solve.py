@@ -59,7 +59,12 @@ class BRTSolver:
     """
 
     def __init__(
-        self, grid: GridSpec, controls: ControlBox, solver: SolverSpec, robot_radius: float, fused: bool = False
+        self,
+        grid: GridSpec,
+        controls: ControlBox,
+        solver: SolverSpec,
+        robot_radius: float,
+        fused: bool = False,
     ):
         self.grid_spec = grid
         self.robot_radius = robot_radius
