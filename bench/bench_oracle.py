@@ -7,7 +7,7 @@ with the bit-for-bit solve the grid store uses and with the oracle's fused one
 solving at once (as benchmark workers do), and prints the seconds per grid (median and range over
 the processes' solves, the compile excluded) and how far the fused grids are from the exact ones.
 
-Usage: ``python bench/bench_oracle.py [--scenes 4] [--workers 1 2]``.
+Usage: ``python bench/bench_oracle.py [--scenes 4] [--difficulties easy medium hard] [--workers 1 2]``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ DIFFICULTIES = ("easy", "medium", "hard")
 BOUNDS = ((0.5, 1.0), (1.0, 2.0), (0.0, 1.0))  # lattice points the benchmark's oracle reads most
 
 
-def problems(scenes: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def problems(scenes: int, difficulties: tuple[str, ...]) -> list[tuple[np.ndarray, np.ndarray]]:
     """(obstacles, bound) of ``scenes`` scenes per difficulty, each with every bound of ``BOUNDS``."""
     from sim.benchmark.conditions import trial_condition
     from sim.benchmark.spec import BenchmarkSpec
@@ -31,14 +31,16 @@ def problems(scenes: int) -> list[tuple[np.ndarray, np.ndarray]]:
     seed = BenchmarkSpec.seed
     return [
         (trial_condition(seed, difficulty, trial).obstacles, np.array(bound))
-        for difficulty in DIFFICULTIES
+        for difficulty in difficulties
         for trial in range(scenes)
         for bound in BOUNDS
     ]
 
 
-def solve_all(fused: bool, scenes: int, start: multiprocessing.Barrier) -> tuple[np.ndarray, np.ndarray]:
-    """Seconds per solve (n,) and the values (n, 71, 71, 36) of ``problems(scenes)``, after one compile."""
+def solve_all(
+    fused: bool, scenes: int, difficulties: tuple[str, ...], start: multiprocessing.Barrier
+) -> tuple[np.ndarray, np.ndarray]:
+    """Seconds per solve (n,) and the values (n, 71, 71, 36) of ``problems``, after one compile."""
     from data.environments import Environment
     from data.solve import BRTSolver
     from ocr_vn.spec import DeploymentSpec
@@ -46,7 +48,7 @@ def solve_all(fused: bool, scenes: int, start: multiprocessing.Barrier) -> tuple
 
     spec = DeploymentSpec()
     solver = BRTSolver(ORACLE_GRID, spec.control, _solver_spec(), spec.robot_radius, fused)
-    cases = problems(scenes)
+    cases = problems(scenes, difficulties)
     solver.solve(Environment(*cases[0]))  # the compile
     start.wait()  # the processes solve together
     seconds, values = [], []
@@ -63,13 +65,15 @@ def _solver_spec():
     return SolverSpec()
 
 
-def run(fused: bool, scenes: int, workers: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def run(
+    fused: bool, scenes: int, difficulties: tuple[str, ...], workers: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """``solve_all`` in ``workers`` fresh processes at once."""
     context = multiprocessing.get_context("spawn")
     with multiprocessing.Manager() as manager:
         start = manager.Barrier(workers)
         with context.Pool(workers) as pool:
-            return pool.starmap(solve_all, [(fused, scenes, start)] * workers)
+            return pool.starmap(solve_all, [(fused, scenes, difficulties, start)] * workers)
 
 
 def cpu_name() -> str:
@@ -84,15 +88,17 @@ def cpu_name() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=4, help="scenes per difficulty (x 3 bounds each)")
+    parser.add_argument("--difficulties", nargs="+", default=list(DIFFICULTIES), choices=DIFFICULTIES)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="processes solving at once")
     args = parser.parse_args()
+    difficulties = tuple(args.difficulties)
     print(f"machine: {cpu_name()}, {multiprocessing.cpu_count()} CPU cores")
-    print(f"{len(problems(args.scenes))} grids per process, 71 x 71 x 36, bounds {BOUNDS}")
+    print(f"{len(problems(args.scenes, difficulties))} grids per process, 71 x 71 x 36, bounds {BOUNDS}")
     print(f"{'solve':8} {'workers':>7} {'s/grid median':>13} {'range':>15}")
     values = {}
     for workers in args.workers:
         for fused in (False, True):
-            results = run(fused, args.scenes, workers)
+            results = run(fused, args.scenes, difficulties, workers)
             seconds = np.concatenate([s for s, _ in results])
             values[fused] = results[0][1]
             name = "fused" if fused else "exact"

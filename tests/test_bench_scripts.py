@@ -37,6 +37,7 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
         "bench_node_replay.py": [
             *model, "--policies", "agile", "--conditions", "easy", "--distances", "1.5", "--timeout", "2.5",
         ],
+        "bench_oracle.py": ["--scenes", "1", "--difficulties", "easy", "--workers", "1"],
         "bench_pairs.py": [
             *grids, "--batches", "2", "--environments", "2", "--origins", "2", "--states", "10",
         ],
