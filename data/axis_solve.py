@@ -13,6 +13,10 @@ XLA's CPU backend fuses a multiply and an add into one FMA only within one kerne
 also depend on how the graph is fused; ``tests/test_solve.py`` checks them bit for bit against
 ``hj.solve`` on the data and oracle grids. Only ``accuracy="medium"`` (ENO2 with TVD-RK2) takes
 this path; the other accuracies run ``hj.solve``.
+
+``solve(..., fused=True)``, the oracle's solve, goes one step further: no per-node map at all, each
+axis's gradients kept as grid-shaped arrays and H in closed form. It is the same scheme, about 5x
+faster on a CPU, and rounds differently (within a few mm of ``hj.solve`` after a whole solve).
 """
 
 from __future__ import annotations
