@@ -42,12 +42,13 @@ def solve_all(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Seconds per solve (n,) and the values (n, 71, 71, 36) of ``problems``, after one compile."""
     from data.environments import Environment
+    from data.settings import SolverSpec
     from data.solve import BRTSolver
     from ocr_vn.spec import DeploymentSpec
     from sim.filters.grids import ORACLE_GRID
 
     spec = DeploymentSpec()
-    solver = BRTSolver(ORACLE_GRID, spec.control, _solver_spec(), spec.robot_radius, fused)
+    solver = BRTSolver(ORACLE_GRID, spec.control, SolverSpec(), spec.robot_radius, fused)
     cases = problems(scenes, difficulties)
     solver.solve(Environment(*cases[0]))  # the compile
     start.wait()  # the processes solve together
@@ -57,12 +58,6 @@ def solve_all(
         values.append(solver.solve(Environment(obstacles, bound)).value)
         seconds.append(time.perf_counter() - begin)
     return np.array(seconds), np.stack(values)
-
-
-def _solver_spec():
-    from data.settings import SolverSpec
-
-    return SolverSpec()
 
 
 def run(
