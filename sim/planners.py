@@ -20,6 +20,7 @@ at) to a twist command (v m/s, w rad/s) in the control box; none of them knows t
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -134,6 +135,50 @@ def standard_normal_planes(rng: np.random.Generator, shape: tuple[int, ...]) -> 
     return np.stack([radius * np.cos(angle), radius * np.sin(angle)])
 
 
+class SharedDraws:
+    """PS's sampler draws, made once for every planner seeded alike (a bounded memo).
+
+    A planner's k-th replan draws ``standard_normal_planes(default_rng(seed), shape)``'s k-th
+    planes, a pure function of (seed, shape, k); the benchmark seeds PS by the scene, so each
+    replan's planes serve the scene's every filter and policy (14 episodes that replan together
+    in lockstep), and the sampler, a tenth of a lockstep batch's time, runs once for all of them.
+    The planes are read-only; a planner whose generator lags behind the requested replan (its
+    planes were served from here) draws and drops the missing ones first, so any order of
+    requests gets every planner its own stream.
+
+    Args:
+        entries: the most planes kept (least recently used dropped first); 160 kB each at 1,000
+            x 20.
+    """
+
+    def __init__(self, entries: int = 64):
+        self.entries = entries
+        self._planes: OrderedDict[tuple, np.ndarray] = OrderedDict()
+
+    def planes(
+        self, seed: int, rng: np.random.Generator, drawn: int, replan: int, shape: tuple[int, int]
+    ) -> tuple[np.ndarray, int]:
+        """The (2, *shape) float32 planes of replan ``replan`` and the caller's new count of drawn
+        planes; ``rng`` is the caller's generator (``default_rng(seed)``), ``drawn`` the planes it
+        has drawn so far (at most ``replan``)."""
+        key = (seed, shape, replan)
+        planes = self._planes.get(key)
+        if planes is not None:
+            self._planes.move_to_end(key)
+            return planes, drawn
+        for _ in range(replan - drawn):
+            standard_normal_planes(rng, shape)
+        planes = standard_normal_planes(rng, shape)
+        planes.flags.writeable = False
+        self._planes[key] = planes
+        if len(self._planes) > self.entries:
+            self._planes.popitem(last=False)
+        return planes, replan + 1
+
+
+SHARED_DRAWS = SharedDraws()
+
+
 def cumulative_sum(values: np.ndarray) -> np.ndarray:
     """``np.cumsum(values, axis=0)`` as one in-place add per row: 3x faster here on the planner's
     (20, 1000) arrays, where ``cumsum`` runs its inner loop down the short axis."""
@@ -179,7 +224,8 @@ class PredictiveSampling:
         self.goal, self.box, self.lidar = np.asarray(goal, dtype=float), box, lidar
         self.samples, self.steps, self.step_time = samples, steps, step_time
         self.sigma, self.collision_cost = sigma, collision_cost
-        self.rng = np.random.default_rng(seed)
+        self.seed, self.rng = seed, np.random.default_rng(seed)
+        self._replans = self._drawn = 0  # replans made; planes this planner's generator has drawn
         self.map = OccupancyGrid(np.array(map_lo), np.array(map_hi), 0.1, robot_radius)
         # the rollouts run in float32 (half the memory traffic of float64; a plan needs no more), on
         # planes (2, steps, samples) of v then w, time-major, so that every array operation (the
@@ -225,8 +271,10 @@ class PredictiveSampling:
                 self.map.add_scan(origin, scan, self.lidar)
                 self._mapped = mapped
             warm = np.concatenate([self.best[:, 1:], self.best[:, -1:]], axis=1)  # (2, steps, 1)
-            candidates = standard_normal_planes(self.rng, (self.steps, self.samples))
-            candidates *= self._spread
+            shape = (self.steps, self.samples)
+            draws, self._drawn = SHARED_DRAWS.planes(self.seed, self.rng, self._drawn, self._replans, shape)
+            self._replans += 1
+            candidates = draws * self._spread
             candidates += warm
             np.clip(candidates, self._lo, self._hi, out=candidates)
             candidates[..., :1] = warm  # the previous plan, shifted, is always a candidate

@@ -16,6 +16,7 @@ from sim.planners import (
     NaiveGoalSeeker,
     OccupancyGrid,
     PredictiveSampling,
+    SharedDraws,
     cumulative_sum,
     standard_normal_planes,
 )
@@ -176,6 +177,31 @@ def test_the_planners_sampler_draws_independent_standard_normals() -> None:
     assert abs(np.mean(np.abs(flat) < 1.0) - 0.6827) < 0.005  # the normal's mass within one sigma
     values = np.random.default_rng(1).normal(size=(20, 7)).astype(np.float32)
     np.testing.assert_allclose(cumulative_sum(values), np.cumsum(values, axis=0), rtol=1e-6)
+
+
+def test_planners_seeded_alike_share_draws_but_each_gets_its_own_stream(monkeypatch) -> None:
+    """Replan k of a planner seeded s gets the k-th planes of default_rng(s), whichever planners
+    asked before it and whatever the memo dropped in between."""
+    lidar, scan = LidarSpec(), np.full(100, 10.0)
+    stream = np.random.default_rng(4)
+    expected = [standard_normal_planes(stream, (20, 50)) for _ in range(6)]
+    memo = SharedDraws(entries=2)
+    monkeypatch.setattr("sim.planners.SHARED_DRAWS", memo)
+    plans = {
+        name: PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=50, seed=seed, replan_every=1)
+        for name, seed in (("a", 4), ("b", 4), ("c", 5))
+    }
+    lead = [plans["a"](np.zeros(3), scan) for _ in range(4)]  # "a" runs ahead; "b" and "c" lag
+    for _ in range(2):
+        plans["c"](np.zeros(3), scan)
+    lag = [plans["b"](np.zeros(3), scan) for _ in range(6)]
+    lead += [plans["a"](np.zeros(3), scan) for _ in range(2)]
+    np.testing.assert_array_equal(lead, lag)  # the same seed, the same plans
+    seen = [memo.planes(4, np.random.default_rng(4), 0, k, (20, 50))[0] for k in (4, 5)]  # kept
+    for planes, reference in zip(seen, expected[4:], strict=True):
+        assert np.array_equal(planes, reference) and not planes.flags.writeable
+    drawn_afresh, count = memo.planes(4, np.random.default_rng(4), 0, 2, (20, 50))  # dropped: drawn again
+    assert np.array_equal(drawn_afresh, expected[2]) and count == 3
 
 
 def test_occupancy_grid_marks_inflated_hits() -> None:
