@@ -4,7 +4,7 @@ One lockstep batch mixes scenes, planners, policies and every filter, with episo
 early and drop out while others run on; each result must equal its serial run in outcome,
 duration, every step array and every filter record. Equality is exact (tolerance 0, which
 implies the issue's 1e-9): the batched paths run each row through the same floating-point
-operations, and the network's rows go through ``ValueFunction.exact_batch``.
+operations, and the network's queries are batch-invariant (``ValueFunction.packet``).
 """
 
 from __future__ import annotations
@@ -95,14 +95,18 @@ def test_episodes_in_lockstep_equal_their_serial_runs(value_function: ValueFunct
 
 
 def test_the_network_rows_of_a_batch_equal_single_queries(value_function: ValueFunction) -> None:
-    """``exact_batch`` over more rows than ``exact_rows`` equals one query per row, bit for bit."""
+    """A row's V and gradient are the same bits alone and in batches of any size, at any position
+    (a batch of 23 rows ends short of a packet, where unpadded rows took the scalar loop and
+    differed from single queries by one float32 ulp on a quarter of them)."""
     rng = np.random.default_rng(5)
     spec, count = value_function.spec, 23
     state = rng.uniform(-1.0, 1.0, (count, 3))
     bound = rng.uniform(spec.disturbance_lo, spec.disturbance_hi, (count, 2))
     scan = rng.uniform(spec.lidar.min_range, spec.lidar.max_range, (count, spec.lidar.num_rays))
-    value, grad = value_function.exact_batch(state, bound, scan)
-    assert 1 <= value_function.exact_rows <= 16 and value.shape == (count,) and grad.shape == (count, 3)
+    value, grad = value_function(state, bound, scan)
+    assert value_function.packet in (1, 2, 4, 8, 16) and value.shape == (count,) and grad.shape == (count, 3)
+    shifted_value, shifted_grad = value_function(state[1:6], bound[1:6], scan[1:6])  # other lanes, a tail
+    assert np.array_equal(shifted_value, value[1:6]) and np.array_equal(shifted_grad, grad[1:6])
     for i in range(count):
         one_value, one_grad = value_function(state[i], bound[i], scan[i])
         assert value[i] == one_value and np.array_equal(grad[i], one_grad), i

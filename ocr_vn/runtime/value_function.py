@@ -15,7 +15,6 @@ signature: it catches a file altered or mixed up after export, not a forger who 
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import json
 import math
@@ -139,6 +138,8 @@ class ValueFunction:
     control box, trained disturbance ranges, robot radius, query region, calibration), ``delta``
     (m, None when uncalibrated), ``metadata`` (every entry, checksums included).
 
+    Queries are batch-invariant: a row's V and gradient are the same bits alone, in any batch and
+    at any position in it (``packet``), so a batched evaluation reproduces the control loop's.
     A single query (the control loop's case) runs through ONNX Runtime's I/O binding on
     preallocated float32 buffers, so it allocates nothing but its outputs' copies; one object is
     therefore not to be called from two threads at once (give each thread its own).
@@ -151,9 +152,11 @@ class ValueFunction:
         self.delta: float | None = self.spec.delta
         self._bound_lo = np.asarray(self.spec.disturbance_lo)
         self._bound_hi = np.asarray(self.spec.disturbance_hi)
+        self.packet = self._probe_packet()
+        rows = self.packet or 1
         widths = (3, 2, self.spec.lidar.num_rays)
-        self._inputs = tuple(np.zeros((1, width), dtype=np.float32) for width in widths)
-        self._outputs = (np.zeros(1, dtype=np.float32), np.zeros((1, 3), dtype=np.float32))
+        self._inputs = tuple(np.zeros((rows, width), dtype=np.float32) for width in widths)
+        self._outputs = (np.zeros(rows, dtype=np.float32), np.zeros((rows, 3), dtype=np.float32))
         self._binding = session.io_binding()
         for name, buffer in zip(INPUTS, self._inputs, strict=True):
             self._binding.bind_ortvalue_input(name, ort.OrtValue.ortvalue_from_numpy(buffer))
@@ -238,48 +241,54 @@ class ValueFunction:
                 f"lidar reading {scan[out_of_range][0]} m lies outside [{lidar.min_range}, "
                 f"{lidar.max_range}] m; clip misses to max_range and treat faults before querying"
             )
-        value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
+        if self.packet is None:  # no batch size is invariant here: a call per row
+            rows = [self._run(*(a[i : i + 1] for a in arrays)) for i in range(len(state))]
+            value = np.concatenate([v for v, _ in rows]) if rows else np.zeros(0, dtype=np.float32)
+            grad = np.concatenate([g for _, g in rows]) if rows else np.zeros((0, 3), dtype=np.float32)
+        else:
+            value, grad = self._run(*arrays)
         return (value[0], grad[0]) if single else (value, grad)
 
-    @functools.cached_property
-    def exact_rows(self) -> int:
-        """The most rows per call (at most 16) whose outputs equal one-row queries' bit for bit.
+    def _run(self, *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One session call on float32 rows (B, width) each, padded with zero rows to whole packets."""
+        count = len(arrays[0])
+        short = -count % (self.packet or 1)
+        if short:
+            arrays = tuple(np.concatenate([a, np.zeros((short, a.shape[1]), np.float32)]) for a in arrays)
+        value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
+        return value[:count], grad[:count]
 
-        ONNX Runtime's vectorised element-wise kernels (the SIREN head's softplus) round the rows
-        that fill a whole SIMD packet differently, by up to one float32 ulp, from the scalar loop
-        that a one-row query and a batch's last rows take; a call of fewer rows than a packet
-        takes the scalar loop throughout. Found once by probing 48 random valid rows (each width
-        that rounds differently shows it on about a quarter of them).
+    def _probe_packet(self) -> int | None:
+        """The rows per SIMD packet of ONNX Runtime's element-wise kernels on this CPU, None when
+        no call size makes a row's outputs independent of its call.
+
+        Those kernels (the SIREN head's softplus) round a row in a whole packet differently, by up
+        to one float32 ulp, from the scalar loop that a call's last rows, those short of a packet,
+        take (on a quarter of the rows, the gradient never). A call of whole packets takes the
+        vectorised path throughout, so ``_run`` pads every call to whole packets. Found once: the
+        smallest of 1, 2, 4, 8, 16 rows for which calls of one packet, at the packet boundaries and
+        one row off them, give 64 random valid rows the bits that one call of 512 gives them.
         """
-        rng = np.random.default_rng(0)
-        lidar, probes = self.spec.lidar, 48
-        state = rng.uniform(-1.0, 1.0, (probes, 3))
-        bound = rng.uniform(self._bound_lo, self._bound_hi, (probes, 2))
-        scan = rng.uniform(lidar.min_range, lidar.max_range, (probes, lidar.num_rays))
-        singles = [self(state[i], bound[i], scan[i]) for i in range(probes)]
-        value = np.array([v for v, _ in singles])
-        grad = np.array([g for _, g in singles])
-        for rows in range(2, 17):
-            for start in range(0, probes - rows + 1, rows):
-                part = slice(start, start + rows)
-                batch_value, batch_grad = self(state[part], bound[part], scan[part])
-                if not (np.array_equal(batch_value, value[part]) and np.array_equal(batch_grad, grad[part])):
-                    return rows - 1
-        return 16
+        rng, lidar = np.random.default_rng(0), self.spec.lidar
+        rows = tuple(
+            values.astype(np.float32)
+            for values in (
+                rng.uniform(-1.0, 1.0, (512, 3)),
+                rng.uniform(self._bound_lo, self._bound_hi, (512, 2)),
+                rng.uniform(lidar.min_range, lidar.max_range, (512, lidar.num_rays)),
+            )
+        )
+        reference = self._session.run(list(OUTPUTS), dict(zip(INPUTS, rows, strict=True)))
+        for packet in (1, 2, 4, 8, 16):
+            calls = (slice(start, start + packet) for offset in (0, 1) for start in range(offset, 64, packet))
+            if all(self._agrees(rows, reference, part) for part in calls):
+                return packet
+        return None
 
-    def exact_batch(
-        self, state: np.ndarray, disturbance_bound: np.ndarray, lidar: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``__call__`` on a batch (B, ...) in calls of ``exact_rows`` rows: V (B,) and dV/dx_r (B, 3),
-        each row equal bit for bit to its one-row query (so batched episodes match single ones)."""
-        rows, count = self.exact_rows, len(state)
-        parts = [
-            self(state[i : i + rows], disturbance_bound[i : i + rows], lidar[i : i + rows])
-            for i in range(0, count, rows)
-        ]
-        if not parts:
-            return np.zeros(0, dtype=np.float32), np.zeros((0, 3), dtype=np.float32)
-        return np.concatenate([v for v, _ in parts]), np.concatenate([g for _, g in parts])
+    def _agrees(self, rows: tuple[np.ndarray, ...], reference: list[np.ndarray], part: slice) -> bool:
+        """Whether one unpadded call of ``rows[part]`` gives ``reference``'s outputs for them."""
+        outputs = self._session.run(list(OUTPUTS), dict(zip(INPUTS, (a[part] for a in rows), strict=True)))
+        return all(np.array_equal(out, ref[part]) for out, ref in zip(outputs, reference, strict=True))
 
     def _bound_single(self, state, disturbance_bound, lidar) -> bool:
         """Copies one query into the bound buffers and says whether it is valid.

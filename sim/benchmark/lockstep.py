@@ -7,8 +7,8 @@ an episode that ends drops out. Where a filter or controller class offers a ``de
 ``step_many`` (the OCR filters: one batched network query per model; the CBF: one QP call; the
 disc trackers: the force law for every robot at once), the whole group goes through it in one
 call; everything else is called per robot. Every batched path does, row by row, the
-floating-point operations of its per-robot path (the network's rows go through
-``ValueFunction.exact_batch``), so each episode's outcome, duration and trajectory equal
+floating-point operations of its per-robot path (the network's queries are batch-invariant,
+``ValueFunction.packet``), so each episode's outcome, duration and trajectory equal
 ``run_episode``'s for the same spec, bit for bit (``tests/test_lockstep.py``).
 """
 

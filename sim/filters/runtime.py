@@ -48,8 +48,8 @@ class RuntimeFilter:
         """The decisions of many episodes' filters at one step, one batched network query per model.
 
         Each filter's query and decision are its own call's (``SafetyFilter.query`` and
-        ``decide``); the rows go through ``ValueFunction.exact_batch``, so every decision equals
-        the one ``__call__`` would make, bit for bit.
+        ``decide``); the network's queries are batch-invariant (``ValueFunction.packet``), so every
+        decision equals the one ``__call__`` would make, bit for bit.
         """
         queries = [
             f.safety.query(
@@ -62,7 +62,7 @@ class RuntimeFilter:
         for i, f in enumerate(filters):
             models.setdefault(id(f.safety.value_function), []).append(i)
         for members in models.values():
-            value, grad = filters[members[0]].safety.value_function.exact_batch(
+            value, grad = filters[members[0]].safety.value_function(
                 np.array([queries[i].relative_state for i in members]),
                 np.array([queries[i].bound for i in members]),
                 np.array([queries[i].scan for i in members]),
