@@ -22,7 +22,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from data.failure import signed_distance
 from data.geometry import to_origin_frame
 from ocr_vn.runtime import StallDetector, ValueFunction
 from ocr_vn.spec import DeploymentSpec
@@ -85,12 +84,16 @@ class Episode:
         self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
         self._scan_every = scan_interval(spec)
         self._previous: np.ndarray | None = None
+        obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
+        self._centres, self._radii = (obstacles[:, :2], obstacles[:, 2]) if len(obstacles) else (None, None)
 
     def _clearance(self, xy: np.ndarray) -> float:
-        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena)."""
-        if len(self.spec.obstacles) == 0:
+        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena):
+        ``data.failure.signed_distance``'s operations on the obstacles kept as float64 arrays."""
+        if self._centres is None:
             return float("inf")
-        return float(signed_distance(xy, self.spec.obstacles, self.spec.robot_radius))
+        offsets = xy - self._centres
+        return float((np.hypot(offsets[:, 0], offsets[:, 1]) - self._radii).min() - self.spec.robot_radius)
 
     @property
     def max_steps(self) -> int:

@@ -42,8 +42,8 @@ def steer(
     """
     error = float(wrap_angle(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
     scale = min(abs(error) / turn_saturation, 1.0)
-    w = float(box.hi[1] if error > 0 else box.lo[1]) * scale
-    v = float(box.hi[0]) if abs(error) <= drive_within else float(box.lo[0])
+    w = (box.w[1] if error > 0 else box.w[0]) * scale
+    v = box.v[1] if abs(error) <= drive_within else box.v[0]
     return np.array([v, w])
 
 
@@ -230,7 +230,8 @@ class PredictiveSampling:
         # the rollouts run in float32 (half the memory traffic of float64; a plan needs no more), on
         # planes (2, steps, samples) of v then w, time-major, so that every array operation (the
         # cumulative sums over time included) runs along the long axis of samples
-        self._lo, self._hi = (bound.astype(np.float32)[:, None, None] for bound in (box.lo, box.hi))
+        self._box = box.lo, box.hi
+        self._lo, self._hi = (bound.astype(np.float32)[:, None, None] for bound in self._box)
         self._spread = (sigma * (box.hi - box.lo) / 2).astype(np.float32)[:, None, None]
         # seeded at the centre of the control range, then warm-started with the best sequence
         self.best = np.repeat((self._lo + self._hi)[:, 0] / 2, steps, axis=1)[..., None]  # (2, steps, 1)
@@ -281,7 +282,7 @@ class PredictiveSampling:
             best = int(np.argmin(self.rollout_cost(pose, candidates[0], candidates[1])))
             self.best = candidates[..., best : best + 1].copy()
         # the first control of the plan (held between replans), in float64 and inside the box
-        return np.clip(self.best[:, 0, 0].astype(float), self.box.lo, self.box.hi)
+        return np.clip(self.best[:, 0, 0].astype(float), *self._box)
 
 
 @numba.njit(cache=True, inline="always")

@@ -121,7 +121,7 @@ class DiscScene:
     @property
     def pose(self) -> np.ndarray:
         """(3,) the robot's true pose (x m, y m, yaw rad wrapped to [-pi, pi))."""
-        x, y, yaw = self.data.qpos[:3]
+        x, y, yaw = self.data.qpos[:3].tolist()
         return np.array([x, y, wrap_angle(yaw)])
 
     @property
