@@ -388,3 +388,16 @@ def test_the_sim_entry_points_compose_under_every_experiment(compose_config, exp
     assert isinstance(compose_config("episode", [f"experiment={experiment}"]).onnx, str)
     settings = BenchmarkSpec.from_config(compose_config("sim", [f"experiment={experiment}"]))
     assert settings.onnx.endswith("ocr_vn.onnx")
+
+
+def test_the_benchmark_solves_grids_on_single_threaded_xla_unless_the_user_chose(monkeypatch) -> None:
+    runner, single = sim.benchmark.runner, sim.benchmark.runner.SINGLE_THREADED_XLA
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    runner.single_threaded_xla()
+    assert runner.os.environ["XLA_FLAGS"] == single
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/tmp/x")  # other flags are kept
+    runner.single_threaded_xla()
+    assert runner.os.environ["XLA_FLAGS"].split() == ["--xla_dump_to=/tmp/x", *single.split()]
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")  # the user's threading stays
+    runner.single_threaded_xla()
+    assert runner.os.environ["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true"

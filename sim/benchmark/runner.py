@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,10 @@ from sim.filters.grids import OracleGrids
 from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
 
 log = logging.getLogger(__name__)
+# XLA's multi-threaded CPU kernels spin on the second core while a worker solves an oracle grid
+# there: on 2 cores a fused solve alone costs twice the CPU (0.58 against 0.26 s) and two solves at
+# once run about 10 % slower (bench/bench_oracle.py), time the other worker's episodes would use
+SINGLE_THREADED_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")  # paper VI-C: over the successful trials
 TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped")  # over every trial that has one
 
@@ -189,8 +194,17 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]] | None:
     return merge(settings)
 
 
+def single_threaded_xla() -> None:
+    """Sets ``SINGLE_THREADED_XLA`` in ``XLA_FLAGS`` for the grid solves of this process and of the
+    workers it starts (before JAX's first computation), unless the flags already choose."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags and "intra_op_parallelism_threads" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {SINGLE_THREADED_XLA}".strip()
+
+
 def run_missing(settings: BenchmarkSpec) -> None:
     """Runs the scenes of ``settings.scenes()`` that have no file yet, on ``settings.workers`` processes."""
+    single_threaded_xla()
     out = Path(settings.output_dir)
     tasks = settings.scenes()
     missing = [(d, i) for d, i in tasks if not (out / "trials" / f"{d}_{i:04d}.csv").exists()]
