@@ -22,6 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from data.failure import signed_distance
 from data.geometry import to_origin_frame
 from ocr_vn.runtime import StallDetector, ValueFunction
 from ocr_vn.spec import DeploymentSpec
@@ -85,15 +86,13 @@ class Episode:
         self._scan_every = scan_interval(spec)
         self._previous: np.ndarray | None = None
         obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
-        self._centres, self._radii = (obstacles[:, :2], obstacles[:, 2]) if len(obstacles) else (None, None)
+        self._obstacles = obstacles if len(obstacles) else None  # converted once, not every step
 
     def _clearance(self, xy: np.ndarray) -> float:
-        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena):
-        ``data.failure.signed_distance``'s operations on the obstacles kept as float64 arrays."""
-        if self._centres is None:
+        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena)."""
+        if self._obstacles is None:
             return float("inf")
-        offsets = xy - self._centres
-        return float((np.hypot(offsets[:, 0], offsets[:, 1]) - self._radii).min() - self.spec.robot_radius)
+        return float(signed_distance(xy, self._obstacles, self.spec.robot_radius))
 
     @property
     def max_steps(self) -> int:

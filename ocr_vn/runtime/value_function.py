@@ -255,8 +255,12 @@ class ValueFunction:
         short = -count % (self.packet or 1)
         if short:
             arrays = tuple(np.concatenate([a, np.zeros((short, a.shape[1]), np.float32)]) for a in arrays)
-        value, grad = self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
+        value, grad = self._infer(arrays)
         return value[:count], grad[:count]
+
+    def _infer(self, arrays: tuple[np.ndarray, ...] | list[np.ndarray]) -> list[np.ndarray]:
+        """The session's (value, grad) for float32 input arrays in ``INPUTS`` order, as given."""
+        return self._session.run(list(OUTPUTS), dict(zip(INPUTS, arrays, strict=True)))
 
     def _probe_packet(self) -> int | None:
         """The rows per SIMD packet of ONNX Runtime's element-wise kernels on this CPU, None when
@@ -278,7 +282,7 @@ class ValueFunction:
                 rng.uniform(lidar.min_range, lidar.max_range, (512, lidar.num_rays)),
             )
         )
-        reference = self._session.run(list(OUTPUTS), dict(zip(INPUTS, rows, strict=True)))
+        reference = self._infer(rows)
         for packet in (1, 2, 4, 8, 16):
             calls = (slice(start, start + packet) for offset in (0, 1) for start in range(offset, 64, packet))
             if all(self._agrees(rows, reference, part) for part in calls):
@@ -287,7 +291,7 @@ class ValueFunction:
 
     def _agrees(self, rows: tuple[np.ndarray, ...], reference: list[np.ndarray], part: slice) -> bool:
         """Whether one unpadded call of ``rows[part]`` gives ``reference``'s outputs for them."""
-        outputs = self._session.run(list(OUTPUTS), dict(zip(INPUTS, (a[part] for a in rows), strict=True)))
+        outputs = self._infer([a[part] for a in rows])
         return all(np.array_equal(out, ref[part]) for out, ref in zip(outputs, reference, strict=True))
 
     def _bound_single(self, state, disturbance_bound, lidar) -> bool:
