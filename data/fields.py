@@ -63,6 +63,30 @@ def interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.nda
     return out.reshape(states.shape[:-1] + (field.shape[-1],))
 
 
+class PointSampler:
+    """``interpolate`` at one state at a time (a control loop's query): the grid's bounds and
+    lattice are read once, the bounds checked on floats; the same arithmetic as ``interpolate``.
+
+    Args:
+        grid: the grid of the fields it reads.
+    """
+
+    def __init__(self, grid: GridSpec):
+        self._limits = tuple(
+            (axis, grid.lo[axis], grid.hi[axis]) for axis in range(3) if axis not in grid.periodic_dims
+        )
+        self._lattice = _lattice(grid)
+
+    def inside(self, state: list[float]) -> bool:
+        """``in_bounds`` of one state, given as three floats."""
+        return all(lo <= state[axis] <= hi for axis, lo, hi in self._limits)
+
+    def __call__(self, flat: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """(C,) float32 at one in-bounds state (1, 3) float64 of a C-contiguous float32 field
+        flattened to (Nx Ny Ntheta, C)."""
+        return _trilinear(flat, *self._lattice, state)[0]
+
+
 @functools.lru_cache(maxsize=16)
 def _lattice(grid: GridSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``_trilinear``'s description of ``grid``: shape, lo, spacings and which axes are periodic."""

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from data.fields import in_bounds, interpolate
+from data.fields import PointSampler
 from ocr_vn.runtime import BoundEstimate, DisturbanceEstimator
 from ocr_vn.spec import DeploymentSpec
 from sim.filters.grids import OracleGrids
@@ -87,6 +87,8 @@ class ExactValue:
     def __init__(self, obstacles: np.ndarray, spec: DeploymentSpec, grids: OracleGrids, margin: float = 0.1):
         self.obstacles, self.spec, self.grids, self.delta = obstacles, spec, grids, float(margin)
         self._pose = np.zeros(3)
+        self._sampler = PointSampler(grids.grid)
+        self._flat: dict[bytes, np.ndarray] = {}  # bound's bytes -> its field, (Nx Ny Ntheta, 4)
 
     def locate(self, true_pose: np.ndarray, relative_state: np.ndarray) -> None:
         """Sets the true pose (3,) for the next call, and the frame of ``relative_state`` (3,)."""
@@ -97,11 +99,15 @@ class ExactValue:
         self, relative_state: np.ndarray, bound: np.ndarray, scan: np.ndarray
     ) -> tuple[float, np.ndarray]:
         """(V m, dV/dx_r (3,)) at the located true pose for ``bound`` (2,); ``scan`` is not read."""
-        grid = self.grids.grid
-        if not in_bounds(grid, self._pose[None])[0]:
+        if not self._sampler.inside(self._pose.tolist()):
             return float("inf"), np.zeros(3)
-        field = self.grids.field(self.obstacles, bound, self.spec.control, self.spec.robot_radius)
-        value, gx, gy, gtheta = (float(v) for v in interpolate(field, grid, self._pose[None])[0])
+        key = np.asarray(bound, dtype=np.float64).tobytes()
+        flat = self._flat.get(key)
+        if flat is None:  # a bound's first call: the grid (solved, loaded or shared), then a view
+            field = self.grids.field(self.obstacles, bound, self.spec.control, self.spec.robot_radius)
+            field = np.ascontiguousarray(field, dtype=np.float32)
+            flat = self._flat[key] = field.reshape(-1, field.shape[-1])
+        value, gx, gy, gtheta = self._sampler(flat, self._pose[None]).tolist()
         c, s = math.cos(self._frame_heading), math.sin(self._frame_heading)
         # world xy = frame xy + R(frame heading) x_r xy, so dV/dx_r xy = R^T dV/dxy
         return value, np.array([c * gx + s * gy, -s * gx + c * gy, gtheta])
