@@ -88,11 +88,12 @@ class Episode:
         obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
         self._obstacles = obstacles if len(obstacles) else None  # converted once, not every step
 
-    def _clearance(self, xy: np.ndarray) -> float:
-        """m, the robot disc's distance to the nearest obstacle (+inf in an empty arena)."""
+    def clearance(self, positions: np.ndarray) -> np.ndarray:
+        """(T,) m, the robot disc's distance to the nearest obstacle at positions (T, 2) (+inf in
+        an empty arena); one call for a whole episode's steps."""
         if self._obstacles is None:
-            return float("inf")
-        return float(signed_distance(xy, self._obstacles, self.spec.robot_radius))
+            return np.full(len(positions), np.inf)
+        return signed_distance(positions, self._obstacles, self.spec.robot_radius)
 
     @property
     def max_steps(self) -> int:
@@ -149,7 +150,7 @@ class Episode:
             nominal=nominal,
             applied=np.asarray(twist, dtype=float),
             active=bool(decision.active),
-            clearance=self._clearance(position),
+            position=position,
             speed=float(np.hypot(*scene.velocity[:2])),
             scan=observation.scan,
             scan_pose=self._scan_pose,
@@ -186,12 +187,12 @@ def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
                 ("nominal", "nominal", (2,)),
                 ("applied", "applied", (2,)),
                 ("active", "active", ()),
-                ("clearance", "clearance", ()),
                 ("speed", "speed", ()),
                 ("scans", "scan", (episode.deployment.lidar.num_rays,)),
                 ("scan_poses", "scan_pose", (3,)),
             )
         },
+        clearance=episode.clearance(np.array([s.position for s in steps]).reshape(len(steps), 2)),
         records=[s.record for s in steps if s.record is not None],
         delta=episode.filter.delta,
         qpos=(
