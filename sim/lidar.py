@@ -30,21 +30,26 @@ class MujocoLidar:
         self._ids = np.zeros(spec.num_rays, dtype=np.int32)
         self._dist = np.zeros(spec.num_rays, dtype=np.float64)
         self._directions = np.zeros((spec.num_rays, 3))  # flat rays: z stays 0
+        self._flat_directions = self._directions.ravel()  # a view: what mj_multiRay reads
+        self._origin = np.zeros(3)
+        # a sensor at the body's origin sits at the pose itself (no rotation of a zero offset)
+        self._centred = spec.mounting_offset == (0.0, 0.0)
 
     def scan(self, pose: np.ndarray | None = None) -> np.ndarray:
         """(num_rays,) ranges in m from ``pose`` (default: the robot's true pose)."""
         pose = self.scene.pose if pose is None else np.asarray(pose, dtype=np.float64)
-        sensor = self.spec.sensor_positions(pose)
-        angles = pose[2] + self.spec.bearings()
-        directions = self._directions
+        spec, origin, directions = self.spec, self._origin, self._directions
+        origin[:2] = pose[:2] if self._centred else spec.sensor_positions(pose)
+        origin[2] = self.scene.lidar_height
+        angles = pose[2] + spec.bearings()
         directions[:, 0], directions[:, 1] = np.cos(angles), np.sin(angles)
-        origin = np.array([sensor[0], sensor[1], self.scene.lidar_height])
         mujoco.mj_multiRay(
-            self.scene.model, self.scene.data, origin, directions.ravel(), self._groups, True,
-            self.scene.robot_body, self._ids, self._dist, None, self.spec.num_rays, self.spec.max_range,
+            self.scene.model, self.scene.data, origin, self._flat_directions, self._groups, True,
+            self.scene.robot_body, self._ids, self._dist, None, spec.num_rays, spec.max_range,
         )  # fmt: skip
-        ranges = np.where(self._ids >= 0, self._dist, self.spec.max_range)
-        return np.clip(ranges, self.spec.min_range, self.spec.max_range)
+        ranges = np.where(self._ids >= 0, self._dist, spec.max_range)
+        np.maximum(ranges, spec.min_range, out=ranges)
+        return np.minimum(ranges, spec.max_range, out=ranges)
 
 
 def scan_points(scans: np.ndarray, scan_poses: np.ndarray, lidar: LidarSpec) -> tuple[np.ndarray, np.ndarray]:
