@@ -179,15 +179,6 @@ class SharedDraws:
 SHARED_DRAWS = SharedDraws()
 
 
-def cumulative_sum(values: np.ndarray) -> np.ndarray:
-    """``np.cumsum(values, axis=0)`` as one in-place add per row: 3x faster here on the planner's
-    (20, 1000) arrays, where ``cumsum`` runs its inner loop down the short axis."""
-    total = values.copy()
-    for row in range(1, len(total)):
-        total[row] += total[row - 1]
-    return total
-
-
 class PredictiveSampling:
     """PS over an online occupancy grid (paper VI-A1 settings by default).
 
@@ -231,10 +222,10 @@ class PredictiveSampling:
         # planes (2, steps, samples) of v then w, time-major, so that every array operation (the
         # cumulative sums over time included) runs along the long axis of samples
         self._box = box.lo, box.hi
-        self._lo, self._hi = (bound.astype(np.float32)[:, None, None] for bound in self._box)
-        self._spread = (sigma * (box.hi - box.lo) / 2).astype(np.float32)[:, None, None]
+        self._lo, self._hi = (bound.astype(np.float32) for bound in self._box)
+        self._spread = (sigma * (box.hi - box.lo) / 2).astype(np.float32)
         # seeded at the centre of the control range, then warm-started with the best sequence
-        self.best = np.repeat((self._lo + self._hi)[:, 0] / 2, steps, axis=1)[..., None]  # (2, steps, 1)
+        self.best = np.repeat(((self._lo + self._hi) / 2)[:, None], steps, axis=1)[..., None]  # (2, steps, 1)
         self.replan_every, self._calls = replan_every, 0
         self._mapped = b""  # the (pose, scan) last mapped: a scan outlives replans (10 Hz to 17 Hz)
 
@@ -250,11 +241,7 @@ class PredictiveSampling:
         array code it replaced, so the plans are unchanged bit for bit."""
         real = v.dtype.type
         dt, x0, y0, theta0 = (real(value) for value in (self.step_time, *pose))
-        turned = cumulative_sum(w)
-        heading = np.empty_like(turned)  # the heading during each step: before its own turn
-        heading[0] = theta0
-        np.multiply(turned[:-1], dt, out=heading[1:])
-        heading[1:] += theta0
+        heading = _headings(w, dt, theta0)
         grid = self.map
         return _unicycle_cost(
             v, np.cos(heading), np.sin(heading), dt, x0, y0, real(self.goal[0]), real(self.goal[1]),
@@ -275,14 +262,47 @@ class PredictiveSampling:
             shape = (self.steps, self.samples)
             draws, self._drawn = SHARED_DRAWS.planes(self.seed, self.rng, self._drawn, self._replans, shape)
             self._replans += 1
-            candidates = draws * self._spread
-            candidates += warm
-            np.clip(candidates, self._lo, self._hi, out=candidates)
-            candidates[..., :1] = warm  # the previous plan, shifted, is always a candidate
+            candidates = candidate_controls(draws, self._spread, warm[..., 0], self._lo, self._hi)
             best = int(np.argmin(self.rollout_cost(pose, candidates[0], candidates[1])))
             self.best = candidates[..., best : best + 1].copy()
-        # the first control of the plan (held between replans), in float64 and inside the box
-        return np.clip(self.best[:, 0, 0].astype(float), *self._box)
+            # the plan's first control (held until the next replan), in float64 and inside the box
+            self._twist = np.clip(self.best[:, 0, 0].astype(float), *self._box)
+        return self._twist.copy()
+
+
+@numba.njit(cache=True)
+def candidate_controls(
+    draws: np.ndarray, spread: np.ndarray, warm: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """PS's candidate controls (2, steps, N): the draws (2, steps, N) times ``spread`` (2,) plus the
+    warm start ``warm`` (2, steps), clipped to [``lo``, ``hi``] (2,), and sample 0 the warm start
+    itself; every operation in the draws' float type, in the order of the array code
+    ``clip(draws * spread + warm, lo, hi)``."""
+    planes, steps, samples = draws.shape
+    out = np.empty_like(draws)
+    for p in range(planes):
+        for i in range(steps):
+            for j in range(samples):
+                out[p, i, j] = min(max(draws[p, i, j] * spread[p] + warm[p, i], lo[p]), hi[p])
+            out[p, i, 0] = warm[p, i]  # the previous plan, shifted, is always a candidate
+    return out
+
+
+@numba.njit(cache=True)
+def _headings(w: np.ndarray, dt: float, theta0: float) -> np.ndarray:
+    """The heading (steps, N) during each step of turn rates ``w`` (steps, N), before its own turn:
+    theta0, then (w_0 + ... + w_{i-1}) dt + theta0, in w's float type (the cumulative sum row by
+    row, then the product, then the sum, as the array code rounds them)."""
+    steps, samples = w.shape
+    heading = np.empty_like(w)
+    turned = w[0].copy()
+    for j in range(samples):
+        heading[0, j] = theta0
+    for i in range(1, steps):
+        for j in range(samples):
+            heading[i, j] = turned[j] * dt + theta0
+            turned[j] += w[i, j]
+    return heading
 
 
 @numba.njit(cache=True, inline="always")

@@ -17,7 +17,7 @@ from sim.planners import (
     OccupancyGrid,
     PredictiveSampling,
     SharedDraws,
-    cumulative_sum,
+    candidate_controls,
     standard_normal_planes,
 )
 from sim.robots.disc import TRACKERS, DiscScene, Tracker
@@ -175,8 +175,6 @@ def test_the_planners_sampler_draws_independent_standard_normals() -> None:
     np.testing.assert_allclose(flat.std(axis=1), 1.0, atol=0.01)
     assert abs(np.corrcoef(flat)[0, 1]) < 0.01  # the cosine and sine planes are independent
     assert abs(np.mean(np.abs(flat) < 1.0) - 0.6827) < 0.005  # the normal's mass within one sigma
-    values = np.random.default_rng(1).normal(size=(20, 7)).astype(np.float32)
-    np.testing.assert_allclose(cumulative_sum(values), np.cumsum(values, axis=0), rtol=1e-6)
 
 
 def test_planners_seeded_alike_share_draws_but_each_gets_its_own_stream(monkeypatch) -> None:
@@ -251,6 +249,23 @@ def test_predictive_sampling_costs_equal_the_array_code_bit_for_bit() -> None:
         assert cost.dtype == np.float64
         assert (cost >= planner.collision_cost).any() and (cost < planner.collision_cost).any()
         assert np.array_equal(cost, _array_rollout_cost(planner, pose, v, w))
+
+
+def test_predictive_sampling_candidates_equal_the_array_code_bit_for_bit() -> None:
+    """The compiled candidates round as clip(draws * spread + warm, lo, hi) in float32 does, and
+    sample 0 is the warm start itself."""
+    rng = np.random.default_rng(5)
+    draws = standard_normal_planes(rng, (20, 300))
+    spread, lo, hi = (np.array(pair, dtype=np.float32) for pair in ((0.5, 1.0), (0.0, -2.0), (2.0, 2.0)))
+    warm = rng.uniform(-1.0, 2.5, (2, 20)).astype(np.float32)
+    expected = draws * spread[:, None, None]
+    expected += warm[..., None]
+    np.clip(expected, lo[:, None, None], hi[:, None, None], out=expected)
+    expected[..., 0] = warm
+    candidates = candidate_controls(draws, spread, warm, lo, hi)
+    assert candidates.dtype == np.float32 and np.array_equal(candidates, expected)
+    sampled = candidates[:, :, 1:]
+    assert (sampled == lo[:, None, None]).any() and (sampled == hi[:, None, None]).any()  # both clipped
 
 
 def test_predictive_sampling_maps_a_scan_again_only_from_another_pose() -> None:
