@@ -88,6 +88,7 @@ class DisturbanceEstimator:
         # twist i lies in columns i % k and i % k + k, so the last k in order are one contiguous
         # slice; rows v and w, so each is contiguous too
         self._twists = np.empty((2, 2 * self.k))
+        self._v, self._w = self._twists  # views of the two rows
         self._estimates = np.empty((2, self.phi))  # rows: ||(dx, dy)||, dtheta (order is irrelevant)
         self._headings = np.empty(self.k)
         self._lo, self._hi = self.bound_lo.tolist(), self.bound_hi.tolist()
@@ -117,8 +118,9 @@ class DisturbanceEstimator:
             twist = np.asarray(applied_twist, dtype=np.float64)
             if twist.shape != (2,):
                 raise ValueError(f"applied_twist must have shape (2,), got {twist.shape}")
-            slot = self._num_twists % self.k
-            self._twists[:, slot] = self._twists[:, slot + self.k] = twist
+            slot, (v, w) = self._num_twists % self.k, twist.tolist()
+            self._v[slot] = self._v[slot + self.k] = v
+            self._w[slot] = self._w[slot + self.k] = w
             self._num_twists += 1
         elif self._num_states:
             raise ValueError("applied_twist may only be None on the first update")
@@ -141,16 +143,17 @@ class DisturbanceEstimator:
         now_x, now_y, now_theta = self._states[(self._num_states - 1) % (k + 1)].tolist()
         start_x, start_y, start_theta = self._states[self._num_states % (k + 1)].tolist()  # k steps back
         first = self._num_twists % k
-        v, w = self._twists[:, first : first + k]  # the last k, oldest first
-        # theta before each step: theta_0 + eta * (w_0 + ... + w_{j-1})
+        v, w = self._v[first : first + k], self._w[first : first + k]  # the last k, oldest first
+        # theta before each step: theta_0 + eta * (w_0 + ... + w_{j-1}); the ufuncs themselves,
+        # not their method wrappers (cumsum, sum), a third of this function's time
         headings = self._headings
         headings[0] = 0.0
-        np.cumsum(w[:-1], out=headings[1:])
-        headings *= eta
-        headings += start_theta
+        np.add.accumulate(w[:-1], out=headings[1:])
+        np.multiply(headings, eta, out=headings)
+        np.add(headings, start_theta, out=headings)
         predicted_x = start_x + eta * float(v @ np.cos(headings))
         predicted_y = start_y + eta * float(v @ np.sin(headings))
-        predicted_theta = start_theta + eta * float(w.sum())
+        predicted_theta = start_theta + eta * float(np.add.reduce(w))
         dtheta = wrap_angle(now_theta - predicted_theta)
         scale = eta * k
         return (now_x - predicted_x) / scale, (now_y - predicted_y) / scale, dtheta / scale
@@ -159,9 +162,9 @@ class DisturbanceEstimator:
         """|mean| + b std of the middle fraction of each row of the window's estimates, [xy, theta]."""
         middle = np.sort(self._estimates, axis=1)[:, self._cut : self.phi - self._cut]
         count = middle.shape[1]
-        mean = middle.sum(axis=1) / count
+        mean = np.add.reduce(middle, axis=1) / count
         spread = middle - mean[:, None]
-        variance = (spread * spread).sum(axis=1) / count
+        variance = np.add.reduce(spread * spread, axis=1) / count
         return [
             abs(m) + self.std_factor * math.sqrt(var)
             for m, var in zip(mean.tolist(), variance.tolist(), strict=True)
