@@ -95,7 +95,7 @@ class OccupancyGrid:
         reach = int(math.ceil(inflation / resolution))
         dx, dy = np.meshgrid(np.arange(-reach, reach + 1), np.arange(-reach, reach + 1), indexing="ij")
         keep = np.hypot(dx, dy) * resolution <= inflation
-        self._stencil = np.stack([dx[keep], dy[keep]], axis=-1)
+        self._stencil = np.stack([dx[keep], dy[keep]], axis=-1).astype(np.int64)
 
     def add_scan(self, pose: np.ndarray, scan: np.ndarray, lidar: LidarSpec) -> None:
         """Marks the inflated cells around every hit (readings below max_range)."""
@@ -105,10 +105,8 @@ class OccupancyGrid:
         sensor = lidar.sensor_positions(pose)
         angles = pose[2] + lidar.bearings()[hits]
         points = sensor + scan[hits, None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
-        cells = np.floor((points - self.lo) / self.resolution).astype(int)
-        marked = (cells[:, None, :] + self._stencil[None]).reshape(-1, 2)
-        inside = np.all((marked >= 0) & (marked < self.shape), axis=1)
-        self.blocked[marked[inside, 0], marked[inside, 1]] = True
+        cells = np.floor((points - self.lo) / self.resolution).astype(np.int64)
+        _mark(self.blocked, cells, self._stencil)
 
     def occupied(self, points: np.ndarray) -> np.ndarray:
         """(...,) whether points (..., 2) fall in a blocked cell (outside the map: free)."""
@@ -123,6 +121,18 @@ class OccupancyGrid:
             # cell i of the map is padded cell i + 1; everything outside lands on the free border
             index.append(np.clip(np.floor(scaled) + 1, 0, cells - 1).astype(np.intp))
         return self.padded.ravel()[index[0] * self.padded.shape[1] + index[1]]
+
+
+@numba.njit(cache=True)
+def _mark(blocked: np.ndarray, cells: np.ndarray, stencil: np.ndarray) -> None:
+    """Marks ``blocked`` (nx, ny) True at every cell (n, 2) plus every offset of ``stencil`` (m, 2)
+    that lies inside the map."""
+    nx, ny = blocked.shape
+    for i in range(len(cells)):
+        for j in range(len(stencil)):
+            x, y = cells[i, 0] + stencil[j, 0], cells[i, 1] + stencil[j, 1]
+            if 0 <= x < nx and 0 <= y < ny:
+                blocked[x, y] = True
 
 
 def standard_normal_planes(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
