@@ -10,7 +10,9 @@ is one bound (``oracle_fixed``).
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -25,16 +27,18 @@ def lattice(lo: np.ndarray, hi: np.ndarray, points: int = 3) -> tuple[np.ndarray
     return np.linspace(lo[0], hi[0], points), np.linspace(lo[1], hi[1], points)
 
 
-def lattice_bound(estimate: np.ndarray, axes: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """(2,) the lattice point at or above ``estimate`` (2,) on each axis (the top one beyond it).
+def lattice_bound(estimate: np.ndarray, axes: tuple[Sequence[float], Sequence[float]]) -> np.ndarray:
+    """(2,) the lattice point at or above ``estimate`` (2,) on each axis (the top one beyond it);
+    ``axes`` are ``lattice``'s, as arrays or lists.
 
     An estimate above the lattice's top (outside the trained range) gets the top: the estimator
     clips it there for OCR as well, and the record says so.
     """
     chosen = []
-    for value, axis in zip(np.asarray(estimate, dtype=float), axes, strict=True):
-        index = min(int(np.searchsorted(axis, value, side="left")), len(axis) - 1)
-        chosen.append(axis[index])
+    for value, axis in zip(np.asarray(estimate, dtype=float).tolist(), axes, strict=True):
+        # searchsorted's left side, on floats; a NaN, which it sorts last, gets the top
+        index = len(axis) - 1 if math.isnan(value) else min(bisect.bisect_left(axis, value), len(axis) - 1)
+        chosen.append(float(axis[index]))
     return np.array(chosen)
 
 
@@ -49,12 +53,13 @@ class LatticeEstimator:
     def __init__(self, estimator: DisturbanceEstimator, points: int = 3):
         self.estimator = estimator
         self.axes = lattice(estimator.bound_lo, estimator.bound_hi, points)
+        self._points = tuple(axis.tolist() for axis in self.axes)  # the lattice as floats, for bisect
 
     def update(self, state: np.ndarray, applied_twist: np.ndarray | None) -> BoundEstimate:
         """``DisturbanceEstimator.update`` with ``bound`` on the lattice (``raw`` and ``clipped`` kept)."""
         estimate = self.estimator.update(state, applied_twist)
         return BoundEstimate(
-            lattice_bound(estimate.bound, self.axes), estimate.raw, estimate.clipped, estimate.ready
+            lattice_bound(estimate.bound, self._points), estimate.raw, estimate.clipped, estimate.ready
         )
 
 
