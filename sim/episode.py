@@ -77,7 +77,7 @@ class Episode:
         self.planner = planner.build(spec, self.deployment)
         grids = OracleGrids() if grids is None else grids
         self.filter = safety.build(
-            FilterContext(spec, self.deployment, value_function, grids, lambda: self.scene.pose)
+            FilterContext(spec, self.deployment, value_function, grids, lambda: self._true_pose)
         )
         self.goal = np.asarray(spec.goal, dtype=float)
         self.index = 0
@@ -85,6 +85,9 @@ class Episode:
         self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
         self._scan_every = scan_interval(spec)
         self._previous: np.ndarray | None = None
+        # the true pose ``conclude`` read after the controller's step: the next ``observe``'s,
+        # since nothing moves the robot between the two
+        self._pose_after: np.ndarray | None = None
         obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
         self._obstacles = obstacles if len(obstacles) else None  # converted once, not every step
 
@@ -119,14 +122,15 @@ class Episode:
         """The first part of a step: the pose estimate, the scan when one is due and the nominal
         twist (the planner's unless given), as the filter will see them: (nominal (2,), observation)."""
         spec = self.spec
-        self._true_pose = self.scene.pose
+        self._true_pose = self.scene.pose if self._pose_after is None else self._pose_after
+        self._pose_after = None
         self._true_qpos = self.scene.data.qpos.copy() if self.articulated else None
         estimate = self.controller.pose_estimate
         pose = self._true_pose.copy() if estimate is None else estimate
         if self._noisy:  # the noise's draws are the estimate's alone, so a noiseless one skips them
             pose += self._rng.normal(0.0, 1.0, 3) * np.asarray(spec.pose_noise)
         if self.index % self._scan_every == 0:
-            self._scan, self._scan_pose, self._scan_index = self.lidar.scan(), pose, self.index
+            self._scan, self._scan_pose, self._scan_index = self.lidar.scan(self._true_pose), pose, self.index
         if nominal is None:
             nominal = self.planner(pose, self._scan, self._scan_pose)
         age = (self.index - self._scan_index) * spec.control_period
@@ -137,7 +141,8 @@ class Episode:
         """The last part of a step, after the controller followed ``decision``'s twist: the outcome."""
         scene, twist = self.scene, decision.twist
         self._previous, self.index = twist, self.index + 1
-        position = scene.pose[:2]
+        self._pose_after = scene.pose
+        position = self._pose_after[:2]
         outcome = None
         if scene.in_collision():
             outcome = "collision"
