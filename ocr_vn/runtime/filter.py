@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocr_vn.runtime.estimator import DisturbanceEstimator
-from ocr_vn.runtime.qp import check_weights, constraint_one, solve_filter_qp, tie_break_nominal
+from ocr_vn.runtime.qp import check_weights, constraint_one, solve_one_robot, tie_break_nominal
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import ControlBox
 from ocr_vn.utils import wrap_angle
@@ -253,10 +253,12 @@ class SafetyFilter:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
         if mode != "ocr_no_cal" and delta is None and value_function.delta is None:
             raise ValueError(f"mode {mode!r} needs a calibrated model (delta); use mode 'ocr_no_cal'")
+        if not slack_weight > 0:
+            raise ValueError(f"slack_weight must be positive, got {slack_weight}")
         self.value_function = value_function
         self.mode = mode
         self.estimator = estimator
-        self.slack_weight = slack_weight
+        self.slack_weight = float(slack_weight)
         self.max_scan_age = max_scan_age
         self.delta = 0.0 if mode == "ocr_no_cal" else float(value_function.delta if delta is None else delta)
         self.objective = Objective.named(objective) if isinstance(objective, str) else objective
@@ -269,7 +271,8 @@ class SafetyFilter:
                 f"the robot's box v {box.v}, w {box.w} must lie inside the model's box "
                 f"v {value_function.spec.control.v}, w {value_function.spec.control.w}"
             )
-        self._box_lo, self._box_hi = box.lo, box.hi
+        self._box_lo, self._box_hi = box.lo.tolist(), box.hi.tolist()  # floats: one robot's QP
+        self._k = check_weights(self.weights)
         self._bound_lo = np.asarray(value_function.spec.disturbance_lo)
         self._bound_hi = np.asarray(value_function.spec.disturbance_hi)
         self._bearings = self.lidar.bearings()
@@ -352,8 +355,8 @@ class SafetyFilter:
         return first or second or 1
 
     def _held_turn(
-        self, twist: np.ndarray, slack: float, grad: np.ndarray, theta: float, bound: np.ndarray
-    ) -> tuple[np.ndarray, float]:
+        self, twist: tuple[float, float], slack: float, grad: list[float], theta: float, bound: list[float]
+    ) -> tuple[tuple[float, float], float]:
         """The QP's twist (2,) and slack with the held turning direction (``hold_turn``).
 
         Where some twist in the box meets eq. 16's constraint a . omega >= c, or the QP does not
@@ -361,10 +364,10 @@ class SafetyFilter:
         kept: a twist that turns the other way gets the box's extreme w on the held side instead,
         and the slack it needs.
         """
-        a0, a1, c = constraint_one(grad.tolist(), theta, bound.tolist())
-        (lo0, lo1), (hi0, hi1) = self._box_lo.tolist(), self._box_hi.tolist()
+        a0, a1, c = constraint_one(grad, theta, bound)
+        (lo0, lo1), (hi0, hi1) = self._box_lo, self._box_hi
         best = max(a0 * lo0, a0 * hi0) + max(a1 * lo1, a1 * hi1)  # a . omega at its best corner
-        v, w = twist.tolist()
+        v, w = twist
         if best >= c or w == 0 or v > lo0:  # a robot that drives keeps the QP's turn
             self._held = 0
             return twist, slack
@@ -374,7 +377,7 @@ class SafetyFilter:
         if side == self._held:
             return twist, slack
         w = hi1 if self._held > 0 else lo1
-        return np.array([v, w]), max(slack, c - (a0 * v + a1 * w))
+        return (v, w), max(slack, c - (a0 * v + a1 * w))
 
     def __call__(
         self,
@@ -446,11 +449,12 @@ class SafetyFilter:
             if fires:  # the side is looked up only here: it reads the scan
                 turn = self._turn = self._turn_side(grad, cleaned, float(relative_state[2]))
                 target = np.array([turned[0], turn * turned[1]])
-        theta = relative_state[2]
-        box = (self._box_lo, self._box_hi)
-        twist, slack = solve_filter_qp(target, grad, theta, bound, *box, self.slack_weight, self.weights)
+        theta, grads, bounds = float(relative_state[2]), grad.tolist(), bound.tolist()
+        box, weights = (self._box_lo, self._box_hi), (self.slack_weight, self._k)
+        twist, slack = solve_one_robot(target.tolist(), grads, theta, bounds, *box, *weights)
         if self.hold_turn:
-            twist, slack = self._held_turn(twist, float(slack), grad, float(theta), bound)
+            twist, slack = self._held_turn(twist, slack, grads, theta, bounds)
+        twist = np.array(twist)
         self.faults.interventions += 1
         stalled = twist[0] < self.stall.speed and nominal[0] > self.stall.nominal_speed
         self._stalled = self._stalled + 1 if stalled else 0

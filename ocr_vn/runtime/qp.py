@@ -65,7 +65,7 @@ def solve_filter_qp(
         lo, hi = _floats(omega_min), _floats(omega_max)
         if len(lo) != 2 or len(hi) != 2 or lo[0] > hi[0] or lo[1] > hi[1]:
             raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
-        (v, w), slack = _solve_one(*single, lo, hi, float(slack_weight), k)
+        (v, w), slack = solve_one_robot(*single, lo, hi, float(slack_weight), k)
         return np.array([v, w]), np.array(slack)
     omega_nom, grad = np.asarray(omega_nom, dtype=np.float64), np.asarray(grad, dtype=np.float64)
     theta, dbar = np.asarray(theta, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
@@ -232,7 +232,7 @@ def _single_robot(omega_nom, grad, theta, dbar) -> tuple | None:
     return omega_nom, grad, float(theta), dbar
 
 
-def _solve_one(
+def solve_one_robot(
     omega_nom: list[float],
     grad: list[float],
     theta: float,
@@ -242,7 +242,8 @@ def _solve_one(
     slack_weight: float,
     weights: tuple[float, float],
 ) -> tuple[tuple[float, float], float]:
-    """The same solution for one robot in plain Python floats."""
+    """``solve_filter_qp`` for one robot in plain Python floats, its arguments already checked
+    (lo <= hi, slack_weight > 0, ``check_weights``'s weights): ((v, w), slack), the same bits."""
     a0, a1, c = constraint_one(grad, theta, dbar)
     u0, u1 = omega_nom
     (lo0, lo1), (hi0, hi1) = lo, hi
