@@ -387,6 +387,8 @@ def test_bad_objective_options_raise() -> None:
         StallDetector(steps=0)
     with pytest.raises(ValueError, match="stall speeds"):
         StallDetector(speed=1.0, nominal_speed=0.5)
+    with pytest.raises(ValueError, match="slack_weight must be positive, got 0.0"):
+        SafetyFilter(stub, slack_weight=0.0)  # refused at construction, not at the first step
 
 
 def test_the_qp_keeps_to_the_robots_box_which_must_lie_inside_the_models() -> None:
