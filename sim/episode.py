@@ -80,6 +80,7 @@ class Episode:
             FilterContext(spec, self.deployment, value_function, grids, lambda: self._true_pose)
         )
         self.goal = np.asarray(spec.goal, dtype=float)
+        self._goal = self.goal.tolist()
         self.index = 0
         self._rng = np.random.default_rng([spec.seed, 7])
         self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
@@ -143,12 +144,13 @@ class Episode:
         self._previous, self.index = twist, self.index + 1
         self._pose_after = scene.pose
         position = self._pose_after[:2]
+        x, y = position.tolist()
         outcome = None
         if scene.in_collision():
             outcome = "collision"
         elif scene.fallen():
             outcome = "fall"
-        elif math.hypot(position[0] - self.goal[0], position[1] - self.goal[1]) < self.spec.goal_radius:
+        elif math.hypot(x - self._goal[0], y - self._goal[1]) < self.spec.goal_radius:
             outcome = "success"
         return Step(
             pose=self._true_pose,
@@ -156,7 +158,7 @@ class Episode:
             applied=np.asarray(twist, dtype=float),
             active=bool(decision.active),
             position=position,
-            speed=float(np.hypot(*scene.velocity[:2])),
+            velocity=scene.velocity,
             scan=observation.scan,
             scan_pose=self._scan_pose,
             scan_age=observation.scan_age,
@@ -179,6 +181,11 @@ def run_episode(
     return episode_result(episode, steps)
 
 
+def planar_speed(velocities: np.ndarray) -> np.ndarray:
+    """(T,) m/s, the planar speed of world-frame velocities (T, 3)."""
+    return np.hypot(velocities[:, 0], velocities[:, 1])
+
+
 def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
     """The result of ``episode`` from its steps (the last one's outcome, or a timeout)."""
     outcome = steps[-1].outcome if steps and steps[-1].outcome is not None else "timeout"
@@ -192,12 +199,12 @@ def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
                 ("nominal", "nominal", (2,)),
                 ("applied", "applied", (2,)),
                 ("active", "active", ()),
-                ("speed", "speed", ()),
                 ("scans", "scan", (episode.deployment.lidar.num_rays,)),
                 ("scan_poses", "scan_pose", (3,)),
             )
         },
         clearance=episode.clearance(np.array([s.position for s in steps]).reshape(len(steps), 2)),
+        speed=planar_speed(np.array([s.velocity for s in steps]).reshape(len(steps), 3)),
         records=[s.record for s in steps if s.record is not None],
         delta=episode.filter.delta,
         qpos=(

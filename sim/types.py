@@ -110,17 +110,18 @@ class Decision(NamedTuple):
 
 @dataclass(frozen=True)
 class Step:
-    """One control step: the fields of ``EpisodeResult`` for one step (see there), with
-    ``position`` (2,) m, the true position after the step, in place of its clearance there (taken
-    for all the steps at once, ``Episode.clearance``), and ``scan_age`` (s, how old the scan the
-    filter read was); ``qpos`` (nq,) is None for a robot that is not articulated."""
+    """One control step: the fields of ``EpisodeResult`` for one step (see there), with the true
+    ``position`` (2,) m and world-frame ``velocity`` (3,) after the step in place of the clearance
+    and the speed there (both taken for all the steps at once when the episode ends), and
+    ``scan_age`` (s, how old the scan the filter read was); ``qpos`` (nq,) is None for a robot
+    that is not articulated."""
 
     pose: np.ndarray
     nominal: np.ndarray
     applied: np.ndarray
     active: bool
     position: np.ndarray
-    speed: float
+    velocity: np.ndarray
     scan: np.ndarray
     scan_pose: np.ndarray
     scan_age: float
