@@ -66,7 +66,7 @@ def instrument() -> None:
     MujocoLidar.scan = timed("LiDAR", MujocoLidar.scan)
     ValueFunction.__call__ = timed("network", ValueFunction.__call__)
     DisturbanceEstimator.update = timed("estimator", DisturbanceEstimator.update)
-    ocr_vn.runtime.filter.solve_filter_qp = timed("QP", ocr_vn.runtime.filter.solve_filter_qp)
+    ocr_vn.runtime.filter.solve_one_robot = timed("QP", ocr_vn.runtime.filter.solve_one_robot)
     sim.filters.cbf.solve_halfspace_qp = timed("QP", sim.filters.cbf.solve_halfspace_qp)
     for planner in (PredictiveSampling, NaiveGoalSeeker, CollisionSeeker):
         planner.__call__ = timed("planner", planner.__call__)
