@@ -30,6 +30,15 @@ def test_the_lattice_bound_is_the_least_lattice_point_at_or_above_the_estimate()
             assert pick >= value and pick in axis
             assert not np.any((axis >= value) & (axis < pick))  # no smaller lattice point would do
     np.testing.assert_array_equal(lattice_bound(np.array([0.5, 1.0]), axes), [0.5, 1.0])  # exact hits stay
+    # the lattice as lists (what the oracle's estimator passes) rounds alike; beyond the top and a
+    # NaN get the top, below the bottom the bottom
+    as_lists = tuple(axis.tolist() for axis in axes)
+    for estimate in [*estimates, [1.5, -0.1], [np.nan, 0.3]]:
+        assert (
+            lattice_bound(np.array(estimate), as_lists).tolist()
+            == lattice_bound(np.array(estimate), axes).tolist()
+        )
+    np.testing.assert_array_equal(lattice_bound(np.array([np.nan, -0.1]), as_lists), [1.0, 0.0])
 
 
 def test_the_oracle_never_uses_a_bound_below_the_estimators() -> None:
