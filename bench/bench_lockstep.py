@@ -41,7 +41,7 @@ from sim.robots.go1.trot import Go1Controller  # noqa: E402
 
 CATEGORIES = ("physics", "LiDAR", "network", "estimator", "QP", "planner")
 spent: dict[str, float] = defaultdict(float)
-_inside = [False]  # a timed call inside another (the batch QP inside the filter QP) counts once
+_inside = [False]  # a timed call inside another counts once
 
 
 def timed(category: str, function):

@@ -8,6 +8,7 @@ trilinear interpolation returns V and grad V together.
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 
 import numba
 import numpy as np
@@ -77,14 +78,14 @@ class PointSampler:
         )
         self._lattice = _lattice(grid)
 
-    def inside(self, state: list[float]) -> bool:
+    def inside(self, state: Sequence[float]) -> bool:
         """``in_bounds`` of one state, given as three floats."""
         return all(lo <= state[axis] <= hi for axis, lo, hi in self._limits)
 
-    def __call__(self, flat: np.ndarray, state: np.ndarray) -> np.ndarray:
-        """(C,) float32 at one in-bounds state (1, 3) float64 of a C-contiguous float32 field
-        flattened to (Nx Ny Ntheta, C)."""
-        return _trilinear(flat, *self._lattice, state)[0]
+    def __call__(self, flat: np.ndarray, states: np.ndarray) -> np.ndarray:
+        """(C,) float32 at one in-bounds state, ``states`` (1, 3) float64, of a C-contiguous float32
+        field flattened to (Nx * Ny * Ntheta, C)."""
+        return _trilinear(flat, *self._lattice, states)[0]
 
 
 @functools.lru_cache(maxsize=16)

@@ -86,9 +86,7 @@ class Episode:
         self._noisy = any(sigma != 0 for sigma in spec.pose_noise)
         self._scan_every = scan_interval(spec)
         self._previous: np.ndarray | None = None
-        # the true pose ``conclude`` read after the controller's step: the next ``observe``'s,
-        # since nothing moves the robot between the two
-        self._pose_after: np.ndarray | None = None
+        self._true_pose = self.scene.pose  # read again by each observe: a viewer may move the robot
         obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
         self._obstacles = obstacles if len(obstacles) else None  # converted once, not every step
 
@@ -123,8 +121,7 @@ class Episode:
         """The first part of a step: the pose estimate, the scan when one is due and the nominal
         twist (the planner's unless given), as the filter will see them: (nominal (2,), observation)."""
         spec = self.spec
-        self._true_pose = self.scene.pose if self._pose_after is None else self._pose_after
-        self._pose_after = None
+        self._true_pose = self.scene.pose
         self._true_qpos = self.scene.data.qpos.copy() if self.articulated else None
         estimate = self.controller.pose_estimate
         pose = self._true_pose.copy() if estimate is None else estimate
@@ -142,8 +139,7 @@ class Episode:
         """The last part of a step, after the controller followed ``decision``'s twist: the outcome."""
         scene, twist = self.scene, decision.twist
         self._previous, self.index = twist, self.index + 1
-        self._pose_after = scene.pose
-        position = self._pose_after[:2]
+        position = scene.pose[:2]
         x, y = position.tolist()
         outcome = None
         if scene.in_collision():

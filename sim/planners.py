@@ -222,6 +222,10 @@ class PredictiveSampling:
         map_hi: tuple[float, float] = (7.0, 7.0),
         replan_every: int = 3,
     ):
+        if samples < 1 or steps < 1:
+            raise ValueError(
+                f"PS needs at least one sample and one step, got samples {samples}, steps {steps}"
+            )
         self.goal, self.box, self.lidar = np.asarray(goal, dtype=float), box, lidar
         self.samples, self.steps, self.step_time = samples, steps, step_time
         self.sigma, self.collision_cost = sigma, collision_cost
@@ -286,8 +290,8 @@ def candidate_controls(
 ) -> np.ndarray:
     """PS's candidate controls (2, steps, N): the draws (2, steps, N) times ``spread`` (2,) plus the
     warm start ``warm`` (2, steps), clipped to [``lo``, ``hi``] (2,), and sample 0 the warm start
-    itself; every operation in the draws' float type, in the order of the array code
-    ``clip(draws * spread + warm, lo, hi)``."""
+    itself; every array of the draws' float type, and every operation in it, in the order of the
+    array code ``clip(draws * spread + warm, lo, hi)``."""
     planes, steps, samples = draws.shape
     out = np.empty_like(draws)
     for p in range(planes):
@@ -299,10 +303,11 @@ def candidate_controls(
 
 
 @numba.njit(cache=True)
-def _headings(w: np.ndarray, dt: float, theta0: float) -> np.ndarray:
+def _headings(w: np.ndarray, dt: np.floating, theta0: np.floating) -> np.ndarray:
     """The heading (steps, N) during each step of turn rates ``w`` (steps, N), before its own turn:
-    theta0, then (w_0 + ... + w_{i-1}) dt + theta0, in w's float type (the cumulative sum row by
-    row, then the product, then the sum, as the array code rounds them)."""
+    theta0, then (w_0 + ... + w_{i-1}) dt + theta0, for scalars ``dt`` (s) and ``theta0`` (rad) of
+    w's float type (the cumulative sum row by row, then the product, then the sum, as the array
+    code rounds them)."""
     steps, samples = w.shape
     heading = np.empty_like(w)
     turned = w[0].copy()

@@ -111,7 +111,8 @@ class Decision(NamedTuple):
 @dataclass(frozen=True)
 class Step:
     """One control step: the fields of ``EpisodeResult`` for one step (see there), with the true
-    ``position`` (2,) m and world-frame ``velocity`` (3,) after the step in place of the clearance
+    ``position`` (2,) m and world-frame ``velocity`` (3,) (vx m/s, vy m/s, yaw rate rad/s) after
+    the step in place of the clearance
     and the speed there (both taken for all the steps at once when the episode ends), and
     ``scan_age`` (s, how old the scan the filter read was); ``qpos`` (nq,) is None for a robot
     that is not articulated."""
@@ -192,7 +193,7 @@ class Scene(Protocol):
 
     @property
     def velocity(self) -> np.ndarray:
-        """(3,) world-frame (vx m/s, vy m/s, yaw rate rad/s)."""
+        """(3,) world-frame (vx m/s, vy m/s, yaw rate rad/s), a new array (a step keeps it)."""
 
     @property
     def lidar_height(self) -> float:

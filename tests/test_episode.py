@@ -9,13 +9,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from data.failure import signed_distance
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.runtime.filter import OBJECTIVES
 from ocr_vn.spec import ControlBox
 from sim.apps.episode import episode_from_config
 from sim.benchmark.conditions import trial_condition
 from sim.benchmark.spec import BenchmarkSpec
-from sim.episode import Episode, run_episode
+from sim.episode import Episode, episode_result, run_episode
 from sim.filters import FILTERS
 from sim.filters.grids import OracleGrids
 from sim.planners import PLANNERS
@@ -76,6 +77,25 @@ def test_every_combination_runs_a_short_deterministic_episode(
     if filter_name == "none":
         np.testing.assert_array_equal(first.applied, first.nominal)
     assert set(first.metrics) >= {"v_bar", "r_bar", "q_bar", "stall", "first_intervention", "deviation"}
+
+
+def test_each_steps_clearance_and_speed_are_those_after_it(
+    value_function: ValueFunction, grids: OracleGrids
+) -> None:
+    """Taken for all the steps when the episode ends, step t's clearance and speed are, bit for bit,
+    the failure function at the next step's true position (the end pose after the last step) and
+    the planar speed read right after step t."""
+    spec = EpisodeSpec(PILLAR, planner="NVE", filter="ocr", start=START, timeout=2.0)
+    episode = Episode(spec, value_function, grids)
+    steps, speeds = [], []
+    while len(steps) < episode.max_steps and (not steps or steps[-1].outcome is None):
+        steps.append(episode.step())
+        speeds.append(float(np.hypot(*episode.scene.velocity[:2])))
+    result = episode_result(episode, steps)
+    after = np.vstack([result.poses[1:, :2], episode.scene.pose[:2]])
+    assert result.clearance.tolist() == [float(signed_distance(p, PILLAR, spec.robot_radius)) for p in after]
+    assert result.speed.tolist() == speeds and max(speeds) > 0.5
+    assert len(steps) > 20 and np.ptp(result.clearance) > 0.05  # the robot moved relative to the pillar
 
 
 def test_the_step_function_takes_a_given_nominal_and_reports_the_scan_age(value_function) -> None:

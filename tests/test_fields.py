@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from data.failure import signed_distance
-from data.fields import in_bounds, interpolate, value_and_gradient
+from data.fields import PointSampler, in_bounds, interpolate, value_and_gradient
 from data.settings import GridSpec
 
 GRID = GridSpec(lo=(-5.0, -5.0, -np.pi), hi=(5.0, 5.0, np.pi), shape=(51, 41, 24))
@@ -83,6 +83,24 @@ def _array_interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) ->
                 w = weights[0][a] * weights[1][b] * weights[2][c]
                 out += w[:, None] * field[index[0][a], index[1][b], index[2][c]]
     return out
+
+
+def test_the_point_sampler_equals_interpolate_bit_for_bit() -> None:
+    """One state at a time (the oracle's query): the same bounds as ``in_bounds`` and, inside them,
+    the same V and gradient as ``interpolate``, on states past every edge and wrapping in theta."""
+    rng = np.random.default_rng(5)
+    field = rng.normal(size=(*GRID.shape, 4)).astype(np.float32)
+    sampler, flat = PointSampler(GRID), field.reshape(-1, 4)
+    states = np.stack(
+        [rng.uniform(-5.5, 5.5, 400), rng.uniform(-5.5, 5.5, 400), rng.uniform(-10, 10, 400)], -1
+    )
+    states[:5, 0], states[5:10, 1], states[10, 0] = GRID.hi[0], GRID.lo[1], np.nan
+    inside = in_bounds(GRID, states)
+    assert 100 < inside.sum() < 390
+    for state, expected in zip(states, inside, strict=True):
+        assert sampler.inside(state.tolist()) == expected
+        if expected:
+            assert np.array_equal(sampler(flat, state[None]), interpolate(field, GRID, state[None])[0])
 
 
 def test_interpolation_equals_the_float32_formula_bit_for_bit() -> None:

@@ -217,6 +217,31 @@ def test_occupancy_grid_marks_inflated_hits() -> None:
     assert planner(np.zeros(3), np.full(100, 10.0)).shape == (2,)
 
 
+def test_occupancy_grid_marks_the_cells_of_the_array_formula() -> None:
+    """The compiled marking blocks exactly the inflated hit cells inside the map, scans that reach
+    past its edges included."""
+    rng, lidar = np.random.default_rng(6), LidarSpec()
+    grid = OccupancyGrid(np.array([-7.0, -7.0]), np.array([7.0, 7.0]), 0.1, inflation=0.3)
+    dx, dy = np.meshgrid(np.arange(-3, 4), np.arange(-3, 4), indexing="ij")
+    keep = np.hypot(dx, dy) * 0.1 <= 0.3
+    stencil = np.stack([dx[keep], dy[keep]], axis=-1)
+    expected = np.zeros(grid.shape, dtype=bool)
+    for _ in range(6):
+        pose = np.array([*rng.uniform(-6.8, 6.8, 2), rng.uniform(-np.pi, np.pi)])
+        scan = rng.uniform(0.2, 12.0, lidar.num_rays).clip(lidar.min_range, lidar.max_range)
+        grid.add_scan(pose, scan, lidar)
+        hits = scan < lidar.max_range
+        angles = pose[2] + lidar.bearings()[hits]
+        points = lidar.sensor_positions(pose) + scan[hits, None] * np.stack(
+            [np.cos(angles), np.sin(angles)], -1
+        )
+        marked = (np.floor((points - grid.lo) / 0.1).astype(int)[:, None, :] + stencil).reshape(-1, 2)
+        inside = np.all((marked >= 0) & (marked < grid.shape), axis=1)
+        assert not inside.all()  # some marks fall off the map
+        expected[marked[inside, 0], marked[inside, 1]] = True
+    assert np.array_equal(grid.blocked, expected) and expected.sum() > 500
+
+
 def _array_rollout_cost(
     planner: PredictiveSampling, pose: np.ndarray, v: np.ndarray, w: np.ndarray
 ) -> np.ndarray:

@@ -145,7 +145,7 @@ class DisturbanceEstimator:
         first = self._num_twists % k
         v, w = self._v[first : first + k], self._w[first : first + k]  # the last k, oldest first
         # theta before each step: theta_0 + eta * (w_0 + ... + w_{j-1}); the ufuncs themselves, since
-        # their method wrappers (cumsum, sum) cost more than the arithmetic on these 100 elements
+        # their method wrappers (cumsum, sum) cost more than the arithmetic on k = 100 elements
         headings = self._headings
         headings[0] = 0.0
         np.add.accumulate(w[:-1], out=headings[1:])

@@ -272,7 +272,7 @@ class SafetyFilter:
                 f"v {value_function.spec.control.v}, w {value_function.spec.control.w}"
             )
         self._box_lo, self._box_hi = box.lo.tolist(), box.hi.tolist()  # floats: one robot's QP
-        self._k = check_weights(self.weights)
+        self._weights = check_weights(self.weights)  # (k_v, k_w) as floats
         self._bound_lo = np.asarray(value_function.spec.disturbance_lo)
         self._bound_hi = np.asarray(value_function.spec.disturbance_hi)
         self._bearings = self.lidar.bearings()
@@ -357,7 +357,8 @@ class SafetyFilter:
     def _held_turn(
         self, twist: tuple[float, float], slack: float, grad: list[float], theta: float, bound: list[float]
     ) -> tuple[tuple[float, float], float]:
-        """The QP's twist (2,) and slack with the held turning direction (``hold_turn``).
+        """The QP's twist (v m/s, w rad/s) and slack with the held turning direction (``hold_turn``);
+        every argument in plain floats.
 
         Where some twist in the box meets eq. 16's constraint a . omega >= c, or the QP does not
         turn in place (v above the box's least), nothing is held. Otherwise the first direction is
@@ -449,9 +450,15 @@ class SafetyFilter:
             if fires:  # the side is looked up only here: it reads the scan
                 turn = self._turn = self._turn_side(grad, cleaned, float(relative_state[2]))
                 target = np.array([turned[0], turn * turned[1]])
-        theta, grads, bounds = float(relative_state[2]), grad.tolist(), bound.tolist()
-        box, weights = (self._box_lo, self._box_hi), (self.slack_weight, self._k)
-        twist, slack = solve_one_robot(target.tolist(), grads, theta, bounds, *box, *weights)
+        theta, grads, bounds = float(relative_state[2]), grad.tolist(), np.asarray(bound).tolist()
+        if len(grads) != 3 or len(bounds) != 2:
+            raise ValueError(
+                f"expected dV/dx_r (3,) and a bound (2,), got {grad.shape} and {np.shape(bound)}"
+            )
+        costs = (self.slack_weight, self._weights)
+        twist, slack = solve_one_robot(
+            target.tolist(), grads, theta, bounds, self._box_lo, self._box_hi, *costs
+        )
         if self.hold_turn:
             twist, slack = self._held_turn(twist, slack, grads, theta, bounds)
         twist = np.array(twist)

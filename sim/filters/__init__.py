@@ -51,7 +51,8 @@ class FilterContext:
             box the low-level policy tracks (inside the model's).
         value_function: the exported network, None without one.
         grids: the oracle's exact grids, shared by the episodes of one scene.
-        true_pose: () -> (3,) the simulator's true pose now; only the oracle's factory reads it.
+        true_pose: () -> (3,) the simulator's true pose at this step's observation (read-only);
+            only the oracle's factory reads it.
     """
 
     spec: EpisodeSpec

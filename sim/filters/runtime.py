@@ -82,8 +82,8 @@ class OracleFilter(RuntimeFilter):
     Args:
         safety: a ``SafetyFilter`` whose value function is ``exact``.
         exact: the exact value of the true scene.
-        true_pose: () -> (3,) the robot's true pose now, given at construction (an ``Observation``
-            never carries it).
+        true_pose: () -> (3,) the robot's true pose at this step's observation, given at
+            construction (an ``Observation`` never carries it).
     """
 
     decide_many = None  # the exact value is no network: each episode calls its own
