@@ -52,14 +52,14 @@ class LatticeEstimator:
 
     def __init__(self, estimator: DisturbanceEstimator, points: int = 3):
         self.estimator = estimator
-        self.axes = lattice(estimator.bound_lo, estimator.bound_hi, points)
-        self._points = tuple(axis.tolist() for axis in self.axes)  # the lattice as floats, for bisect
+        # the lattice's values as floats, which lattice_bound bisects
+        self.axes = tuple(axis.tolist() for axis in lattice(estimator.bound_lo, estimator.bound_hi, points))
 
     def update(self, state: np.ndarray, applied_twist: np.ndarray | None) -> BoundEstimate:
         """``DisturbanceEstimator.update`` with ``bound`` on the lattice (``raw`` and ``clipped`` kept)."""
         estimate = self.estimator.update(state, applied_twist)
         return BoundEstimate(
-            lattice_bound(estimate.bound, self._points), estimate.raw, estimate.clipped, estimate.ready
+            lattice_bound(estimate.bound, self.axes), estimate.raw, estimate.clipped, estimate.ready
         )
 
 
