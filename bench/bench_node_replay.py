@@ -52,6 +52,7 @@ class Pedestrian:
 
     def __init__(self, inner: NodeFilter, distance: float, context):
         self.inner, self.distance, self.box = inner, distance, context.deployment.control
+        self.lead = context.lead
         self.true_pose = context.true_pose  # the world's truth: where the pedestrian is drawn from
         self.lidar, self.period = context.deployment.lidar, context.spec.control_period
         self.delta = inner.delta
@@ -84,8 +85,9 @@ def trial(
     def build(context) -> Pedestrian:
         spec = context.spec
         inner = in_process_filter(
-            vf, spec.control_period, spec.objective, spec.delta, context.deployment.control, record=log
-        )
+            vf, spec.control_period, spec.objective, spec.delta, context.deployment.control, record=log,
+            lead=context.lead,
+        )  # fmt: skip
         built.append(Pedestrian(inner, distance, context))
         return built[-1]
 
@@ -95,7 +97,7 @@ def trial(
     result = run_episode(spec, vf)
     (pedestrian,) = built
     pedestrian.inner.close()
-    node = SafetyNode.from_model(vf, spec.control_period, box=pedestrian.box)
+    node = SafetyNode.from_model(vf, spec.control_period, box=pedestrian.box, lead=pedestrian.lead)
     outputs = replay_log(log, node)
     recorded = [e.data for e in lcm.EventLog(str(log)) if e.channel == "SAFE_COMMAND"]
     if [t.encode() for t in outputs.twists] != recorded:

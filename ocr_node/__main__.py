@@ -34,6 +34,11 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         "--box", type=float, nargs=4, metavar=("V_MIN", "V_MAX", "W_MIN", "W_MAX"),
         help="the twists the robot tracks (m/s, rad/s), inside the model's; default the model's",
     )  # fmt: skip
+    parser.add_argument(
+        "--lead", type=float, default=0.0,
+        help="s, how far ahead the filter queries the value: about how late the robot follows a "
+        "new command (0.5 for the simulated Go1's trots)",
+    )  # fmt: skip
     defaults = Limits()
     for name, help_text in (
         ("scan", "s, an older scan stops the robot"),
@@ -55,7 +60,7 @@ def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
         box = None if args.box is None else ControlBox(v=tuple(args.box[:2]), w=tuple(args.box[2:]))
         limits = Limits(args.max_scan_age, args.max_pose_age, args.max_nominal_age, args.max_future_age)
         node = SafetyNode.from_model(
-            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits
+            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits, args.lead
         )
     except (FileNotFoundError, MetadataError, ValueError) as err:
         sys.exit(f"ocr_node: {err}")

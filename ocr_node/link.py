@@ -154,11 +154,13 @@ def in_process_filter(
     box: ControlBox | None = None,
     link: type[RobotLink] = RobotLink,
     record: Path | str | None = None,
+    lead: float = 0.0,
 ) -> NodeFilter:
     """A ``NodeFilter`` whose node (the ``ocr`` mode of the runtime filter) runs in this process on
-    memq://, in message time (the episode's); ``record`` writes every message to an event log."""
+    memq://, in message time (the episode's); ``record`` writes every message to an event log;
+    ``lead`` (s) is the filter's (``SafetyNode.from_model``)."""
     lc = lcm.LCM("memq://")
-    node = SafetyNode.from_model(value_function, control_period, "ocr", objective, delta, box)
+    node = SafetyNode.from_model(value_function, control_period, "ocr", objective, delta, box, lead=lead)
     NodeLoop(node, lc, clock=None)
     node_filter = NodeFilter(link(lc, value_function.spec.lidar), control_period, node.filter.delta)
     if record is not None:

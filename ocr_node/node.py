@@ -33,7 +33,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocr_node.ocr_lcm import pose_t, scan_t, status_t, twist_t
-from ocr_vn.runtime import DisturbanceEstimator, FilterRecord, Objective, SafetyFilter, ValueFunction
+from ocr_vn.runtime import (
+    DisturbanceEstimator,
+    FilterRecord,
+    Objective,
+    SafetyFilter,
+    ValueFunction,
+    motion_lead,
+)
 from ocr_vn.spec import ControlBox, LidarSpec
 from ocr_vn.utils import to_origin_frame, wrap_angle
 
@@ -134,12 +141,14 @@ class SafetyNode:
         delta: float | None = None,
         box: ControlBox | None = None,
         limits: Limits | None = None,
+        lead: float = 0.0,
     ) -> SafetyNode:
         """The node of an exported model, its filter built as the episodes build theirs.
 
         ``box`` is the twists the robot tracks (inside the model's; None: the model's), ``delta``
         overrides the calibrated level, ``mode`` and ``objective`` (an ``Objective`` or its name)
-        are ``SafetyFilter``'s.
+        are ``SafetyFilter``'s, ``lead`` (s) is how far ahead the filter queries the value
+        (``ocr_vn.runtime.motion_lead``; the low-level policy's, ``sim.robots.PolicyKind.lead``).
         """
         spec = value_function.spec
         box = spec.control if box is None else box
@@ -147,8 +156,9 @@ class SafetyNode:
         if mode != "ocr_no_de":
             estimator = DisturbanceEstimator(control_period, spec.disturbance_lo, spec.disturbance_hi)
         safety = SafetyFilter(
-            value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box
-        )
+            value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box,
+            lead=motion_lead(lead, control_period),
+        )  # fmt: skip
         return cls(safety, box, control_period, limits)
 
     def receive_scan(self, scan: scan_t | None) -> str | None:

@@ -76,9 +76,10 @@ class Episode:
         self.lidar = MujocoLidar(self.scene, self.deployment.lidar)
         self.planner = planner.build(spec, self.deployment)
         grids = OracleGrids() if grids is None else grids
-        self.filter = safety.build(
-            FilterContext(spec, self.deployment, value_function, grids, lambda: self._true_pose)
+        context = FilterContext(
+            spec, self.deployment, value_function, grids, lambda: self._true_pose, low_level.lead
         )
+        self.filter = safety.build(context)
         self.goal = np.asarray(spec.goal, dtype=float)
         self._goal = self.goal.tolist()
         self.index = 0

@@ -16,6 +16,7 @@ from ocr_vn.runtime import (
     MODES,
     OBJECTIVES,
     DisturbanceEstimator,
+    MotionLead,
     Objective,
     SafetyFilter,
     StallDetector,
@@ -410,3 +411,32 @@ def test_an_objective_is_one_value_named_by_what_it_holds() -> None:
     stub = StubValueFunction(-0.1, HEAD_ON)
     safety = SafetyFilter(stub, mode="ocr_no_de", objective="weighted")
     assert safety.objective == Objective(DEFAULT_WEIGHTS) and safety.tie_break is None
+
+
+def test_with_a_lead_it_decides_at_the_pose_the_robot_will_reach(fitted) -> None:
+    """Fed the poses of a constant-twist arc, a filter with a lead of n periods decides as one
+    without a lead decides at the pose n periods further along the arc (before n periods: at x_r)."""
+    value_function, _, near = fitted
+    v, w, dt, n = 0.8, 0.6, 0.02, 10
+
+    def along(t: float) -> np.ndarray:  # the arc from the near case's state, t s later
+        x, y, theta = near.state
+        return np.array([
+            x + v / w * (math.sin(theta + w * t) - math.sin(theta)),
+            y - v / w * (math.cos(theta + w * t) - math.cos(theta)),
+            theta + w * t,
+        ])  # fmt: skip
+
+    led = SafetyFilter(value_function, mode="ocr_no_de", lead=MotionLead(n))
+    plain = SafetyFilter(value_function, mode="ocr_no_de")
+    nominal, values = np.array([1.0, 0.2]), set()
+    for k in range(n + 5):
+        pose = along(k * dt)
+        twist, record = led(nominal, pose, near.scan, pose=pose)
+        ahead = along((k + n if k >= n else k) * dt)
+        expected_twist, expected = plain(nominal, ahead, near.scan, pose=pose)
+        assert record.value == pytest.approx(expected.value, abs=1e-5)
+        assert record.active == expected.active
+        np.testing.assert_allclose(twist, expected_twist, atol=1e-4)
+        values.add(round(record.value, 6))
+    assert len(values) > 2, "the poses must move the value"

@@ -63,6 +63,7 @@ def register_node_filter(monkeypatch, record: Path | None = None, link=RobotLink
                 context.deployment.control,
                 link,
                 record,
+                context.lead,
             )  # fmt: skip
         )
         return built[-1]

@@ -10,6 +10,7 @@ from ocr_vn.runtime.filter import (
     StallDetector,
     TieBreak,
 )
+from ocr_vn.runtime.lead import MotionLead, motion_lead
 from ocr_vn.runtime.qp import solve_filter_qp, tie_break_nominal
 from ocr_vn.runtime.value_function import MetadataError, ValueFunction
 
@@ -20,11 +21,13 @@ __all__ = [
     "DisturbanceEstimator",
     "FilterRecord",
     "MetadataError",
+    "MotionLead",
     "Objective",
     "SafetyFilter",
     "StallDetector",
     "TieBreak",
     "ValueFunction",
+    "motion_lead",
     "solve_filter_qp",
     "tie_break_nominal",
 ]

@@ -29,6 +29,10 @@ the heading, dV/dtheta changes sign with every overshoot, and the corner's w fli
 +w_max and -w_max: a command a trunk with a yaw lag follows late, so a legged robot turns back
 and forth in place (README, issue 22). Held, it turns one way until it faces where V rises.
 
+A robot that follows its commands late (a legged trunk's rate limits and yaw lag) is where a
+command acts only after it has moved on, so with a ``lead`` the filter reads V and solves the QP
+at the pose it predicts for then, the last stretch of motion repeated (``MotionLead``).
+
 Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
 the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
 planner can react (replan, back off) instead of waiting.
@@ -47,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocr_vn.runtime.estimator import DisturbanceEstimator
+from ocr_vn.runtime.lead import MotionLead
 from ocr_vn.runtime.qp import check_weights, constraint_one, solve_one_robot, tie_break_nominal
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import ControlBox
@@ -233,6 +238,8 @@ class SafetyFilter:
         stall: when records say ``blocked``; None is ``StallDetector()``.
         hold_turn: where the box cannot meet the constraint, keep turning the way the filter
             turned first (module docstring); False: the QP's corner at every step.
+        lead: for a robot that follows its commands late, queries the value and solves the QP
+            at the pose it predicts (``MotionLead``, fed the ``pose`` of each step); None: at x_r.
     """
 
     def __init__(
@@ -248,6 +255,7 @@ class SafetyFilter:
         stall: StallDetector | None = None,
         box: ControlBox | None = None,
         hold_turn: bool = True,
+        lead: MotionLead | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
@@ -280,6 +288,7 @@ class SafetyFilter:
         self._zero_bound = np.clip(np.zeros(2), self._bound_lo, self._bound_hi)
         self._turn = 0  # the side the tie-break holds to while the QP stays active
         self.hold_turn = hold_turn
+        self.lead = lead
         self._held = 0  # the turning direction held while the constraint cannot be met
         self._stalled = 0  # consecutive steps of the stall condition
         self.faults = FaultCounts()
@@ -426,6 +435,9 @@ class SafetyFilter:
             )
         cleaned, faulty = self.clean_scan(scan, scan_age)
         bound, clipped = self.disturbance_bound(pose, applied_twist)
+        if self.lead is not None and pose is not None:
+            self.lead.update(pose)
+            relative_state = self.lead.advance(relative_state)
         return Query(nominal, relative_state, cleaned, bound, clipped, faulty)
 
     def decide(self, query: Query, value: float, grad: np.ndarray) -> tuple[np.ndarray, FilterRecord]:

@@ -21,6 +21,11 @@ level it compares the value with (``delta``, None where it has none).
   versus oracle is the estimator's value.
 - ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``).
 
+OCR, its ablations and the oracles read the value ahead of the observed pose by the low-level
+policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``): 0 for the disc trackers,
+0.5 s for the Go1's trots, which answer a new command that late; the oracle moves the true pose
+by the motion the lead predicts.
+
 Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
 """
 
@@ -32,7 +37,7 @@ from functools import partial
 
 import numpy as np
 
-from ocr_vn.runtime import DisturbanceEstimator, Objective, SafetyFilter, ValueFunction
+from ocr_vn.runtime import DisturbanceEstimator, Objective, SafetyFilter, ValueFunction, motion_lead
 from ocr_vn.spec import DeploymentSpec
 from sim.filters.cbf import BarrierFilter
 from sim.filters.grids import OracleGrids
@@ -53,6 +58,8 @@ class FilterContext:
         grids: the oracle's exact grids, shared by the episodes of one scene.
         true_pose: () -> (3,) the simulator's true pose at this step's observation (read-only);
             only the oracle's factory reads it.
+        lead: s, how far ahead OCR and the oracle query the value for this robot's low-level
+            policy (``sim.robots.PolicyKind.lead``; 0: at the observed pose).
     """
 
     spec: EpisodeSpec
@@ -60,6 +67,7 @@ class FilterContext:
     value_function: ValueFunction | None
     grids: OracleGrids
     true_pose: Callable[[], np.ndarray]
+    lead: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -91,6 +99,7 @@ def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
     safety = SafetyFilter(
         context.value_function, mode=mode, estimator=estimator, delta=context.spec.delta,
         objective=Objective.named(context.spec.objective), box=context.deployment.control,
+        lead=motion_lead(context.lead, context.spec.control_period),
     )  # fmt: skip
     return RuntimeFilter(safety)
 
@@ -104,6 +113,7 @@ def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBo
     safety = SafetyFilter(
         exact, mode="ocr", estimator=estimator, delta=exact.delta,
         objective=Objective.named(context.spec.objective), box=context.deployment.control,
+        lead=motion_lead(context.lead, context.spec.control_period),
     )  # fmt: skip
     return OracleFilter(safety, exact, context.true_pose)
 

@@ -79,6 +79,10 @@ class RuntimeFilter:
 class OracleFilter(RuntimeFilter):
     """The runtime filter on the exact value: the one filter that reads the simulator's truth.
 
+    With a lead (``SafetyFilter.lead``) the exact value is read at the true pose moved by the
+    motion the lead predicts from the estimated poses, as OCR reads its network at the estimate
+    moved so.
+
     Args:
         safety: a ``SafetyFilter`` whose value function is ``exact``.
         exact: the exact value of the true scene.
@@ -93,5 +97,10 @@ class OracleFilter(RuntimeFilter):
         self.exact, self.true_pose = exact, true_pose
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
-        self.exact.locate(self.true_pose(), observation.relative_state)
-        return super().__call__(nominal, observation)
+        o, safety = observation, self.safety
+        query = safety.query(nominal, o.relative_state, o.scan, o.scan_age, o.pose, o.applied_twist)
+        true_pose = self.true_pose() if safety.lead is None else safety.lead.advance(self.true_pose())
+        self.exact.locate(true_pose, query.relative_state)
+        value, grad = self.exact(query.relative_state, query.bound, query.scan)
+        twist, record = safety.decide(query, value, grad)
+        return Decision(twist, record.active, record)

@@ -8,6 +8,7 @@ Scenes are ``sim.types.Scene``s and controllers ``sim.types.LowLevelPolicy``s.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
@@ -38,6 +39,8 @@ class PolicyKind:
         articulated: whether the robot has links that its planar pose does not place (the Go1's
             legs, its trunk's height and attitude): its episodes then record the scene's
             generalized coordinates (``EpisodeResult.qpos``) for the video and the log.
+        lead: s, how far ahead of the observed pose the filter queries the value
+            (``ocr_vn.runtime.MotionLead``): about how late the policy follows a new command.
     """
 
     build_scene: Callable[[SceneSpec], Scene]
@@ -46,6 +49,11 @@ class PolicyKind:
     obstacle_height: float
     lidar_height: float
     articulated: bool = False
+    lead: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lead) and self.lead >= 0):
+            raise ValueError(f"a policy's lead must be a time >= 0 in s, got {self.lead}")
 
     def arena(self, spec: EpisodeSpec) -> SceneSpec:
         """The scene of episode ``spec`` for this robot (its obstacles' and LiDAR's heights)."""
@@ -63,6 +71,11 @@ def _disc_tracker(name: str) -> PolicyKind:
     return PolicyKind(disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT)
 
 
+# the trots answer a reversed command about half a second late (their command shaping's rate limits,
+# the trunk's yaw lag; README, "The walking Go1"): the filter reads the value that far ahead
+GO1_LEAD = 0.5  # s
+
+
 def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None) -> PolicyKind:
     """The Go1 driven by the trot of ``gait``, planned and filtered within the box that gait tracks,
     on the state its IMU and legs estimate with ``sensors`` (None: the simulator's true state)."""
@@ -74,6 +87,7 @@ def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None) -> PolicyKind:
         go1.OBSTACLE_HEIGHT,
         go1.LIDAR_HEIGHT,
         articulated=True,
+        lead=GO1_LEAD,
     )
 
 
