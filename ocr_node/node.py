@@ -215,8 +215,7 @@ class SafetyNode:
         status = faults.status
         twist, record, bound = np.zeros(2), None, None
         if pose is None:
-            if self.filter.estimator is not None:
-                self.filter.estimator.reset()  # its history no longer describes the motion
+            self.filter.reset_history()  # the estimator's and the lead's poses no longer describe the motion
             self._applied = None
         elif scan is None:
             bound, status.bound_clipped = self.filter.disturbance_bound(pose, self._applied)

@@ -10,6 +10,7 @@ import pytest
 
 from ocr_vn.runtime import MotionLead, motion_lead
 from ocr_vn.spec import DeploymentSpec
+from ocr_vn.utils import wrap_angle
 from sim.filters import FilterContext, filter_kind
 from sim.filters.grids import OracleGrids
 from sim.filters.oracle import ExactValue
@@ -47,9 +48,27 @@ def test_the_lead_repeats_the_last_steps_of_motion_exactly_on_an_arc() -> None:
     np.testing.assert_array_equal(lead.advance(other_frame_start), other_frame_start)
 
 
+def test_headings_wrapped_across_pi_give_the_same_prediction_wrapped() -> None:
+    """Poses wrapped to [-pi, pi), as every estimate is, turning through +-pi: the predicted motion
+    is the unwrapped one's, and the predicted heading is wrapped."""
+    lead = MotionLead(5)
+    start = np.array([0.0, 0.0, math.pi - 0.1])  # crosses pi within 0.17 s at W
+    for k in range(15):
+        pose = arc(start, k * DT)
+        lead.update(np.array([pose[0], pose[1], wrap_angle(float(pose[2]))]))
+        predicted = lead.advance(np.array([pose[0], pose[1], wrap_angle(float(pose[2]))]))
+        expected = arc(start, (k + 5 if k >= 5 else k) * DT)
+        np.testing.assert_allclose(predicted[:2], expected[:2], atol=1e-12)
+        assert -math.pi <= predicted[2] < math.pi
+        assert abs(wrap_angle(float(predicted[2] - expected[2]))) < 1e-12
+
+
 def test_the_lead_is_whole_control_periods_and_none_for_zero() -> None:
     assert motion_lead(0.0, DT) is None
     assert motion_lead(0.5, DT).steps == 25
+    assert motion_lead(0.01, DT).steps == 1  # half a period rounds up
+    with pytest.raises(ValueError, match="control_period must be positive"):
+        motion_lead(0.5, 0.0)
     for bad in (-0.1, math.nan, math.inf):
         with pytest.raises(ValueError, match="lead must be a time >= 0"):
             motion_lead(bad, DT)

@@ -257,3 +257,23 @@ def test_a_scan_of_another_layout_is_refused_with_the_values(
 def test_limits_must_be_non_negative_seconds() -> None:
     with pytest.raises(ValueError, match="limit pose must be a finite number of seconds >= 0, got -0.1"):
         Limits(pose=-0.1)
+
+
+def test_the_lead_is_fed_every_period_and_forgets_the_motion_over_a_pose_gap(
+    value_function: ValueFunction,
+) -> None:
+    """A node with a lead feeds it a pose every period, also while its scan is stale (the filter
+    is then not called), and forgets the motion when the pose goes missing."""
+    node = SafetyNode.from_model(value_function, limits=Limits(pose=0.1, scan=0.1), lead=0.1)
+    lead, drive = node.filter.lead, Drive(node, value_function.spec.lidar)
+    assert lead.steps == 5
+    for _ in range(10):
+        drive.step()
+    assert lead._count == 10 and lead._motion != (0.0, 0.0, 0.0)
+    for _ in range(10):  # the scan goes stale: the node stops without calling the filter
+        status = drive.step(scan=False)[1]
+    assert status.stopped and status.faults & status_t.SCAN_STALE and lead._count == 20
+    drive.step(pose=False)
+    for _ in range(6):
+        status = drive.step(pose=False)[1]
+    assert status.faults & status_t.POSE_STALE and lead._count == 0 and lead._motion == (0.0, 0.0, 0.0)

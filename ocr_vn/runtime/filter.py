@@ -202,7 +202,7 @@ class Query:
 
     Attributes:
         nominal: (2,) the nominal twist (v m/s, w rad/s).
-        relative_state: (3,) x_r.
+        relative_state: (3,) x_r, moved ahead by the filter's lead where it has one.
         scan: (num_rays,) the cleaned scan (m).
         bound: (2,) the disturbance bound of this step.
         clipped: whether the estimator clipped the bound to the trained range.
@@ -328,13 +328,25 @@ class SafetyFilter:
     def disturbance_bound(
         self, pose: np.ndarray | None, applied_twist: np.ndarray | None
     ) -> tuple[np.ndarray, bool]:
-        """The bound for this step: zero (ocr_no_de), the estimator's, or the trained maximum."""
+        """The bound for this step: zero (ocr_no_de), the estimator's, or the trained maximum; the
+        lead is fed ``pose`` too. Called once per control period (a step with no pose feeds
+        neither: ``reset_history`` after such a gap)."""
+        if self.lead is not None and pose is not None:
+            self.lead.update(pose)
         if self.mode == "ocr_no_de":
             return self._zero_bound.copy(), False
         if self.estimator is None or pose is None:
             return self._bound_hi.copy(), False
         estimate = self.estimator.update(pose, applied_twist)
         return estimate.bound, estimate.clipped
+
+    def reset_history(self) -> None:
+        """Forgets the estimator's and the lead's poses (after a gap in the pose estimates, or a
+        relocalisation): neither then describes the motion."""
+        if self.estimator is not None:
+            self.estimator.reset()
+        if self.lead is not None:
+            self.lead.reset()
 
     def free_side(self, scan: np.ndarray, heading: float) -> int:
         """+1 when the front-left quarter of ``scan`` is freer than the front-right, -1 for the
@@ -405,7 +417,7 @@ class SafetyFilter:
             relative_state: (3,) x_r, the pose relative to where ``scan`` was taken.
             scan: (num_rays,) the latest scan (m); faults are handled as the module says.
             scan_age: seconds since the scan was taken.
-            pose: (3,) the pose estimate in a fixed frame, for the disturbance estimator.
+            pose: (3,) the pose estimate in a fixed frame, for the disturbance estimator and the lead.
             applied_twist: (2,) the twist applied since the previous step (None at the first).
 
         Returns:
@@ -424,8 +436,9 @@ class SafetyFilter:
         pose: np.ndarray | None = None,
         applied_twist: np.ndarray | None = None,
     ) -> Query:
-        """The first part of a step (arguments as ``__call__``'s): the cleaned scan and this step's
-        bound (the estimator is updated), which the value function is then queried at."""
+        """The first part of a step (arguments as ``__call__``'s): the cleaned scan, this step's
+        bound and x_r moved by the lead (the estimator and the lead are updated: once per control
+        period), which the value function is then queried at."""
         nominal = np.asarray(nominal, dtype=np.float64)
         relative_state = np.asarray(relative_state, dtype=np.float64)
         if nominal.shape != (2,) or relative_state.shape != (3,):
@@ -436,7 +449,6 @@ class SafetyFilter:
         cleaned, faulty = self.clean_scan(scan, scan_age)
         bound, clipped = self.disturbance_bound(pose, applied_twist)
         if self.lead is not None and pose is not None:
-            self.lead.update(pose)
             relative_state = self.lead.advance(relative_state)
         return Query(nominal, relative_state, cleaned, bound, clipped, faulty)
 

@@ -101,6 +101,5 @@ class OracleFilter(RuntimeFilter):
         query = safety.query(nominal, o.relative_state, o.scan, o.scan_age, o.pose, o.applied_twist)
         true_pose = self.true_pose() if safety.lead is None else safety.lead.advance(self.true_pose())
         self.exact.locate(true_pose, query.relative_state)
-        value, grad = self.exact(query.relative_state, query.bound, query.scan)
-        twist, record = safety.decide(query, value, grad)
+        twist, record = safety.decide(query, *self.exact(query.relative_state, query.bound, query.scan))
         return Decision(twist, record.active, record)
