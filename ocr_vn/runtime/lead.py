@@ -32,7 +32,7 @@ class MotionLead:
         if not (isinstance(steps, int) and steps >= 1):
             raise ValueError(f"the lead must be a whole number of control periods >= 1, got {steps!r}")
         self.steps = steps
-        self._poses = np.empty((steps + 1, 3))  # the last n + 1 poses, slot i % (n + 1)
+        self._poses = [(0.0, 0.0, 0.0)] * (steps + 1)  # the last n + 1 poses, slot i % (n + 1)
         self.reset()
 
     def reset(self) -> None:
@@ -42,12 +42,12 @@ class MotionLead:
 
     def update(self, pose: np.ndarray) -> None:
         """Adds this period's pose (3,) (m, m, rad, in any fixed frame; headings wrapped or not)."""
-        x, y, theta = (float(c) for c in pose)
+        x, y, theta = np.asarray(pose, dtype=np.float64).tolist()
         self._poses[self._count % (self.steps + 1)] = (x, y, theta)
         self._count += 1
         if self._count <= self.steps:
             return
-        x0, y0, theta0 = self._poses[self._count % (self.steps + 1)].tolist()
+        x0, y0, theta0 = self._poses[self._count % (self.steps + 1)]
         c0, s0 = math.cos(theta0), math.sin(theta0)
         dx, dy = x - x0, y - y0
         # (ahead m, left m, turn rad): the last n periods' motion in the frame the robot had then
@@ -58,7 +58,7 @@ class MotionLead:
         periods, relative to its own heading, the heading wrapped to [-pi, pi) (unchanged until that
         many periods are seen)."""
         ahead, left, turn = self._motion
-        x, y, theta = (float(c) for c in state)
+        x, y, theta = np.asarray(state, dtype=np.float64).tolist()
         c, s = math.cos(theta), math.sin(theta)
         return np.array([x + c * ahead - s * left, y + s * ahead + c * left, wrap_angle(theta + turn)])
 
