@@ -29,9 +29,9 @@ the heading, dV/dtheta changes sign with every overshoot, and the corner's w fli
 +w_max and -w_max: a command a trunk with a yaw lag follows late, so a legged robot turns back
 and forth in place (README, issue 22). Held, it turns one way until it faces where V rises.
 
-A robot that follows its commands late (a legged trunk's rate limits and yaw lag) is where a
-command acts only after it has moved on, so with a ``lead`` the filter reads V and solves the QP
-at the pose it predicts for then, the last stretch of motion repeated (``MotionLead``).
+A robot that follows its commands late (a legged trunk's rate limits and yaw lag) has moved on
+by the time a command acts, so with a ``lead`` the filter reads V and solves the QP at the pose it
+predicts for then, repeating the last stretch of motion (``MotionLead``).
 
 Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
 the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
