@@ -78,9 +78,9 @@ def test_the_lead_is_whole_control_periods_and_none_for_zero() -> None:
         PolicyKind(None, None, None, 1.0, 0.3, lead=-0.5)
 
 
-def test_the_go1s_trots_have_a_lead_and_the_disc_trackers_none() -> None:
-    for name, kind in POLICIES.items():
-        assert kind.lead == (0.5 if name.startswith("go1") else 0.0), name
+def test_the_lagging_policies_have_a_lead_and_the_agile_disc_none() -> None:
+    leads = {"agile": 0.0, "smooth": 0.2, "go1": 0.5, "go1_slow": 0.5, "go1_true_state": 0.5}
+    assert {name: kind.lead for name, kind in POLICIES.items()} == leads
 
 
 def test_the_oracle_reads_the_exact_value_at_the_true_pose_it_predicts() -> None:

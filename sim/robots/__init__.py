@@ -64,11 +64,19 @@ class PolicyKind:
         )  # fmt: skip
 
 
+# `smooth` follows its commands through a 0.25 s first-order lag, `agile` at once: the filter reads
+# the value 0.2 s ahead for `smooth` (chosen on disc scenes 0-39; README, "The benchmark")
+DISC_LEADS = {"agile": 0.0, "smooth": 0.2}  # s
+
+
 def _disc_tracker(name: str) -> PolicyKind:
     def controller(scene: disc.DiscScene, control_period: float) -> disc.Tracker:
         return disc.Tracker(scene, name, control_period)
 
-    return PolicyKind(disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT)
+    return PolicyKind(
+        disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT,
+        lead=DISC_LEADS[name],
+    )  # fmt: skip
 
 
 # the trots answer a reversed command about half a second late (their command shaping's rate limits,
