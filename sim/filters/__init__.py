@@ -23,9 +23,8 @@ level it compares the value with (``delta``, None where it has none).
 
 OCR, its ablations and the oracles read the value ahead of the observed pose by the low-level
 policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``): 0.5 s for the Go1's trots
-and 0.2 s for the disc's lagging ``smooth`` tracker, which answer a new command about that late, 0
-for ``agile``; the oracle moves the true pose
-by the motion the lead predicts.
+and 0.2 s for the disc's lagging ``smooth`` tracker, which answer a new command about that late,
+0 for ``agile``. The oracle moves the true pose by the motion the lead predicts.
 
 Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
 """
