@@ -1,7 +1,8 @@
-"""The README's figure of the filter's lead on the Go1 (issue 22): benchmark trials of OCR run
-without the lead and with the policy's, side by side.
+"""The README's figures of the filter's lead: benchmark trials of OCR run without the lead and
+with the policy's, side by side, on the Go1 (issue 22) and on the disc's lagging tracker.
 
-    python docs/go1_lead.py docs/go1_lead.png --cases go1_slow:easy:12 go1_slow:medium:1
+    python docs/lead.py docs/go1_lead.png --cases go1_slow:easy:12 go1_slow:medium:1
+    python docs/lead.py docs/disc_lead.png --cases smooth:hard:3 smooth:medium:13
 
 For each trial (a row): both paths over the obstacles, the value the filter read against its
 level, and the robot's clearance over time.
