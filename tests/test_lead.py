@@ -4,13 +4,15 @@ and the filters that read the value at the pose it predicts."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ocr_vn.runtime import MotionLead, motion_lead
+from ocr_vn.runtime import MotionLead, ValueFunction, motion_lead
 from ocr_vn.spec import DeploymentSpec
 from ocr_vn.utils import wrap_angle
+from sim.episode import Episode
 from sim.filters import FilterContext, filter_kind
 from sim.filters.grids import OracleGrids
 from sim.filters.oracle import ExactValue
@@ -81,6 +83,15 @@ def test_the_lead_is_whole_control_periods_and_none_for_zero() -> None:
 def test_the_lagging_policies_have_a_lead_and_the_agile_disc_none() -> None:
     leads = {"agile": 0.0, "smooth": 0.2, "go1": 0.5, "go1_slow": 0.5, "go1_true_state": 0.5}
     assert {name: kind.lead for name, kind in POLICIES.items()} == leads
+
+
+@pytest.mark.parametrize("filter_name", ["ocr", "ocr_no_de", "ocr_no_cal", "oracle", "oracle_fixed"])
+def test_an_episode_s_filter_reads_its_policy_s_lead(filter_name: str, smoke_model: Path) -> None:
+    value_function = ValueFunction.load(smoke_model)
+    for policy, steps in (("smooth", 10), ("agile", None)):  # 0.2 s and 0 at 50 Hz
+        episode = Episode(EpisodeSpec(PILLAR, policy=policy, filter=filter_name), value_function)
+        lead = episode.filter.safety.lead
+        assert (None if lead is None else lead.steps) == steps, (policy, filter_name)
 
 
 def test_the_oracle_reads_the_exact_value_at_the_true_pose_it_predicts() -> None:

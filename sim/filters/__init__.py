@@ -21,10 +21,11 @@ level it compares the value with (``delta``, None where it has none).
   versus oracle is the estimator's value.
 - ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``).
 
-OCR, its ablations and the oracles read the value ahead of the observed pose by the low-level
-policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``): 0.5 s for the Go1's trots
-and 0.2 s for the disc's lagging ``smooth`` tracker, which answer a new command about that late,
-0 for ``agile``. The oracle moves the true pose by the motion the lead predicts.
+OCR, its ablations and both oracles read the value ahead of the observed pose by the low-level
+policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``): 0.5 s for the Go1's trots,
+which answer a new command about that late, 0.2 s for the disc's lagging ``smooth`` tracker (a
+0.25 s first-order lag), 0 for ``agile``. The oracles move the true pose by the motion the lead
+predicts.
 
 Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
 """
@@ -58,8 +59,8 @@ class FilterContext:
         grids: the oracle's exact grids, shared by the episodes of one scene.
         true_pose: () -> (3,) the simulator's true pose at this step's observation (read-only);
             only the oracle's factory reads it.
-        lead: s, how far ahead OCR and the oracle query the value for this robot's low-level
-            policy (``sim.robots.PolicyKind.lead``; 0: at the observed pose).
+        lead: s, how far ahead OCR, its ablations and the oracles query the value for this
+            robot's low-level policy (``sim.robots.PolicyKind.lead``; 0: at the observed pose).
     """
 
     spec: EpisodeSpec

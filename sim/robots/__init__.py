@@ -65,7 +65,8 @@ class PolicyKind:
 
 
 # `smooth` follows its commands through a 0.25 s first-order lag, `agile` at once: the filter reads
-# the value 0.2 s ahead for `smooth` (chosen on disc scenes 0-39; README, "The benchmark")
+# the value 0.2 s ahead for `smooth` (chosen on disc scenes 0-39 among 0.1, 0.2 and 0.4 s; README,
+# "The walking Go1", the disc's lead table)
 DISC_LEADS = {"agile": 0.0, "smooth": 0.2}  # s
 
 
