@@ -1,4 +1,4 @@
-"""Benchmark of the exported model (issue "ONNX export of the calibrated value network").
+"""Benchmark of the exported model: the calibrated value network as ONNX Runtime runs it.
 
 ONNX Runtime latency of value + grad at batch 1 (median and p99, one and two threads) and its
 throughput at batch 1024, through ``ocr_vn.runtime.ValueFunction`` as the filter calls it, with

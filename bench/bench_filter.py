@@ -1,4 +1,4 @@
-"""Benchmark of the robot-side filter (issue "Robot-side runtime"; issue 14 item 5).
+"""Benchmark of the robot-side filter: its QP, its whole step, and the usual alternative to each.
 
 - ``solve_filter_qp``: one robot, and per robot in a batch of 1,000, for the paper objective
   and the weighted one;

@@ -1,4 +1,4 @@
-"""Benchmark of data generation (issue "Foundations and the reachability grid store").
+"""Benchmark of data generation: environments solved into the reachability grid store.
 
 For each grid preset it measures, in a fresh process:
 

@@ -1,4 +1,4 @@
-"""Benchmark of the walking Go1 (issue 15): real-time factor, reachable box and twist tracking.
+"""Benchmark of the walking Go1: real-time factor, reachable box and twist tracking.
 
 Everything runs through the harness's one step function, ``sim.episode.Episode.step``.
 

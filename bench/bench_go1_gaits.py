@@ -1,4 +1,4 @@
-"""Step responses of the Go1's low-level policies (issue 22): the box each one tracks, and its lag.
+"""Step responses of the Go1's low-level policies: the box each one tracks, and its lag.
 
 Each registered legged policy (``go1``, ``go1_slow``) stands still on an empty floor, then is given
 one step command held for ``--hold`` seconds: forward at the top of its box, a turn in place at the

@@ -1,4 +1,4 @@
-"""Benchmark of episodes in lockstep (issue 21): the lockstep runner against one episode after another.
+"""Benchmark of episodes in lockstep: the lockstep runner against one episode after another.
 
 The same benchmark episodes (a slice of scenes x controllers x filters) run both ways in this
 process on one thread, alternately, ``--repeats`` times: episodes per second and simulated

@@ -1,4 +1,4 @@
-"""Latency of the LCM safety node (issue 24): from a pose's arrival to the safe twist's publication.
+"""Latency of the LCM safety node: from a pose's arrival to the safe twist's publication.
 
 One process, LCM's in-process provider (memq://), the node on the robot's wall clock, a robot link
 publishing at the control rate (50 Hz): a 10 Hz scan with an obstacle ahead, the nominal twist and

@@ -1,4 +1,4 @@
-"""Replay figures of the LCM safety node (issue 24): a pedestrian steps into the robot's path.
+"""Replay figures of the LCM safety node: a pedestrian steps into the robot's path.
 
 Each trial is a MuJoCo episode on an open floor: NVE drives from (-5, 0) to the goal (5, 0), the
 OCR filter runs in a node on memq:// (``ocr_node.link.in_process_filter``), and every message is

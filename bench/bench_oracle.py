@@ -1,4 +1,4 @@
-"""Benchmark of the oracle's exact grids (issue 21: the cold benchmark's floor).
+"""Benchmark of the oracle's exact grids, the floor of a cold benchmark's time.
 
 A cold benchmark solves one 71 x 71 x 36 grid per scene and lattice bound. This script solves
 the grids of real benchmark scenes (``trial_condition``, bounds on the oracle's 3 x 3 lattice)

@@ -1,4 +1,4 @@
-"""Benchmark of training-pair sampling (issue "Streaming training pairs from the grid store").
+"""Benchmark of training-pair sampling: batches streamed from the grid store.
 
 Assembles batches of the paper's shape (10 environments x 10 origins x 500 states = 50,000 pairs)
 from a grid store in one process, as one DataLoader worker would, and prints pairs per second,

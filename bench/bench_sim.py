@@ -1,4 +1,4 @@
-"""Benchmark of the MuJoCo harness (issue "MuJoCo deployment harness").
+"""Benchmark of the MuJoCo deployment harness: simulated seconds per wall-clock second.
 
 Simulated seconds per wall-clock second for full episodes (physics, LiDAR, planner, network and
 filter) on one core, for each filter on the same scene. The oracles share one grid cache, as a

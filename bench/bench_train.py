@@ -1,4 +1,4 @@
-"""Benchmark of training (issue "OCR-VN training").
+"""Benchmark of training the OCR value network: step speed, accuracy, and time waiting for data.
 
 1. Optimiser steps of a network on one real batch, every way of computing it side by side: the
    explicit chain rule through the sine layers or double-backward autograd, float32 or bf16

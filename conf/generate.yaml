@@ -13,8 +13,7 @@ defaults:
 task_name: generate
 seed: 0
 # environments per split, each read by one stage: train (fitting), val (model selection),
-# calib (calibration), test (the held-out check of the calibration, read by nothing else);
-# the default set takes about 8 minutes on 2 CPU cores (about 0.6 s/env)
+# calib (calibration), test (the held-out check of the calibration, read by nothing else)
 num_train: 300
 num_val: 50
 num_calib: 400

@@ -1,5 +1,5 @@
 # python -m sim.benchmark: trials over difficulty x controller x filter (paper Table III, V, VI).
-# The paper's 100 trials per cell, about 29 min cold on 2 CPU cores (benchmark.trials=40: 40 per cell).
+# The paper's 100 trials per cell by default (benchmark.trials=40: 40 per cell).
 defaults:
   - paths: default
   - sim: default          # conf/sim/default.yaml, placed at benchmark.* (sim.benchmark.spec.BenchmarkSpec)

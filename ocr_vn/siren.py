@@ -16,7 +16,7 @@ true value obeys V <= l (the tube only removes states; SPEC section 4), so this 
 prior on the safe side: the deficit is what the disturbance costs, zero for dbar_xy = 0.
 
 With ``deficit_horizon`` = T > 0 the deficit's scale grows with the disturbance,
-value_scale + T dbar_xy in place of value_scale: a robot that stops is pushed at most dbar_xy T
+value_scale + T dbar_xy in place of value_scale: a robot standing still is pushed at most dbar_xy T
 within the horizon T (SPEC section 4), so the deficit lies in about [0, T dbar_xy] and the SIREN
 learns its fraction of that bound, one range for every disturbance.
 

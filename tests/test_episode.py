@@ -180,7 +180,7 @@ def test_the_go1_plans_and_filters_within_the_box_it_tracks() -> None:
     spec = EpisodeSpec(PILLAR, planner="NVE", policy="go1", filter="oracle_fixed", start=START, timeout=1.0)
     episode = Episode(spec)
     assert episode.deployment.control == ControlBox(v=(0.0, 1.0), w=(-2.0, 2.0))
-    # the oracle's value is the model's problem (the network's box), as OCR's is (issue 22)
+    # the oracle's value is the model's problem (the network's box), as OCR's is, not the robot's box
     assert episode.filter.exact.spec.control == ControlBox() != episode.deployment.control
     result = run_episode(spec, grids=OracleGrids())
     assert result.nominal[:, 0].max() <= 1.0 and result.applied[:, 0].max() <= 1.0 + 1e-9

@@ -1,4 +1,4 @@
-"""The walking Go1 (issue 15): the scene, its contacts and LiDAR, and the trot controller's tracking."""
+"""The walking Go1: the scene, its contacts and LiDAR, and the trot controller's tracking."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The Go1's two registered trots (issue 22): each walks and turns at the top of its own box on the
+"""The Go1's two registered trots: each walks and turns at the top of its own box on the
 benchmark's hardest floor, the boxes lie in the model's, and the slow trot answers a step later."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The Go1's state estimate from its IMU and legs (issue 22): exact with perfect sensors, close to
+"""The Go1's state estimate from its IMU and legs: exact with perfect sensors, close to
 the truth with the default ones, drifting in yaw as a gyro's bias says, and what the planner and
 the filter read."""
 

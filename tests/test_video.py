@@ -29,7 +29,7 @@ from sim.viz.video import (
     write_video,
 )
 
-WIDTH, HEIGHT_PX, PANEL = 160, 120, 120  # small frames: the machine's 2 cores render in software
+WIDTH, HEIGHT_PX, PANEL = 160, 120, 120  # small frames: without a GPU, MuJoCo renders in software
 FPS = 10
 FOVY = 45.0  # deg, MuJoCo's default free-camera field of view, which the scene keeps
 OFF_PATH = np.array([[0.0, 2.0, 0.5], [2.0, -2.0, 0.6]])  # both in LiDAR range, neither on the path

@@ -1,7 +1,7 @@
 # The OCR value network and its trainer (SPEC section 6). The laptop default is a smaller SIREN
 # that reads the scan's clearance (V = clearance - learned deficit), weights the loss near V = 0
 # and decays a larger learning rate; experiment=paper sets the paper's 4 x 512 plain SIREN, 1e-5.
-# README, "The value network at the boundary", measures each of these choices.
+# docs/training.md and docs/decisions/clearance-prior.md measure each of these choices.
 _target_: ocr_vn.module.OCRVNModule
 net:
   _target_: ocr_vn.siren.OCRValueNetwork
@@ -25,8 +25,8 @@ overestimate_weight: 0.0  # extra weight of the value error where V_psi > V (0: 
 scheduler: cosine      # constant (paper) | cosine (linear warm-up, then cosine decay)
 warmup_steps: 200
 grad_method: explicit  # or autograd (double backward); see bench/bench_train.py
-# auto: bf16 where the CPU (AMX / AVX512-BF16) or GPU has bf16 units, else "32" (emulated bf16 is
-# about 18x slower on an AVX2 CPU); bf16: the hidden layers under bfloat16 autocast (first layer,
-# prior, loss float32)
+# auto: bf16 where the CPU (AMX / AVX512-BF16) or GPU has bf16 units, else "32" (bf16 emulated on
+# an AVX2 CPU is far slower than float32; docs/decisions/precision.md); bf16: the hidden layers
+# under bfloat16 autocast (first layer, prior, loss float32)
 precision: auto
 compile: true          # torch.compile the training and validation passes (explicit gradient only)

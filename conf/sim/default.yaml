@@ -7,7 +7,7 @@ difficulties: [easy, medium, hard]
 planners: [PS, NVE, HMN]
 policies: [agile, smooth]
 filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, oracle_fixed, cbf]
-trials: 100        # scenes per difficulty (each runs every controller and filter), the paper's 100 a cell: 12,600 episodes, 29 min cold on 2 cores
+trials: 100        # scenes per difficulty (each runs every controller and filter), the paper's 100 a cell
 first_trial: 0     # the first scene's index: first_trial=68 trials=34 runs scenes 68-101, held out from choices made on 0-67
 timeout: 60.0      # s
 seed: 0

@@ -1,7 +1,7 @@
 # @package benchmark
 # The walking Go1 (sim.robots.go1: model, trot) under every planner: python -m sim.benchmark sim=legged.
-# A legged episode costs about 2x a disc one (compiled trot), so this is its own, smaller table (README);
-# it runs on the default lockstep engine, 1.41x the serial one here (README, "Episodes in lockstep").
+# A legged episode costs more than a disc one (a trot controller at the physics rate), so this is its
+# own, smaller table (docs/go1.md); it runs on the default lockstep engine (docs/benchmark.md).
 defaults:
   - default
   - _self_

@@ -27,7 +27,7 @@ dV/dtheta), the filter holds the turning direction it took first (``hold_turn``)
 constraint can be met again, the QP drives, or the nominal passes. Next to a maximum of V over
 the heading, dV/dtheta changes sign with every overshoot, and the corner's w flips between
 +w_max and -w_max: a command a trunk with a yaw lag follows late, so a legged robot turns back
-and forth in place (README, issue 22). Held, it turns one way until it faces where V rises.
+and forth in place (docs/decisions/deadlock.md). Held, it turns one way until it faces where V rises.
 
 A robot that follows its commands late (a legged trunk's rate limits and yaw lag) has moved on
 by the time a command acts, so with a ``lead`` the filter reads V and solves the QP at the pose it
@@ -134,7 +134,7 @@ class Objective:
 
 @dataclass(frozen=True)
 class StallDetector:
-    """When a record says ``blocked`` (the measure of issue 14's stall tables, at the filter).
+    """When a record says ``blocked``: the filter holds the robot still while the nominal asks to drive.
 
     Attributes:
         steps: consecutive control steps the condition must hold (50 = 1 s at 50 Hz).

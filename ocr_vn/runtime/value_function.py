@@ -250,7 +250,7 @@ class ValueFunction:
         return (value[0], grad[0]) if single else (value, grad)
 
     def _run(self, *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One session call on float32 rows (B, width) each, padded with zero rows to whole packets."""
+        """One ONNX Runtime run on float32 rows (B, width) each, padded with zero rows to whole packets."""
         count = len(arrays[0])
         short = -count % (self.packet or 1)
         if short:

@@ -1,4 +1,4 @@
-"""Episodes in lockstep: many episodes advance together, one control step at a time (issue 21).
+"""Episodes in lockstep: many episodes advance together, one control step at a time.
 
 ``lockstep_results`` builds one ``sim.episode.Episode`` per spec and steps them all with the parts
 of ``Episode.step``: each episode's ``observe`` (pose estimate, LiDAR, planner), then the

@@ -15,8 +15,8 @@ level it compares the value with (``delta``, None where it has none).
   learning error alone. Its value is solved for the model's box (the problem the network
   learned), its QP kept to the box the robot tracks, as OCR's; on the Go1 (v <= 1 m/s of the
   model's 2) a value solved for the robot's box is more cautious than the network, and the
-  oracle timed out where OCR did not (issue 22). It is the only filter given the true pose, at
-  construction.
+  oracle timed out where OCR did not (docs/decisions/oracle.md). It is the only filter given the
+  true pose, at construction.
 - ``oracle_fixed``: the oracle at one fixed bound (``EpisodeSpec.oracle_bound``): oracle_fixed
   versus oracle is the estimator's value.
 - ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``).

@@ -65,8 +65,8 @@ class PolicyKind:
 
 
 # `smooth` follows its commands through a 0.25 s first-order lag, `agile` at once: the filter reads
-# the value 0.2 s ahead for `smooth` (chosen on disc scenes 0-39 among 0.1, 0.2 and 0.4 s; README,
-# "The walking Go1", the disc's lead table)
+# the value 0.2 s ahead for `smooth` (chosen on disc scenes 0-39 among 0.1, 0.2 and 0.4 s;
+# docs/decisions/lead.md, the disc's lead table)
 DISC_LEADS = {"agile": 0.0, "smooth": 0.2}  # s
 
 
@@ -81,7 +81,7 @@ def _disc_tracker(name: str) -> PolicyKind:
 
 
 # the trots answer a reversed command about half a second late (their command shaping's rate limits,
-# the trunk's yaw lag; README, "The walking Go1"): the filter reads the value that far ahead
+# the trunk's yaw lag; docs/decisions/lead.md): the filter reads the value that far ahead
 GO1_LEAD = 0.5  # s
 
 

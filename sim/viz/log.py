@@ -1,4 +1,4 @@
-"""An episode's log as an MCAP file for Foxglove (issue 16): every control step, scrubbable.
+"""An episode's log as an MCAP file for Foxglove: every control step, scrubbable.
 
 ``write_log(spec, result, path)`` writes one MCAP file (zstd-compressed chunks) of JSON messages
 with JSON Schemas; open it with Foxglove (app.foxglove.dev or the desktop app: "Open local

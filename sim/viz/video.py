@@ -1,4 +1,4 @@
-"""An episode's video (issue 16): the MuJoCo replay beside a panel of what the filter saw and decided.
+"""An episode's video: the MuJoCo replay beside a panel of what the filter saw and decided.
 
 ``write_video(spec, result, path)`` rebuilds the episode's scene (the robot's own, in its own
 arena: ``sim.viz.body.replay_scene``, so the Go1 walks among its 1 m obstacles), replays the robot

@@ -1,4 +1,4 @@
-"""A Unitree Go1 in the MuJoCo scene: the legged counterpart of ``sim.robots.disc.DiscScene`` (issue 15).
+"""A Unitree Go1 in the MuJoCo scene: the legged counterpart of ``sim.robots.disc.DiscScene``.
 
 The robot is Google DeepMind's MuJoCo Playground Go1 (``go1_mjx_fullcollisions.xml`` from the
 ``playground`` wheel, Apache-2.0), with its real kinematics, masses, inertias, joint ranges, joint

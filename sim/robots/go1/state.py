@@ -1,5 +1,5 @@
 """What the Go1's trot knows of its trunk: the simulator's truth, or an estimate from an IMU and
-the legs' kinematics (issue 22), at the physics rate.
+the legs' kinematics (docs/decisions/go1-state-estimate.md), at the physics rate.
 
 Both sources answer ``read`` with the same quantities (a ``TrunkState``, views into one array),
 in the frame the controller works in: the trunk's rotation, position and world velocity, its

@@ -1,4 +1,4 @@
-"""A model-based trot for the Go1 that tracks a twist (v, w) (issue 15; the analogue of Unitree's MPC).
+"""A model-based trot for the Go1 that tracks a twist (v, w) (the analogue of Unitree's MPC).
 
 Everything runs at the physics rate (500 Hz at the default 2 ms step), compiled with numba (the
 vectors are 3-vectors, too small for numpy's per-call overhead to pay), with MuJoCo for the feet's
