@@ -1,18 +1,19 @@
-"""The README's thin-obstacle figures: where the network over-estimates V by metres, is an obstacle
-falling between the LiDAR's rays?
+"""Where the network over-estimates V by metres, is an obstacle falling between the LiDAR's rays?
 
-    python docs/thin_obstacles.py artifacts
+    python docs/scripts/thin_obstacles.py artifacts [--points 100]
 
-Scores 100 independent calibration points (``calibration.scoring``) in every calib environment and,
-for each, finds the obstacles within the scan's range that no ray hits when alone in the scene
-(between two rays, not hidden behind another obstacle). Prints, for over-estimates V_psi - V above
-0.5, 1 and 2 m, how many points and environments there are and how many of them have such an
-obstacle, and the nearest one among the unsafe points.
+Reads the checkpoint ``ARTIFACTS/model/best.ckpt`` and the calib split of the grid store under
+``ARTIFACTS/grids``. Scores ``--points`` independent calibration points (``calibration.scoring``)
+in every calib environment and, for each, finds the obstacles within the scan's range that no ray
+hits when alone in the scene (between two rays, not hidden behind another obstacle). Prints, for
+over-estimates V_psi - V above 0.5, 1 and 2 m, how many points and environments there are and how
+many of them have such an obstacle, and the nearest one among the unsafe points (V <= 0). Prints
+only; writes nothing.
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +35,17 @@ def between_rays(origin: np.ndarray, obstacles: np.ndarray, lidar) -> np.ndarray
     return np.where(missed, distance, np.inf)
 
 
-def main(artifacts: Path) -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("artifacts", type=Path, nargs="?", default=Path("artifacts"))
+    parser.add_argument("--points", type=int, default=100, help="points per calib environment")
+    args = parser.parse_args(argv)
+    artifacts = args.artifacts
     trained = load_network(artifacts / "model" / "best.ckpt")
     store = GridStore.open(artifacts, "calib")
     lidar = trained.spec.lidar
-    points = score(
-        trained.net, store, SamplingSpec(rel_radius=0.1, lidar=lidar), equal_counts(store, 100), seed=11
-    )
+    sampling = SamplingSpec(rel_radius=0.1, lidar=lidar)
+    points = score(trained.net, store, sampling, equal_counts(store, args.points), seed=11)
     obstacles = {index: store.load(index).obstacles for index in store.indices}
     nearest = np.full(len(points), np.inf)  # surface distance of the nearest obstacle between rays
     radius = np.full(len(points), np.nan)
@@ -64,11 +69,13 @@ def main(artifacts: Path) -> None:
             )
         print(line)
     unsafe = points.true <= 0
-    print(
-        f"unsafe points: {unsafe.sum()}; {missed[unsafe].mean():.1%} have an obstacle between the rays, "
-        f"the nearest {nearest[unsafe].min():.2f} m away"
-    )
+    line = f"unsafe points: {unsafe.sum()}"
+    if unsafe.any():
+        line += f"; {missed[unsafe].mean():.1%} have an obstacle between the rays"
+    if (unsafe & missed).any():
+        line += f", the nearest {nearest[unsafe].min():.2f} m away"
+    print(line)
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1] if len(sys.argv) > 1 else "artifacts"))
+    main()
