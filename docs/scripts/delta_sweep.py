@@ -1,19 +1,22 @@
-"""The README's delta-sweep figure: OCR's outcome rates against the deployed delta, per disc policy.
+"""OCR's outcome rates on the disc against the deployed delta, per disc policy, for one or two models.
 
-    python docs/delta_sweep.py artifacts/sweeps/delta40 "default model" [FOLDER LABEL ...]
+    python docs/scripts/delta_sweep.py artifacts/sweeps/delta40 "default model" [FOLDER LABEL] \
+        [--output docs/figures/delta_sweep.png]
 
-Each folder is a ``python -m sim.benchmark benchmark.deltas=[...]`` output. Three panels show the
-goal seekers' (PS and NVE) success, collision and timeout rates, the fourth HMN's collision rate
-(where the folder ran HMN), each per disc policy with its 95 % Wilson band (the sampling unit: one
-episode, each on its own scene for a given planner and policy). The calibrated levels of each
-model at eps = 0.01 (``calibration_levels.json``) are marked under the axis. A second folder is
-drawn dashed.
+Each FOLDER is the output of a sweep, ``python -m sim.benchmark benchmark.deltas=[...]``: the
+script reads its OCR rows from ``trials/*.csv`` and the calibrated levels from
+``calibration_levels.json``. Three panels show the goal seekers' (PS and NVE) success, collision
+and timeout rates, the fourth HMN's collision rate (where the folder ran HMN), each per disc
+policy with its 95 % Wilson band (the sampling unit: one episode, each on its own scene for a
+given planner and policy). The calibrated levels of each model at eps = 0.01 are marked under the
+axis. A second folder is drawn dashed. Writes the PNG to ``--output`` (default
+``docs/figures/delta_sweep.png``).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +28,7 @@ from sim.benchmark.results import read_csv
 PANELS = (("goal", "success"), ("goal", "collision"), ("goal", "timeout"), ("HMN", "collision"))
 MARKED = {"paper": "o", "conditional": "s", "clipped": "^"}
 COLORS = {"agile": "C0", "smooth": "C3"}
+FIGURE = Path(__file__).resolve().parents[1] / "figures" / "delta_sweep.png"
 
 
 def rates(rows: list[dict], group: str, outcome: str) -> tuple[list[float], np.ndarray]:
@@ -40,9 +44,16 @@ def rates(rows: list[dict], group: str, outcome: str) -> tuple[list[float], np.n
     return deltas, np.array(out).reshape(-1, 3)
 
 
-def main(args: list[str]) -> None:
-    if len(args) < 2 or len(args) % 2:
-        raise SystemExit("usage: python docs/delta_sweep.py FOLDER LABEL [FOLDER LABEL ...]")
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "sweeps", nargs="+", metavar="FOLDER LABEL", help="one or two sweep folders, each with its label"
+    )
+    parser.add_argument("--output", type=Path, default=FIGURE, help="the PNG (default: %(default)s)")
+    parsed = parser.parse_args(argv)
+    args = parsed.sweeps
+    if len(args) % 2 or len(args) > 4:
+        parser.error(f"expected one or two FOLDER LABEL pairs, got {len(args)} arguments: {args}")
     fig = Figure(figsize=(15, 3.8), layout="constrained")
     axes = fig.subplots(1, 4, sharey=True)
     for style, folder, label in zip(("-", "--"), args[::2], args[1::2], strict=False):
@@ -79,8 +90,9 @@ def main(args: list[str]) -> None:
         0.98, 0.95, "markers: calibrated delta at eps 0.01\no paper  s conditional  ^ clipped",
         transform=axes[3].transAxes, ha="right", va="top", fontsize=7,
     )  # fmt: skip
-    fig.savefig(Path(__file__).with_name("delta_sweep.png"), dpi=110)
+    fig.savefig(parsed.output, dpi=110)
+    print(f"wrote {parsed.output}")
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()
