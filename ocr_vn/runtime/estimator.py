@@ -3,7 +3,7 @@
 Every control period eta, the estimator rolls the disturbance-free model (Euler) forward from
 the state k steps back with the twists applied since, and takes d = (x_now - x_pred) / (eta k),
 the heading difference wrapped. Over the last phi such estimates it trims the tails (keeps the
-middle fraction c) and bounds each part by |mean| + b * std: the norms of (dx, dy) for the
+middle fraction c) and bounds each part by ``|mean| + b * std``: the norms of (dx, dy) for the
 position part, the raw dtheta values for the heading part. The bound is clipped to the range the
 network was trained on.
 
@@ -99,7 +99,7 @@ class DisturbanceEstimator:
 
     @property
     def max_heading_rate(self) -> float:
-        """The largest |dtheta| (rad/s) the wrapped rollout can tell apart: pi / (eta k)."""
+        """The largest ``|dtheta|`` (rad/s) the wrapped rollout can tell apart: pi / (eta k)."""
         return math.pi / (self.eta * self.k)
 
     def reset(self) -> None:

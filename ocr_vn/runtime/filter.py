@@ -74,7 +74,7 @@ class TieBreak:
         side: which rule picks the side first: ``gradient`` (the sign of dV/dtheta, the turn that
             raises V) or ``scan`` (the front quarter, left or right of the heading, with the
             larger mean range); the other decides when the first cannot, then left.
-        gradient_tolerance: m/rad; |dV/dtheta| at or below it expresses no preference.
+        gradient_tolerance: m/rad; ``|dV/dtheta|`` at or below it expresses no preference.
         scan_tolerance: m; mean ranges of the two quarters closer than this express none.
     """
 

@@ -1,5 +1,7 @@
 """The least-restrictive safety QP of paper eq. 16, solved exactly (SPEC section 9).
 
+The problem, in plain text::
+
     min over omega = (v, w) in [omega_min, omega_max], s >= 0:
         k_v (v - v_nom)^2 + k_w (w - w_nom)^2 + lambda s^2
     s.t.  a . omega - c >= -s,   a = (g1 cos theta_r + g2 sin theta_r, g3),
@@ -158,7 +160,7 @@ def tie_break_nominal(
 
     Where the nominal violates eq. 16's constraint (a . omega_nom < c) and its planar motion
     sign(v_nom) (cos theta_r, sin theta_r) lies within ``opposed_angle`` of -(g1, g2), the turn
-    rate asked for becomes side * max(|w_nom|, turn_rate); elsewhere the nominal is unchanged.
+    rate asked for becomes ``side * max(|w_nom|, turn_rate)``; elsewhere the nominal is unchanged.
     Solving the same QP for this nominal picks another safe twist, one that turns, instead of
     the brake to a standstill that is a stable equilibrium of the minimum-deviation QP (Reis,
     Aguiar and Tabuada 2021): the constraint, and so safety, is untouched.
