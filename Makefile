@@ -6,21 +6,21 @@ STAMP := $(VENV)/.installed
 ARTIFACTS ?= artifacts
 
 .DEFAULT_GOAL := help
-.PHONY: help install data train calibrate export sim test test-full bench lint clean
+.PHONY: help install data train calibrate export sim test test-full bench lint docs results results-check clean
 
 help: ## list the targets
-	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}'
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# the CPU build of torch first, so nothing below pulls a CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,log,bench,robot]"
+	$(PY) -m pip install --quiet -e ".[dev,log,bench,robot,docs]"
 	$(PY) -m pip install --quiet --no-deps playground==0.2.0
 	touch $(STAMP)
 
-install: $(STAMP) ## create .venv with torch (CPU) and the project with its dev extras
+install: $(STAMP) ## create .venv with torch (CPU) and the project with its dev and docs extras
 
 data: $(STAMP) ## generate the default grid store under $(ARTIFACTS)/grids (resumable)
 	$(PY) -m data.generate paths.artifacts=$(ARTIFACTS)
@@ -55,6 +55,19 @@ bench: data ## run every benchmark under bench/ (after `make train`) and print i
 lint: $(STAMP) ## ruff check and format check
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+
+docs: $(STAMP) ## regenerate docs/configuration.md from conf/ and build the site into docs/_build/html (-W)
+	@$(PY) -c "import sphinx, myst_parser, furo, sphinx_autodoc_typehints" 2>/dev/null \
+		|| $(PY) -m pip install --quiet -e ".[docs]"
+	$(PY) docs/scripts/gen_config.py
+	$(PY) -m sphinx -W --keep-going -n -b html docs docs/_build/html
+	@echo "site: docs/_build/html/index.html"
+
+results: $(STAMP) ## render the marked result tables in the README and docs/ from docs/results/
+	$(PY) docs/scripts/results.py
+
+results-check: $(STAMP) ## fail if a rendered result table differs from docs/results/
+	$(PY) docs/scripts/results.py --check
 
 clean: ## remove outputs/ (Hydra run directories); artifacts/ is kept
 	rm -rf outputs .pytest_cache
