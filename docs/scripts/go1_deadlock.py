@@ -1,12 +1,16 @@
-"""The README's Go1 deadlock figure (issue 22): one benchmark trial of the Go1 under the oracle,
-with the trot's default yaw-rate limit and with another, side by side.
+"""One benchmark trial of the Go1 under the oracle filter, with the trot's default yaw-rate limit
+and with another, side by side: whether a slow turn leaves the robot stopped before an obstacle.
 
-    python docs/go1_deadlock.py docs/go1_deadlock.png --difficulty medium --trial 0 --planner NVE
+    python docs/scripts/go1_deadlock.py [docs/figures/go1_deadlock.png] \
+        --difficulty medium --trial 0 --planner NVE
 
-For each run: the path over the obstacles (where the robot stops), the oracle's value V at the
-true pose against its margin, the disturbance bound (the raw estimate, paper eq. 13-14, and the
-lattice value the oracle reads) and, over the last seconds, the filter's commanded yaw rate
-against the one the trunk achieves.
+Runs the benchmark's scene (seed 0, ``--difficulty``, ``--trial``) in MuJoCo twice, once per
+``--yaw-accel`` limit, for up to ``--timeout`` seconds each; the oracle solves the scene's exact
+value grids itself, so no artifacts are read. For each run: the path over the obstacles (where
+the robot stops), the oracle's value V at the true pose against its margin, the disturbance bound
+(the raw estimate, paper eq. 13-14, and the lattice value the oracle reads) and, over the last
+``--window`` seconds, the filter's commanded yaw rate against the one the trunk achieves. Prints
+each run's outcome and writes the PNG (default ``docs/figures/go1_deadlock.png``).
 """
 
 from __future__ import annotations
@@ -23,8 +27,11 @@ from ocr_vn.runtime import DisturbanceEstimator
 from ocr_vn.spec import DeploymentSpec
 from sim.benchmark.conditions import trial_condition
 from sim.episode import run_episode
+from sim.filters.grids import OracleGrids
 from sim.robots.go1 import trot
 from sim.types import EpisodeResult, EpisodeSpec
+
+FIGURE = Path(__file__).resolve().parents[1] / "figures" / "go1_deadlock.png"
 
 
 def raw_bounds(result: EpisodeResult, control_period: float) -> np.ndarray:
@@ -39,12 +46,13 @@ def raw_bounds(result: EpisodeResult, control_period: float) -> np.ndarray:
     return np.array(out)
 
 
-def run(spec: EpisodeSpec, yaw_accel: float) -> EpisodeResult:
-    """The episode with the trot's yaw-rate limit set to ``yaw_accel`` (rad/s^2)."""
+def run(spec: EpisodeSpec, yaw_accel: float, grids: OracleGrids) -> EpisodeResult:
+    """The episode with the trot's yaw-rate limit set to ``yaw_accel`` (rad/s^2), its oracle reading
+    ``grids`` (the runs of one scene share them: each grid is solved once)."""
     original = trot.GaitSpec
     trot.GaitSpec = functools.partial(original, yaw_accel=yaw_accel)
     try:
-        return run_episode(spec)
+        return run_episode(spec, grids=grids)
     finally:
         trot.GaitSpec = original
 
@@ -79,24 +87,26 @@ def draw(axes, spec: EpisodeSpec, result: EpisodeResult, label: str) -> None:
     bound.set_xlabel("s")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("figure", type=Path)
+    parser.add_argument("figure", type=Path, nargs="?", default=FIGURE, help="the PNG (default: %(default)s)")
     parser.add_argument("--difficulty", default="medium")
     parser.add_argument("--trial", type=int, default=0)
     parser.add_argument("--planner", default="NVE")
     parser.add_argument("--yaw-accel", type=float, nargs=2, default=(6.0, 20.0), help="rad/s^2, two runs")
     parser.add_argument("--window", type=float, default=4.0, help="s of yaw rate shown at the end")
-    args = parser.parse_args()
+    parser.add_argument("--timeout", type=float, default=60.0, help="s per run, the benchmark's default")
+    args = parser.parse_args(argv)
     condition = trial_condition(0, args.difficulty, args.trial)
     spec = EpisodeSpec(
         condition.obstacles, payload=condition.payload, friction=condition.friction, planner=args.planner,
-        policy="go1", filter="oracle", seed=args.trial,
+        policy="go1", filter="oracle", timeout=args.timeout, seed=args.trial,
     )  # fmt: skip
     fig = Figure(figsize=(13, 9), layout="constrained")
     grid = fig.subplots(4, 2)
+    grids = OracleGrids()
     for column, yaw_accel in enumerate(args.yaw_accel):
-        result = run(spec, yaw_accel)
+        result = run(spec, yaw_accel, grids)
         label = f"yaw-rate limit {yaw_accel:g} rad/s^2"
         draw(grid[:3, column], spec, result, label)
         dt = spec.control_period

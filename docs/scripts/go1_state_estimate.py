@@ -1,15 +1,18 @@
-"""The Go1's state estimate against the truth over one benchmark episode (issue 22): the trot, the
-planner and the filter read the estimate from the IMU and the legs (``sim.robots.go1.state``).
+"""The Go1's state estimate against the truth over one benchmark episode: the trot, the planner
+and the filter read the estimate from the IMU and the legs (``sim.robots.go1.state``).
 
-    python docs/go1_state_estimate.py docs/go1_state_estimate.png --difficulty medium --trial 0 \
-        --planner PS --filter ocr --model artifacts/export/ocr_vn.onnx
+    python docs/scripts/go1_state_estimate.py [docs/figures/go1_state_estimate.png] \
+        --difficulty medium --trial 0 --planner PS --filter ocr --model artifacts/export/ocr_vn.onnx
 
-Every physics step the estimate's ``read`` is compared with the simulator's truth at the same
-moment. Panels: the true and the estimated path over the obstacles; the xy position error and the
-yaw error; the horizontal velocity error in the heading frame (each velocity turned by its own
-yaw, so the frames' yaw offset does not count); the tilt error, the angle between the estimated
-and the true world "up" seen from the trunk. Without the model at ``--model`` the OCR filter falls
-back to no filter (said on stdout and in the title).
+Runs the benchmark's scene (seed 0, ``--difficulty``, ``--trial``) in MuJoCo for up to
+``--timeout`` seconds and compares, every physics step, the estimate's ``read`` with the
+simulator's truth at the same moment. Panels: the true and the estimated path over the obstacles;
+the xy position error and the yaw error; the horizontal velocity error in the heading frame (each
+velocity turned by its own yaw, so the frames' yaw offset does not count); the tilt error, the
+angle between the estimated and the true world "up" seen from the trunk. Reads the exported
+network at ``--model``; without it the OCR filter falls back to no filter (said on stdout and in
+the title). Prints the RMS errors and writes the PNG (default
+``docs/figures/go1_state_estimate.png``).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from sim.filters import filter_kind
 from sim.robots.go1.state import TrueState, TrunkState
 from sim.types import EpisodeSpec
 
+FIGURE = Path(__file__).resolve().parents[1] / "figures" / "go1_state_estimate.png"
 # the columns of the log, one row per physics step
 COLUMNS = ("x", "y", "yaw", "x_hat", "y_hat", "yaw_hat", "forward_err", "lateral_err", "tilt")
 
@@ -82,9 +86,9 @@ def run(spec: EpisodeSpec, value_function: ValueFunction | None) -> tuple[np.nda
     return np.array(rows), episode.controller.dt, outcome, episode.index * spec.control_period
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("figure", type=Path)
+    parser.add_argument("figure", type=Path, nargs="?", default=FIGURE, help="the PNG (default: %(default)s)")
     parser.add_argument("--difficulty", default="medium")
     parser.add_argument("--trial", type=int, default=0)
     parser.add_argument("--planner", default="PS")
@@ -92,7 +96,7 @@ def main() -> None:
     parser.add_argument("--policy", default="go1")
     parser.add_argument("--model", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
     parser.add_argument("--timeout", type=float, default=60.0, help="s, the benchmark's default")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     filter_name, value_function = args.filter, None
     if filter_kind(filter_name).needs_model:
         if args.model.is_file():
