@@ -1,11 +1,14 @@
-"""The README's figures of the filter's lead: benchmark trials of OCR run without the lead and
-with the policy's, side by side, on the Go1 (issue 22) and on the disc's lagging tracker.
+"""The filter's lead: benchmark trials of OCR run without the lead and with the low-level policy's,
+side by side, on the Go1 and on the disc's lagging tracker.
 
-    python docs/lead.py docs/go1_lead.png --cases go1_slow:easy:12 go1_slow:medium:1
-    python docs/lead.py docs/disc_lead.png --cases smooth:hard:3 smooth:medium:13
+    python docs/scripts/lead.py docs/figures/go1_lead.png --cases go1_slow:easy:12 go1_slow:medium:1
+    python docs/scripts/lead.py docs/figures/disc_lead.png --cases smooth:hard:3 smooth:medium:13
 
-For each trial (a row): both paths over the obstacles, the value the filter read against its
-level, and the robot's clearance over time.
+Each case names a benchmark scene (seed 0) as ``policy:difficulty:trial``; each run lasts up to
+``--timeout`` seconds. Reads the exported network at ``--onnx``. For each trial (a row of the
+figure): both paths over the obstacles, the value the filter read against its level, and the
+robot's clearance over time. Prints each run's outcome and writes the PNG (default
+``docs/figures/go1_lead.png``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from sim import robots
 from sim.benchmark.conditions import trial_condition
 from sim.episode import run_episode
 from sim.types import EpisodeResult, EpisodeSpec
+
+FIGURE = Path(__file__).resolve().parents[1] / "figures" / "go1_lead.png"
 
 
 def without_lead(spec: EpisodeSpec, value_function: ValueFunction) -> EpisodeResult:
@@ -63,14 +68,15 @@ def draw(axes, spec: EpisodeSpec, runs: dict[str, EpisodeResult], title: str) ->
     clearance.set_xlabel("s")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("figure", type=Path)
+    parser.add_argument("figure", type=Path, nargs="?", default=FIGURE, help="the PNG (default: %(default)s)")
     parser.add_argument("--cases", nargs="+", default=["go1_slow:easy:12", "go1_slow:medium:1"],
                         help="policy:difficulty:trial of the benchmark's scenes (seed 0)")  # fmt: skip
     parser.add_argument("--planner", default="NVE")
     parser.add_argument("--onnx", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
-    args = parser.parse_args()
+    parser.add_argument("--timeout", type=float, default=60.0, help="s per run, the benchmark's default")
+    args = parser.parse_args(argv)
     value_function = ValueFunction.load(args.onnx, threads=1)
     fig = Figure(figsize=(14, 4.2 * len(args.cases)), layout="constrained")
     grid = fig.subplots(len(args.cases), 3, squeeze=False)
@@ -79,7 +85,7 @@ def main() -> None:
         condition = trial_condition(0, difficulty, int(trial))
         spec = EpisodeSpec(
             condition.obstacles, payload=condition.payload, friction=condition.friction,
-            planner=args.planner, policy=policy, filter="ocr", seed=int(trial),
+            planner=args.planner, policy=policy, filter="ocr", timeout=args.timeout, seed=int(trial),
         )  # fmt: skip
         lead = robots.POLICIES[policy].lead
         runs = {
