@@ -1,0 +1,735 @@
+"""The result files under ``docs/results/`` and the marked blocks they render into the README and docs/.
+
+    python docs/scripts/results.py             # render every marked block in place (make results)
+    python docs/scripts/results.py --check     # exit 1 with the diff if a block is stale (make results-check)
+    python docs/scripts/results.py collect-benchmark disc artifacts/sim --command "make sim"
+    python docs/scripts/results.py collect-benchmark go1 artifacts/sim_legged --command "..."
+    python docs/scripts/results.py collect-calibration artifacts/calibration --command "make train"
+    python docs/scripts/results.py collect-train train.log --command "make train"
+    python docs/scripts/results.py collect-bench bench.log --command "make bench"
+
+A block is a pair of lines ``<!-- results:NAME -->`` and ``<!-- /results -->`` in a Markdown file; the
+renderer replaces what lies between them with the table ``RENDERERS[NAME]`` makes from the result
+files. Each ``collect-*`` command copies what a tool wrote into a small file under ``docs/results/``
+with its provenance (``provenance.json``: the command, the commit, the model's sha256 and delta, the CPU
+and its instruction-set class, the precision and the versions of the packages the figures depend on),
+so every table in the pages can be rebuilt from committed files and traced to the run that made it.
+
+The benchmark's sampling unit is one episode (one scene x controller x filter); every rate carries its
+95 % Wilson interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import difflib
+import hashlib
+import importlib.metadata
+import json
+import math
+import platform
+import re
+import subprocess
+import sys
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from ocr_vn.utils import atomic_write_text, wilson_interval  # noqa: E402
+
+RESULTS = ROOT / "docs" / "results"
+PAGES = ("README.md", "docs")
+BLOCK = re.compile(r"(<!-- results:(?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
+OUTCOMES = ("success", "collision", "timeout", "fall")
+CELL_KEYS = ("difficulty", "planner", "policy", "filter", "delta")
+# means per cell: over the successful episodes (paper VI-C) or over the episodes that define them
+SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")
+TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped")
+CELL_FIELDS = (
+    *CELL_KEYS, "trials", *OUTCOMES, *SUCCESS_METRICS,
+    *(f for key in TRIAL_METRICS for f in (key, f"{key}_n")),
+)  # fmt: skip
+GOAL_PLANNERS = ("PS", "NVE")
+OPERATOR_PLANNERS = ("HMN",)
+FILTER_NAMES = {
+    "none": "no filter",
+    "ocr": "OCR",
+    "ocr_no_de": "OCR\\DE",
+    "ocr_no_cal": "OCR\\C",
+    "oracle": "oracle (exact grid)",
+    "oracle_fixed": "oracle, no estimator",
+    "cbf": "CBF",
+}
+PAPER_FILTERS = {"none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C"}
+VERSIONED = ("numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba")
+
+
+class ResultsError(RuntimeError):
+    """A result file is missing or a block cannot be rendered; the message says which and how to fix it."""
+
+
+# ---------------------------------------------------------------------------------------------- files
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ResultsError(f"no result file {_shown(path)}; see `python {_script()} --help`")
+    return json.loads(path.read_text())
+
+
+def _script() -> str:
+    return str(Path(__file__).resolve().relative_to(ROOT))
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the repository when it lies in it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], fields: Iterable[str]) -> None:
+    fields = list(fields)
+    lines = [",".join(fields)]
+    for row in rows:
+        lines.append(",".join(_cell(row.get(f)) for f in fields))
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def _cell(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def read_cells(path: Path) -> list[dict[str, Any]]:
+    """The rows of a ``cells.csv``: labels as str, counts as int, means as float (None where empty)."""
+    if not path.is_file():
+        raise ResultsError(f"no result file {_shown(path)}; run `python {_script()} collect-benchmark`")
+    counts = {"trials", *OUTCOMES, *(f"{k}_n" for k in TRIAL_METRICS)}
+    rows = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            typed: dict[str, Any] = {}
+            for key, value in row.items():
+                if key in CELL_KEYS[:4]:
+                    typed[key] = value
+                elif value == "":
+                    typed[key] = None
+                else:
+                    typed[key] = int(value) if key in counts else float(value)
+            rows.append(typed)
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------- provenance
+
+
+def cpu() -> dict[str, str]:
+    """This machine's CPU model and instruction-set class (AMX; AVX-512 with bf16; AVX-512; AVX2)."""
+    model, flags = platform.processor() or "unknown", set()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("model name") and model in ("unknown", "", "x86_64"):
+                model = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+                break
+    if "amx_bf16" in flags:
+        isa = "AMX"
+    elif "avx512_bf16" in flags:
+        isa = "AVX-512 with bf16"
+    elif "avx512f" in flags:
+        isa = "AVX-512"
+    elif "avx2" in flags:
+        isa = "AVX2"
+    else:
+        isa = platform.machine()
+    return {"model": model, "isa": isa}
+
+
+def versions() -> dict[str, str]:
+    found = {"python": platform.python_version()}
+    for name in VERSIONED:
+        try:
+            found[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    return found
+
+
+def sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def model_facts(onnx: Path) -> dict[str, Any]:
+    """The exported model's sha256, deployed delta and calibration, and training precision."""
+    from ocr_vn.runtime import ValueFunction
+
+    value_function = ValueFunction.load(onnx)
+    calibration = value_function.spec.calibration
+    facts: dict[str, Any] = {
+        "file": onnx.name,
+        "sha256": sha256(onnx),
+        "delta": value_function.delta,
+        "score": None if calibration is None else calibration.score,
+        "eps": None if calibration is None else calibration.eps,
+    }
+    config = onnx.parent.parent / "model" / "train_config.yaml"
+    if config.is_file():
+        match = re.search(r"^\s+precision:\s*(\S+)", config.read_text(), re.MULTILINE)
+        facts["precision_setting"] = match.group(1) if match else None
+    return facts
+
+
+def provenance(command: str, commit: str | None, onnx: Path | None, **extra: Any) -> dict[str, Any]:
+    head = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    record: dict[str, Any] = {
+        "command": command,
+        "commit": commit or head,
+        "cpu": cpu(),
+        "versions": versions(),
+    }
+    if onnx is not None and onnx.is_file():
+        record["model"] = model_facts(onnx)
+    record.update(extra)
+    return record
+
+
+# ---------------------------------------------------------------------------------------------- collect
+
+
+def cells_of(trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (difficulty, planner, policy, filter, delta): the episode count, the count of each outcome,
+    the success metrics' means over the successful episodes and the trial metrics' means (with their
+    counts) over the episodes that define them."""
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for row in trials:
+        groups.setdefault(tuple(row.get(k) for k in CELL_KEYS), []).append(row)
+    cells = []
+    for key, members in groups.items():
+        cell: dict[str, Any] = dict(zip(CELL_KEYS, key, strict=True))
+        cell["trials"] = len(members)
+        for outcome in OUTCOMES:
+            cell[outcome] = sum(m["outcome"] == outcome for m in members)
+        successes = [m for m in members if m["outcome"] == "success"]
+        for metric in SUCCESS_METRICS:
+            cell[metric] = _mean([m.get(metric) for m in successes])[0]
+        for metric in TRIAL_METRICS:
+            cell[metric], cell[f"{metric}_n"] = _mean([m.get(metric) for m in members])
+        cells.append(cell)
+    return cells
+
+
+def _mean(values: Iterable[float | None]) -> tuple[float | None, int]:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return (sum(finite) / len(finite) if finite else None), len(finite)
+
+
+def collect_benchmark(name: str, folder: Path, command: str, commit: str | None) -> Path:
+    """``folder``'s trials (a ``sim.benchmark`` output) as ``docs/results/<name>/``: cells.csv, the
+    benchmark's settings.json and provenance.json."""
+    from sim.benchmark.results import read_csv
+
+    trials_file = folder / "trials.csv"
+    if not trials_file.is_file():
+        raise ResultsError(f"{trials_file} does not exist: run the benchmark into {folder} first")
+    trials = read_csv([trials_file])
+    settings = json.loads((folder / "settings.json").read_text())
+    out = RESULTS / name
+    out.mkdir(parents=True, exist_ok=True)
+    _write_csv(out / "cells.csv", sorted(cells_of(trials), key=_cell_order), CELL_FIELDS)
+    atomic_write_text(out / "settings.json", json.dumps(settings, indent=2) + "\n")
+    onnx = Path(settings["onnx"]) if settings.get("onnx") else None
+    record = provenance(command, commit, onnx, episodes=len(trials))
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+def _cell_order(cell: dict[str, Any]) -> tuple:
+    from sim.benchmark.conditions import DIFFICULTIES
+
+    order = list(DIFFICULTIES)
+    return (
+        order.index(cell["difficulty"]),
+        cell["planner"],
+        cell["policy"],
+        cell["filter"],
+        cell["delta"] or 0,
+    )
+
+
+def collect_calibration(folder: Path, command: str, commit: str | None, onnx: Path | None) -> Path:
+    """``folder/calibration.json`` (a ``python -m calibration`` output) as ``docs/results/calibration/``."""
+    source = folder / "calibration.json"
+    if not source.is_file():
+        raise ResultsError(f"{source} does not exist: run `make train` (or `python -m calibration`) first")
+    out = RESULTS / "calibration"
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "calibration.json", source.read_text())
+    record = provenance(command, commit, onnx)
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+# the lines of `make train` a user reads at the end (progress bars and Hydra's log prefixes dropped)
+_TRAIN_LINES = re.compile(
+    r"^(val/|best checkpoint|paper |clipped |joint |conditional |deployed delta|test split|check |wrote |"
+    r"data: |model: |calibration: |deployable: )"
+)
+_LOG_PREFIX = re.compile(r"^\[[0-9-]+ [0-9:,]+\]\[[^\]]+\]\[[A-Z]+\] - ")
+
+
+def train_output(log: str) -> list[str]:
+    """The summary lines of a ``make train`` log: metrics, calibration levels, export checks, paths."""
+    lines = []
+    for raw in log.replace("\r", "\n").splitlines():
+        line = _LOG_PREFIX.sub("", raw).rstrip()
+        if _TRAIN_LINES.match(line):
+            lines.append(line)
+    return lines
+
+
+def collect_train(
+    log_file: Path, command: str, commit: str | None, onnx: Path | None, seconds: float | None
+) -> Path:
+    """The summary lines of a ``make train`` log as ``docs/results/train/output.txt`` and its timing."""
+    lines = train_output(log_file.read_text(errors="replace"))
+    if not any(line.startswith("deployable: ") for line in lines):
+        raise ResultsError(f"{log_file} is not the log of a finished `make train` (no 'deployable:' line)")
+    out = RESULTS / "train"
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "output.txt", "\n".join(lines) + "\n")
+    record = provenance(command, commit, onnx, seconds=seconds)
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+def collect_bench(log_file: Path, command: str, commit: str | None, onnx: Path | None) -> Path:
+    """A ``make bench`` log (``== bench/<script>`` headers, then each script's figures) as
+    ``docs/results/bench/<script>.txt`` with one provenance file."""
+    out = RESULTS / "bench"
+    out.mkdir(parents=True, exist_ok=True)
+    sections: dict[str, list[str]] = {}
+    current = None
+    for raw in log_file.read_text(errors="replace").replace("\r", "\n").splitlines():
+        header = re.match(r"^== bench/(bench_\w+)\.py$", raw)
+        if header:
+            current = header.group(1)
+            sections[current] = []
+        elif current is not None and raw.strip() and not re.search(r"\d+%\|", raw):
+            sections[current].append(_LOG_PREFIX.sub("", raw.rstrip()))
+    if not sections:
+        raise ResultsError(f"{log_file} holds no '== bench/bench_<name>.py' section")
+    for name, lines in sections.items():
+        atomic_write_text(out / f"{name}.txt", "\n".join(lines) + "\n")
+    record = provenance(command, commit, onnx, scripts=sorted(sections))
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- render
+
+
+def rate(count: int, n: int) -> str:
+    """``p [lo, hi]``: a rate with its 95 % Wilson interval."""
+    lo, hi = wilson_interval(count, n)
+    return f"{count / n:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def pooled(cells: list[dict[str, Any]]) -> dict[str, Any]:
+    """Cells summed: counts added, means weighted by the episodes each is over."""
+    total: dict[str, Any] = {"trials": sum(c["trials"] for c in cells)}
+    for outcome in OUTCOMES:
+        total[outcome] = sum(c[outcome] for c in cells)
+    for metric in SUCCESS_METRICS:
+        total[metric] = _weighted([(c[metric], c["success"]) for c in cells])
+    for metric in TRIAL_METRICS:
+        total[metric] = _weighted([(c[metric], c[f"{metric}_n"]) for c in cells])
+    return total
+
+
+def _weighted(pairs: list[tuple[float | None, int]]) -> float | None:
+    pairs = [(v, n) for v, n in pairs if v is not None and n]
+    weight = sum(n for _, n in pairs)
+    return sum(v * n for v, n in pairs) / weight if weight else None
+
+
+def _number(value: float | None, digits: int = 2) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _filters(cells: list[dict[str, Any]]) -> list[str]:
+    present = {c["filter"] for c in cells}
+    return [name for name in FILTER_NAMES if name in present]
+
+
+def _short(commit: str) -> str:
+    return commit[:7]
+
+
+def provenance_line(name: str) -> str:
+    record = _read_json(RESULTS / name / "provenance.json")
+    model = record.get("model")
+    parts = [f"`{record['command']}` at commit `{_short(record['commit'])}`"]
+    if model:
+        precision = (
+            f", trained with `model.precision={model['precision_setting']}`"
+            if model.get("precision_setting")
+            else ""
+        )
+        parts.append(
+            f"model `{model['file']}` sha256 `{model['sha256'][:12]}`, delta {model['delta']:.3f} m "
+            f"({model['score']} statistic, eps {model['eps']:g}){precision}"
+        )
+    parts.append(f"CPU {record['cpu']['model']} ({record['cpu']['isa']})")
+    packages = ", ".join(
+        f"{k} {v}" for k, v in record["versions"].items() if k in ("onnxruntime", "mujoco", "torch")
+    )
+    parts.append(packages)
+    if "episodes" in record:
+        parts.append(f"{record['episodes']:,} episodes")
+    return "Made by " + "; ".join(parts) + f". Files: `docs/results/{name}/`."
+
+
+def render_table_iii(name: str, planners: tuple[str, ...] = GOAL_PLANNERS) -> str:
+    """Table III: per goal-seeking planner and filter, over every policy and difficulty, beside the
+    paper's row where it has one."""
+    cells = [c for c in read_cells(RESULTS / name / "cells.csv") if c["planner"] in planners]
+    paper = _read_json(RESULTS / "paper.json")["table_iii"]
+    lines = [
+        "| controller | filter | n | success | collision | timeout | v_bar (m/s) | r_bar | q_bar (m) "
+        "| paper: success / collision |",
+        "| --- " * 10 + "|",
+    ]
+    for planner in planners:
+        for name_ in _filters(cells):
+            group = [c for c in cells if c["planner"] == planner and c["filter"] == name_]
+            if not group:
+                continue
+            t = pooled(group)
+            reference = paper.get(planner, {}).get(PAPER_FILTERS.get(name_, ""), None)
+            ref = "-" if reference is None else f"{reference['success']:.2f} / {reference['collision']:.2f}"
+            lines.append(
+                f"| {planner} | {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['success'], t['trials'])} | "
+                f"{rate(t['collision'], t['trials'])} | {rate(t['timeout'], t['trials'])} | "
+                f"{_number(t['v_bar'])} | {_number(t['r_bar'])} | {_number(t['q_bar'])} | {ref} |"
+            )
+    policies = sorted({c["policy"] for c in cells})
+    lines += [
+        "",
+        f"Each row pools the low-level policies ({', '.join(policies)}) and the difficulties; n counts "
+        "episodes (one scene x controller x filter each); rates with 95 % Wilson intervals; v_bar, r_bar "
+        "and q_bar over the successful episodes. The paper's rows are for its WTW walking policy "
+        "(PS + WTW, NVE + WTW).",
+        "",
+        provenance_line(name),
+    ]
+    return "\n".join(lines)
+
+
+def render_operator(name: str) -> str:
+    """The operator (HMN, no goal) per filter: collision rate, time to the first intervention and
+    the mean deviation from the nominal twist while the filter is active."""
+    cells = [c for c in read_cells(RESULTS / name / "cells.csv") if c["planner"] in OPERATOR_PLANNERS]
+    lines = [
+        "| filter | n | collision | first intervention (s) | mean ‖u - u_nom‖ when active |",
+        "| --- " * 5 + "|",
+    ]
+    for name_ in _filters(cells):
+        t = pooled([c for c in cells if c["filter"] == name_])
+        lines.append(
+            f"| {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['collision'], t['trials'])} | "
+            f"{_number(t['first_intervention'])} | {_number(t['deviation'])} |"
+        )
+    lines += ["", "Pooled over the policies and difficulties; n counts episodes.", "", provenance_line(name)]
+    return "\n".join(lines)
+
+
+def render_go1() -> str:
+    """The Go1: per trot and filter, each planner's outcome counts and the collision rate."""
+    cells = read_cells(RESULTS / "go1" / "cells.csv")
+    planners = [p for p in (*GOAL_PLANNERS, *OPERATOR_PLANNERS) if any(c["planner"] == p for c in cells)]
+    lines = [
+        "| trot | filter | " + " | ".join(planners) + " | goal seekers' collision |",
+        "| --- " * (3 + len(planners)) + "|",
+    ]
+    for policy in sorted({c["policy"] for c in cells}):
+        for name_ in _filters(cells):
+            row = [c for c in cells if c["policy"] == policy and c["filter"] == name_]
+            if not row:
+                continue
+            entries = []
+            for planner in planners:
+                t = pooled([c for c in row if c["planner"] == planner])
+                if planner in GOAL_PLANNERS:
+                    entries.append(
+                        f"{t['success']} / {t['collision']} / {t['timeout']} / {t['fall']} of {t['trials']}"
+                    )
+                else:
+                    entries.append(f"{t['collision']} / {t['fall']} of {t['trials']}")
+            seekers = pooled([c for c in row if c["planner"] in GOAL_PLANNERS])
+            lines.append(
+                f"| `{policy}` | {FILTER_NAMES[name_]} | "
+                + " | ".join(entries)
+                + f" | {rate(seekers['collision'], seekers['trials'])} |"
+            )
+    lines += [
+        "",
+        "Goal seekers' cells are success / collision / timeout / fall counts, the operator's (HMN) "
+        "collision / fall; n counts episodes, pooled over the difficulties; the collision rate with its "
+        "95 % Wilson interval.",
+        "",
+        provenance_line("go1"),
+    ]
+    return "\n".join(lines)
+
+
+def _levels(calibration: dict[str, Any], statistic: str) -> dict[float, dict[str, Any]]:
+    entry = calibration["statistics"].get(statistic)
+    return {} if entry is None else {float(row["eps"]): row for row in entry["levels"]}
+
+
+def _interval(row: dict[str, Any]) -> str:
+    interval = row.get("interval")
+    if not interval or any(v is None for v in interval):
+        return ""
+    return f" [{interval[0]:.2f}, {interval[1]:.2f}]"
+
+
+def render_table_ii() -> str:
+    """Table II: delta per eps, the deployed statistic's and the paper statistic's, beside the paper."""
+    calibration = _read_json(RESULTS / "calibration" / "calibration.json")
+    paper = _read_json(RESULTS / "paper.json")["table_ii"]
+    deployed = calibration["deployed"]
+    statistics = [deployed["score"]] + (["paper"] if deployed["score"] != "paper" else [])
+    eps = sorted({float(e) for e in paper["delta"]}, reverse=True)
+    lines = [
+        "| eps | "
+        + " | ".join(f"delta, {s} statistic (m)" for s in statistics)
+        + " | paper's Table II (m) |",
+        "| --- " * (2 + len(statistics)) + "|",
+    ]
+    for e in eps:
+        cells = []
+        for statistic in statistics:
+            row = _levels(calibration, statistic).get(e)
+            cells.append(
+                "-" if row is None or row["delta"] is None else f"{row['delta']:.2f}{_interval(row)}"
+            )
+        lines.append(f"| {e:g} | " + " | ".join(cells) + f" | {paper['delta'][f'{e:g}']:.2f} |")
+    lines += [
+        "",
+        f"Deployed: delta {deployed['delta']:.3f} m, the {deployed['score']} statistic at eps "
+        f"{deployed['eps']:g}, on N = {deployed['num_points']:,} points; "
+        f"{calibration['bootstrap']['delta_coverage']:.0%} bootstrap intervals (resampling the calibration "
+        f"environments) in brackets. The paper's levels come from N = {paper['N']:.0e} points and beta = {paper['beta']:g}; "
+        f"ours from beta = {calibration['beta']:g}.",
+        "",
+        provenance_line("calibration"),
+    ]
+    return "\n".join(lines)
+
+
+def render_calibration() -> str:
+    """Every statistic's level per eps with its interval, N and its check on the test split, then the
+    network's accuracy figures."""
+    calibration = _read_json(RESULTS / "calibration" / "calibration.json")
+    deployed = calibration["deployed"]
+    lines = [
+        "| statistic | eps | N | delta (m) | bootstrap interval (m) | test split: event rate |",
+        "| --- " * 6 + "|",
+    ]
+    for statistic, entry in calibration["statistics"].items():
+        for row in entry["levels"]:
+            delta = "-" if row["delta"] is None else f"{row['delta']:.3f}"
+            interval = _interval(row).strip(" []") or "-"
+            check = row.get("held_out")
+            event = "-" if not check else f"{check['rate']:.4f} [{check['lo']:.4f}, {check['hi']:.4f}]"
+            chosen = statistic == deployed["score"] and float(row["eps"]) == float(deployed["eps"])
+            label = f"**{statistic}** (deployed)" if chosen else statistic
+            lines.append(
+                f"| {label} | {row['eps']:g} | {row['num_points']:,} | {delta} | {interval} | {event} |"
+            )
+    lines += [
+        "",
+        "N counts calibration points, each drawn independently (its own environment, origin and state; "
+        "the conditional statistic keeps the unsafe ones). The bootstrap interval of delta resamples the "
+        f"calibration environments ({calibration['bootstrap']['delta_coverage']:.0%} coverage). The test "
+        "split's rate is the share of its points, from environments no stage fitted or selected on, where "
+        "the event that the level bounds happens; its 95 % interval resamples the test environments.",
+        "",
+    ]
+    if calibration.get("near_boundary_mae") is not None:
+        lines.append(f"- near-boundary mean absolute error: {calibration['near_boundary_mae']:.3f} m")
+    if calibration.get("unsafe_predicted_safe") is not None:
+        lines.append(
+            f"- unsafe calibration points the network calls safe: {calibration['unsafe_predicted_safe']:.4f}"
+        )
+    row = _levels(calibration, deployed["score"]).get(float(deployed["eps"]))
+    if row and row.get("held_out"):
+        lines.append(_held_out_line(row["held_out"]))
+    lines += ["", provenance_line("calibration")]
+    return "\n".join(lines)
+
+
+def _held_out_line(check: dict[str, Any]) -> str:
+    return (
+        f"- test split (environments no stage fitted or selected on): the deployed level's event in "
+        f"{check['events']} of {check['points']:,} points, rate {check['rate']:.4f} "
+        f"[{check['lo']:.4f}, {check['hi']:.4f}] (95 %, resampling the test environments), in "
+        f"{check['environments_with_events']} of {check['environments']} environments"
+    )
+
+
+def render_train_output() -> str:
+    lines = (RESULTS / "train" / "output.txt").read_text().rstrip("\n")
+    return "```console\n$ make train\n...\n" + lines + "\n```\n\n" + provenance_line("train")
+
+
+def _duration(seconds: float) -> str:
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s" if minutes else f"{rest} s"
+
+
+def render_train_timings() -> str:
+    """``make train`` and ``make test`` wall time per CPU class, from ``timings.csv``."""
+    path = RESULTS / "timings.csv"
+    if not path.is_file():
+        raise ResultsError(f"no result file {_shown(path)}")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    lines = ["| command | CPU class | CPU | precision | wall time | commit |", "| --- " * 6 + "|"]
+    for row in rows:
+        lines.append(
+            f"| `{row['command']}` | {row['isa']} | {row['cpu']} | {row['precision'] or '-'} | "
+            f"{_duration(float(row['seconds']))} | `{row['commit'][:7]}` |"
+        )
+    lines += [
+        "",
+        "Fresh clone, 2 cores, wall time of the whole command (the venv's install included where "
+        "it says so in `docs/results/timings.csv`).",
+    ]
+    return "\n".join(lines)
+
+
+def render_performance() -> str:
+    """Every ``bench/`` script's printed figures, with the machine they ran on."""
+    folder = RESULTS / "bench"
+    record = _read_json(folder / "provenance.json")
+    out = [
+        f"Measured by `{record['command']}` at commit `{_short(record['commit'])}` on {record['cpu']['model']} "
+        f"({record['cpu']['isa']}), " + ", ".join(f"{k} {v}" for k, v in record["versions"].items()) + ".",
+        "",
+    ]
+    for name in record["scripts"]:
+        text = (folder / f"{name}.txt").read_text().rstrip("\n")
+        out += [f"**`bench/{name}.py`**", "", "```text", text, "```", ""]
+    return "\n".join(out).rstrip("\n")
+
+
+RENDERERS: dict[str, Callable[[], str]] = {
+    "train-output": render_train_output,
+    "train-timings": render_train_timings,
+    "table-ii": render_table_ii,
+    "calibration": render_calibration,
+    "table-iii-disc": lambda: render_table_iii("disc"),
+    "table-iii-disc-hmn": lambda: render_operator("disc"),
+    "go1": render_go1,
+    "performance": render_performance,
+}
+
+
+def render_text(text: str, source: str = "<text>") -> str:
+    """``text`` with every marked block filled by its renderer."""
+
+    def fill(match: re.Match) -> str:
+        name = match.group("name")
+        if name not in RENDERERS:
+            raise ResultsError(f"{source}: unknown results block {name!r}; known: {sorted(RENDERERS)}")
+        return f"{match.group(1)}\n{RENDERERS[name]()}\n\n{match.group(4)}"
+
+    return BLOCK.sub(fill, text)
+
+
+def pages() -> list[Path]:
+    found = [ROOT / "README.md"]
+    found += sorted(
+        p for p in (ROOT / "docs").rglob("*.md") if "_build" not in p.parts and "results" not in p.parts
+    )
+    return [p for p in found if p.is_file()]
+
+
+def render_all(check: bool) -> int:
+    """Renders every page's blocks; with ``check``, writes nothing and returns 1 when any is stale."""
+    stale = 0
+    for page in pages():
+        before = page.read_text()
+        after = render_text(before, str(page.relative_to(ROOT)))
+        if before == after:
+            continue
+        if check:
+            stale += 1
+            name = str(page.relative_to(ROOT))
+            sys.stdout.writelines(difflib.unified_diff(
+                before.splitlines(True), after.splitlines(True), f"{name} (committed)", f"{name} (rendered)"
+            ))  # fmt: skip
+        else:
+            atomic_write_text(page, after)
+            print(f"rendered {page.relative_to(ROOT)}")
+    if stale:
+        print(f"\n{stale} page(s) have stale result blocks; `make results` renders them.")
+    return 1 if stale else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="compare only; exit 1 with a diff if stale")
+    commands = parser.add_subparsers(dest="collect")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--command", required=True, help="the command that made the files, as a user types it"
+    )
+    common.add_argument("--commit", help="the commit the run was made at (default: HEAD)")
+    common.add_argument("--onnx", type=Path, default=ROOT / "artifacts" / "export" / "ocr_vn.onnx")
+    bench = commands.add_parser("collect-benchmark", parents=[common], help="a sim.benchmark folder")
+    bench.add_argument("name", help="the results folder: disc, go1")
+    bench.add_argument("folder", type=Path)
+    calibration = commands.add_parser("collect-calibration", parents=[common], help="a calibration folder")
+    calibration.add_argument("folder", type=Path)
+    train = commands.add_parser("collect-train", parents=[common], help="a make train log")
+    train.add_argument("log", type=Path)
+    train.add_argument("--seconds", type=float, help="the command's wall time")
+    bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
+    bench_log.add_argument("log", type=Path)
+    args = parser.parse_args(argv)
+    try:
+        if args.collect == "collect-benchmark":
+            print(f"wrote {collect_benchmark(args.name, args.folder, args.command, args.commit)}")
+        elif args.collect == "collect-calibration":
+            print(f"wrote {collect_calibration(args.folder, args.command, args.commit, args.onnx)}")
+        elif args.collect == "collect-train":
+            print(f"wrote {collect_train(args.log, args.command, args.commit, args.onnx, args.seconds)}")
+        elif args.collect == "collect-bench":
+            print(f"wrote {collect_bench(args.log, args.command, args.commit, args.onnx)}")
+        else:
+            return render_all(args.check)
+    except ResultsError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
