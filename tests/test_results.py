@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from sim.benchmark.runner import benchmark
 from ocr_vn.utils import wilson_interval
+from sim.benchmark.runner import benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = importlib.util.spec_from_file_location("results", ROOT / "docs" / "scripts" / "results.py")
@@ -70,10 +70,8 @@ def test_rendering_fills_only_marked_blocks_and_is_idempotent(tmp_path: Path, mo
     monkeypatch.setitem(results.RENDERERS, "table-ii", lambda: "| a | b |")
     text = "intro\n<!-- results:table-ii -->\nold table\n<!-- /results -->\noutro <!-- results:x --> inline\n"
     once = results.render_text(text)
-    assert (
-        once
-        == "intro\n<!-- results:table-ii -->\n\n| a | b |\n\n<!-- /results -->\noutro <!-- results:x --> inline\n"
-    )
+    block = "<!-- results:table-ii -->\n\n| a | b |\n\n<!-- /results -->"
+    assert once == f"intro\n{block}\noutro <!-- results:x --> inline\n"
     assert results.render_text(once) == once
     with pytest.raises(results.ResultsError, match="unknown results block 'tabel-ii'"):
         results.render_text("<!-- results:tabel-ii -->\n<!-- /results -->", "page.md")
@@ -88,7 +86,8 @@ def test_a_missing_result_file_names_it(tmp_path: Path, monkeypatch) -> None:
 def test_train_output_keeps_the_summary_lines() -> None:
     log = (
         "solving:  10%|#  | 1/10 [00:01<00:09]\r"
-        "[2026-12-23 20:05:28,218][__main__][INFO] - best checkpoint (val/loss 0.1855): artifacts/model/best.ckpt\n"
+        "[2026-12-23 20:05:28,218][__main__][INFO] - best checkpoint (val/loss 0.1855): "
+        "artifacts/model/best.ckpt\n"
         "Epoch 3: 100%|####| 40/40\n"
         "[2026-12-23 20:05:29,000][calibration][INFO] - deployed delta 0.4881 m (conditional score)\n"
         "deployable:  artifacts/export/ocr_vn.onnx\n"

@@ -534,7 +534,8 @@ def render_table_ii() -> str:
         f"Deployed: delta {deployed['delta']:.3f} m, the {deployed['score']} statistic at eps "
         f"{deployed['eps']:g}, on N = {deployed['num_points']:,} points; "
         f"{calibration['bootstrap']['delta_coverage']:.0%} bootstrap intervals (resampling the calibration "
-        f"environments) in brackets. The paper's levels come from N = {paper['N']:.0e} points and beta = {paper['beta']:g}; "
+        f"environments) in brackets. The paper's levels come from N = {paper['N']:.0e} points and "
+        f"beta = {paper['beta']:g}; "
         f"ours from beta = {calibration['beta']:g}.",
         "",
         provenance_line("calibration"),
@@ -629,7 +630,8 @@ def render_performance() -> str:
     folder = RESULTS / "bench"
     record = _read_json(folder / "provenance.json")
     out = [
-        f"Measured by `{record['command']}` at commit `{_short(record['commit'])}` on {record['cpu']['model']} "
+        f"Measured by `{record['command']}` at commit `{_short(record['commit'])}` on "
+        f"{record['cpu']['model']} "
         f"({record['cpu']['isa']}), " + ", ".join(f"{k} {v}" for k, v in record["versions"].items()) + ".",
         "",
     ]
