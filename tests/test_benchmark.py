@@ -16,6 +16,7 @@ import sim.filters.grids
 from ocr_vn.utils import wilson_interval
 from sim.benchmark.conditions import trial_condition
 from sim.benchmark.replay import SEVERITY, replay
+from sim.benchmark.report import plot_rates
 from sim.benchmark.results import read_trajectories
 from sim.benchmark.runner import aggregate, benchmark
 from sim.benchmark.spec import BenchmarkSpec
@@ -222,6 +223,38 @@ def test_aggregation_on_hand_made_rows() -> None:
     assert (ocr["success_lo"], ocr["success_hi"]) == pytest.approx((0.30064, 0.95441), abs=1e-4)
     assert np.isnan(summary["none"]["v_bar"]) and summary["none"]["timeout"] == 1.0
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == pytest.approx(1.0)
+
+
+def test_the_rates_figure_orders_difficulties_and_draws_each_cells_interval(tmp_path: Path) -> None:
+    outcomes = {"easy": ["success"] * 4, "medium": ["success", "success", "collision", "timeout"]}
+    outcomes["hard"] = ["success", "collision", "collision", "collision"]
+    rows = [
+        {"difficulty": d, "planner": "NVE", "policy": "agile", "filter": f, "delta": None, "outcome": o,
+         "v_bar": 1.0, "r_bar": 0.1, "q_bar": 0.1, "stall": 0.0}
+        for d, cell in outcomes.items() for f in ("none", "ocr") for o in cell
+    ]  # fmt: skip
+    summary = sorted(aggregate(rows), key=lambda e: (e["difficulty"], e["filter"]))  # easy, hard, medium
+    fig = plot_rates(summary, tmp_path / "rates.png")
+    assert (tmp_path / "rates.png").is_file()
+    axes = [ax for ax in fig.axes if ax.get_title()]
+    order = ("easy", "medium", "hard")
+    assert [ax.get_title() for ax in axes] == [f"{d} (n = 4 trials per cell)" for d in order]
+    for ax, difficulty in zip(axes, order, strict=True):
+        # one whisker per outcome and filter: success at [lo, hi], collision at [-hi, -lo]
+        drawn = sorted(
+            tuple(np.round(np.sort(segment[:, 1]), 6))
+            for container in ax.containers
+            if type(container).__name__ == "ErrorbarContainer"
+            for segment in container.lines[2][0].get_segments()
+        )
+        cells = [e for e in summary if e["difficulty"] == difficulty]
+        expected = sorted(
+            tuple(np.round(bounds, 6))
+            for e in cells
+            for bounds in ((e["success_lo"], e["success_hi"]), (-e["collision_hi"], -e["collision_lo"]))
+        )
+        assert drawn == expected
+    assert fig.legends and not axes[0].get_legend()  # the legend lies outside the panels
 
 
 def test_multirun_jobs_report_one_table(compose_config, exported_smoke: Path, tmp_path: Path) -> None:

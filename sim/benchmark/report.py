@@ -86,15 +86,22 @@ def tables(summary: list[dict[str, Any]], difficulties: list[str]) -> list[str]:
     return lines
 
 
-def plot_rates(summary: list[dict[str, Any]], path: Path) -> None:
-    """Success and collision rate per cell: one panel per difficulty, bars per controller and filter."""
-    difficulties = list(dict.fromkeys(e["difficulty"] for e in summary))
+def plot_rates(summary: list[dict[str, Any]], path: Path) -> Figure:
+    """Success and collision rate per cell: one panel per difficulty (easy to hard), bars per
+    controller and filter, each with its 95 % Wilson interval over the cell's trials; returns the figure.
+
+    A trial is one scene run once by one controller and filter, so each bar's sampling unit is the
+    scene. Success points up, collision (faded) down; the legend sits below the panels.
+    """
+    seen = list(dict.fromkeys(e["difficulty"] for e in summary))
+    difficulties = [d for d in DIFFICULTIES if d in seen] + [d for d in seen if d not in DIFFICULTIES]
     controllers = list(dict.fromkeys(f"{e['planner']}/{e['policy']}" for e in summary))
     series = _series(summary)
-    fig = Figure(figsize=(4 + 2.2 * len(controllers), 3.2 * len(difficulties)), layout="constrained")
+    fig = Figure(figsize=(4 + 2.2 * len(controllers), 1.2 + 3.2 * len(difficulties)), layout="constrained")
     axes = np.atleast_1d(fig.subplots(len(difficulties), 1, squeeze=False)[:, 0])
     width = 0.8 / len(series)
     for ax, difficulty in zip(axes, difficulties, strict=True):
+        trials = set()
         for j, (name, delta) in enumerate(series):
             cells = {
                 f"{e['planner']}/{e['policy']}": e
@@ -104,15 +111,37 @@ def plot_rates(summary: list[dict[str, Any]], path: Path) -> None:
             x = np.arange(len(controllers)) + j * width
             success = [cells[c]["success"] if c in cells else 0 for c in controllers]
             collision = [cells[c]["collision"] if c in cells else 0 for c in controllers]
-            ax.bar(x, success, width, label=f"{_label(name, delta)} success", color=f"C{j}")
+            ax.bar(x, success, width, label=_label(name, delta), color=f"C{j}")
             ax.bar(x, [-c for c in collision], width, color=f"C{j}", alpha=0.45)
+            present = [k for k, c in enumerate(controllers) if c in cells]
+            if not present:
+                continue
+            trials |= {int(cells[controllers[k]]["trials"]) for k in present}
+            for outcome, sign in (("success", 1.0), ("collision", -1.0)):
+                rate = np.array([cells[controllers[k]][outcome] for k in present], dtype=float)
+                lo = np.array([cells[controllers[k]][f"{outcome}_lo"] for k in present], dtype=float)
+                hi = np.array([cells[controllers[k]][f"{outcome}_hi"] for k in present], dtype=float)
+                # drawn at sign * rate: collision's interval [lo, hi] lies below the axis, flipped;
+                # clipped at 0 where rounding puts a bound a hair past the rate (hi of n of n)
+                below, above = (rate - lo, hi - rate) if sign > 0 else (hi - rate, rate - lo)
+                below, above = np.maximum(below, 0.0), np.maximum(above, 0.0)
+                ax.errorbar(
+                    x[present], sign * rate, yerr=[below, above], fmt="none", ecolor="k", elinewidth=0.8,
+                    capsize=2,
+                )  # fmt: skip
         ax.axhline(0, color="k", lw=0.8)
         ax.set_xticks(np.arange(len(controllers)) + 0.4 - width / 2, controllers)
         ax.set_ylim(-1.05, 1.05)
         ax.set_ylabel("success (up) / collision (down)")
-        ax.set_title(difficulty)
-    axes[0].legend(ncol=min(len(series), 6), fontsize=7, loc="lower left")
+        n = ", ".join(str(k) for k in sorted(trials))
+        ax.set_title(f"{difficulty} (n = {n} trials per cell)" if trials else difficulty)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(
+        handles, labels, loc="outside lower center", ncol=min(len(series), 6), fontsize=7,
+        title="filter (bars: rate over trials, whiskers: 95 % Wilson interval)", title_fontsize=7,
+    )  # fmt: skip
     fig.savefig(path, dpi=110)
+    return fig
 
 
 def plot_safety_grid(rows: list[dict[str, Any]], controller: tuple[str, str], path: Path) -> None:
