@@ -594,8 +594,23 @@ def _held_out_line(check: dict[str, Any]) -> str:
     )
 
 
+def _train_lines() -> list[str]:
+    path = RESULTS / "train" / "output.txt"
+    if not path.is_file():
+        raise ResultsError(f"no result file {_shown(path)}; run `python {_script()} collect-train`")
+    return path.read_text().splitlines()
+
+
 def render_train_output() -> str:
-    lines = (RESULTS / "train" / "output.txt").read_text().rstrip("\n")
+    """Every summary line of ``make train``: metrics, each calibration level, the export's checks."""
+    lines = "\n".join(_train_lines())
+    return "```console\n$ make train\n...\n" + lines + "\n```\n\n" + provenance_line("train")
+
+
+def render_train_tail() -> str:
+    """The lines of ``make train`` a user reads first: fit, the deployed level, the file written."""
+    keep = ("val/", "best checkpoint", "deployed delta", "test split", "wrote ", "deployable")
+    lines = "\n".join(line for line in _train_lines() if line.startswith(keep))
     return "```console\n$ make train\n...\n" + lines + "\n```\n\n" + provenance_line("train")
 
 
@@ -643,6 +658,7 @@ def render_performance() -> str:
 
 RENDERERS: dict[str, Callable[[], str]] = {
     "train-output": render_train_output,
+    "train-tail": render_train_tail,
     "train-timings": render_train_timings,
     "table-ii": render_table_ii,
     "calibration": render_calibration,
