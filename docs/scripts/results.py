@@ -626,17 +626,17 @@ def render_train_timings() -> str:
         raise ResultsError(f"no result file {_shown(path)}")
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    lines = ["| command | CPU class | CPU | precision | wall time | commit |", "| --- " * 6 + "|"]
+    lines = [
+        "| command | CPU class | CPU | precision | wall time | commit | conditions |",
+        "| --- " * 7 + "|",
+    ]
     for row in rows:
+        commit = f"`{row['commit'][:7]}`" if row["commit"] else "-"
         lines.append(
             f"| `{row['command']}` | {row['isa']} | {row['cpu']} | {row['precision'] or '-'} | "
-            f"{_duration(float(row['seconds']))} | `{row['commit'][:7]}` |"
+            f"{_duration(float(row['seconds']))} | {commit} | {row['conditions']} |"
         )
-    lines += [
-        "",
-        "Fresh clone, 2 cores, wall time of the whole command (the venv's install included where "
-        "it says so in `docs/results/timings.csv`).",
-    ]
+    lines += ["", "Wall time of the whole command, from `docs/results/timings.csv`."]
     return "\n".join(lines)
 
 
