@@ -7,6 +7,7 @@
     python docs/scripts/results.py collect-calibration artifacts/calibration --command "make train"
     python docs/scripts/results.py collect-train train.log --command "make train"
     python docs/scripts/results.py collect-bench bench.log --command "make bench"
+    python docs/scripts/results.py print artifacts/sim [--legged]   # the tables of any benchmark folder
 
 A block is a pair of lines ``<!-- results:NAME -->`` and ``<!-- /results -->`` in a Markdown file; the
 renderer replaces what lies between them with the table ``RENDERERS[NAME]`` makes from the result
@@ -403,10 +404,10 @@ def provenance_line(name: str) -> str:
     return "Made by " + "; ".join(parts) + f". Files: `docs/results/{name}/`."
 
 
-def render_table_iii(name: str, planners: tuple[str, ...] = GOAL_PLANNERS) -> str:
+def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLANNERS) -> list[str]:
     """Table III: per goal-seeking planner and filter, over every policy and difficulty, beside the
     paper's row where it has one."""
-    cells = [c for c in read_cells(RESULTS / name / "cells.csv") if c["planner"] in planners]
+    cells = [c for c in cells if c["planner"] in planners]
     paper = _read_json(RESULTS / "paper.json")["table_iii"]
     lines = [
         "| controller | filter | n | success | collision | timeout | v_bar (m/s) | r_bar | q_bar (m) "
@@ -433,16 +434,14 @@ def render_table_iii(name: str, planners: tuple[str, ...] = GOAL_PLANNERS) -> st
         "episodes (one scene x controller x filter each); rates with 95 % Wilson intervals; v_bar, r_bar "
         "and q_bar over the successful episodes. The paper's rows are for its WTW walking policy "
         "(PS + WTW, NVE + WTW).",
-        "",
-        provenance_line(name),
     ]
-    return "\n".join(lines)
+    return lines
 
 
-def render_operator(name: str) -> str:
+def operator_table(cells: list[dict[str, Any]]) -> list[str]:
     """The operator (HMN, no goal) per filter: collision rate, time to the first intervention and
     the mean deviation from the nominal twist while the filter is active."""
-    cells = [c for c in read_cells(RESULTS / name / "cells.csv") if c["planner"] in OPERATOR_PLANNERS]
+    cells = [c for c in cells if c["planner"] in OPERATOR_PLANNERS]
     lines = [
         "| filter | n | collision | first intervention (s) | mean ‖u - u_nom‖ when active |",
         "| --- " * 5 + "|",
@@ -453,13 +452,12 @@ def render_operator(name: str) -> str:
             f"| {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['collision'], t['trials'])} | "
             f"{_number(t['first_intervention'])} | {_number(t['deviation'])} |"
         )
-    lines += ["", "Pooled over the policies and difficulties; n counts episodes.", "", provenance_line(name)]
-    return "\n".join(lines)
+    lines += ["", "Pooled over the policies and difficulties; n counts episodes."]
+    return lines
 
 
-def render_go1() -> str:
+def go1_table(cells: list[dict[str, Any]]) -> list[str]:
     """The Go1: per trot and filter, each planner's outcome counts and the collision rate."""
-    cells = read_cells(RESULTS / "go1" / "cells.csv")
     planners = [p for p in (*GOAL_PLANNERS, *OPERATOR_PLANNERS) if any(c["planner"] == p for c in cells)]
     lines = [
         "| trot | filter | " + " | ".join(planners) + " | goal seekers' collision |",
@@ -490,10 +488,18 @@ def render_go1() -> str:
         "Goal seekers' cells are success / collision / timeout / fall counts, the operator's (HMN) "
         "collision / fall; n counts episodes, pooled over the difficulties; the collision rate with its "
         "95 % Wilson interval.",
-        "",
-        provenance_line("go1"),
     ]
-    return "\n".join(lines)
+    return lines
+
+
+def rendered(table: Callable[[list[dict[str, Any]]], list[str]], name: str) -> Callable[[], str]:
+    """A block's renderer: ``table`` of ``docs/results/<name>/cells.csv`` and its provenance line."""
+
+    def render() -> str:
+        lines = table(read_cells(RESULTS / name / "cells.csv"))
+        return "\n".join([*lines, "", provenance_line(name)])
+
+    return render
 
 
 def _levels(calibration: dict[str, Any], statistic: str) -> dict[float, dict[str, Any]]:
@@ -662,11 +668,24 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "train-timings": render_train_timings,
     "table-ii": render_table_ii,
     "calibration": render_calibration,
-    "table-iii-disc": lambda: render_table_iii("disc"),
-    "table-iii-disc-hmn": lambda: render_operator("disc"),
-    "go1": render_go1,
+    "table-iii-disc": rendered(table_iii, "disc"),
+    "table-iii-disc-hmn": rendered(operator_table, "disc"),
+    "go1": rendered(go1_table, "go1"),
     "performance": render_performance,
 }
+
+
+def print_folder(folder: Path, legged: bool) -> None:
+    """Prints the tables of a benchmark folder's ``trials.csv`` (Table III and the operator's, or the
+    Go1's layout) as Markdown."""
+    from sim.benchmark.results import read_csv
+
+    trials_file = folder / "trials.csv"
+    if not trials_file.is_file():
+        raise ResultsError(f"{trials_file} does not exist: run the benchmark into {folder} first")
+    cells = cells_of(read_csv([trials_file]))
+    tables = [go1_table] if legged else [table_iii, operator_table]
+    print("\n\n".join("\n".join(table(cells)) for table in tables))
 
 
 def render_text(text: str, source: str = "<text>") -> str:
@@ -729,6 +748,9 @@ def main(argv: list[str] | None = None) -> int:
     train = commands.add_parser("collect-train", parents=[common], help="a make train log")
     train.add_argument("log", type=Path)
     train.add_argument("--seconds", type=float, help="the command's wall time")
+    show = commands.add_parser("print", help="the tables of any benchmark folder, without collecting it")
+    show.add_argument("folder", type=Path)
+    show.add_argument("--legged", action="store_true", help="the Go1's layout: one row per trot and filter")
     bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
     bench_log.add_argument("log", type=Path)
     args = parser.parse_args(argv)
@@ -739,6 +761,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {collect_calibration(args.folder, args.command, args.commit, args.onnx)}")
         elif args.collect == "collect-train":
             print(f"wrote {collect_train(args.log, args.command, args.commit, args.onnx, args.seconds)}")
+        elif args.collect == "print":
+            print_folder(args.folder, args.legged)
         elif args.collect == "collect-bench":
             print(f"wrote {collect_bench(args.log, args.command, args.commit, args.onnx)}")
         else:
