@@ -11,7 +11,7 @@ scan and one state within 0.1 m of it per point), and prints for each split the 
 bin without points prints ``-``). Equal figures on both splits mean the error is not a
 generalisation gap: more training environments alone would not lower it. Last, over the calib
 points with dbar_xy above 0.05 m/s, how the grid's deficit compares with dbar_xy T, the most a
-disturbance can push a robot that stops over the horizon T. Prints only; writes nothing.
+disturbance can push a robot coming to rest over the horizon T. Prints only; writes nothing.
 """
 
 from __future__ import annotations
