@@ -688,6 +688,64 @@ def print_folder(folder: Path, legged: bool) -> None:
     print("\n\n".join("\n".join(table(cells)) for table in tables))
 
 
+FIGURES = ROOT / "docs" / "figures"
+
+
+def plot_overview(cells: list[dict[str, Any]], paper: dict[str, Any], path: Path) -> None:
+    """The disc's Table III as one picture: per planner, success (up) and collision (down) of each
+    filter with its 95 % Wilson interval, the paper's rate as a black tick where it has one."""
+    from matplotlib.figure import Figure
+
+    planners = [p for p in (*GOAL_PLANNERS, *OPERATOR_PLANNERS) if any(c["planner"] == p for c in cells)]
+    filters = _filters(cells)
+    fig = Figure(figsize=(3.2 * len(planners) + 1.0, 3.6), layout="constrained")
+    axes = fig.subplots(1, len(planners), sharey=True, squeeze=False)[0]
+    for ax, planner in zip(axes, planners, strict=True):
+        for k, name in enumerate(filters):
+            t = pooled([c for c in cells if c["planner"] == planner and c["filter"] == name])
+            outcomes = (
+                (("success", 1.0), ("collision", -1.0))
+                if planner in GOAL_PLANNERS
+                else (("collision", -1.0),)
+            )
+            for outcome, sign in outcomes:
+                value = t[outcome] / t["trials"]
+                lo, hi = wilson_interval(t[outcome], t["trials"])
+                ax.bar(k, sign * value, 0.8, color=f"C{k}", alpha=1.0 if sign > 0 else 0.5)
+                below, above = (value - lo, hi - value) if sign > 0 else (hi - value, value - lo)
+                ax.errorbar(
+                    k, sign * value, yerr=[[max(below, 0.0)], [max(above, 0.0)]], fmt="none", ecolor="k",
+                    elinewidth=0.8, capsize=2,
+                )  # fmt: skip
+                reference = paper.get(planner, {}).get(PAPER_FILTERS.get(name, ""))
+                if reference is not None:
+                    ax.plot([k - 0.4, k + 0.4], [sign * reference[outcome]] * 2, color="k", lw=1.6)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xticks(range(len(filters)), [FILTER_NAMES[f] for f in filters], rotation=45, ha="right")
+        ax.set_title(planner if planner in GOAL_PLANNERS else f"{planner} (operator, no goal)", fontsize=10)
+        ax.set_ylim(-1.05, 1.05)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("success rate (up), collision rate (down)")
+    fig.suptitle(
+        "OCR on the disc robot: outcome rates per filter, 95 % Wilson intervals; black: the paper",
+        fontsize=10,
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def render_figures() -> list[Path]:
+    """The pictures drawn from the result files (written by ``make results``; not compared by
+    ``--check``, since a PNG's bytes vary with matplotlib's version)."""
+    written = []
+    disc = RESULTS / "disc" / "cells.csv"
+    if disc.is_file():
+        path = FIGURES / "table_iii_disc.png"
+        plot_overview(read_cells(disc), _read_json(RESULTS / "paper.json")["table_iii"], path)
+        written.append(path)
+    return written
+
+
 def render_text(text: str, source: str = "<text>") -> str:
     """``text`` with every marked block filled by its renderer."""
 
@@ -727,6 +785,9 @@ def render_all(check: bool) -> int:
             print(f"rendered {page.relative_to(ROOT)}")
     if stale:
         print(f"\n{stale} page(s) have stale result blocks; `make results` renders them.")
+    if not check:
+        for path in render_figures():
+            print(f"drew {path.relative_to(ROOT)}")
     return 1 if stale else 0
 
 
