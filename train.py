@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import lightning as L
 import torch
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from ocr_vn.siren import network_kwargs
@@ -28,6 +30,56 @@ REPORTED = ("loss", "value_mae", "grad_mae", "unsafe_predicted_safe", "safe_pred
 
 def _validation_metrics(metrics: dict[str, Any]) -> dict[str, float]:
     return {name: float(metrics[f"val/{name}"]) for name in REPORTED if f"val/{name}" in metrics}
+
+
+class _DropLitLoggerTip(logging.Filter):
+    """Drops Lightning's advertisement for its LitLogger service, which it logs on every fit."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("💡 Tip")
+
+
+_LITLOGGER_TIP = _DropLitLoggerTip()
+
+
+def quiet_dependencies() -> None:
+    """Silences what dependencies print during a fit that a user of ``train.py`` cannot act on.
+
+    Each filter matches one message by its text and the module that emits it, so any other
+    warning of the same packages still shows.
+    """
+    # Lightning's _tree_flatten builds torch.utils._pytree.LeafSpec(), which torch deprecates in
+    # favour of TreeSpec.is_leaf(); Lightning calls it, not we
+    warnings.filterwarnings(
+        "ignore", r"`isinstance\(treespec, LeafSpec\)` is deprecated", FutureWarning,
+        r"lightning\.pytorch\.utilities\._pytree",
+    )  # fmt: skip
+    # Lightning warns of every IterableDataset with a __len__ that, with several workers, the
+    # length may be wrong unless each worker draws its own data. PairStream's workers take disjoint
+    # shares of the environments and its __len__ counts exactly what they yield
+    # (data.datamodule.PairStream; tests/test_datamodule.py checks it), and Lightning needs that
+    # length for the progress bar and for the cosine schedule's total steps.
+    warnings.filterwarnings(
+        "ignore", r"Your `IterableDataset` has `__len__` defined", UserWarning,
+        r"lightning\.pytorch\.utilities\.data",
+    )  # fmt: skip
+    # Lightning's checkpointing imports gcsfs, where installed, to ask whether a path is object
+    # storage; gcsfs logs at INFO on import that its experimental features are on
+    logging.getLogger("gcsfs").setLevel(logging.WARNING)
+    logging.getLogger("lightning.pytorch.utilities.rank_zero").addFilter(_LITLOGGER_TIP)
+
+
+def _without_anonymous(logger: Any) -> Any:
+    """The logger, for a ``WandbLogger`` without the ``anonymous`` argument to ``wandb.init``.
+
+    Lightning's WandbLogger passes ``anonymous`` to ``wandb.init`` always (None unless asked), and
+    wandb, which dropped anonymous mode, prints a warning whenever the argument is given: not
+    passing it changes nothing else.
+    """
+    if isinstance(logger, WandbLogger) and isinstance(getattr(logger, "_wandb_init", None), dict):
+        if logger._wandb_init.get("anonymous") is None:
+            logger._wandb_init.pop("anonymous", None)
+    return logger
 
 
 def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
@@ -43,7 +95,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
     net = instantiate(cfg.model.net, **network_kwargs(spec))
     model = instantiate(cfg.model, net=net, spec=spec.to_dict())
     callbacks = [instantiate(c) for c in cfg.callbacks.values()]
-    logger = instantiate(cfg.logger) if cfg.get("logger") else False
+    logger = _without_anonymous(instantiate(cfg.logger)) if cfg.get("logger") else False
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
     if logger:
         logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
@@ -78,6 +130,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
 def main(cfg: DictConfig) -> float | None:
     # float32 matmuls on CPU gain nothing from lower precision; on GPUs TF32 is worth it
     torch.set_float32_matmul_precision("high")
+    quiet_dependencies()
     metrics, _ = train(cfg)
     return metrics.get("loss")  # for Hydra sweepers that optimise the validation loss
 

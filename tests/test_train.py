@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import lightning as L
@@ -20,7 +22,7 @@ from data.store import GridStore
 from ocr_vn.checkpoint import load_network
 from ocr_vn.module import OCRVNModule, native_bf16
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
-from train import train
+from train import _LITLOGGER_TIP, _without_anonymous, quiet_dependencies, train
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
@@ -352,3 +354,36 @@ def test_the_overestimate_weight_counts_only_errors_that_rate_a_state_too_high()
     assert loss.item() == pytest.approx(float((value_term + grad.pow(2).sum(-1)).mean()), rel=1e-5)
     with pytest.raises(ValueError, match="overestimate_weight must be >= 0, got -1"):
         OCRVNModule(OCRValueNetwork(width=8, depth=1), torch.optim.Adam, overestimate_weight=-1.0)
+
+
+def test_quiet_dependencies_hides_only_the_messages_it_names() -> None:
+    shown = [
+        ("Your `IterableDataset` has `__len__` defined.", UserWarning, "ocr_vn.module"),  # not Lightning's
+        ("The number of training batches (2) is smaller", UserWarning, "lightning.pytorch.utilities.data"),
+    ]
+    pytree = "lightning.pytorch.utilities._pytree"
+    hidden = [
+        ("Your `IterableDataset` has `__len__` defined.", UserWarning, "lightning.pytorch.utilities.data"),
+        ("`isinstance(treespec, LeafSpec)` is deprecated", FutureWarning, pytree),
+    ]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        quiet_dependencies()
+        for message, category, module in shown + hidden:
+            warnings.warn_explicit(message, category, f"{module}.py", 1, module=module)
+    assert [(str(w.message), w.category) for w in caught] == [(m, c) for m, c, _ in shown]
+    assert logging.getLogger("gcsfs").getEffectiveLevel() == logging.WARNING
+
+    def record(message: str) -> logging.LogRecord:
+        return logging.LogRecord("lightning.pytorch", logging.INFO, "", 0, message, None, None)
+
+    assert not _LITLOGGER_TIP.filter(record("💡 Tip: x")) and _LITLOGGER_TIP.filter(record("GPU available"))
+
+
+def test_the_wandb_logger_does_not_pass_the_anonymous_setting(tmp_path: Path) -> None:
+    from lightning.pytorch.loggers import WandbLogger
+
+    logger = _without_anonymous(WandbLogger(save_dir=str(tmp_path), offline=True))
+    assert "anonymous" not in logger._wandb_init
+    asked = _without_anonymous(WandbLogger(save_dir=str(tmp_path), offline=True, anonymous=True))
+    assert asked._wandb_init["anonymous"] == "allow"  # what a user asks for still reaches wandb

@@ -22,6 +22,7 @@ model:
   compile: false           # compiling a 2 x 32 network costs more than it saves
 trainer:
   max_epochs: 1
+  log_every_n_steps: 1     # steps between logged training metrics: an epoch here has only 2
 validate_untrained: false
 calibration:
   num_points: 5000
