@@ -123,8 +123,8 @@ def test_no_two_splits_share_an_environment() -> None:
 
 
 def test_adding_splits_left_the_train_and_val_environments_as_they_were() -> None:
-    # validation environment 20 of the default seed, one obstacle of radius 0.11 m (docs/calibration.md),
-    # as every store written before the calib and test splits holds it
+    # validation environment 20 of the default seed, one obstacle of radius 0.11 m
+    # (docs/decisions/thin-obstacles.md), as every store written before the calib and test splits holds it
     env = sample_environment(EnvironmentRanges(), 0, "val", 20)
     np.testing.assert_allclose(env.obstacles, [[-0.996, 3.7916, 0.1126]], atol=1e-4)
     np.testing.assert_allclose(env.disturbance_bound, [0.4917, 1.3239], atol=1e-4)
