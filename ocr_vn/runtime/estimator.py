@@ -99,7 +99,7 @@ class DisturbanceEstimator:
 
     @property
     def max_heading_rate(self) -> float:
-        """The largest ``|dtheta|`` (rad/s) the wrapped rollout can tell apart: pi / (eta k)."""
+        """The largest ``|dtheta|`` (rad/s) the wrapped rollout can tell apart, pi / (eta k)."""
         return math.pi / (self.eta * self.k)
 
     def reset(self) -> None:
