@@ -39,10 +39,10 @@ myst_heading_anchors = 4
 # autodoc: members in source order, type hints from the signatures (sphinx-autodoc-typehints)
 autodoc_member_order = "bysource"
 autodoc_default_options = {"members": True, "show-inheritance": True}
-autodoc_typehints = "description"
+add_module_names = False  # the section heading names the module
 typehints_use_signature = False
 typehints_use_signature_return = False
-always_document_param_types = False
+always_document_param_types = False  # a parameter the docstring leaves out stays out
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
