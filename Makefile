@@ -60,7 +60,8 @@ docs: $(STAMP) ## regenerate docs/configuration.md from conf/ and build the site
 	@$(PY) -c "import sphinx, myst_parser, furo, sphinx_autodoc_typehints" 2>/dev/null \
 		|| $(PY) -m pip install --quiet -e ".[docs]"
 	$(PY) docs/scripts/gen_config.py
-	$(PY) -m sphinx -W --keep-going -n -b html docs docs/_build/html
+	# -E: read every page afresh, so a warning of a page that did not change still fails the build
+	$(PY) -m sphinx -E -W --keep-going -n -b html docs docs/_build/html
 	@echo "site: docs/_build/html/index.html"
 
 results: $(STAMP) ## render the marked result tables in the README and docs/ from docs/results/
