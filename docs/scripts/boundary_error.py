@@ -1,5 +1,6 @@
-"""Near-boundary error of the trained network on the points it was trained on against new ones,
-and where that error lies.
+"""The network's near-boundary error on the train split against the calib split, and where it lies.
+
+Does the network fit the points it was trained on better than new ones?
 
     python docs/scripts/boundary_error.py artifacts [POINTS]
 

@@ -1,5 +1,7 @@
-"""One benchmark trial of the Go1 under the oracle filter, with the trot's default yaw-rate limit
-and with another, side by side: whether a slow turn leaves the robot stopped before an obstacle.
+"""One benchmark trial of the Go1 under the oracle filter at two yaw-rate limits of its trot.
+
+The trot's default limit and another, side by side: whether a slow turn leaves the robot stopped
+before an obstacle.
 
     python docs/scripts/go1_deadlock.py [docs/figures/go1_deadlock.png] \
         --difficulty medium --trial 0 --planner NVE

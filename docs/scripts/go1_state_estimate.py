@@ -1,5 +1,7 @@
-"""The Go1's state estimate against the truth over one benchmark episode: the trot, the planner
-and the filter read the estimate from the IMU and the legs (``sim.robots.go1.state``).
+"""The Go1's state estimate against the simulator's truth over one benchmark episode.
+
+The trot, the planner and the filter read the estimate from the IMU and the legs
+(``sim.robots.go1.state``).
 
     python docs/scripts/go1_state_estimate.py [docs/figures/go1_state_estimate.png] \
         --difficulty medium --trial 0 --planner PS --filter ocr --model artifacts/export/ocr_vn.onnx

@@ -1,5 +1,7 @@
-"""The filter's lead: benchmark trials of OCR run without the lead and with the low-level policy's,
-side by side, on the Go1 and on the disc's lagging tracker.
+"""Benchmark trials of OCR run without the filter's lead and with the low-level policy's, side by side.
+
+The lead matters for the robots that follow a command late: the Go1's trots and the disc's
+lagging ``smooth`` tracker.
 
     python docs/scripts/lead.py docs/figures/go1_lead.png --cases go1_slow:easy:12 go1_slow:medium:1
     python docs/scripts/lead.py docs/figures/disc_lead.png --cases smooth:hard:3 smooth:medium:13
