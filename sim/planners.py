@@ -14,7 +14,7 @@ at) to a twist command (v m/s, w rad/s) in the control box; none of them knows t
   is mapped at the pose it was taken at: at a replan the latest scan is up to 0.08 s old (10 Hz
   scans, 50 Hz control), and mapped at the pose of the call instead, a robot turning at 2 rad/s
   smears every obstacle by up to 0.16 rad (0.5 m at 3 m range), which closes gaps in the map and
-  turns PS in circles (on the Go1, OCR with PS then timed out).
+  turns PS in circles until the episode times out (as OCR with PS did on the Go1).
 """
 
 from __future__ import annotations
