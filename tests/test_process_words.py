@@ -29,13 +29,14 @@ PROCESS_WORDS = re.compile(
 
 
 def tracked_text_files() -> list[Path]:
+    """Every tracked text file but this one, which has to spell the phrases out."""
     names = subprocess.run(
         ["git", "ls-files", "-z"], cwd=ROOT, check=True, capture_output=True, text=True
     ).stdout.split("\0")
     files = []
     for name in filter(None, names):
         path = ROOT / name
-        if not path.is_file():  # deleted in the work tree, not yet committed
+        if not path.is_file() or path == Path(__file__).resolve():  # deleted, not yet committed; or this file
             continue
         data = path.read_bytes()
         if b"\0" not in data[:8192]:
