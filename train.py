@@ -1,4 +1,4 @@
-"""``python train.py``: fit the OCR value network on the grid store (SPEC sections 5-6).
+"""``python train.py``: fit the OCR value network on the grid store (docs/data.md, docs/training.md).
 
 ``train(cfg)`` composes the datamodule, the network, the LightningModule, the callbacks, the
 logger and the trainer from the config, fits, and copies the best checkpoint to

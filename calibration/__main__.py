@@ -1,4 +1,4 @@
-"""``python -m calibration``: calibrate the trained value network (paper Theorem 1, SPEC section 7).
+"""``python -m calibration``: calibrate the trained value network (paper Theorem 1, docs/calibration.md).
 
 Draws N independent points (each its own environment, origin, scan and state) from the calib
 split under ``calibration.distribution``, computes every statistic of ``calibration.statistics``

@@ -1,4 +1,4 @@
-"""V_psi and V on independent points drawn as the filter queries the network (SPEC section 7).
+"""V_psi and V on independent points drawn as the filter queries the network (docs/calibration.md).
 
 Each point is its own draw of (environment, origin, scan, state): an environment of the split,
 an origin in its free space, the scan rendered at that origin, and one state within

@@ -1,4 +1,4 @@
-"""The calibration statistics of SPEC section 7, the uncertainty of their levels, and the test check.
+"""The calibration statistics (docs/calibration.md), the uncertainty of their levels, and the test check.
 
 Theorem 1 (paper eq. 11) holds for any statistic s of i.i.d. points: with k its outlier count for
 N points, the (N - k)-th smallest s is a level delta with P(s > delta) <= eps, with probability at

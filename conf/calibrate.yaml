@@ -1,4 +1,4 @@
-# python -m calibration: the conformal calibration level delta of the trained network (SPEC section 7).
+# python -m calibration: the conformal calibration level delta of the trained network (docs/calibration.md).
 defaults:
   - paths: default
   - calibration: default

@@ -1,5 +1,5 @@
 # python -m sim.apps.crosscheck: the calibration levels of an exported model on independent points
-# that sim/ draws with its own code (MuJoCo scans, its own grid interpolation; SPEC section 7).
+# that sim/ draws with its own code (MuJoCo scans, its own grid interpolation; docs/calibration.md).
 defaults:
   - paths: default
   - hydra: default
@@ -16,7 +16,7 @@ num_points: 100000            # per split, origin mode and seed
 seeds: [0, 1]
 near_fraction: 0.5            # conf/data's training mix
 near_distance: 1.0            # m
-ego_radius: 4.0               # m: origins have |px|, |py| < ego_radius (SPEC section 5)
+ego_radius: 4.0               # m: origins have |px|, |py| < ego_radius (docs/data.md)
 eps: [1.0e-1, 1.0e-2, 1.0e-3]
 beta: 1.0e-12
 scan_origins: 20              # per split: MuJoCo scan against the exact renderer

@@ -13,7 +13,7 @@ video:
   camera: follow      # follow (the robot) | arena (the whole arena)
 log: false            # an MCAP log for Foxglove (sim.viz.log; pip install -e '.[log]')
 seed: 0               # draws the obstacles and seeds the planner
-obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (SPEC section 10)
+obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (docs/benchmark.md)
 payload: 0.0          # kg
 friction: 1.0
 planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)

@@ -1,4 +1,4 @@
-# python -m export: the calibrated value network as one self-checked ONNX file (SPEC section 8).
+# python -m export: the calibrated value network as one self-checked ONNX file (docs/export.md).
 defaults:
   - paths: default
   - export: default

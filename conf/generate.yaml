@@ -1,4 +1,4 @@
-# python -m data.generate: random environments and their HJ value grids (SPEC sections 3-4).
+# python -m data.generate: random environments and their HJ value grids (docs/data.md).
 # Sharded: python -m data.generate -m hydra/launcher=joblib shard=0,1 num_shards=2
 defaults:
   - paths: default

@@ -1,4 +1,4 @@
-# python train.py: fit the OCR value network on the grid store (SPEC sections 5-6).
+# python train.py: fit the OCR value network on the grid store (docs/data.md, docs/training.md).
 # Sweeps: python train.py -m model.net.width=128,256 (each run in its own directory).
 defaults:
   - paths: default

@@ -1,4 +1,4 @@
-"""hj_reachability's medium-accuracy solve with the grid kept in its own layout (SPEC section 4).
+"""hj_reachability's medium-accuracy solve with the grid kept in its own layout (docs/data.md).
 
 ``hj.solve`` evaluates each axis's upwind stencil under vmaps over the other axes, and the
 per-node Hamiltonian under nested vmaps that batch the last grid axis outermost. XLA then

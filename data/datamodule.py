@@ -1,4 +1,4 @@
-"""Streaming training pairs from the grid store (SPEC section 5).
+"""Streaming training pairs from the grid store (docs/data.md).
 
 ``PairStream`` is an IterableDataset that yields whole batches of E environments x O origins x
 S states. Each DataLoader worker (and each DDP rank) takes a disjoint share of the environment

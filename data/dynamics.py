@@ -1,4 +1,4 @@
-"""Disturbed Dubins car for hj_reachability (paper eq. 10; SPEC section 2).
+"""Disturbed Dubins car for hj_reachability (paper eq. 10; docs/data.md).
 
 State x = (px, py, theta), control omega = (v, w) in a box, disturbance d = (dx, dy, dtheta) in
 the product of a disc ||(dx, dy)|| <= dbar_xy and an interval |dtheta| <= dbar_theta. The control
@@ -88,14 +88,14 @@ class DisturbedDubins(hj.dynamics.Dynamics):
         )
 
     def costate_hamiltonian(self, theta: jax.Array, p1: jax.Array, p2: jax.Array, p3: jax.Array) -> jax.Array:
-        """H(x, p) of SPEC section 2 in whole-array operations; every argument broadcasts to the result."""
+        """H(x, p) of docs/data.md in whole-array operations; every argument broadcasts to the result."""
         return costate_hamiltonian(theta, p1, p2, p3, self.controls, self.dbar_xy, self.dbar_theta)
 
 
 def hamiltonian(
     theta: jax.Array, grad_value: jax.Array, controls: ControlBox, dbar_xy: float, dbar_theta: float
 ) -> jax.Array:
-    """Closed-form H(x, p) of SPEC section 2. theta (...,), grad_value (..., 3)."""
+    """Closed-form H(x, p) of docs/data.md. theta (...,), grad_value (..., 3)."""
     p1, p2, p3 = grad_value[..., 0], grad_value[..., 1], grad_value[..., 2]
     return costate_hamiltonian(theta, p1, p2, p3, controls, dbar_xy, dbar_theta)
 

@@ -1,4 +1,4 @@
-"""Random environments (SPEC section 3) as a pure function of (seed, split, index)."""
+"""Random environments (docs/data.md) as a pure function of (seed, split, index)."""
 
 from __future__ import annotations
 

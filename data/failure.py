@@ -1,4 +1,4 @@
-"""Failure function l(x) of SPEC section 3: signed distance from the robot's disc to the obstacles."""
+"""Failure function l(x) of docs/data.md: signed distance from the robot's disc to the obstacles."""
 
 from __future__ import annotations
 

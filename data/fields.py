@@ -1,4 +1,4 @@
-"""Reading values and gradients off a solved grid (SPEC section 5).
+"""Reading values and gradients off a solved grid (docs/data.md).
 
 The gradient is taken by central differences on the grid (one-sided at the x and y edges,
 periodic in theta) and stored beside the value as one (Nx, Ny, Ntheta, 4) field, so that a single

@@ -1,4 +1,4 @@
-"""``python -m data.generate``: fill the grid store with solved environments (SPEC sections 3-4).
+"""``python -m data.generate``: fill the grid store with solved environments (docs/data.md).
 
 Every split of ``data.environments.SPLITS`` (train, val, calib, test) gets ``num_<split>``
 environments.

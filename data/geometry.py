@@ -1,4 +1,4 @@
-"""Plane geometry shared by training, calibration and the simulator's tests (SPEC section 5).
+"""Plane geometry shared by training, calibration and the simulator's tests (docs/data.md).
 
 Plain numpy functions over leading batch shapes: angle wrapping, frame changes into the frame of
 an origin pose, the exact 2-D LiDAR renderer for circular obstacles, and the visibility test of

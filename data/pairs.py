@@ -1,4 +1,4 @@
-"""Training pairs ((x_r, dbar, scan), V, grad V) from one solved environment (SPEC section 5).
+"""Training pairs ((x_r, dbar, scan), V, grad V) from one solved environment (docs/data.md).
 
 For an environment the sampler draws origins ("egos") in free space, renders the scan at each,
 and labels states near each origin that the scan sees, with V and grad V from the grid expressed
@@ -105,7 +105,7 @@ class GridCache:
 
 @dataclass(frozen=True)
 class Pairs:
-    """P = O * S training pairs, float32, in the origin frames (SPEC section 5).
+    """P = O * S training pairs, float32, in the origin frames (docs/data.md).
 
     Attributes:
         state: (P, 3) x_r = (px, py, theta) relative to the origin (m, m, rad).

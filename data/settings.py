@@ -1,4 +1,4 @@
-"""Validated, frozen settings of data generation (SPEC sections 2-4).
+"""Validated, frozen settings of data generation (docs/data.md).
 
 Each dataclass checks itself in ``__post_init__`` so that a bad configuration fails with an
 error naming the value and the expected range before any solve starts.
@@ -97,7 +97,7 @@ def _spacings(grid: GridSpec) -> np.ndarray:
 
 @dataclass(frozen=True)
 class EnvironmentRanges:
-    """Sampling ranges of random environments (SPEC section 3).
+    """Sampling ranges of random environments (docs/data.md).
 
     Attributes:
         num_obstacles: inclusive range of the obstacle count.
@@ -138,7 +138,7 @@ class EnvironmentRanges:
 
 @dataclass(frozen=True)
 class SolverSpec:
-    """The BRT solve (SPEC section 4).
+    """The BRT solve (docs/data.md).
 
     Attributes:
         accuracy: one of ``ACCURACIES`` (hj_reachability's upwind scheme and time integrator).

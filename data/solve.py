@@ -1,4 +1,4 @@
-"""Backward reachable tube solves with hj_reachability (SPEC section 4).
+"""Backward reachable tube solves with hj_reachability (docs/data.md).
 
 One ``BRTSolver`` compiles the solve once for a grid, control box and solver setting; the
 disturbance bounds are traced arguments, so every environment reuses that compile. The default

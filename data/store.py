@@ -1,4 +1,4 @@
-"""The grid store (SPEC section 1): one folder per split with a manifest and one file per environment.
+"""The grid store (docs/concepts.md): one folder per split with a manifest and one file per environment.
 
 Layout of ``<artifacts>/grids/<split>/``:
 

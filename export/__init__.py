@@ -1,1 +1,1 @@
-"""Export stage: the calibrated value network as one self-checked ONNX file (SPEC section 8)."""
+"""Export stage: the calibrated value network as one self-checked ONNX file (docs/export.md)."""

@@ -1,4 +1,4 @@
-"""``python -m export``: write ``ocr_vn.onnx`` with its metadata, after checking it (SPEC section 8)."""
+"""``python -m export``: write ``ocr_vn.onnx`` with its metadata, after checking it (docs/export.md)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ BEARINGS = "heading + linspace(-pi, pi, num_rays, endpoint=False), counter-clock
 def deployment_metadata(
     trained: TrainedNetwork, calibration: dict[str, Any] | None, train_config_sha256: str | None
 ) -> dict[str, Any]:
-    """Everything a deployer must not get wrong, as JSON-ready values (SPEC section 8).
+    """Everything a deployer must not get wrong, as JSON-ready values (docs/export.md).
 
     ``spec`` is the deployment contract with the calibration's description (``ocr_vn.spec``);
     the rest records where the file came from.

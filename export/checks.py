@@ -1,4 +1,4 @@
-"""Self-checks of an exported file against the torch network (SPEC section 8).
+"""Self-checks of an exported file against the torch network (docs/export.md).
 
 An export that fails any of them is not written: ONNX's checker; ONNX Runtime versus torch on
 random and on real validation inputs; the exported gradient versus one-sided finite differences

@@ -18,8 +18,8 @@ A stamp more than ``Limits.future`` ahead of the node's clock is a clock fault a
 stale. Stops are a zero twist; the filter's record (value, bound, ...) is reported whenever the
 network could be queried.
 
-The network is queried at x_r, the latest pose relative to the pose at the scan's time (SPEC
-section 9), looked up in the pose history (interpolated between the two poses around it). The
+The network is queried at x_r, the latest pose relative to the pose at the scan's time
+(docs/export.md), looked up in the pose history (interpolated between the two poses around it). The
 estimator expects one new pose per control period; a step without one feeds it the latest pose
 again, which reads as a disturbance (more caution, not less) until the pose limit stops the robot.
 """

@@ -1,4 +1,4 @@
-"""The LightningModule that trains the OCR value network (SPEC section 6).
+"""The LightningModule that trains the OCR value network (docs/training.md).
 
 Loss = mean w (V_psi - V)^2 + grad_weight * mean w ||dV_psi/dx_r - dV/dx_r||^2 over the batch,
 with w = 1 + boundary_weight * exp(-(V / boundary_width)^2) normalised to mean 1: the filter

@@ -1,4 +1,4 @@
-"""The OCR value network: a SIREN over (x_r, dbar, scan) with its exact input gradient (SPEC section 6).
+"""The OCR value network: a SIREN over (x_r, dbar, scan) with its exact input gradient (docs/training.md).
 
 Inputs are in physical units: x_r = (px m, py m, theta rad) in the frame of the scan's origin,
 dbar = (dbar_xy m/s, dbar_theta rad/s), and the scan (num_rays ranges in m). The affine
@@ -12,12 +12,12 @@ clearance that the scan shows at x_r minus a learned non-negative deficit,
     l_scan(x_r) = min over the scan's polyline of ||p - p_r|| - robot_radius,
 
 where the polyline joins consecutive hit points (a gap wider than ``segment_gap`` splits it). The
-true value obeys V <= l (the tube only removes states; SPEC section 4), so this form puts the
+true value obeys V <= l (the tube only removes states; docs/data.md), so this form puts the
 prior on the safe side: the deficit is what the disturbance costs, zero for dbar_xy = 0.
 
 With ``deficit_horizon`` = T > 0 the deficit's scale grows with the disturbance,
 value_scale + T dbar_xy in place of value_scale: a robot standing still is pushed at most dbar_xy T
-within the horizon T (SPEC section 4), so the deficit lies in about [0, T dbar_xy] and the SIREN
+within the horizon T (docs/data.md), so the deficit lies in about [0, T dbar_xy] and the SIREN
 learns its fraction of that bound, one range for every disturbance.
 
 ``value_and_grad`` returns V and dV/dx_r by the chain rule written out through the sine layers

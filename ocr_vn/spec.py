@@ -1,4 +1,4 @@
-"""The deployment contract between training, calibration, export and the robot (SPEC sections 5-9).
+"""The deployment contract between training, calibration, export and the robot (docs/concepts.md).
 
 One typed, numpy-only description of what the value network reads and what its margin means:
 the LiDAR, the control box of the dynamics the values were solved for, the disturbance-bound
@@ -21,7 +21,7 @@ import numpy as np
 from ocr_vn.utils import check_integer, flatten
 
 VERSION = 1
-# the calibration statistics of SPEC section 7 (calibration.score=); each bounds its own event
+# the calibration statistics of docs/calibration.md (calibration.score=); each bounds its own event
 SCORES = ("paper", "clipped", "joint", "conditional")
 
 
@@ -43,7 +43,7 @@ def _bearings(num_rays: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LidarSpec:
-    """A planar LiDAR (SPEC section 5).
+    """A planar LiDAR (docs/data.md).
 
     Attributes:
         num_rays: rays per scan, at bearings heading + linspace(-pi, pi, num_rays, endpoint=False).
@@ -120,7 +120,7 @@ class ControlBox:
 
 @dataclass(frozen=True)
 class CalibrationSpec:
-    """Where the deployed delta comes from (paper Theorem 1; SPEC section 7).
+    """Where the deployed delta comes from (paper Theorem 1; docs/calibration.md).
 
     Attributes:
         score: the statistic, one of ``SCORES``.

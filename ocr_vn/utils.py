@@ -12,7 +12,7 @@ import numpy as np
 
 
 def wrap_angle(theta: Any) -> Any:
-    """Angles wrapped to [-pi, pi) (SPEC: every stored angle), same shape; floats stay floats."""
+    """Angles wrapped to [-pi, pi) (every stored angle is), same shape; floats stay floats."""
     if isinstance(theta, float | int):
         return (theta + math.pi) % (2 * math.pi) - math.pi
     return (np.asarray(theta) + np.pi) % (2 * np.pi) - np.pi

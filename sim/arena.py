@@ -1,4 +1,4 @@
-"""The arena every robot runs in (SPEC section 10): obstacles, walls, heights, and how scenes are drawn.
+"""The arena every robot runs in (docs/benchmark.md): obstacles, walls, heights, and how scenes are drawn.
 
 ``SceneSpec`` is what a scene is built from, whatever the robot: the circles, the optional walls,
 the floor's friction, the payload, the start pose, the physics step and the two heights that
@@ -75,7 +75,7 @@ def sample_obstacles(
     min_gap: float = 0.8,
     max_tries: int = 1000,
 ) -> np.ndarray:
-    """(count, 3) circles with centres uniform in [-c, c]^2 and radii uniform (SPEC section 10).
+    """(count, 3) circles with centres uniform in [-c, c]^2 and radii uniform (docs/benchmark.md).
 
     Any two circles keep ``min_gap`` m between their surfaces (by rejection), so that a robot of
     0.3 m radius can pass between them and a path to the goal exists.

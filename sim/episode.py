@@ -1,4 +1,4 @@
-"""One episode in MuJoCo (paper section VI-D; SPEC section 10): the one step function and its metrics.
+"""One episode in MuJoCo (paper section VI-D; docs/benchmark.md): the one step function and its metrics.
 
 ``Episode.step`` is the one control step that every caller shares (the benchmark's episodes
 through ``run_episode``, teleoperation, replays and the ``bench/`` scripts): the pose estimate

@@ -1,4 +1,4 @@
-"""The simulated LiDAR: ``mujoco.mj_multiRay`` from the sensor, against obstacles only (SPEC section 10).
+"""The simulated LiDAR: ``mujoco.mj_multiRay`` from the sensor, against obstacles only (docs/benchmark.md).
 
 The rays leave at ``scene.lidar_height``, so one sensor serves every scene that has one (the disc's
 mid-height in ``sim.robots.disc``, the trunk's top plate in ``sim.robots.go1``). ``scan_points``

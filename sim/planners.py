@@ -1,4 +1,4 @@
-"""Nominal high-level planners (paper section VI-A1; SPEC section 10).
+"""Nominal high-level planners (paper section VI-A1; docs/benchmark.md).
 
 Each planner maps what the robot knows (its pose estimate, the latest scan and the pose it was taken
 at) to a twist command (v m/s, w rad/s) in the control box; none of them knows the safety filter exists.

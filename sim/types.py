@@ -1,5 +1,5 @@
 """What the harness's parts exchange: an episode's spec, a step, a result, and the interfaces of a
-scene, a low-level policy, a planner and a filter (SPEC section 10).
+scene, a low-level policy, a planner and a filter (docs/benchmark.md).
 
 Everything in ``sim`` imports this module and it imports nothing of ``sim`` but the arena, so the
 imports run one way: types -> robots, planners, filters -> episode -> viz, benchmark, apps.

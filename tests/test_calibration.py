@@ -1,4 +1,4 @@
-"""Theorem 1 (eq. 11) and the calibration stage (SPEC section 7)."""
+"""Theorem 1 (eq. 11) and the calibration stage (docs/calibration.md)."""
 
 from __future__ import annotations
 

@@ -86,7 +86,7 @@ def test_the_outlier_count_equals_an_exact_count_of_the_binomial_tail(n: int, ep
 
 
 def test_the_outlier_count_matches_spec_and_says_when_n_is_too_small() -> None:
-    assert outlier_count(100_000, 0.1, 1e-12) == 9338  # SPEC section 7
+    assert outlier_count(100_000, 0.1, 1e-12) == 9338  # docs/calibration.md
     assert outlier_count(100_000, 0.01, 1e-12) == 786
     assert outlier_count(27_000, 0.001, 1e-12) is None  # (1 - 0.001)^27000 > 1e-12
 

@@ -1,4 +1,4 @@
-"""Training pairs and their streaming from the grid store (SPEC section 5)."""
+"""Training pairs and their streaming from the grid store (docs/data.md)."""
 
 from __future__ import annotations
 

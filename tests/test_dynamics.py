@@ -1,4 +1,4 @@
-"""The Hamiltonian of the disturbed Dubins car (SPEC section 2) against brute force."""
+"""The Hamiltonian of the disturbed Dubins car (docs/data.md) against brute force."""
 
 from __future__ import annotations
 

@@ -112,7 +112,7 @@ def test_the_step_function_takes_a_given_nominal_and_reports_the_scan_age(value_
 
 def test_each_ablation_removes_one_thing(value_function) -> None:
     """OCR\\DE drops the estimator (bound zero), OCR\\C the calibration (delta zero) and keeps the
-    estimator, as SPEC section 9 and the paper's Table III define them; OCR keeps both."""
+    estimator, as docs/export.md and the paper's Table III define them; OCR keeps both."""
     safety = {
         name: Episode(EpisodeSpec(PILLAR, filter=name, start=START), value_function).filter.safety
         for name in ("ocr", "ocr_no_de", "ocr_no_cal")

@@ -1,4 +1,4 @@
-"""The disturbance-bound estimator of eq. 13-14 on synthetic trajectories (SPEC section 9)."""
+"""The disturbance-bound estimator of eq. 13-14 on synthetic trajectories (docs/export.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""ONNX export of the calibrated network and the robot-side ValueFunction (SPEC sections 1, 8)."""
+"""ONNX export of the calibrated network and the robot-side ValueFunction (docs/export.md)."""
 
 from __future__ import annotations
 

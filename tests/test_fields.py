@@ -1,4 +1,4 @@
-"""Interpolation of values and central-difference gradients off a grid (SPEC section 5)."""
+"""Interpolation of values and central-difference gradients off a grid (docs/data.md)."""
 
 from __future__ import annotations
 

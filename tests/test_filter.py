@@ -1,4 +1,4 @@
-"""The safety filter end to end with a real exported model (SPEC section 9)."""
+"""The safety filter end to end with a real exported model (docs/export.md)."""
 
 from __future__ import annotations
 

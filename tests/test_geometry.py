@@ -1,4 +1,4 @@
-"""The LiDAR renderer, the frame change and the visibility test (SPEC section 5)."""
+"""The LiDAR renderer, the frame change and the visibility test (docs/data.md)."""
 
 from __future__ import annotations
 

@@ -67,7 +67,7 @@ class Drive:
 
 def test_behind_fresh_inputs_the_node_is_the_runtime_filter(value_function: ValueFunction) -> None:
     """Step for step the same twists and records as SafetyFilter fed x_r, the scan's age, the pose
-    and the applied twist directly (SPEC section 9), past the estimator's warm-up."""
+    and the applied twist directly (docs/export.md), past the estimator's warm-up."""
     node = SafetyNode.from_model(value_function)
     spec = value_function.spec
     reference = SafetyFilter(

@@ -1,4 +1,4 @@
-"""The exact QP of eq. 16 against quadprog (SPEC section 9), with the paper's and a weighted objective."""
+"""The exact QP of eq. 16 against quadprog (docs/export.md), with the paper's and a weighted objective."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The SIREN value network: its explicit gradient, normalisation and initialisation (SPEC section 6)."""
+"""The SIREN value network: its explicit gradient, normalisation and initialisation (docs/training.md)."""
 
 from __future__ import annotations
 

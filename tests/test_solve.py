@@ -1,4 +1,4 @@
-"""Invariants of the backward reachable tube solve (SPEC section 4) on a small grid."""
+"""Invariants of the backward reachable tube solve (docs/data.md) on a small grid."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ eps: [1.0e-1, 1.0e-2, 1.0e-3] # violation rates to tabulate
 deployed_eps: 1.0e-2          # the delta that the filter uses (paper 1e-2)
 calib_radius: 0.1             # m: states this close to the scan's origin, as the filter queries
 chunk_points: 65536           # inputs scored at a time
-score: conditional            # the deployed statistic: paper | clipped | joint | conditional (SPEC 7)
+score: conditional            # the deployed statistic: paper | clipped | joint | conditional (docs/calibration.md)
 clip: 1.0                     # m, c of the clipped statistic
 distribution: uniform_free    # uniform_free (origins anywhere free) | near_obstacles (clearance < near_distance)
 near_distance: 1.0            # m

@@ -1,4 +1,4 @@
-# Training pairs streamed from the grid store (SPEC section 5); the laptop-sized batch.
+# Training pairs streamed from the grid store (docs/data.md); the laptop-sized batch.
 _target_: data.datamodule.GridPairDataModule
 grids: ${paths.grids}
 environments_per_batch: 10   # E (paper 10)

@@ -1,4 +1,4 @@
-# Sampling ranges of random environments (SPEC section 3, the paper's defaults).
+# Sampling ranges of random environments (docs/data.md, the paper's defaults).
 num_obstacles: [1, 10]
 obstacle_radius: [0.1, 1.0]    # m
 obstacle_center: [-5.0, 5.0]   # m, for x and y alike

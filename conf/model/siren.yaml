@@ -1,4 +1,4 @@
-# The OCR value network and its trainer (SPEC section 6). The laptop default is a smaller SIREN
+# The OCR value network and its trainer (docs/training.md). The laptop default is a smaller SIREN
 # that reads the scan's clearance (V = clearance - learned deficit), weights the loss near V = 0
 # and decays a larger learning rate; experiment=paper sets the paper's 4 x 512 plain SIREN, 1e-5.
 # docs/training.md and docs/decisions/clearance-prior.md measure each of these choices.

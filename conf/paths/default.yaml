@@ -1,4 +1,4 @@
-# Where every stage reads and writes its artifacts (SPEC section 1); relative paths are taken
+# Where every stage reads and writes its artifacts (docs/concepts.md); relative paths are taken
 # from the directory the command runs in.
 artifacts: artifacts
 grids: ${paths.artifacts}/grids

@@ -9,7 +9,7 @@ import struct
 
 class scan_t(object):
     """
-    One planar LiDAR scan in the robot's body frame (SPEC section 5). Ray i points at bearing
+    One planar LiDAR scan in the robot's body frame (docs/data.md). Ray i points at bearing
     angle_min + i * angle_increment from the heading; a ray that hits nothing reads range_max.
     The node refuses a scan whose layout differs from the model's contract (100 rays from -pi,
     2 pi / 100 apart, ranges clipped to [0.2, 10] m, the sensor at the model's mounting offset).

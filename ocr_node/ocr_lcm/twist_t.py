@@ -9,7 +9,7 @@ import struct
 
 class twist_t(object):
     """
-    A planar twist command of the reduced-order model (SPEC section 2): the nominal one in, the
+    A planar twist command of the reduced-order model (docs/data.md): the nominal one in, the
     safe one out.
     """
 

@@ -1,4 +1,4 @@
-"""Online disturbance-bound estimation (paper eq. 13-14; SPEC section 9).
+"""Online disturbance-bound estimation (paper eq. 13-14; docs/export.md).
 
 Every control period eta, the estimator rolls the disturbance-free model (Euler) forward from
 the state k steps back with the twists applied since, and takes d = (x_now - x_pred) / (eta k),

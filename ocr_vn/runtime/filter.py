@@ -1,4 +1,4 @@
-"""The OCR safety filter (paper eq. 15; SPEC section 9): nominal twist when safe, the QP otherwise.
+"""The OCR safety filter (paper eq. 15; docs/export.md): nominal twist when safe, the QP otherwise.
 
 With V_psi queried at x_r (the pose relative to where the latest scan was taken), the filter
 passes the nominal twist when V_psi > delta and otherwise returns the exact solution of the QP of

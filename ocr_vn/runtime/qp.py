@@ -1,4 +1,4 @@
-"""The least-restrictive safety QP of paper eq. 16, solved exactly (SPEC section 9).
+"""The least-restrictive safety QP of paper eq. 16, solved exactly (docs/export.md).
 
 The problem, in plain text::
 

@@ -1,6 +1,6 @@
 """The deployed value network on the robot: ONNX Runtime, numpy, and the metadata that travels with it.
 
-``ValueFunction.load(path)`` opens an exported ``ocr_vn.onnx`` (SPEC section 8), checks its
+``ValueFunction.load(path)`` opens an exported ``ocr_vn.onnx`` (docs/export.md), checks its
 metadata (present, untampered, of this contract's version, calibrated unless asked otherwise)
 and its graph and weights against the seal the metadata carries, and evaluates V and dV/dx_r on
 validated inputs in physical units. The metadata's ``spec`` entry is the deployment contract

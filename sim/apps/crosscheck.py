@@ -1,5 +1,5 @@
 """``python -m sim.apps.crosscheck``: the calibration levels of an exported model, re-measured on
-independent points drawn by code of its own (SPEC section 7).
+independent points drawn by code of its own (docs/calibration.md).
 
 It reads only the grid store's files (``manifest.json``, ``env_NNNNNN.npz``) and the ONNX file,
 and shares no sampling, interpolation or scoring code with ``calibration`` or ``data.pairs``:

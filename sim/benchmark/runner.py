@@ -1,4 +1,4 @@
-"""The benchmark's runner: the paper's Table III in MuJoCo (paper section VI; SPEC section 10).
+"""The benchmark's runner: the paper's Table III in MuJoCo (paper section VI; docs/benchmark.md).
 
 Trials run over difficulty (Table V) x controller (planner + low-level policy) x filter (x delta,
 ``benchmark.deltas``, for the filters whose level a sweep overrides). Trial i of a difficulty is

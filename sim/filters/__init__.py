@@ -95,7 +95,7 @@ def _estimator(context: FilterContext) -> DisturbanceEstimator:
 def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
     if context.value_function is None:
         raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
-    # OCR\C (paper Table III, SPEC section 9) removes the calibration alone: it keeps the estimator
+    # OCR\C (paper Table III, docs/export.md) removes the calibration alone: it keeps the estimator
     estimator = None if mode == "ocr_no_de" else _estimator(context)
     safety = SafetyFilter(
         context.value_function, mode=mode, estimator=estimator, delta=context.spec.delta,

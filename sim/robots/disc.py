@@ -1,4 +1,4 @@
-"""The disc robot (SPEC section 10): a cylinder on planar joints and its low-level trackers.
+"""The disc robot (docs/benchmark.md): a cylinder on planar joints and its low-level trackers.
 
 The robot is a disc of the robot radius on planar joints (x, y, yaw); obstacles are static
 cylinders at exact positions (the MJCF is written with full float precision: six decimals already
