@@ -185,10 +185,13 @@ def model_facts(onnx: Path) -> dict[str, Any]:
         "score": None if calibration is None else calibration.score,
         "eps": None if calibration is None else calibration.eps,
     }
-    config = onnx.parent.parent / "model" / "train_config.yaml"
-    if config.is_file():
-        match = re.search(r"^\s+precision:\s*(\S+)", config.read_text(), re.MULTILINE)
-        facts["precision_setting"] = match.group(1) if match else None
+    checkpoint = onnx.parent.parent / "model" / "best.ckpt"
+    if checkpoint.is_file():
+        import torch
+
+        hyper = torch.load(checkpoint, map_location="cpu", weights_only=True)["hyper_parameters"]
+        # the precision that ran ("32" or "bf16"): model.precision=auto resolves it per CPU
+        facts["precision"] = {"32": "float32"}.get(str(hyper.get("precision")), str(hyper.get("precision")))
     return facts
 
 
@@ -385,11 +388,7 @@ def provenance_line(name: str) -> str:
     model = record.get("model")
     parts = [f"`{record['command']}` at commit `{_short(record['commit'])}`"]
     if model:
-        precision = (
-            f", trained with `model.precision={model['precision_setting']}`"
-            if model.get("precision_setting")
-            else ""
-        )
+        precision = f", trained in {model['precision']}" if model.get("precision") else ""
         parts.append(
             f"model `{model['file']}` sha256 `{model['sha256'][:12]}`, delta {model['delta']:.3f} m "
             f"({model['score']} statistic, eps {model['eps']:g}){precision}"
