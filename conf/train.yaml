@@ -1,5 +1,5 @@
 # python train.py: fit the OCR value network on the grid store (docs/data.md, docs/training.md).
-# Sweeps: python train.py -m model.net.width=128,256 (each run in its own directory).
+# Sweeps: python train.py -m model.net.width=128,256 'paths.model=${paths.output_dir}/model' (each run, and its model, in its own directory).
 defaults:
   - paths: default
   - data: default
