@@ -12,6 +12,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
 
 import lcm
 
@@ -75,8 +76,26 @@ def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
     return node, channels
 
 
+def publishing_provider(url: str) -> lcm.LCM:
+    """The LCM object of ``url``; exits with a clear message when it cannot publish the node's outputs."""
+    parts = urlsplit(url)
+    if parts.scheme == "file" and parse_qs(parts.query).get("mode", ["r"])[-1] not in ("w", "a"):
+        sys.exit(
+            f"ocr_node: --lcm-url {url} is LCM's file provider reading a log, which cannot publish the "
+            f"safe twist: replay a log with `python -m ocr_node.replay {parts.path or 'LOG'}`, or run on a "
+            "provider that publishes (udpm://, the default; memq:// in one process)"
+        )
+    try:
+        return lcm.LCM(url)
+    except RuntimeError:  # LCM says only "Couldn't create LCM"
+        sys.exit(
+            f"ocr_node: no LCM provider for --lcm-url {url!r} (expected udpm://GROUP:PORT?ttl=N, memq://, "
+            "tcpq://HOST:PORT or file://PATH?mode=w; see LCM's stderr above)"
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m ocr_node", description=__doc__.splitlines()[0])
     add_node_arguments(parser)
     parser.add_argument("--lcm-url", default="", help="LCM provider (default: LCM's, udpm multicast)")
     parser.add_argument("--duration", type=float, help="s to run (default: until interrupted)")
@@ -84,13 +103,15 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     node, channels = node_of(args)
-    loop = NodeLoop(node, lcm.LCM(args.lcm_url), channels=channels)
+    loop = NodeLoop(node, publishing_provider(args.lcm_url), channels=channels)
     log.info("listening on %s, %s, %s", channels.scan, channels.pose, channels.nominal)
     try:
         loop.spin(args.duration)
     except KeyboardInterrupt:
         pass
-    log.info("%d steps, %d scans refused", loop.steps, node.rejected_scans)
+    log.info(
+        "%d steps, %d scans refused, %d stamps refused", loop.steps, node.rejected_scans, loop.refused_stamps
+    )
 
 
 if __name__ == "__main__":

@@ -15,11 +15,23 @@ Time is microseconds. ``clock`` gives the node's time (the robot's wall clock by
 must be stamped on the same, synchronised clock); with ``clock=None`` the node's time is the
 latest stamp it has received, which makes a replay of a log at any speed behave as the live run
 did: watchdog steps then run at their deadlines as the stamps pass them.
+
+Stamps are checked on arrival, before they can move time or displace a held input. A stamp that
+is not microseconds (beyond the year 2100: nanoseconds), more than ``Limits.future`` ahead of the
+node's time or more than ``PLAUSIBLE_PAST`` behind it is refused on its own, with what was
+expected. In message time the future tolerance is at least a control period (time passes by the
+stamps), and a stamp off the timeline may also be the first after a silence of every input: the
+next message decides. If it agrees with the held one (within the longest input limit), the
+two start the new timeline and are delivered in order; if it continues the old one, the held
+message was an outlier and is refused. A timeline that goes back drops the inputs held ahead of
+it (``SafetyNode.forget``). After a gap the watchdog catches up only until every input limit has
+passed (the steps after would be the same stops) and then steps at the present.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import struct
 import time
 from collections.abc import Callable
@@ -35,6 +47,9 @@ log = logging.getLogger(__name__)
 EARLY = 0.25  # control periods before its due time that a pose's stamp still makes a step
 LATE = 0.5  # control periods after its due time that a pose's stamp keeps the schedule
 WATCHDOG = 1.5  # control periods without a step before the node steps on its own
+PLAUSIBLE_PAST = 10.0  # s: a stamp further behind is another clock (zero, an epoch), not a late message
+MAX_UTIME = 4_102_444_800_000_000  # us, 2100-01-01: a larger stamp is not microseconds since the epoch
+MAX_CATCH_UP = 1000  # watchdog steps at most after a gap, whatever the limits
 
 
 @dataclass(frozen=True)
@@ -52,6 +67,32 @@ class Publisher(Protocol):
     """Where the node's outputs go: an ``lcm.LCM``, or a collector (``ocr_node.replay.Outputs``)."""
 
     def publish(self, channel: str, data: bytes) -> None: ...
+
+
+def stamp_problem(source: str, utime: int, now: int | None, ahead: float, behind: float) -> str | None:
+    """Why ``utime`` (us) is not a plausible stamp at the node's time ``now`` (us; None: no time
+    yet), at most ``ahead`` s ahead of it and ``behind`` s behind it; None when it is."""
+    if not -MAX_UTIME <= utime <= MAX_UTIME:
+        return (
+            f"{source} stamped {utime} us: expected microseconds, at most {MAX_UTIME} (the year 2100)"
+            f"{' (nanoseconds?)' if abs(utime) // 1000 <= MAX_UTIME else ''}: refused"
+        )
+    if now is None:
+        return None
+    offset = (utime - now) / 1e6
+    nanoseconds = -behind <= (utime // 1000 - now) / 1e6 <= ahead and utime != 0
+    hint = " (nanoseconds?)" if nanoseconds else " (an unset stamp?)" if utime == 0 else ""
+    if offset > ahead:
+        return (
+            f"{source} stamped {offset:.3f} s ahead of the node's time ({now} us): expected at most "
+            f"{ahead:.3f} s ahead{hint}: refused"
+        )
+    if offset < -behind:
+        return (
+            f"{source} stamped {-offset:.3f} s behind the node's time ({now} us): expected at most "
+            f"{behind:g} s behind{hint}: refused"
+        )
+    return None
 
 
 def wall_clock() -> int:
@@ -84,6 +125,14 @@ class NodeLoop:
         self.period = round(node.control_period * 1e6)
         self._early, self._late = round(EARLY * self.period), round(LATE * self.period)
         self.steps = 0
+        self.refused_stamps = 0  # messages refused for their stamp (see the module docstring)
+        limits = node.limits
+        longest = max(limits.scan, limits.pose, limits.nominal)
+        # in message time a step's stamps pass a period after the last step's: that is no clock fault
+        self._ahead = limits.future if clock is not None else max(limits.future, node.control_period)
+        self._window = round(max(longest, self._ahead) * 1e6)  # us: two stamps of one new timeline
+        self._catch_up = min(MAX_CATCH_UP, math.ceil(longest / node.control_period) + 1)
+        self._held: tuple[str, Any, str] | None = None  # message time: a message off the timeline
         self._latest: int | None = None  # the latest input stamp (the time when clock is None)
         self._due: int | None = None  # the pose stamp the next step is due at
         self._watchdog_at: int | None = None  # the node's time of the next watchdog step
@@ -116,6 +165,9 @@ class NodeLoop:
             try:
                 self.lc.handle()
             except OSError:  # the file provider's end of the log
+                if self._held is not None:  # nothing came after it to decide: refused
+                    self._refuse(*self._held)
+                    self._held = None
                 return self.steps
 
     def close(self) -> None:
@@ -138,9 +190,14 @@ class NodeLoop:
         return now
 
     def _watchdog(self, now: int) -> None:
-        """Steps for each watchdog time passed (in message time at that time itself, live at ``now``)."""
+        """Steps for each watchdog time passed (in message time at that time itself, live at
+        ``now``), the catch-up after a gap bounded (see the module docstring)."""
+        steps = 0
         while self._watchdog_at is not None and now >= self._watchdog_at:
+            if steps == self._catch_up:  # every limit has passed: the steps to come are the same stops
+                self._watchdog_at += (now - self._watchdog_at) // self.period * self.period
             self._step(self._watchdog_at if self.clock is None else now, self.period)
+            steps += 1
 
     def _step(self, now: int, watchdog_after: int) -> None:
         twist, status = self.node.step(now)
@@ -152,18 +209,55 @@ class NodeLoop:
         self._report("stop", stops or None, logging.WARNING, status.reason)
 
     def _on_scan(self, channel: str, data: bytes) -> None:
-        scan = _decode(scan_t, data)
-        self._arrived(None if scan is None else scan.utime)
-        self._report("scan", self.node.receive_scan(scan), logging.ERROR)
+        self._admit("scan", decode(scan_t, data))
 
     def _on_nominal(self, channel: str, data: bytes) -> None:
-        nominal = _decode(twist_t, data)
-        self._arrived(None if nominal is None else nominal.utime)
-        self._report("nominal", self.node.receive_nominal(nominal), logging.WARNING)
+        self._admit("nominal", decode(twist_t, data))
 
     def _on_pose(self, channel: str, data: bytes) -> None:
-        pose = _decode(pose_t, data)
-        now = self._arrived(None if pose is None else pose.utime)
+        self._admit("pose", decode(pose_t, data))
+
+    def _admit(self, source: str, message: Any) -> None:
+        """Delivers ``message`` (None: undecodable, the node's fault) if its stamp is plausible;
+        refuses it, or in message time holds it for the next message to decide (module docstring)."""
+        if message is None:
+            self._deliver(source, None)
+            return
+        now = self._latest if self.clock is None else self.clock()
+        problem = stamp_problem(source, message.utime, now, self._ahead, PLAUSIBLE_PAST)
+        held, self._held = self._held, None
+        if problem is None:
+            if held is not None:  # the stream went on without it: an outlier
+                self._refuse(*held)
+            self._deliver(source, message)
+        elif self.clock is not None or stamp_problem(source, message.utime, None, 0, 0) is not None:
+            self._held = held  # not microseconds at all: it decides nothing
+            self._refuse(source, message, problem)
+        elif held is not None and abs(message.utime - held[1].utime) <= self._window:
+            if held[1].utime < now:  # a timeline that goes back: the inputs held ahead of it were false
+                self.node.forget(max(held[1].utime, message.utime) + self._window)
+                self._latest = self._due = self._watchdog_at = None
+            self._deliver(*held[:2])
+            self._deliver(source, message)
+        else:
+            if held is not None:
+                self._refuse(*held)
+            self._held = (source, message, problem)
+
+    def _refuse(self, source: str, message: Any, problem: str) -> None:
+        self.refused_stamps += 1
+        self._report(source, problem, logging.WARNING)
+
+    def _deliver(self, source: str, message: Any) -> None:
+        """``message`` to the node at its stamp (advancing message time); a pose makes a step when due."""
+        now = self._arrived(None if message is None else message.utime)
+        if source == "scan":
+            self._report("scan", self.node.receive_scan(message), logging.ERROR)
+            return
+        if source == "nominal":
+            self._report("nominal", self.node.receive_nominal(message), logging.WARNING)
+            return
+        pose = message
         self._report("pose", self.node.receive_pose(pose), logging.WARNING)
         if pose is not None and (self._due is None or pose.utime >= self._due - self._early):
             self._step(now, round(WATCHDOG * self.period))
@@ -182,7 +276,7 @@ class NodeLoop:
             self._reported[source] = problem
 
 
-def _decode(kind: Any, data: bytes) -> Any:
+def decode(kind: Any, data: bytes) -> Any:
     """``kind.decode(data)``, or None for bytes that are not a ``kind`` (another type, truncated)."""
     try:
         return kind.decode(data)

@@ -7,16 +7,19 @@ fail-safes a robot process needs, each with its flag and its reason in the statu
 
 - no scan yet, a scan older than ``Limits.scan``, or a scan whose layout differs from the
   model's contract (refused on arrival, the message naming each differing value): stop;
-- no pose yet, a pose older than ``Limits.pose``, or a non-finite pose: stop, and the disturbance
-  estimator starts again (its history no longer describes the motion);
+- no pose yet, a pose older than ``Limits.pose``, a non-finite one or one beyond
+  ``MAX_POSITION``: stop, and the disturbance estimator starts again (its history no longer
+  describes the motion);
 - no nominal twist, one older than ``Limits.nominal`` or a non-finite one: the nominal is zero
   (the filter still runs); one outside the robot's box is clipped to it;
 - NaN, infinite or negative readings: as the runtime treats them (read as the minimum range, so
   the filter intervenes rather than trusts them), counted in ``faulty_rays``.
 
 A stamp more than ``Limits.future`` ahead of the node's clock is a clock fault and counts as
-stale. Stops are a zero twist; the filter's record (value, bound, ...) is reported whenever the
-network could be queried.
+stale (``ocr_node.loop`` refuses such a stamp on arrival, so that it never displaces the good
+stream). A scan, pose or nominal twist older than the one held is not the latest: it is ignored.
+Stops are a zero twist; the filter's record (value, bound, ...) is reported whenever the network
+could be queried.
 
 The network is queried at x_r, the latest pose relative to the pose at the scan's time
 (docs/export.md), looked up in the pose history (interpolated between the two poses around it). The
@@ -52,6 +55,7 @@ STOPS = (
 ANGLE_TOLERANCE = 1e-4  # rad: a float32 bearing of the contract's layout is within 1e-6
 LENGTH_TOLERANCE = 1e-4  # m, for ranges and the sensor offset
 POSE_HISTORY = 1024  # poses kept for the scan's pose (20 s at 50 Hz)
+MAX_POSITION = 1e7  # m, about the Earth's diameter: a larger coordinate is no estimate (nor float32)
 
 
 @dataclass(frozen=True)
@@ -84,8 +88,9 @@ def layout_differences(scan: scan_t, lidar: LidarSpec) -> list[str]:
         problems.append(f"num_ranges {scan.num_ranges} != {lidar.num_rays}")
     else:
         contract = lidar.bearings()
-        bearings = scan.angle_min + scan.angle_increment * np.arange(scan.num_ranges)
-        worst = float(np.max(np.abs(wrap_angle(bearings - contract))))
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN or infinite angles: refused below
+            bearings = scan.angle_min + scan.angle_increment * np.arange(scan.num_ranges)
+            worst = float(np.max(np.abs(wrap_angle(bearings - contract))))
         if not worst <= ANGLE_TOLERANCE:  # NaN fails too
             problems.append(
                 f"angle_min {scan.angle_min:.6f} rad, angle_increment {scan.angle_increment:.6f} rad != "
@@ -173,6 +178,9 @@ class SafetyNode:
             problem = differences and "scan layout differs from the model's contract: " + "; ".join(
                 differences
             )
+        if not problem and self._scan is not None and scan.utime < self._scan[0]:
+            # a late or reordered scan is not the latest one: keep the newer
+            return f"scan at {scan.utime} us is older than the latest ({self._scan[0]} us): ignored"
         if problem:
             self.rejected_scans += 1
             self._rejection = problem
@@ -187,6 +195,10 @@ class SafetyNode:
             self._pose_problem = "pose message could not be decoded as ocr_lcm.pose_t"
         elif not all(math.isfinite(v) for v in (pose.x, pose.y, pose.theta)):
             self._pose_problem = f"pose not finite: ({pose.x}, {pose.y}, {pose.theta})"
+        elif not (abs(pose.x) <= MAX_POSITION and abs(pose.y) <= MAX_POSITION):
+            self._pose_problem = (
+                f"pose position ({pose.x:.4g}, {pose.y:.4g}) m: expected |x|, |y| <= {MAX_POSITION:g} m"
+            )
         elif self._poses and pose.utime <= self._poses[-1][0]:
             # an older or repeated estimate is not the latest one: keep the history in time order
             return f"pose at {pose.utime} us is not newer than the latest ({self._poses[-1][0]} us): ignored"
@@ -201,10 +213,26 @@ class SafetyNode:
             self._nominal_problem = "nominal message could not be decoded as ocr_lcm.twist_t: zero nominal"
         elif not (math.isfinite(nominal.v) and math.isfinite(nominal.w)):
             self._nominal_problem = f"nominal not finite: ({nominal.v}, {nominal.w}): zero nominal"
+        elif self._nominal is not None and nominal.utime < self._nominal.utime:
+            latest = self._nominal.utime
+            return f"nominal at {nominal.utime} us is older than the latest ({latest} us): ignored"
         else:
             self._nominal_problem = None
             self._nominal = nominal
         return self._nominal_problem
+
+    def forget(self, after: int) -> None:
+        """Drops the inputs held that are stamped after ``after`` (us): those of a timeline that
+        turned out false (``ocr_node.loop``); the estimator starts again if a pose went."""
+        if self._scan is not None and self._scan[0] > after:
+            self._scan = None
+        if self._nominal is not None and self._nominal.utime > after:
+            self._nominal = None
+        if self._poses and self._poses[-1][0] > after:
+            while self._poses and self._poses[-1][0] > after:
+                self._poses.pop()
+            self._applied = None
+            self.filter.reset_history()
 
     def step(self, now: int) -> tuple[twist_t, status_t]:
         """One control step at ``now`` (microseconds on the inputs' clock): the twist and its status."""

@@ -35,7 +35,7 @@ from urllib.parse import quote
 import lcm
 import numpy as np
 
-from ocr_node.loop import Channels, NodeLoop
+from ocr_node.loop import Channels, NodeLoop, decode
 from ocr_node.node import STOPS, SafetyNode
 from ocr_node.ocr_lcm import scan_t, status_t, twist_t
 
@@ -71,6 +71,7 @@ class Outputs:
     twists: list[twist_t] = field(default_factory=list)
     statuses: list[status_t] = field(default_factory=list)
     log: lcm.EventLog | None = None
+    refused_stamps: int = 0
 
     def publish(self, channel: str, data: bytes) -> None:
         """What ``NodeLoop`` calls to publish."""
@@ -84,9 +85,29 @@ class Outputs:
             self.log.write_event(stamp, channel, data)
 
 
+SYNC_WORD = bytes.fromhex("EDA1DA01")  # the first 4 bytes of every event of an LCM event log
+
+
 def file_provider(path: Path | str) -> lcm.LCM:
-    """LCM's file provider reading the event log at ``path`` as fast as it goes."""
-    return lcm.LCM(f"file://{quote(str(Path(path).resolve()))}?speed=0")
+    """LCM's file provider reading the event log at ``path`` as fast as it goes.
+
+    Raises:
+        ValueError: ``path`` is not an LCM event log.
+    """
+    with open(path, "rb") as file:
+        start = file.read(len(SYNC_WORD))
+    if start != SYNC_WORD:
+        found = f"0x{start.hex().upper()}" if start else "nothing (it is empty)"
+        raise ValueError(
+            f"{path} is not an LCM event log (lcm-logger's format): its events begin with the sync word "
+            f"0x{SYNC_WORD.hex().upper()}, the file with {found}"
+        )
+    try:
+        return lcm.LCM(f"file://{quote(str(Path(path).resolve()))}?speed=0")
+    except RuntimeError as err:  # LCM says only "Couldn't create LCM"
+        raise ValueError(
+            f"{path} is not a readable LCM event log: its first event is cut or corrupt"
+        ) from err
 
 
 def replay_log(
@@ -98,14 +119,16 @@ def replay_log(
     outputs = Outputs(channels, log=None if out is None else lcm.EventLog(str(out), "w", overwrite=True))
     loop = NodeLoop(node, file_provider(path), out=outputs, channels=channels, clock=None)
     loop.replay()
+    outputs.refused_stamps = loop.refused_stamps
     if outputs.log is not None:
         outputs.log.close()
     return outputs
 
 
 def read_scans(path: Path | str, channel: str = Channels.scan) -> list[scan_t]:
-    """The scans of an event log, in log order."""
-    return [scan_t.decode(event.data) for event in lcm.EventLog(str(path)) if event.channel == channel]
+    """The scans of an event log that decode as ``scan_t``, in log order (the node refuses the others)."""
+    scans = (decode(scan_t, event.data) for event in lcm.EventLog(str(path)) if event.channel == channel)
+    return [scan for scan in scans if scan is not None]
 
 
 @dataclass(frozen=True)
@@ -186,7 +209,9 @@ def _unmet(pending: int | None, times: list[float]) -> None:
 def main() -> None:
     from ocr_node.__main__ import add_node_arguments, node_of
 
-    parser = argparse.ArgumentParser(description="Replays an LCM event log through the safety node.")
+    parser = argparse.ArgumentParser(
+        prog="python -m ocr_node.replay", description="Replays an LCM event log through the safety node."
+    )
     parser.add_argument("log", type=Path, help="the event log (lcm-logger's format)")
     parser.add_argument("--out", type=Path, help="also write the node's outputs as an event log")
     parser.add_argument(
@@ -199,7 +224,10 @@ def main() -> None:
     if not args.log.is_file():
         parser.error(f"no event log at {args.log}")
     node, channels = node_of(args)
-    outputs = replay_log(args.log, node, channels, args.out)
+    try:
+        outputs = replay_log(args.log, node, channels, args.out)
+    except ValueError as err:
+        parser.exit(1, f"ocr_node.replay: {err}\n")
     figures = replay_figures(
         read_scans(args.log, channels.scan), outputs, args.near, stop_speed=args.stop_speed
     )
@@ -209,6 +237,8 @@ def main() -> None:
         print(f"  {name:18s}: {', '.join(f'{v:.3f} s' for v in values) or 'no event'}")
     print(f"  false stops       : {figures.false_stops}")
     print(f"  fail-safe stops   : {figures.fail_safe_stops or 'none'}")
+    print(f"  scans refused     : {node.rejected_scans}")
+    print(f"  stamps refused    : {outputs.refused_stamps}")
 
 
 if __name__ == "__main__":

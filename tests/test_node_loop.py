@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ocr_node.link import RobotLink, scan_message
-from ocr_node.loop import Channels, NodeLoop
+from ocr_node.loop import Channels, NodeLoop, stamp_problem
 from ocr_node.node import Limits, SafetyNode
 from ocr_node.ocr_lcm import status_t, twist_t
 from ocr_vn.runtime import ValueFunction
@@ -201,3 +201,92 @@ def test_the_command_line_node(smoke_model: Path, tmp_path: Path) -> None:
     assert ran.returncode == 0, ran.stderr
     assert "100 rays from -pi, ranges [0.2, 10] m" in ran.stderr and "25 Hz" in ran.stderr
     assert "no pose yet" in ran.stderr and "steps, 0 scans refused" in ran.stderr
+
+
+EPOCH = 1_750_000_000_000_000  # us, a robot's wall clock in 2025
+
+
+@pytest.mark.parametrize("live", [True, False], ids=["wall clock", "message time"])
+def test_a_pose_stamped_1_s_ahead_is_refused_without_displacing_the_stream(
+    value_function: ValueFunction, caplog: pytest.LogCaptureFixture, live: bool
+) -> None:
+    lc = lcm.LCM("memq://")
+    clock = {"now": EPOCH}
+    node = SafetyNode.from_model(value_function)
+    loop = NodeLoop(node, lc, clock=(lambda: clock["now"]) if live else None)
+    link = RobotLink(lc, value_function.spec.lidar)
+    statuses: list[status_t] = []
+    lc.subscribe(Channels().status, lambda _, data: statuses.append(status_t.decode(data)))
+    for i in range(100):
+        clock["now"] = now = EPOCH + i * PERIOD
+        if i % 5 == 0:
+            link.send_scan(now, SCAN)
+        link.send_nominal(now, np.array([1.0, 0.0]))
+        if i == 50:
+            link.send_pose(now + 1_000_000, np.array([0.02 * i, 0.0, 0.0]))
+        link.send_pose(now, np.array([0.02 * i, 0.0, 0.0]))
+        while lc.handle_timeout(0) > 0:
+            pass
+    assert [s.utime for s in statuses] == [EPOCH + i * PERIOD for i in range(100)]
+    assert not any(s.stopped for s in statuses)
+    assert loop.refused_stamps == 1
+    refused = [r.getMessage() for r in caplog.records if "refused" in r.getMessage()]
+    assert len(refused) == 1 and "pose stamped 1.000 s ahead of the node's time" in refused[0]
+    assert "expected at most 0.050 s ahead: refused" in refused[0]
+
+
+def test_after_a_gap_the_watchdog_catches_up_only_until_every_limit_passed(
+    value_function: ValueFunction,
+) -> None:
+    """A minute without any input in a log: the watchdog steps until the longest limit (the
+    scan's 0.3 s) has passed, then at the present; the stream is back at its first pose."""
+    bus = Bus(value_function)
+    bus.drive(50)
+    bus.drive(10, start=50 + 3000)
+    gap = [s for s in bus.statuses if 49 * PERIOD < s.utime < 3050 * PERIOD]
+    assert len(gap) <= bus.loop._catch_up + 1 == 17
+    assert (
+        gap[-1].stopped
+        and gap[-1].faults == status_t.SCAN_STALE | status_t.POSE_STALE | status_t.NOMINAL_STALE
+    )
+    after = [s for s in bus.statuses if s.utime >= 3050 * PERIOD]
+    assert [s.utime for s in after] == [i * PERIOD for i in range(3050, 3060)]
+    assert not any(s.stopped for s in after)
+
+
+@pytest.mark.parametrize(
+    ("utime", "message"),
+    [
+        (0, "pose stamped 1750000000.000 s behind the node's time (1750000000000000 us): expected at most "
+         "10 s behind (an unset stamp?): refused"),
+        (EPOCH * 1000, "pose stamped 1750000000000000000 us: expected microseconds, at most "
+         "4102444800000000 (the year 2100) (nanoseconds?): refused"),
+        (EPOCH + 10**9, "pose stamped 1000.000 s ahead of the node's time (1750000000000000 us): expected at "
+         "most 0.050 s ahead: refused"),
+        (EPOCH - 10**9, "pose stamped 1000.000 s behind the node's time"),
+        (EPOCH + 40_000, None),
+        (EPOCH - 5_000_000, None),
+    ],
+)  # fmt: skip
+def test_implausible_stamps_say_what_was_expected(utime: int, message: str | None) -> None:
+    problem = stamp_problem("pose", utime, EPOCH, 0.05, 10.0)
+    assert problem == message or (message is not None and problem.startswith(message))
+    assert stamp_problem("pose", 1200 * 1000, 1200, 0.05, 10.0).endswith("(nanoseconds?): refused")
+
+
+def test_a_provider_that_cannot_publish_is_refused_by_name(smoke_model: Path, tmp_path: Path) -> None:
+    log = lcm.EventLog(str(tmp_path / "x.log"), "w", overwrite=True)
+    log.write_event(0, "ROBOT_STATE", b"")
+    log.close()
+    run = [sys.executable, "-m", "ocr_node", "--model", smoke_model, "--duration", "0.2"]
+    url = f"file://{tmp_path / 'x.log'}?speed=0"
+    result = subprocess.run([*run, "--lcm-url", url], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    assert f"--lcm-url {url} is LCM's file provider reading a log, which cannot publish" in result.stderr
+    assert f"python -m ocr_node.replay {tmp_path / 'x.log'}" in result.stderr
+    bogus = subprocess.run([*run, "--lcm-url", "bogus://x"], cwd=ROOT, capture_output=True, text=True)
+    assert bogus.returncode != 0 and "no LCM provider for --lcm-url 'bogus://x'" in bogus.stderr
+    usage = subprocess.run(
+        [sys.executable, "-m", "ocr_node", "--help"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert usage.stdout.startswith("usage: python -m ocr_node ")

@@ -15,7 +15,7 @@ from data.geometry import render_scan
 from ocr_node.link import RobotLink, scan_message
 from ocr_node.loop import Channels, NodeLoop
 from ocr_node.node import Limits, SafetyNode
-from ocr_node.ocr_lcm import status_t, twist_t
+from ocr_node.ocr_lcm import pose_t, status_t, twist_t
 from ocr_node.replay import EventRecorder, Outputs, read_scans, replay_figures, replay_log
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.spec import LidarSpec
@@ -157,3 +157,83 @@ def test_the_replay_command_prints_the_figures(smoke_model: Path, drive_log: Pat
     assert len(events(tmp_path / "out.lcmlog", "SAFE_COMMAND")) == 200
     missing = subprocess.run([*command, tmp_path / "none.lcmlog"], cwd=ROOT, capture_output=True, text=True)
     assert missing.returncode != 0 and "no event log at" in missing.stderr
+
+
+def rewritten(source: Path, path: Path, change) -> Path:
+    """``source``'s events with ``change(channel, index on the channel, data)`` -> data (None drops)."""
+    counts: dict[str, int] = {}
+    log = lcm.EventLog(str(path), "w", overwrite=True)
+    for event in lcm.EventLog(str(source)):
+        index = counts[event.channel] = counts.get(event.channel, -1) + 1
+        data = change(event.channel, index, event.data)
+        if data is not None:
+            log.write_event(event.timestamp, event.channel, data)
+    log.close()
+    return path
+
+
+def test_an_undecodable_scan_in_a_log_is_refused_and_the_figures_still_printed(
+    smoke_model: Path, drive_log: Path, tmp_path: Path
+) -> None:
+    """As the live node: the scan is refused (a fail-safe stop until the next scan), counted, and
+    left out of the figures' scans."""
+    scan = ("LIDAR_SCAN", 10)
+    cut = rewritten(
+        drive_log, tmp_path / "cut.lcmlog", lambda c, i, data: data[:50] if (c, i) == scan else data
+    )
+    assert len(read_scans(cut)) == 33
+    command = [sys.executable, "-m", "ocr_node.replay", "--model", smoke_model, cut]
+    result = subprocess.run(command, cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "200 steps replayed" in result.stdout and "scans refused     : 1" in result.stdout
+    assert "'SCAN_REJECTED': 1" in result.stdout
+    assert "scan message could not be decoded as ocr_lcm.scan_t" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("stamp", "message"),
+    [
+        (
+            lambda utime: utime * 1000,
+            "ahead of the node's time (1200000 us): expected at most 0.050 s ahead (nanoseconds?)",
+        ),
+        (lambda utime: utime + 1_000_000, "1.000 s ahead of the node's time"),
+        (lambda utime: utime + 10**13, "s ahead of the node's time"),
+        (lambda utime: 0, "not newer than the latest"),
+    ],
+    ids=["nanoseconds", "1 s ahead", "far future", "zero"],
+)
+def test_a_pose_with_a_bad_stamp_in_a_log_is_refused_alone(
+    value_function: ValueFunction, drive_log: Path, tmp_path: Path, stamp, message: str, caplog
+) -> None:
+    """The replay is the replay of the log without that pose: the good stream goes on."""
+
+    def bad(channel: str, index: int, data: bytes) -> bytes:
+        if (channel, index) != ("ROBOT_STATE", 60):
+            return data
+        pose = pose_t.decode(data)
+        pose.utime = stamp(pose.utime)
+        return pose.encode()
+
+    log = rewritten(drive_log, tmp_path / "bad.lcmlog", bad)
+    without = rewritten(
+        drive_log, tmp_path / "without.lcmlog", lambda c, i, d: None if (c, i) == ("ROBOT_STATE", 60) else d
+    )
+    outputs = replay_log(log, SafetyNode.from_model(value_function))
+    expected = replay_log(without, SafetyNode.from_model(value_function))
+    assert len(outputs.twists) == len(expected.twists) == 200
+    assert [t.encode() for t in outputs.twists] == [t.encode() for t in expected.twists]
+    assert outputs.refused_stamps == (0 if message.startswith("not newer") else 1)
+    assert any(message in r.getMessage() for r in caplog.records), [r.getMessage() for r in caplog.records]
+
+
+def test_a_file_that_is_not_an_event_log_is_named(smoke_model: Path, tmp_path: Path) -> None:
+    command = [sys.executable, "-m", "ocr_node.replay", "--model", smoke_model]
+    text = tmp_path / "notes.lcmlog"
+    text.write_text("not an event log\n")
+    result = subprocess.run([*command, text], cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode != 0 and "Traceback" not in result.stderr
+    assert f"{text} is not an LCM event log (lcm-logger's format)" in result.stderr
+    assert "sync word 0xEDA1DA01, the file with 0x6E6F7420" in result.stderr
+    usage = subprocess.run([*command, "--help"], cwd=ROOT, capture_output=True, text=True)
+    assert usage.stdout.startswith("usage: python -m ocr_node.replay ")
