@@ -27,7 +27,7 @@ def test_every_marked_block_is_current(capsys) -> None:
 
 def test_pages_mark_the_current_results() -> None:
     text = (ROOT / "README.md").read_text()
-    for name in ("train-output", "table-ii", "table-iii-disc", "go1"):
+    for name in ("train-tail", "train-timings", "table-ii", "table-iii-disc", "go1"):
         assert f"<!-- results:{name} -->" in text, name
 
 
