@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from ocr_vn.checkpoint import file_sha256
 from ocr_vn.utils import wilson_interval
 from sim.benchmark.runner import benchmark
 
@@ -129,7 +130,7 @@ def test_collected_benchmark_agrees_with_the_benchmarks_own_summary(
             else:
                 assert cell[metric] == pytest.approx(expected, rel=1e-5)
     record = json.loads((out / "provenance.json").read_text())
-    assert record["model"]["sha256"] == results.sha256(exported_smoke / "export" / "ocr_vn.onnx")
+    assert record["model"]["sha256"] == file_sha256(exported_smoke / "export" / "ocr_vn.onnx")
     assert record["episodes"] == sum(e["trials"] for e in summary)
     with open(out / "cells.csv", newline="") as f:
         assert list(csv.DictReader(f).fieldnames) == list(results.CELL_FIELDS)

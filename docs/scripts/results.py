@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import csv
 import difflib
-import hashlib
 import importlib.metadata
 import json
 import math
@@ -91,22 +90,6 @@ def _shown(path: Path) -> str:
     return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
-def _write_csv(path: Path, rows: list[dict[str, Any]], fields: Iterable[str]) -> None:
-    fields = list(fields)
-    lines = [",".join(fields)]
-    for row in rows:
-        lines.append(",".join(_cell(row.get(f)) for f in fields))
-    atomic_write_text(path, "\n".join(lines) + "\n")
-
-
-def _cell(value: Any) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return ""
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
 def read_cells(path: Path) -> list[dict[str, Any]]:
     """The rows of a ``cells.csv``: labels as str, counts as int, means as float (None where empty)."""
     if not path.is_file():
@@ -164,23 +147,16 @@ def versions() -> dict[str, str]:
     return found
 
 
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def model_facts(onnx: Path) -> dict[str, Any]:
     """The exported model's sha256, deployed delta and calibration, and training precision."""
+    from ocr_vn.checkpoint import file_sha256
     from ocr_vn.runtime import ValueFunction
 
     value_function = ValueFunction.load(onnx)
     calibration = value_function.spec.calibration
     facts: dict[str, Any] = {
         "file": onnx.name,
-        "sha256": sha256(onnx),
+        "sha256": file_sha256(onnx),
         "delta": value_function.delta,
         "score": None if calibration is None else calibration.score,
         "eps": None if calibration is None else calibration.eps,
@@ -244,7 +220,7 @@ def _mean(values: Iterable[float | None]) -> tuple[float | None, int]:
 def collect_benchmark(name: str, folder: Path, command: str, commit: str | None) -> Path:
     """``folder``'s trials (a ``sim.benchmark`` output) as ``docs/results/<name>/``: cells.csv, the
     benchmark's settings.json and provenance.json."""
-    from sim.benchmark.results import read_csv
+    from sim.benchmark.results import read_csv, write_csv
 
     trials_file = folder / "trials.csv"
     if not trials_file.is_file():
@@ -253,7 +229,7 @@ def collect_benchmark(name: str, folder: Path, command: str, commit: str | None)
     settings = json.loads((folder / "settings.json").read_text())
     out = RESULTS / name
     out.mkdir(parents=True, exist_ok=True)
-    _write_csv(out / "cells.csv", sorted(cells_of(trials), key=_cell_order), CELL_FIELDS)
+    write_csv(out / "cells.csv", sorted(cells_of(trials), key=_cell_order), CELL_FIELDS)
     atomic_write_text(out / "settings.json", json.dumps(settings, indent=2) + "\n")
     onnx = Path(settings["onnx"]) if settings.get("onnx") else None
     record = provenance(command, commit, onnx, episodes=len(trials))
