@@ -1,4 +1,4 @@
-"""Tracked text speaks of the software: no ticket numbers, rounds of work, past machines or worktrees.
+"""Tracked text speaks of the software, not of how, when or on which machine the work on it was done.
 
 History lives in ``docs/decisions/`` and ``CHANGELOG.md`` as what changed and why, with the commit;
 who ran what, when and on which machine is not something a reader of the code or the docs can use.
@@ -14,10 +14,10 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # each pattern is a way of naming the organisation of the work rather than the software
 PROCESS_WORDS = re.compile(
-    r"\bissues? #?\d+"  # ticket numbers
+    r"\bissues? #?\d+"  # numbered work items
     r"|\bissue \""
     r"|\btickets?\b"
-    r"|\b(this|that|last|previous|next|later|earlier|whose) stops?\b"  # rounds of work
+    r"|\b(this|that|last|previous|next|later|earlier|whose) stops?\b"  # the work's episodes
     r"|\bstop \d+\b"
     r"|\brounds? of work\b"
     r"|\bVMs?\b"  # the machines of past runs
