@@ -1,6 +1,7 @@
 # python -m sim.apps.episode (and sim.apps.teleop): one MuJoCo episode with a planner, a low-level policy and a filter.
 defaults:
   - paths: default
+  - filter: default   # the QP's objective and speed limit
   - hydra: default
   - _self_
   - experiment: null
@@ -20,8 +21,8 @@ planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)
 policy: agile         # agile | smooth | go1 (sim.robots.POLICIES)
 filter:
   name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf
-  objective: paper    # the filter QP's choice among safe twists (SafetyFilter's objective)
   delta: null         # m: overrides the calibrated level of ocr and ocr_no_de; null: calibrated
+                      # objective and speed_limit: conf/filter/default.yaml
 timeout: 60.0         # s
 pose_noise: [0.0, 0.0, 0.0]
 walls: null          # half-size (m) of a walled square arena; null: open floor

@@ -2,13 +2,12 @@
 defaults:
   - paths: default
   - sim: default          # the benchmark whose trials are replayed (conf/sim/default.yaml)
+  - filter: default       # as the benchmark ran (conf/filter/default.yaml)
   - hydra: default
   - _self_
   - experiment: null
 
 task_name: replay
-filter:
-  objective: paper        # as the benchmark ran (filter.objective)
 replay:
   planner: NVE
   policy: agile

@@ -3,13 +3,12 @@
 defaults:
   - paths: default
   - sim: default          # conf/sim/default.yaml, placed at benchmark.* (sim.benchmark.spec.BenchmarkSpec)
+  - filter: default       # conf/filter/default.yaml: the QP's objective and speed limit
   - hydra: default
   - _self_
   - experiment: null
 
 task_name: sim
-filter:
-  objective: paper        # the filter QP's choice among safe twists (SafetyFilter's objective)
 hydra:
   callbacks:
     merge_shards:         # a multirun's shards (benchmark.shard, benchmark.shards) reported as one table

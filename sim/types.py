@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from ocr_vn.runtime import FilterRecord
-from ocr_vn.runtime.filter import OBJECTIVES
+from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from sim.arena import SceneSpec
 
 OUTCOMES = ("success", "collision", "fall", "timeout")
@@ -40,6 +40,8 @@ class EpisodeSpec:
         objective: the filter QP's choice among safe twists, one of ``ocr_vn.runtime.filter.OBJECTIVES``
             ("paper": eq. 16's minimum deviation); OCR and the oracles pass it to ``SafetyFilter``.
         delta: overrides the OCR filter's calibrated level (m) where the filter takes one.
+        speed_limit: caps the forward speed of OCR's and the oracles' interventions by the
+            nominal's (``ocr_vn.runtime.SpeedLimit``); None: the whole box.
     """
 
     obstacles: np.ndarray
@@ -62,6 +64,7 @@ class EpisodeSpec:
     seed: int = 0
     objective: str = "paper"
     delta: float | None = None
+    speed_limit: SpeedLimit | None = None
 
     def __post_init__(self) -> None:
         if self.scan_period < self.control_period:

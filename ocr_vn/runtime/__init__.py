@@ -7,6 +7,7 @@ from ocr_vn.runtime.filter import (
     FilterRecord,
     Objective,
     SafetyFilter,
+    SpeedLimit,
     StallDetector,
     TieBreak,
 )
@@ -24,6 +25,7 @@ __all__ = [
     "MotionLead",
     "Objective",
     "SafetyFilter",
+    "SpeedLimit",
     "StallDetector",
     "TieBreak",
     "ValueFunction",

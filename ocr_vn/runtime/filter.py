@@ -33,6 +33,11 @@ A robot that follows its commands late (a legged trunk's rate limits and yaw lag
 by the time a command acts, so with a ``lead`` the filter reads V and solves the QP at the pose it
 predicts for then, repeating the last stretch of motion (``MotionLead``).
 
+With a ``speed_limit`` (``SpeedLimit``), the QP's box has a forward speed no higher than the
+nominal's (a share of it, and never under a floor that leaves room for an escape): the filter then
+only brakes and steers, as an operator expects of a safety layer, instead of driving along a wall
+faster than it was asked (docs/decisions/speed-limit.md).
+
 Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
 the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
 planner can react (replan, back off) instead of waiting.
@@ -130,6 +135,36 @@ class Objective:
             "weighted": cls(DEFAULT_WEIGHTS),
             "turn": cls(DEFAULT_WEIGHTS, TieBreak()),
         }[name]
+
+
+@dataclass(frozen=True)
+class SpeedLimit:
+    """The most forward speed an intervention may command: ``max(share * v_nom, floor)`` (m/s).
+
+    The QP of eq. 16 then runs over the box with that upper v (never above the box's own). Its
+    constraint is unchanged, so where no slower twist meets it the QP spends slack, as it does
+    where the box cannot.
+
+    Attributes:
+        share: of the nominal forward speed; 1 never drives faster than asked.
+        floor: m/s, the limit however slow the nominal: a nominal that turns in place (v = 0) still
+            lets the filter creep away from a wall.
+    """
+
+    share: float = 1.0
+    floor: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in ("share", "floor"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"speed limit {name} must be a finite number, got {value!r}")
+            if value < 0:
+                raise ValueError(f"speed limit {name} must be >= 0, got {value}")
+
+    def upper(self, nominal_speed: float, lowest: float, highest: float) -> float:
+        """The QP's upper v (m/s) for a nominal forward speed, inside the box's [lowest, highest]."""
+        return min(max(self.share * nominal_speed, self.floor, lowest), highest)
 
 
 @dataclass(frozen=True)
@@ -240,6 +275,8 @@ class SafetyFilter:
             turned first (module docstring); False: the QP's corner at every step.
         lead: for a robot that follows its commands late, queries the value and solves the QP
             at the pose it predicts (``MotionLead``, fed the ``pose`` of each step); None: at x_r.
+        speed_limit: caps an intervention's forward speed by the nominal's (``SpeedLimit``);
+            None: the whole box (eq. 16 as published).
     """
 
     def __init__(
@@ -256,6 +293,7 @@ class SafetyFilter:
         box: ControlBox | None = None,
         hold_turn: bool = True,
         lead: MotionLead | None = None,
+        speed_limit: SpeedLimit | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
@@ -289,6 +327,7 @@ class SafetyFilter:
         self._turn = 0  # the side the tie-break holds to while the QP stays active
         self.hold_turn = hold_turn
         self.lead = lead
+        self.speed_limit = speed_limit
         self._held = 0  # the turning direction held while the constraint cannot be met
         self._stalled = 0  # consecutive steps of the stall condition
         self.faults = FaultCounts()
@@ -376,10 +415,16 @@ class SafetyFilter:
         return first or second or 1
 
     def _held_turn(
-        self, twist: tuple[float, float], slack: float, grad: list[float], theta: float, bound: list[float]
+        self,
+        twist: tuple[float, float],
+        slack: float,
+        grad: list[float],
+        theta: float,
+        bound: list[float],
+        hi: list[float],
     ) -> tuple[tuple[float, float], float]:
         """The QP's twist (v m/s, w rad/s) and slack with the held turning direction (``hold_turn``);
-        every argument in plain floats.
+        every argument in plain floats, ``hi`` the upper corner of this step's box.
 
         Where some twist in the box meets eq. 16's constraint a . omega >= c, or the QP does not
         turn in place (v above the box's least), nothing is held. Otherwise the first direction is
@@ -387,7 +432,7 @@ class SafetyFilter:
         and the slack it needs.
         """
         a0, a1, c = constraint_one(grad, theta, bound)
-        (lo0, lo1), (hi0, hi1) = self._box_lo, self._box_hi
+        (lo0, lo1), (hi0, hi1) = self._box_lo, hi
         best = max(a0 * lo0, a0 * hi0) + max(a1 * lo1, a1 * hi1)  # a . omega at its best corner
         v, w = twist
         if best >= c or w == 0 or v > lo0:  # a robot that drives keeps the QP's turn
@@ -479,12 +524,13 @@ class SafetyFilter:
             raise ValueError(
                 f"expected dV/dx_r (3,) and a bound (2,), got {grad.shape} and {np.shape(bound)}"
             )
+        hi = self._box_hi
+        if self.speed_limit is not None:
+            hi = [self.speed_limit.upper(float(nominal[0]), self._box_lo[0], hi[0]), hi[1]]
         costs = (self.slack_weight, self._weights)
-        twist, slack = solve_one_robot(
-            target.tolist(), grads, theta, bounds, self._box_lo, self._box_hi, *costs
-        )
+        twist, slack = solve_one_robot(target.tolist(), grads, theta, bounds, self._box_lo, hi, *costs)
         if self.hold_turn:
-            twist, slack = self._held_turn(twist, slack, grads, theta, bounds)
+            twist, slack = self._held_turn(twist, slack, grads, theta, bounds, hi)
         twist = np.array(twist)
         self.faults.interventions += 1
         stalled = twist[0] < self.stall.speed and nominal[0] > self.stall.nominal_speed

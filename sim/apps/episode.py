@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.spec import DeploymentSpec
 from sim.arena import sample_obstacles
+from sim.benchmark.spec import speed_limit_of
 from sim.episode import run_episode
 from sim.filters import filter_kind
 from sim.types import EpisodeResult, EpisodeSpec
@@ -37,6 +38,7 @@ def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
         obstacles=obstacles, payload=cfg.payload, friction=cfg.friction, planner=cfg.planner,
         policy=cfg.policy, filter=cfg.filter.name, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
         walls=cfg.walls, seed=cfg.seed, objective=cfg.filter.objective, delta=cfg.filter.delta,
+        speed_limit=speed_limit_of(cfg.filter),
     )  # fmt: skip
 
 

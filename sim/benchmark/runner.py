@@ -57,7 +57,8 @@ log = logging.getLogger(__name__)
 # once run about 10 % slower (bench/bench_oracle.py), time the other worker's episodes would use
 SINGLE_THREADED_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")  # paper VI-C: over the successful trials
-TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped")  # over every trial that has one
+# over every trial that has one
+TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped", "overspeed")
 
 
 def _row(difficulty: str, trial: int, spec: EpisodeSpec, result: EpisodeResult) -> dict[str, Any]:

@@ -1,8 +1,8 @@
 """The benchmark's settings as one typed, frozen value (like ``data.settings.GenerationSpec``).
 
 ``BenchmarkSpec.from_config`` reads the ``benchmark`` node of ``conf/sim.yaml`` (the ``conf/sim``
-group) and ``filter.objective``; every name is checked against its registry, so a typo fails
-before any episode runs, with the available names.
+group) and ``filter`` (the QP's objective and speed limit); every name is checked against its
+registry, so a typo fails before any episode runs, with the available names.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-from ocr_vn.runtime.filter import OBJECTIVES
+from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from ocr_vn.utils import check_integer
 from sim.benchmark.conditions import DIFFICULTIES, Condition
 from sim.filters import FILTERS, filter_kind
@@ -23,8 +23,9 @@ from sim.planners import PLANNERS
 from sim.robots import POLICIES
 from sim.types import EpisodeSpec
 
-# bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator)
-ROW_FORMAT = 2
+# bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator;
+# 3: overspeed, the speed limit among the stored settings)
+ROW_FORMAT = 3
 ENGINES = ("lockstep", "serial")
 
 
@@ -51,6 +52,8 @@ class BenchmarkSpec:
             episode each; None: the calibrated level only.
         objective: the filter QP's choice among safe twists (``filter.objective``, one of
             ``ocr_vn.runtime.filter.OBJECTIVES``).
+        speed_limit: caps the forward speed of the interventions by the nominal's
+            (``filter.speed_limit``, ``ocr_vn.runtime.SpeedLimit``); None: the whole box.
         saved_scenes: per difficulty, the first scenes whose trajectories are saved (for figures).
         engine: ``lockstep`` (the episodes of ``lockstep_scenes`` scenes advance together,
             ``sim.benchmark.lockstep``) or ``serial`` (one episode after another); both give the
@@ -77,6 +80,7 @@ class BenchmarkSpec:
     workers: int = 2
     deltas: tuple[float, ...] | None = None
     objective: str = "paper"
+    speed_limit: SpeedLimit | None = None
     saved_scenes: int = 1
     engine: str = "lockstep"
     lockstep_scenes: int = 8
@@ -123,10 +127,12 @@ class BenchmarkSpec:
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> BenchmarkSpec:
-        """The spec of a ``sim.yaml`` config (its ``benchmark`` node and ``filter.objective``)."""
+        """The spec of a ``sim.yaml`` config (its ``benchmark`` node and ``filter``)."""
         node = cfg["benchmark"]
         values = dict(OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
-        return cls(**values, objective=str(cfg["filter"]["objective"]))
+        return cls(
+            **values, objective=str(cfg["filter"]["objective"]), speed_limit=speed_limit_of(cfg["filter"])
+        )
 
     @property
     def oracle_folder(self) -> Path:
@@ -145,6 +151,7 @@ class BenchmarkSpec:
         return {
             "row_format": ROW_FORMAT,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
+            "speed_limit": values["speed_limit"],
         }
 
     def scenes(self) -> list[tuple[str, int]]:
@@ -166,5 +173,18 @@ class BenchmarkSpec:
                         yield EpisodeSpec(
                             condition.obstacles, payload=condition.payload, friction=condition.friction,
                             planner=planner, policy=policy, filter=name, timeout=self.timeout, seed=trial,
-                            objective=self.objective, delta=delta,
+                            objective=self.objective, delta=delta, speed_limit=self.speed_limit,
                         )  # fmt: skip
+
+
+def speed_limit_of(node: Mapping[str, Any]) -> SpeedLimit | None:
+    """The ``SpeedLimit`` of a config's ``filter`` node (its ``speed_limit``: share and floor, or
+    null for none), its keys checked."""
+    values = node.get("speed_limit")
+    if values is None:
+        return None
+    values = dict(OmegaConf.to_container(values) if OmegaConf.is_config(values) else values)
+    unknown = sorted(set(values) - {"share", "floor"})
+    if unknown:
+        raise ValueError(f"filter.speed_limit: unknown keys {unknown}; expected share and floor (or null)")
+    return SpeedLimit(**values)

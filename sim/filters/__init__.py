@@ -100,7 +100,7 @@ def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
     safety = SafetyFilter(
         context.value_function, mode=mode, estimator=estimator, delta=context.spec.delta,
         objective=Objective.named(context.spec.objective), box=context.deployment.control,
-        lead=motion_lead(context.lead, context.spec.control_period),
+        lead=motion_lead(context.lead, context.spec.control_period), speed_limit=context.spec.speed_limit,
     )  # fmt: skip
     return RuntimeFilter(safety)
 
@@ -114,7 +114,7 @@ def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBo
     safety = SafetyFilter(
         exact, mode="ocr", estimator=estimator, delta=exact.delta,
         objective=Objective.named(context.spec.objective), box=context.deployment.control,
-        lead=motion_lead(context.lead, context.spec.control_period),
+        lead=motion_lead(context.lead, context.spec.control_period), speed_limit=context.spec.speed_limit,
     )  # fmt: skip
     return OracleFilter(safety, exact, context.true_pose)
 
