@@ -18,7 +18,7 @@ import lcm
 
 from ocr_node.loop import Channels, NodeLoop
 from ocr_node.node import CONTROL_RATE, Limits, SafetyNode
-from ocr_vn.runtime import MODES, OBJECTIVES, MetadataError, ValueFunction
+from ocr_vn.runtime import MODES, OBJECTIVES, MetadataError, SpeedLimit, ValueFunction
 from ocr_vn.spec import ControlBox
 
 log = logging.getLogger("ocr_node")
@@ -40,6 +40,11 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         help="s, how far ahead the filter queries the value: about how late the robot follows a "
         "new command (0.5 for the simulated Go1's trots)",
     )  # fmt: skip
+    parser.add_argument(
+        "--speed-limit", type=float, nargs=2, metavar=("SHARE", "FLOOR"),
+        help="an intervention's forward speed is at most SHARE x the nominal's, never under FLOOR (m/s), "
+        "for example 1 0.2; default: the whole box, as eq. 16 (docs/decisions/speed-limit.md)",
+    )  # fmt: skip
     defaults = Limits()
     for name, help_text in (
         ("scan", "s, an older scan stops the robot"),
@@ -60,18 +65,20 @@ def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
         value_function = ValueFunction.load(args.model)
         box = None if args.box is None else ControlBox(v=tuple(args.box[:2]), w=tuple(args.box[2:]))
         limits = Limits(args.max_scan_age, args.max_pose_age, args.max_nominal_age, args.max_future_age)
+        speed_limit = None if args.speed_limit is None else SpeedLimit(*args.speed_limit)
         node = SafetyNode.from_model(
-            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits, args.lead
-        )
+            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits, args.lead,
+            speed_limit,
+        )  # fmt: skip
     except (FileNotFoundError, MetadataError, ValueError) as err:
         sys.exit(f"ocr_node: {err}")
     channels = Channels(*(getattr(args, f"{name}_channel") for name in vars(Channels())))
     lidar = node.lidar
     log.info(
         "model %s: %d rays from -pi, ranges [%g, %g] m, sensor at %s m; delta %.4f m; box v %s, w %s; "
-        "%.0f Hz; limits %s",
+        "%.0f Hz; limits %s; %s",
         args.model, lidar.num_rays, lidar.min_range, lidar.max_range, lidar.mounting_offset,
-        node.filter.delta, node.box.v, node.box.w, args.rate, node.limits,
+        node.filter.delta, node.box.v, node.box.w, args.rate, node.limits, speed_limit or "no speed limit",
     )  # fmt: skip
     return node, channels
 

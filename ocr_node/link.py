@@ -19,7 +19,7 @@ from ocr_node.loop import Channels, NodeLoop
 from ocr_node.node import SafetyNode, record_of
 from ocr_node.ocr_lcm import pose_t, scan_t, status_t, twist_t
 from ocr_node.replay import EventRecorder
-from ocr_vn.runtime import FilterRecord, Objective, ValueFunction
+from ocr_vn.runtime import FilterRecord, Objective, SpeedLimit, ValueFunction
 from ocr_vn.spec import ControlBox, LidarSpec
 
 
@@ -155,12 +155,15 @@ def in_process_filter(
     link: type[RobotLink] = RobotLink,
     record: Path | str | None = None,
     lead: float = 0.0,
+    speed_limit: SpeedLimit | None = None,
 ) -> NodeFilter:
     """A ``NodeFilter`` whose node (the ``ocr`` mode of the runtime filter) runs in this process on
     memq://, in message time (the episode's); ``record`` writes every message to an event log;
-    ``lead`` (s) is the filter's (``SafetyNode.from_model``)."""
+    ``lead`` (s) and ``speed_limit`` are the filter's (``SafetyNode.from_model``)."""
     lc = lcm.LCM("memq://")
-    node = SafetyNode.from_model(value_function, control_period, "ocr", objective, delta, box, lead=lead)
+    node = SafetyNode.from_model(
+        value_function, control_period, "ocr", objective, delta, box, lead=lead, speed_limit=speed_limit
+    )
     NodeLoop(node, lc, clock=None)
     node_filter = NodeFilter(link(lc, value_function.spec.lidar), control_period, node.filter.delta)
     if record is not None:

@@ -41,6 +41,7 @@ from ocr_vn.runtime import (
     FilterRecord,
     Objective,
     SafetyFilter,
+    SpeedLimit,
     ValueFunction,
     motion_lead,
 )
@@ -147,13 +148,15 @@ class SafetyNode:
         box: ControlBox | None = None,
         limits: Limits | None = None,
         lead: float = 0.0,
+        speed_limit: SpeedLimit | None = None,
     ) -> SafetyNode:
         """The node of an exported model, its filter built as the episodes build theirs.
 
         ``box`` is the twists the robot tracks (inside the model's; None: the model's), ``delta``
         overrides the calibrated level, ``mode`` and ``objective`` (an ``Objective`` or its name)
         are ``SafetyFilter``'s, ``lead`` (s) is how far ahead the filter queries the value
-        (``ocr_vn.runtime.motion_lead``; the low-level policy's, ``sim.robots.PolicyKind.lead``).
+        (``ocr_vn.runtime.motion_lead``; the low-level policy's, ``sim.robots.PolicyKind.lead``),
+        ``speed_limit`` caps an intervention's forward speed by the nominal's (None: the whole box).
         """
         spec = value_function.spec
         box = spec.control if box is None else box
@@ -162,7 +165,7 @@ class SafetyNode:
             estimator = DisturbanceEstimator(control_period, spec.disturbance_lo, spec.disturbance_hi)
         safety = SafetyFilter(
             value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box,
-            lead=motion_lead(lead, control_period),
+            lead=motion_lead(lead, control_period), speed_limit=speed_limit,
         )  # fmt: skip
         return cls(safety, box, control_period, limits)
 

@@ -226,13 +226,14 @@ def episode_metrics(result: EpisodeResult, control_period: float) -> dict[str, f
             ||u - u_nom|| over the active steps, in the QP's own (m/s, rad/s) metric (NaN: none).
             clipped: the fraction of steps whose disturbance bound was clipped to the trained range
             (NaN: no records). overspeed: the fraction of the active steps whose forward speed
-            exceeds the nominal's by more than 1 mm/s (NaN: none active).
+            exceeds the nominal's by more than 1 mm/s; excess_speed: m/s, the most it exceeded
+            the nominal's at an active step, 0 if never (both NaN: none active).
     """
     steps = len(result.active)
     path = np.hypot(*np.diff(result.poses[:, :2], axis=0).T).sum() if steps > 1 else 0.0
     active = np.asarray(result.active, dtype=bool)
     nan, stall = float("nan"), StallDetector()
-    faster = result.applied[:, 0] > result.nominal[:, 0] + 1e-3 if steps else active
+    excess = result.applied[:, 0] - result.nominal[:, 0] if steps else np.zeros(0)
     stalled = (result.speed < stall.speed) & (result.nominal[:, 0] > stall.nominal_speed) if steps else active
     return {
         "v_bar": float(path / max(result.duration, control_period)),
@@ -244,5 +245,6 @@ def episode_metrics(result: EpisodeResult, control_period: float) -> dict[str, f
             float(np.mean(np.hypot(*(result.applied - result.nominal)[active].T))) if active.any() else nan
         ),
         "clipped": float(np.mean([r.bound_clipped for r in result.records])) if result.records else nan,
-        "overspeed": float(np.mean(faster[active])) if active.any() else nan,
+        "overspeed": float(np.mean(excess[active] > 1e-3)) if active.any() else nan,
+        "excess_speed": float(max(excess[active].max(), 0.0)) if active.any() else nan,
     }

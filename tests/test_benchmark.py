@@ -13,6 +13,7 @@ import pytest
 
 import sim.benchmark.runner
 import sim.filters.grids
+from ocr_vn.runtime import SpeedLimit
 from ocr_vn.utils import wilson_interval
 from sim.benchmark.conditions import trial_condition
 from sim.benchmark.replay import SEVERITY, replay
@@ -113,8 +114,9 @@ def test_a_resumed_run_adds_nothing_and_recomputes_only_what_is_missing(
     benchmark(cfg)
     assert len(episode_counter) == 9 and {s.seed for s in episode_counter[6:]} == {1}  # scene 1 only
     assert (tmp_path / "trials.csv").read_text() == before  # episodes are deterministic
-    with pytest.raises(ValueError, match="other settings"):
-        benchmark(smoke_benchmark(compose_config, exported_smoke, tmp_path, "benchmark.timeout=5.0"))
+    for changed in ("benchmark.timeout=5.0", "filter.speed_limit.enabled=true"):
+        with pytest.raises(ValueError, match="other settings"):
+            benchmark(smoke_benchmark(compose_config, exported_smoke, tmp_path, changed))
 
 
 def test_the_lockstep_engine_writes_the_serial_engines_files(
@@ -377,8 +379,28 @@ def test_the_benchmark_settings_are_checked_with_their_names(compose_config, tmp
         BenchmarkSpec.from_config(
             smoke_benchmark(compose_config, tmp_path, tmp_path, "benchmark.lockstep_scenes=0")
         )
+    with pytest.raises(ValueError, match=r"filter.speed_limit: unknown keys \['ceiling'\]; expected enabled"):
+        BenchmarkSpec.from_config(
+            smoke_benchmark(compose_config, tmp_path, tmp_path, "+filter.speed_limit.ceiling=1.0")
+        )
+    with pytest.raises(ValueError, match="speed limit floor must be >= 0, got -0.1"):
+        BenchmarkSpec.from_config(
+            smoke_benchmark(
+                compose_config,
+                tmp_path,
+                tmp_path,
+                "filter.speed_limit.enabled=true",
+                "filter.speed_limit.floor=-0.1",
+            )
+        )
+    limited = ["filter.speed_limit.enabled=true", "filter.speed_limit.share=0.5"]
+    spec = BenchmarkSpec.from_config(smoke_benchmark(compose_config, tmp_path, tmp_path, *limited))
+    assert spec.speed_limit == SpeedLimit(share=0.5, floor=0.2)
+    assert spec.stored()["speed_limit"] == {"share": 0.5, "floor": 0.2}
+    assert next(spec.episodes(trial_condition(0, "easy", 0), 0)).speed_limit == spec.speed_limit
     paper = BenchmarkSpec.from_config(compose_config("sim", ["experiment=paper"]))
     assert paper.trials == 100 and "oracle_fixed" in paper.filters and paper.objective == "paper"
+    assert paper.speed_limit is None and paper.stored()["speed_limit"] is None
 
 
 def run_entry_point(module: str, *overrides: str) -> subprocess.CompletedProcess:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from ocr_vn.runtime import (
     MotionLead,
     Objective,
     SafetyFilter,
+    SpeedLimit,
     StallDetector,
     TieBreak,
     ValueFunction,
@@ -440,3 +442,66 @@ def test_with_a_lead_it_decides_at_the_pose_the_robot_will_reach(fitted) -> None
         np.testing.assert_allclose(twist, expected_twist, atol=1e-4)
         values.add(round(record.value, 6))
     assert len(values) > 2, "the poses must move the value"
+
+
+RISES_AHEAD = np.array([1.0, 0.0, 0.0])  # facing +x, the value rises straight ahead: the QP drives on
+
+
+def test_without_a_speed_limit_the_qp_drives_faster_than_the_nominal_asks() -> None:
+    """The case a speed limit is for: a nominal that turns in place, and a QP that drives at 1 m/s."""
+    safety = SafetyFilter(StubValueFunction(-0.1, RISES_AHEAD))
+    twist, record = safety(np.array([0.0, 1.57]), np.zeros(3), OPEN_SCAN)
+    # the trained maximum bound makes c = 1 m/s; the slack's price leaves v a hair under it
+    assert record.active and twist[0] == pytest.approx(1.0, abs=1e-2)
+
+
+@pytest.mark.parametrize(
+    ("nominal", "limit", "expected"),
+    [
+        ((0.0, 1.57), SpeedLimit(), 0.2),  # turning in place: the floor
+        ((0.5, 0.0), SpeedLimit(), 0.5),  # the nominal's own speed
+        ((0.5, 0.0), SpeedLimit(share=1.5, floor=0.0), 0.75),  # a share of it
+        ((0.0, 1.57), SpeedLimit(share=1.0, floor=5.0), 1.0),  # a floor above the box's is the QP's own
+    ],
+)
+def test_a_speed_limit_caps_the_interventions_forward_speed(nominal, limit, expected) -> None:
+    safety = SafetyFilter(StubValueFunction(-0.1, RISES_AHEAD), speed_limit=limit)
+    twist, record = safety(np.array(nominal), np.zeros(3), OPEN_SCAN)
+    assert record.active and twist[0] == pytest.approx(expected, abs=1e-2)
+    # the constraint a . omega >= c (a = (1, 0), c = 1 m/s) is met with the slack the cap costs
+    assert record.slack == pytest.approx(max(0.0, 1.0 - expected), abs=1e-2)
+
+
+def test_a_speed_limit_only_ever_removes_faster_twists() -> None:
+    """Over random queries: v never exceeds the cap; where the QP without one already kept under it,
+    the limited QP returns the same twist; the constraint holds with the slack reported."""
+    rng = np.random.default_rng(7)
+    limit, capped = SpeedLimit(share=0.8, floor=0.3), 0
+    for _ in range(300):
+        grad, theta = rng.normal(size=3), float(rng.uniform(-np.pi, np.pi))
+        nominal = np.array([rng.uniform(0.0, 2.0), rng.uniform(-2.0, 2.0)])
+        state = np.array([0.0, 0.0, theta])
+        free, _ = SafetyFilter(StubValueFunction(-0.1, grad), hold_turn=False)(nominal, state, OPEN_SCAN)
+        safety = SafetyFilter(StubValueFunction(-0.1, grad), hold_turn=False, speed_limit=limit)
+        twist, record = safety(nominal, state, OPEN_SCAN)
+        cap = max(limit.share * nominal[0], limit.floor)
+        assert twist[0] <= cap + 1e-12 and abs(twist[1]) <= 2.0 + 1e-12
+        assert constraint_holds(record.grad, theta, record.bound, twist, record.slack)
+        if free[0] <= cap:
+            np.testing.assert_allclose(twist, free, atol=1e-9)
+        else:
+            capped += 1
+    assert capped > 10  # the cap did bind in a fair share of the cases
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"share": -0.5}, "share must be >= 0, got -0.5"),
+        ({"floor": float("nan")}, "floor must be a finite number, got nan"),
+        ({"share": True}, "share must be a finite number, got True"),
+    ],
+)
+def test_a_bad_speed_limit_is_refused_by_name(values, message) -> None:
+    with pytest.raises(ValueError, match=re.escape(message)):
+        SpeedLimit(**values)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 from pathlib import Path
@@ -10,11 +11,12 @@ import lcm
 import numpy as np
 import pytest
 
+from ocr_node.__main__ import add_node_arguments, node_of
 from ocr_node.link import RobotLink, scan_message
 from ocr_node.loop import Channels, NodeLoop, stamp_problem
 from ocr_node.node import Limits, SafetyNode
 from ocr_node.ocr_lcm import status_t, twist_t
-from ocr_vn.runtime import ValueFunction
+from ocr_vn.runtime import SpeedLimit, ValueFunction
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 20_000  # us
@@ -201,6 +203,19 @@ def test_the_command_line_node(smoke_model: Path, tmp_path: Path) -> None:
     assert ran.returncode == 0, ran.stderr
     assert "100 rays from -pi, ranges [0.2, 10] m" in ran.stderr and "25 Hz" in ran.stderr
     assert "no pose yet" in ran.stderr and "steps, 0 scans refused" in ran.stderr
+
+
+def test_the_speed_limit_is_an_option_checked_before_the_node_runs(smoke_model: Path) -> None:
+    parser = argparse.ArgumentParser()
+    add_node_arguments(parser)
+
+    def speed_limit(*options: str) -> SpeedLimit | None:
+        return node_of(parser.parse_args(["--model", str(smoke_model), *options]))[0].filter.speed_limit
+
+    assert speed_limit() is None  # eq. 16's whole box
+    assert speed_limit("--speed-limit", "0.5", "0.1") == SpeedLimit(share=0.5, floor=0.1)
+    with pytest.raises(SystemExit, match="ocr_node: speed limit share must be >= 0, got -1.0"):
+        speed_limit("--speed-limit", "-1", "0")
 
 
 EPOCH = 1_750_000_000_000_000  # us, a robot's wall clock in 2025

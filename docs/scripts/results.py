@@ -48,7 +48,7 @@ OUTCOMES = ("success", "collision", "timeout", "fall")
 CELL_KEYS = ("difficulty", "planner", "policy", "filter", "delta")
 # means per cell: over the successful episodes (paper VI-C) or over the episodes that define them
 SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")
-TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped")
+TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped", "overspeed", "excess_speed")
 CELL_FIELDS = (
     *CELL_KEYS, "trials", *OUTCOMES, *SUCCESS_METRICS,
     *(f for key in TRIAL_METRICS for f in (key, f"{key}_n")),
@@ -335,8 +335,8 @@ def pooled(cells: list[dict[str, Any]]) -> dict[str, Any]:
         total[outcome] = sum(c[outcome] for c in cells)
     for metric in SUCCESS_METRICS:
         total[metric] = _weighted([(c[metric], c["success"]) for c in cells])
-    for metric in TRIAL_METRICS:
-        total[metric] = _weighted([(c[metric], c[f"{metric}_n"]) for c in cells])
+    for metric in TRIAL_METRICS:  # a metric newer than a cells.csv is missing from it
+        total[metric] = _weighted([(c.get(metric), c.get(f"{metric}_n", 0)) for c in cells])
     return total
 
 
@@ -463,6 +463,86 @@ def go1_table(cells: list[dict[str, Any]]) -> list[str]:
         "Goal seekers' cells are success / collision / timeout / fall counts, the operator's (HMN) "
         "collision / fall; n counts episodes, pooled over the difficulties; the collision rate with its "
         "95 % Wilson interval.",
+    ]
+    return lines
+
+
+def _limit_label(settings: dict[str, Any]) -> str:
+    limit = settings.get("speed_limit")
+    return "whole box" if limit is None else f"{limit['share']:g} x nominal, floor {limit['floor']:g} m/s"
+
+
+def speed_limit_table(robot: str, runs: tuple[str, ...] = ("off", "on")) -> list[str]:
+    """OCR under each speed-limit setting (``docs/results/speed-limit/<robot>-<run>``), per controller:
+    its outcome rates, v_bar and the fraction of active steps faster than asked."""
+    folder = RESULTS / "speed-limit"
+    settings = {run: _read_json(folder / f"{robot}-{run}" / "settings.json") for run in runs}
+    cells = {
+        run: [c for c in read_cells(folder / f"{robot}-{run}" / "cells.csv") if c["filter"] == "ocr"]
+        for run in runs
+    }
+    lines = [
+        "| controller | QP's forward speed | n | success | collision | v_bar (m/s) | faster than asked |",
+        "| --- " * 7 + "|",
+    ]
+    for planner in (*GOAL_PLANNERS, *OPERATOR_PLANNERS):
+        for policy in sorted({c["policy"] for run in runs for c in cells[run]}):
+            for run in runs:
+                t = pooled([c for c in cells[run] if (c["planner"], c["policy"]) == (planner, policy)])
+                if not t["trials"]:
+                    continue
+                goal = planner in GOAL_PLANNERS
+                success = rate(t["success"], t["trials"]) if goal else "-"
+                lines.append(
+                    f"| {planner}/{policy} | {_limit_label(settings[run])} | {t['trials']} | "
+                    f"{success} | {rate(t['collision'], t['trials'])} | "
+                    f"{_number(t['v_bar']) if goal else '-'} | {_number(t['overspeed'], 3)} |"
+                )
+    lines += [
+        "",
+        "OCR, the deployed filter, on the same scenes under each setting of the QP's upper forward speed: "
+        "the whole box (eq. 16 as published) or at most the nominal's, never under the floor. n counts "
+        "episodes, pooled over the difficulties; rates with 95 % Wilson intervals; v_bar over the "
+        "successful episodes; faster than asked: the share of the active steps whose forward speed exceeds "
+        "the nominal's by more than 1 mm/s (the floor allows up to its speed), averaged over the episodes. "
+        "HMN has no goal: collisions only.",
+    ]
+    for run in runs:
+        lines += ["", provenance_line(f"speed-limit/{robot}-{run}")]
+    return lines
+
+
+def speed_limit_filters() -> list[str]:
+    """Every filter that runs the QP, pooled per controller: Table III's rates (``docs/results/disc``)
+    beside those with the speed limit (``docs/results/speed-limit/disc-on``)."""
+    off, on = (
+        read_cells(RESULTS / "disc" / "cells.csv"),
+        read_cells(RESULTS / "speed-limit" / "disc-on" / "cells.csv"),
+    )
+    lines = ["| controller | filter | n | success: off | on | collision: off | on |", "| --- " * 7 + "|"]
+    for planner in (*GOAL_PLANNERS, *OPERATOR_PLANNERS):
+        for name_ in ("ocr", "ocr_no_de", "ocr_no_cal", "oracle", "oracle_fixed"):
+            a, b = (
+                pooled([c for c in cells if (c["planner"], c["filter"]) == (planner, name_)])
+                for cells in (off, on)
+            )
+            if not a["trials"] or not b["trials"]:
+                continue
+            success = (
+                f"{rate(a['success'], a['trials'])} | {rate(b['success'], b['trials'])}"
+                if planner in GOAL_PLANNERS
+                else "- | -"
+            )
+            lines.append(
+                f"| {planner} | {FILTER_NAMES[name_]} | {b['trials']} | {success} | "
+                f"{rate(a['collision'], a['trials'])} | {rate(b['collision'], b['trials'])} |"
+            )
+    lines += [
+        "",
+        "Pooled over the policies and difficulties; n counts episodes; rates with 95 % Wilson intervals. "
+        "Off: Table III (`docs/results/disc/`), on: the same benchmark with the speed limit.",
+        "",
+        provenance_line("speed-limit/disc-on"),
     ]
     return lines
 
@@ -646,6 +726,9 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "table-iii-disc": rendered(table_iii, "disc"),
     "table-iii-disc-hmn": rendered(operator_table, "disc"),
     "go1": rendered(go1_table, "go1"),
+    "speed-limit-disc": lambda: "\n".join(speed_limit_table("disc", ("off", "on", "floor"))),
+    "speed-limit-go1": lambda: "\n".join(speed_limit_table("go1")),
+    "speed-limit-filters": lambda: "\n".join(speed_limit_filters()),
     "performance": render_performance,
 }
 
@@ -777,7 +860,7 @@ def main(argv: list[str] | None = None) -> int:
     common.add_argument("--commit", help="the commit the run was made at (default: HEAD)")
     common.add_argument("--onnx", type=Path, default=ROOT / "artifacts" / "export" / "ocr_vn.onnx")
     bench = commands.add_parser("collect-benchmark", parents=[common], help="a sim.benchmark folder")
-    bench.add_argument("name", help="the results folder: disc, go1")
+    bench.add_argument("name", help="the results folder: disc, go1, speed-limit/disc-on, ...")
     bench.add_argument("folder", type=Path)
     calibration = commands.add_parser("collect-calibration", parents=[common], help="a calibration folder")
     calibration.add_argument("folder", type=Path)

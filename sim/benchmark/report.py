@@ -41,9 +41,16 @@ def _label(name: str, delta: float | None) -> str:
     return name if delta is None else f"{name} (delta {delta:.2f})"
 
 
+def _speed_limit(limit: dict[str, float] | None) -> str:
+    if limit is None:
+        return "none (the QP may use the whole box)"
+    return f"at most {limit['share']:g} x the nominal's forward speed, never under {limit['floor']:g} m/s"
+
+
 def tables(summary: list[dict[str, Any]], difficulties: list[str]) -> list[str]:
     """Markdown per difficulty: the goal-seeking controllers' table (rates with 95 % Wilson
-    intervals, stalls, v_bar, r_bar, q_bar, the clipped-bound fraction), then HMN's."""
+    intervals, stalls, v_bar, r_bar, q_bar, the clipped-bound fraction, the faster-than-asked
+    fraction), then HMN's."""
     falls = any(e["fall"] > 0 for e in summary)
     lines = []
     for difficulty in difficulties:
@@ -57,8 +64,8 @@ def tables(summary: list[dict[str, Any]], difficulties: list[str]) -> list[str]:
             fall = " fall |" if falls else ""
             lines += [
                 f"| controller | filter | delta (m) | success | collision | timeout |{fall} stall | "
-                "v_bar (m/s) | r_bar | q_bar (m) | bound clipped |",
-                "| --- " * (11 + falls) + "|",
+                "v_bar (m/s) | r_bar | q_bar (m) | bound clipped | faster than asked | excess (m/s) |",
+                "| --- " * (13 + falls) + "|",
             ]
             for e in goal:
                 fall = f" {_percent(e, 'fall')} |" if falls else ""
@@ -67,20 +74,22 @@ def tables(summary: list[dict[str, Any]], difficulties: list[str]) -> list[str]:
                     f"{_percent(e, 'success')} | {_percent(e, 'collision')} | "
                     f"{_percent(e, 'timeout')} |{fall} "
                     f"{_number(e['stall'])} | {_number(e['v_bar'])} | {_number(e['r_bar'])} | "
-                    f"{_number(e['q_bar'])} | {_number(e['clipped'])} |"
+                    f"{_number(e['q_bar'])} | {_number(e['clipped'])} | {_number(e.get('overspeed'))} | "
+                    f"{_number(e.get('excess_speed'))} |"
                 )
             lines.append("")
         if operator:
             lines += [
                 "| operator | filter | delta (m) | collision | first intervention (s) | "
-                "mean ‖u - u_nom‖ when active | r_bar | bound clipped |",
-                "| --- " * 8 + "|",
+                "mean ‖u - u_nom‖ when active | r_bar | bound clipped | faster than asked | excess (m/s) |",
+                "| --- " * 10 + "|",
             ]
             for e in operator:
                 lines.append(
                     f"| {e['planner']}/{e['policy']} | {e['filter']} | {_number(e['delta'])} | "
                     f"{_percent(e, 'collision')} | {_number(e['first_intervention'])} | "
-                    f"{_number(e['deviation'])} | {_number(e['r_bar'])} | {_number(e['clipped'])} |"
+                    f"{_number(e['deviation'])} | {_number(e['r_bar'])} | {_number(e['clipped'])} | "
+                    f"{_number(e.get('overspeed'))} | {_number(e.get('excess_speed'))} |"
                 )
             lines.append("")
     return lines
@@ -255,7 +264,10 @@ def write_report(out: Path) -> None:
         "and filter runs on the same scenes. Rates with 95 % Wilson intervals; v_bar, r_bar and q_bar "
         "(each trial's minimum clearance) over successful trials; stall: the fraction of time slower "
         "than 0.05 m/s while the nominal asks more than 0.5 m/s; bound clipped: the fraction of steps "
-        "whose estimated disturbance bound was clipped to the trained range.",
+        "whose estimated disturbance bound was clipped to the trained range; faster than asked: the "
+        "fraction of the active steps whose forward speed exceeds the nominal's; excess: the most it "
+        "exceeded it in a trial, averaged over the trials. Speed limit: "
+        f"{_speed_limit(settings.get('speed_limit'))}.",
         "",
         *tables(summary, present),
         "## Success and collision rates",

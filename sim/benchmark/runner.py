@@ -58,7 +58,7 @@ log = logging.getLogger(__name__)
 SINGLE_THREADED_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")  # paper VI-C: over the successful trials
 # over every trial that has one
-TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped", "overspeed")
+TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped", "overspeed", "excess_speed")
 
 
 def _row(difficulty: str, trial: int, spec: EpisodeSpec, result: EpisodeResult) -> dict[str, Any]:

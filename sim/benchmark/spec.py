@@ -24,8 +24,8 @@ from sim.robots import POLICIES
 from sim.types import EpisodeSpec
 
 # bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator;
-# 3: overspeed, the speed limit among the stored settings)
-ROW_FORMAT = 3
+# 3: overspeed, the speed limit among the stored settings; 4: excess_speed)
+ROW_FORMAT = 4
 ENGINES = ("lockstep", "serial")
 
 
@@ -178,13 +178,16 @@ class BenchmarkSpec:
 
 
 def speed_limit_of(node: Mapping[str, Any]) -> SpeedLimit | None:
-    """The ``SpeedLimit`` of a config's ``filter`` node (its ``speed_limit``: share and floor, or
-    null for none), its keys checked."""
+    """The ``SpeedLimit`` of a config's ``filter`` node (its ``speed_limit``: enabled, share and
+    floor), its keys checked; None where it is absent, null or not enabled."""
     values = node.get("speed_limit")
     if values is None:
         return None
     values = dict(OmegaConf.to_container(values) if OmegaConf.is_config(values) else values)
-    unknown = sorted(set(values) - {"share", "floor"})
+    unknown = sorted(set(values) - {"enabled", "share", "floor"})
     if unknown:
-        raise ValueError(f"filter.speed_limit: unknown keys {unknown}; expected share and floor (or null)")
-    return SpeedLimit(**values)
+        raise ValueError(f"filter.speed_limit: unknown keys {unknown}; expected enabled, share and floor")
+    enabled = values.pop("enabled", True)
+    if not isinstance(enabled, bool):
+        raise ValueError(f"filter.speed_limit.enabled must be true or false, got {enabled!r}")
+    return SpeedLimit(**values) if enabled else None
