@@ -3,24 +3,33 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+# pip's constraints file: the exact versions of the full install; LOCK=/dev/null resolves afresh
+LOCK ?= requirements.lock
 ARTIFACTS ?= artifacts
 
 .DEFAULT_GOAL := help
-.PHONY: help install data train calibrate export sim test test-full bench lint docs results results-check clean
+.PHONY: help install lock data train calibrate export sim test test-full bench lint docs results results-check clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# the CPU build of torch first, so nothing below pulls a CUDA build
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[dev,log,bench,robot,docs]"
-	$(PY) -m pip install --quiet --no-deps playground==0.2.0
+	# the CPU build of torch first, so nothing below pulls a CUDA build; the same pin as the train
+	# extra in pyproject.toml (tests/test_packaging.py checks that they agree)
+	$(PY) -m pip install --quiet -c $(LOCK) torch==2.13.0
+	$(PY) -m pip install --quiet -c $(LOCK) -e ".[all]"
+	$(PY) -m pip install --quiet -c $(LOCK) --no-deps playground==0.2.0
 	touch $(STAMP)
 
-install: $(STAMP) ## create .venv with torch (CPU) and the project with its dev and docs extras
+install: $(STAMP) ## create .venv: torch (CPU), then the project with every extra, at requirements.lock's versions
+
+lock: $(STAMP) ## rewrite requirements.lock from the versions installed in .venv
+	{ sed -n '/^#/p' requirements.lock; \
+	  $(PY) -m pip freeze --exclude-editable | sed 's/+[^+]*$$//'; } > requirements.lock.new
+	mv requirements.lock.new requirements.lock
+	touch $(STAMP)  # .venv is what the new lock pins
 
 data: $(STAMP) ## generate the default grid store under $(ARTIFACTS)/grids (resumable)
 	$(PY) -m data.generate paths.artifacts=$(ARTIFACTS)
@@ -58,7 +67,7 @@ lint: $(STAMP) ## ruff check and format check
 
 docs: $(STAMP) ## regenerate docs/configuration.md from conf/ and build the site into docs/_build/html (-W)
 	@$(PY) -c "import sphinx, myst_parser, furo, sphinx_autodoc_typehints" 2>/dev/null \
-		|| $(PY) -m pip install --quiet -e ".[docs]"
+		|| $(PY) -m pip install --quiet -c $(LOCK) -e ".[docs]"
 	$(PY) docs/scripts/gen_config.py
 	# -E: read every page afresh, so a warning of a page that did not change still fails the build
 	$(PY) -m sphinx -E -W --keep-going -n -b html docs docs/_build/html
