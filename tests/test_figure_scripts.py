@@ -26,7 +26,7 @@ SCRIPTS = ROOT / "docs" / "scripts"
 NOT_FIGURES = {"results.py", "gen_config.py", "table_iii.py"}
 TESTED = {
     "boundary_error.py", "delta_sweep.py", "go1_deadlock.py", "go1_state_estimate.py", "lead.py",
-    "thin_obstacles.py",
+    "speed_limit_wall.py", "thin_obstacles.py",
 }  # fmt: skip
 FLOAT = r"[-+]?\d+\.\d+"
 HAS_GO1 = importlib.util.find_spec("mujoco_playground") is not None  # located, never imported here
@@ -169,3 +169,15 @@ def test_lead_draws_a_row_per_case(smoke_model: Path, tmp_path: Path, capsys) ->
         assert re.search(rf"^{case} lead [\d.]+ s: \w+ at {FLOAT} s$", out, re.M), out
     image = check_png(figure, least=(300 * len(cases), 900))
     assert (image.shape[0] > image.shape[1] / 2) == (len(cases) == 2)  # a row of panels per case
+
+
+def test_speed_limit_wall_prints_each_wall_and_setting(smoke_model: Path, capsys) -> None:
+    script("speed_limit_wall").main(["--onnx", str(smoke_model), "--walls", "1.0"])
+    out = capsys.readouterr().out
+    assert re.search(
+        rf"^wall at 1 m, whole box: \d+ of 100 steps with v > 0.1 m/s, largest v {FLOAT} m/s$", out, re.M
+    )
+    limited = re.search(
+        r"^wall at 1 m, speed limit 1 x nominal, floor 0.2 m/s: .* largest v (\S+) m/s$", out, re.M
+    )
+    assert limited and float(limited.group(1)) <= 0.2, out  # the cap holds in the closed loop

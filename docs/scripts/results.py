@@ -482,8 +482,9 @@ def speed_limit_table(robot: str, runs: tuple[str, ...] = ("off", "on")) -> list
         for run in runs
     }
     lines = [
-        "| controller | QP's forward speed | n | success | collision | v_bar (m/s) | faster than asked |",
-        "| --- " * 7 + "|",
+        "| controller | QP's forward speed | n | success | collision | v_bar (m/s) | faster than asked "
+        "| excess (m/s) |",
+        "| --- " * 8 + "|",
     ]
     for planner in (*GOAL_PLANNERS, *OPERATOR_PLANNERS):
         for policy in sorted({c["policy"] for run in runs for c in cells[run]}):
@@ -496,7 +497,8 @@ def speed_limit_table(robot: str, runs: tuple[str, ...] = ("off", "on")) -> list
                 lines.append(
                     f"| {planner}/{policy} | {_limit_label(settings[run])} | {t['trials']} | "
                     f"{success} | {rate(t['collision'], t['trials'])} | "
-                    f"{_number(t['v_bar']) if goal else '-'} | {_number(t['overspeed'], 3)} |"
+                    f"{_number(t['v_bar']) if goal else '-'} | {_number(t['overspeed'], 3)} | "
+                    f"{_number(t['excess_speed'])} |"
                 )
     lines += [
         "",
@@ -504,7 +506,8 @@ def speed_limit_table(robot: str, runs: tuple[str, ...] = ("off", "on")) -> list
         "the whole box (eq. 16 as published) or at most the nominal's, never under the floor. n counts "
         "episodes, pooled over the difficulties; rates with 95 % Wilson intervals; v_bar over the "
         "successful episodes; faster than asked: the share of the active steps whose forward speed exceeds "
-        "the nominal's by more than 1 mm/s (the floor allows up to its speed), averaged over the episodes. "
+        "the nominal's by more than 1 mm/s (the floor allows up to its speed), averaged over the episodes; "
+        "excess: the most an episode's forward speed exceeded the nominal's, averaged over the episodes. "
         "HMN has no goal: collisions only.",
     ]
     for run in runs:
@@ -514,10 +517,10 @@ def speed_limit_table(robot: str, runs: tuple[str, ...] = ("off", "on")) -> list
 
 def speed_limit_filters() -> list[str]:
     """Every filter that runs the QP, pooled per controller: Table III's rates (``docs/results/disc``)
-    beside those with the speed limit (``docs/results/speed-limit/disc-on``)."""
+    beside those with the speed limit (``docs/results/speed-limit/disc-all-on``)."""
     off, on = (
         read_cells(RESULTS / "disc" / "cells.csv"),
-        read_cells(RESULTS / "speed-limit" / "disc-on" / "cells.csv"),
+        read_cells(RESULTS / "speed-limit" / "disc-all-on" / "cells.csv"),
     )
     lines = ["| controller | filter | n | success: off | on | collision: off | on |", "| --- " * 7 + "|"]
     for planner in (*GOAL_PLANNERS, *OPERATOR_PLANNERS):
@@ -542,7 +545,7 @@ def speed_limit_filters() -> list[str]:
         "Pooled over the policies and difficulties; n counts episodes; rates with 95 % Wilson intervals. "
         "Off: Table III (`docs/results/disc/`), on: the same benchmark with the speed limit.",
         "",
-        provenance_line("speed-limit/disc-on"),
+        provenance_line("speed-limit/disc-all-on"),
     ]
     return lines
 
