@@ -53,7 +53,7 @@ sim: $(STAMP) ## the MuJoCo benchmark of the exported filter (paper Table III), 
 	$(PY) -m sim.benchmark paths.artifacts=$(ARTIFACTS)
 
 test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
-	$(PY) -m pytest -m "not slow" -q
+	$(PY) -m pytest -m "not slow" -q --durations=20
 
 test-full: $(STAMP) ## every test, the slow ones included
 	$(PY) -m pytest -q
