@@ -36,9 +36,9 @@ from calibration.statistics import (
 from data.failure import signed_distance
 from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
 from data.store import MANIFEST, GridStore, manifest_differences
-from ocr_vn.checkpoint import TrainedNetwork, file_sha256, load_network
+from ocr_vn.checkpoint import TrainedNetwork, load_network
 from ocr_vn.spec import SCORES, CalibrationSpec
-from ocr_vn.utils import atomic_write_text, check_integer
+from ocr_vn.utils import atomic_write_text, check_integer, file_sha256
 
 log = logging.getLogger(__name__)
 # how the calibration's origins are placed: name -> share of origins near obstacles

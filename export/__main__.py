@@ -17,10 +17,10 @@ from data.pairs import GridCache, PairSampler, SamplingSpec
 from data.store import GridStore
 from export.checks import Tolerances, check_export
 from export.graph import export_onnx, seal
-from ocr_vn.checkpoint import TrainedNetwork, file_sha256, load_network
+from ocr_vn.checkpoint import TrainedNetwork, load_network
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import CalibrationSpec, DeploymentSpec
-from ocr_vn.utils import atomic_write
+from ocr_vn.utils import atomic_write, file_sha256
 
 log = logging.getLogger(__name__)
 BEARINGS = "heading + linspace(-pi, pi, num_rays, endpoint=False), counter-clockwise, rad"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -10,15 +9,7 @@ import torch
 
 from ocr_vn.siren import OCRValueNetwork
 from ocr_vn.spec import DeploymentSpec
-
-
-def file_sha256(path: Path | str) -> str:
-    """SHA-256 of a file's bytes, read in chunks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+from ocr_vn.utils import file_sha256
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from sim.benchmark.conditions import trial_condition
 from sim.benchmark.replay import SEVERITY, replay
 from sim.benchmark.report import plot_rates
 from sim.benchmark.results import read_trajectories
-from sim.benchmark.runner import aggregate, benchmark
+from sim.benchmark.runner import aggregate, benchmark, check_settings
 from sim.benchmark.spec import BenchmarkSpec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -456,3 +456,24 @@ def test_the_benchmark_solves_grids_on_single_threaded_xla_unless_the_user_chose
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true")  # the user's threading stays
     runner.single_threaded_xla()
     assert runner.os.environ["XLA_FLAGS"] == "--xla_cpu_multi_thread_eigen=true"
+
+
+def test_a_folder_refuses_a_retrained_model_and_names_what_differs(
+    exported_smoke: Path, tmp_path: Path
+) -> None:
+    """A model retrained into the same path must not be mixed with the old one's trials."""
+    model = tmp_path / "ocr_vn.onnx"
+    model.write_bytes((exported_smoke / "export" / "ocr_vn.onnx").read_bytes())
+    out = tmp_path / "folder"
+    out.mkdir()
+    spec = BenchmarkSpec(onnx=str(model), output_dir=str(out), filters=("ocr",))
+    check_settings(out, spec)  # the first run stores its settings
+    check_settings(out, spec)  # the same model and settings resume
+    before = json.loads((out / "settings.json").read_text())["model_sha256"]
+    model.write_bytes(model.read_bytes() + b"\0")  # another file at the same path
+    with pytest.raises(ValueError, match=rf"model_sha256: '{before}' there, '[0-9a-f]{{64}}' now"):
+        check_settings(out, spec)
+    with pytest.raises(ValueError, match=r"timeout: 60.0 there, 5.0 now"):
+        check_settings(
+            out, BenchmarkSpec(onnx=str(model), output_dir=str(out), filters=("ocr",), timeout=5.0)
+        )

@@ -30,7 +30,8 @@ from data.failure import signed_distance
 from data.geometry import from_origin_frame, render_scan
 from data.pairs import SamplingSpec
 from data.store import GridStore
-from ocr_vn.checkpoint import file_sha256, load_network
+from ocr_vn.checkpoint import load_network
+from ocr_vn.utils import file_sha256
 
 
 def exact_outlier_count(n: int, eps: float, beta: float) -> int | None:

@@ -149,8 +149,8 @@ def versions() -> dict[str, str]:
 
 def model_facts(onnx: Path) -> dict[str, Any]:
     """The exported model's sha256, deployed delta and calibration, and training precision."""
-    from ocr_vn.checkpoint import file_sha256
     from ocr_vn.runtime import ValueFunction
+    from ocr_vn.utils import file_sha256
 
     value_function = ValueFunction.load(onnx)
     calibration = value_function.spec.calibration

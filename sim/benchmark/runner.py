@@ -261,8 +261,9 @@ def check_settings(out: Path, settings: BenchmarkSpec) -> None:
         previous = json.loads(path.read_text())
         differences = sorted(k for k in stored.keys() | previous.keys() if previous.get(k) != stored.get(k))
         if differences:
+            named = "; ".join(f"{k}: {previous.get(k)!r} there, {stored.get(k)!r} now" for k in differences)
             raise ValueError(
-                f"{out} holds trials run with other settings ({differences}); use another output_dir"
+                f"{out} holds trials run with other settings ({named}); use another benchmark.output_dir"
             )
     else:
         atomic_write_text(path, json.dumps(stored, indent=2))

@@ -16,7 +16,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
-from ocr_vn.utils import check_integer
+from ocr_vn.utils import check_integer, file_sha256
 from sim.benchmark.conditions import DIFFICULTIES, Condition
 from sim.filters import FILTERS, filter_kind
 from sim.planners import PLANNERS
@@ -145,13 +145,17 @@ class BenchmarkSpec:
         return any(filter_kind(name).needs_model for name in self.filters)
 
     def stored(self) -> dict[str, Any]:
-        """What the trials of one output folder must agree on (JSON-ready)."""
+        """What the trials of one output folder must agree on (JSON-ready): the settings that change
+        a trajectory and the model's sha256 (None where no filter reads it, or no file is there), so
+        a model retrained into the same path is not mixed with the old one's trials."""
         values = asdict(self)
+        model = Path(self.onnx)
         keys = ("seed", "timeout", "planners", "policies", "filters", "onnx", "deltas", "objective")
         return {
             "row_format": ROW_FORMAT,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
             "speed_limit": values["speed_limit"],
+            "model_sha256": file_sha256(model) if self.needs_model and model.is_file() else None,
         }
 
     def scenes(self) -> list[tuple[str, int]]:
