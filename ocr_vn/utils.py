@@ -82,15 +82,15 @@ def atomic_write_bytes(path: Path | str, payload: bytes) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_bytes(payload))
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial rate ((0, 1) for no trials)."""
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate, scipy's ((0, 1) for no trials)."""
     if trials == 0:
         return (0.0, 1.0)
-    p = successes / trials
-    denominator = 1 + z**2 / trials
-    center = (p + z**2 / (2 * trials)) / denominator
-    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denominator
-    return (max(0.0, center - half), min(1.0, center + half))
+    # imported here: the robot runtime imports this module and has no scipy
+    from scipy.stats import binomtest
+
+    interval = binomtest(successes, trials).proportion_ci(confidence, method="wilson")
+    return (float(interval.low), float(interval.high))
 
 
 def flatten(values: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
