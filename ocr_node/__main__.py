@@ -19,6 +19,7 @@ import lcm
 from ocr_node.loop import Channels, NodeLoop
 from ocr_node.node import CONTROL_RATE, Limits, SafetyNode
 from ocr_vn.runtime import MODES, OBJECTIVES, MetadataError, SpeedLimit, ValueFunction
+from ocr_vn.runtime.profiles import PROFILES, robot_profile
 from ocr_vn.spec import ControlBox
 
 log = logging.getLogger("ocr_node")
@@ -32,13 +33,19 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objective", choices=OBJECTIVES, default="paper")
     parser.add_argument("--delta", type=float, help="m, overrides the calibrated level")
     parser.add_argument(
-        "--box", type=float, nargs=4, metavar=("V_MIN", "V_MAX", "W_MIN", "W_MAX"),
-        help="the twists the robot tracks (m/s, rad/s), inside the model's; default the model's",
+        "--profile", choices=sorted(PROFILES),
+        help="the box and lead of a low-level policy as the benchmark ran it (ocr_vn.runtime.profiles); "
+        "--box and --lead override it",
     )  # fmt: skip
     parser.add_argument(
-        "--lead", type=float, default=0.0,
+        "--box", type=float, nargs=4, metavar=("V_MIN", "V_MAX", "W_MIN", "W_MAX"),
+        help="the twists the robot tracks (m/s, rad/s), inside the model's; default the profile's, "
+        "else the model's",
+    )  # fmt: skip
+    parser.add_argument(
+        "--lead", type=float,
         help="s, how far ahead the filter queries the value: about how late the robot follows a "
-        "new command (0.5 for the simulated Go1's trots)",
+        "new command; default the profile's, else 0",
     )  # fmt: skip
     parser.add_argument(
         "--speed-limit", type=float, nargs=2, metavar=("SHARE", "FLOOR"),
@@ -63,11 +70,15 @@ def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
         sys.exit(f"--rate must be positive (Hz), got {args.rate}")
     try:
         value_function = ValueFunction.load(args.model)
-        box = None if args.box is None else ControlBox(v=tuple(args.box[:2]), w=tuple(args.box[2:]))
+        profile = None if args.profile is None else robot_profile(args.profile)
+        box = None if profile is None else profile.box
+        if args.box is not None:
+            box = ControlBox(v=tuple(args.box[:2]), w=tuple(args.box[2:]))
+        lead = args.lead if args.lead is not None else (0.0 if profile is None else profile.lead)
         limits = Limits(args.max_scan_age, args.max_pose_age, args.max_nominal_age, args.max_future_age)
         speed_limit = None if args.speed_limit is None else SpeedLimit(*args.speed_limit)
         node = SafetyNode.from_model(
-            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits, args.lead,
+            value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits, lead,
             speed_limit,
         )  # fmt: skip
     except (FileNotFoundError, MetadataError, ValueError) as err:

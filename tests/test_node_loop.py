@@ -17,6 +17,8 @@ from ocr_node.loop import Channels, NodeLoop, stamp_problem
 from ocr_node.node import Limits, SafetyNode
 from ocr_node.ocr_lcm import status_t, twist_t
 from ocr_vn.runtime import SpeedLimit, ValueFunction
+from ocr_vn.runtime.profiles import PROFILES
+from ocr_vn.spec import ControlBox
 
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 20_000  # us
@@ -216,6 +218,28 @@ def test_the_speed_limit_is_an_option_checked_before_the_node_runs(smoke_model: 
     assert speed_limit("--speed-limit", "0.5", "0.1") == SpeedLimit(share=0.5, floor=0.1)
     with pytest.raises(SystemExit, match="ocr_node: speed limit share must be >= 0, got -1.0"):
         speed_limit("--speed-limit", "-1", "0")
+
+
+def test_a_profile_gives_the_node_the_box_and_lead_the_benchmark_ran_with(smoke_model: Path) -> None:
+    """``--profile NAME`` is the simulator's policy NAME as the filter sees it; flags override it."""
+    from sim.robots import POLICIES
+
+    parser = argparse.ArgumentParser()
+    add_node_arguments(parser)
+
+    def node(*options: str) -> SafetyNode:
+        return node_of(parser.parse_args(["--model", str(smoke_model), *options]))[0]
+
+    for name, profile in PROFILES.items():
+        policy = POLICIES[name]
+        assert (profile.box, profile.lead) == (policy.box, policy.lead), name
+        built = node("--profile", name)
+        assert built.box == (policy.box or built.filter.value_function.spec.control)
+        assert (built.filter.lead.steps if built.filter.lead else 0) == round(policy.lead / 0.02), name
+    assert POLICIES["go1_true_state"].box == PROFILES["go1"].box  # the same trot on the true state
+    overridden = node("--profile", "go1", "--lead", "0", "--box", "0", "0.5", "-1", "1")
+    assert overridden.filter.lead is None and overridden.box == ControlBox(v=(0.0, 0.5), w=(-1.0, 1.0))
+    assert node().filter.lead is None  # no profile: no lead, the model's box
 
 
 EPOCH = 1_750_000_000_000_000  # us, a robot's wall clock in 2025

@@ -15,6 +15,7 @@ from functools import partial
 
 import numpy as np
 
+from ocr_vn.runtime.profiles import robot_profile
 from ocr_vn.spec import ControlBox
 from sim.arena import SceneSpec
 from sim.robots import disc
@@ -64,39 +65,35 @@ class PolicyKind:
         )  # fmt: skip
 
 
-# `smooth` follows its commands through a 0.25 s first-order lag, `agile` at once: the filter reads
-# the value 0.2 s ahead for `smooth` (chosen on disc scenes 0-39 among 0.1, 0.2 and 0.4 s;
-# docs/decisions/lead.md, the disc's lead table)
-DISC_LEADS = {"agile": 0.0, "smooth": 0.2}  # s
-
-
 def _disc_tracker(name: str) -> PolicyKind:
     def controller(scene: disc.DiscScene, control_period: float) -> disc.Tracker:
         return disc.Tracker(scene, name, control_period)
 
+    profile = robot_profile(name)  # the box and lead the robot node reads too
     return PolicyKind(
-        disc.DiscScene.build, controller, None, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT,
-        lead=DISC_LEADS[name],
+        disc.DiscScene.build, controller, profile.box, disc.DISC_HEIGHT, disc.LIDAR_HEIGHT,
+        lead=profile.lead,
     )  # fmt: skip
 
 
-# the trots answer a reversed command about half a second late (their command shaping's rate limits,
-# the trunk's yaw lag; docs/decisions/lead.md): the filter reads the value that far ahead
-GO1_LEAD = 0.5  # s
-
-
-def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None) -> PolicyKind:
-    """The Go1 driven by the trot of ``gait``, planned and filtered within the box that gait tracks,
-    on the state its IMU and legs estimate with ``sensors`` (None: the simulator's true state)."""
+def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None, profile: str) -> PolicyKind:
+    """The Go1 driven by the trot of ``gait``, planned and filtered with the box and lead of the robot
+    profile ``profile`` (the box that gait tracks), on the state its IMU and legs estimate with
+    ``sensors`` (None: the simulator's true state)."""
     controller = partial(Go1Controller, gait=gait, sensors=sensors)
+    kind = robot_profile(profile)
+    if kind.box != tracked_box(gait):
+        raise ValueError(
+            f"robot profile {profile!r} has box {kind.box}, but its trot tracks {tracked_box(gait)}"
+        )
     return PolicyKind(
         go1.Go1Scene.build,
         controller,
-        tracked_box(gait),
+        kind.box,
         go1.OBSTACLE_HEIGHT,
         go1.LIDAR_HEIGHT,
         articulated=True,
-        lead=GO1_LEAD,
+        lead=kind.lead,
     )
 
 
@@ -105,9 +102,9 @@ POLICIES: dict[str, PolicyKind] = {
     # the legged robot: its MuJoCo Playground model needs `pip install --no-deps playground==0.2.0`;
     # two trots of one controller with different tracking characters (sim.robots.go1.trot), each on
     # the state its IMU and legs estimate (sim.robots.go1.state); go1_true_state reads the simulator's
-    "go1": _go1_trot(TROT, SensorSpec()),
-    "go1_slow": _go1_trot(SLOW_TROT, SensorSpec()),
-    "go1_true_state": _go1_trot(TROT, sensors=None),
+    "go1": _go1_trot(TROT, SensorSpec(), "go1"),
+    "go1_slow": _go1_trot(SLOW_TROT, SensorSpec(), "go1_slow"),
+    "go1_true_state": _go1_trot(TROT, None, "go1"),
 }
 
 
