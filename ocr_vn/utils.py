@@ -1,4 +1,5 @@
-"""Small helpers shared by every stage and the robot-side runtime (standard library and numpy only)."""
+"""Small helpers shared by every stage and the robot-side runtime (standard library and numpy;
+``wilson_interval`` imports scipy when called, which the robot never does)."""
 
 from __future__ import annotations
 

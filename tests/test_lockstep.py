@@ -2,8 +2,8 @@
 
 One lockstep batch mixes scenes, planners, policies and every filter, with episodes that collide
 early and drop out while others run on; each result must equal its serial run in outcome,
-duration, every step array and every filter record. Equality is exact (tolerance 0, which
-implies the issue's 1e-9): the batched paths run each row through the same floating-point
+duration, every step array and every filter record. Equality is exact (tolerance 0, stricter
+than any 1e-9 tolerance): the batched paths run each row through the same floating-point
 operations, and the network's queries are batch-invariant (``ValueFunction.packet``).
 """
 
