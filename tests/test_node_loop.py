@@ -223,6 +223,7 @@ def test_the_speed_limit_is_an_option_checked_before_the_node_runs(smoke_model: 
 def test_a_profile_gives_the_node_the_box_and_lead_the_benchmark_ran_with(smoke_model: Path) -> None:
     """``--profile NAME`` is the simulator's policy NAME as the filter sees it; flags override it."""
     from sim.robots import POLICIES
+    from sim.robots.go1.trot import SLOW_TROT, TROT, tracked_box
 
     parser = argparse.ArgumentParser()
     add_node_arguments(parser)
@@ -237,6 +238,8 @@ def test_a_profile_gives_the_node_the_box_and_lead_the_benchmark_ran_with(smoke_
         assert built.box == (policy.box or built.filter.value_function.spec.control)
         assert (built.filter.lead.steps if built.filter.lead else 0) == round(policy.lead / 0.02), name
     assert POLICIES["go1_true_state"].box == PROFILES["go1"].box  # the same trot on the true state
+    # a Go1 profile's box is the box its trot tracks
+    assert (PROFILES["go1"].box, PROFILES["go1_slow"].box) == (tracked_box(TROT), tracked_box(SLOW_TROT))
     overridden = node("--profile", "go1", "--lead", "0", "--box", "0", "0.5", "-1", "1")
     assert overridden.filter.lead is None and overridden.box == ControlBox(v=(0.0, 0.5), w=(-1.0, 1.0))
     assert node().filter.lead is None  # no profile: no lead, the model's box

@@ -21,7 +21,7 @@ from sim.arena import SceneSpec
 from sim.robots import disc
 from sim.robots.go1 import model as go1
 from sim.robots.go1.state import SensorSpec
-from sim.robots.go1.trot import SLOW_TROT, TROT, GaitSpec, Go1Controller, tracked_box
+from sim.robots.go1.trot import SLOW_TROT, TROT, GaitSpec, Go1Controller
 from sim.types import EpisodeSpec, LowLevelPolicy, Scene
 
 
@@ -78,14 +78,10 @@ def _disc_tracker(name: str) -> PolicyKind:
 
 def _go1_trot(gait: GaitSpec, sensors: SensorSpec | None, profile: str) -> PolicyKind:
     """The Go1 driven by the trot of ``gait``, planned and filtered with the box and lead of the robot
-    profile ``profile`` (the box that gait tracks), on the state its IMU and legs estimate with
-    ``sensors`` (None: the simulator's true state)."""
+    profile ``profile`` (the box that gait tracks, ``sim.robots.go1.trot.tracked_box``), on the
+    state its IMU and legs estimate with ``sensors`` (None: the simulator's true state)."""
     controller = partial(Go1Controller, gait=gait, sensors=sensors)
     kind = robot_profile(profile)
-    if kind.box != tracked_box(gait):
-        raise ValueError(
-            f"robot profile {profile!r} has box {kind.box}, but its trot tracks {tracked_box(gait)}"
-        )
     return PolicyKind(
         go1.Go1Scene.build,
         controller,
