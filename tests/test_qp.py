@@ -66,32 +66,12 @@ def test_weighted_batch_matches_quadprog_on_10000_instances(weights) -> None:
     check_against_reference(omega, slack, omega_nom, grad, theta, dbar, weights)
 
 
-def test_weighted_single_robot_path_matches_quadprog_and_the_batch() -> None:
-    weights = (10.0, 1.0)
-    omega_nom, grad, theta, dbar = random_instances(3000, seed=5)
-    results = [
-        solve_filter_qp(*args, LO, HI, SLACK, weights=weights)
-        for args in zip(omega_nom, grad, theta, dbar, strict=True)
-    ]
-    omega = np.array([r[0] for r in results])
-    slack = np.array([float(r[1]) for r in results])
-    check_against_reference(omega, slack, omega_nom, grad, theta, dbar, weights)
-    batch_omega, batch_slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK, weights=weights)
-    np.testing.assert_allclose(omega, batch_omega, atol=1e-12)
-    np.testing.assert_allclose(slack, batch_slack, atol=1e-12)
-
-
 def test_unit_weights_are_the_paper_objective_bit_for_bit() -> None:
     omega_nom, grad, theta, dbar = random_instances(2000, seed=6)
     paper = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI)
     unit = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, weights=(1.0, 1.0))
     np.testing.assert_array_equal(paper[0], unit[0])
     np.testing.assert_array_equal(paper[1], unit[1])
-    for i in range(200):
-        args = (omega_nom[i], grad[i], theta[i], dbar[i], LO, HI)
-        np.testing.assert_array_equal(
-            solve_filter_qp(*args, weights=(1.0, 1.0))[0], solve_filter_qp(*args)[0]
-        )
 
 
 def test_heavier_v_weight_turns_before_it_brakes() -> None:
@@ -105,17 +85,18 @@ def test_heavier_v_weight_turns_before_it_brakes() -> None:
         assert -omega[0] + 0.5 * omega[1] + slack == pytest.approx(0.0, abs=1e-12)  # on the boundary
 
 
-def test_single_robot_path_matches_quadprog() -> None:
-    omega_nom, grad, theta, dbar = random_instances(3000, seed=1)
+@pytest.mark.parametrize("weights", [PAPER, (10.0, 1.0)])
+def test_single_robot_calls_match_quadprog(weights) -> None:
+    """One robot's call (no batch axis, a scalar theta) gives a (2,) twist and a scalar slack."""
+    omega_nom, grad, theta, dbar = random_instances(1000, seed=1)
     results = [
-        solve_filter_qp(*args, LO, HI, SLACK) for args in zip(omega_nom, grad, theta, dbar, strict=True)
+        solve_filter_qp(*args, LO, HI, SLACK, weights=weights)
+        for args in zip(omega_nom, grad, theta, dbar, strict=True)
     ]
+    assert all(r[0].shape == (2,) and np.shape(r[1]) == () for r in results)
     omega = np.array([r[0] for r in results])
     slack = np.array([float(r[1]) for r in results])
-    check_against_reference(omega, slack, omega_nom, grad, theta, dbar)
-    batch_omega, batch_slack = solve_filter_qp(omega_nom, grad, theta, dbar, LO, HI, SLACK)
-    np.testing.assert_allclose(omega, batch_omega, atol=1e-12)
-    np.testing.assert_allclose(slack, batch_slack, atol=1e-12)
+    check_against_reference(omega, slack, omega_nom, grad, theta, dbar, weights)
 
 
 @pytest.mark.parametrize("batched", [False, True])
@@ -196,15 +177,29 @@ def test_tie_break_turns_to_the_given_side_only_when_head_on_and_violating() -> 
     assert fires.all()
 
 
-def test_tie_break_single_robot_path_matches_the_batch() -> None:
+def test_the_tie_break_fires_exactly_where_the_nominal_drives_head_on_into_the_constraint() -> None:
+    """On 5,000 random instances, against the rule written out here in numpy: it fires where the
+    nominal violates the constraint and its planar motion lies within the angle of -(g1, g2) (the
+    few instances within 1e-9 of either boundary may go either way); where it fires v is kept and
+    w becomes side x max(|w_nom|, rate); elsewhere the nominal is unchanged."""
     omega_nom, grad, theta, dbar = random_instances(5000, seed=8)
     side = np.random.default_rng(8).choice([-1, 1], 5000)
-    batch, batch_fires = tie_break_nominal(omega_nom, grad, theta, dbar, side, 0.7, np.pi / 4)
-    assert 100 < batch_fires.sum() < 4900
-    for i in range(5000):
-        one, fires = tie_break_nominal(omega_nom[i], grad[i], theta[i], dbar[i], int(side[i]), 0.7, np.pi / 4)
-        assert bool(fires) == batch_fires[i]
-        np.testing.assert_array_equal(one, batch[i])
+    rate, angle = 0.7, np.pi / 4
+    turned, fires = tie_break_nominal(omega_nom, grad, theta, dbar, side, rate, angle)
+    a0 = grad[:, 0] * np.cos(theta) + grad[:, 1] * np.sin(theta)
+    planar = np.hypot(grad[:, 0], grad[:, 1])
+    c = dbar[:, 0] * planar + dbar[:, 1] * np.abs(grad[:, 2])
+    violation = c - (a0 * omega_nom[:, 0] + grad[:, 2] * omega_nom[:, 1])  # > 0: violated
+    cone = -np.sign(omega_nom[:, 0]) * a0 - np.cos(angle) * planar  # >= 0: head-on enough
+    expected = (violation > 0) & (cone >= 0) & (omega_nom[:, 0] != 0)
+    clear = (np.abs(violation) > 1e-9 * (1 + np.abs(c))) & (np.abs(cone) > 1e-9 * (1 + planar))
+    assert 100 < expected.sum() < 4900 and clear.mean() > 0.99
+    np.testing.assert_array_equal(fires[clear], expected[clear])
+    np.testing.assert_array_equal(turned[:, 0], omega_nom[:, 0])
+    np.testing.assert_array_equal(turned[~fires, 1], omega_nom[~fires, 1])
+    np.testing.assert_array_equal(
+        turned[fires, 1], side[fires] * np.maximum(np.abs(omega_nom[fires, 1]), rate)
+    )
 
 
 def test_tie_break_then_the_qp_escapes_the_head_on_standstill() -> None:

@@ -14,8 +14,10 @@ phi(mu) = a . omega(mu) + s(mu) - c is continuous, piecewise linear and strictly
 (slope a_i b_i summed over the free components, plus 1 / (2 lambda)), with at most four kinks
 (where a component of omega meets a bound), so its root is found in closed form on the segment
 that brackets it. If phi(0) >= 0 the nominal (clipped to the box) is already safe and the slack
-is zero. With unit weights b = a / 2 exactly, so the paper objective's solution is bit for bit
-the one of the unweighted search.
+is zero. One kernel (``solve_halfspace_one``, in plain Python floats: a robot's control loop
+pays no numpy overhead) solves every instance; the array functions apply it row by row, so a
+batch's row is the lone robot's answer. With unit weights b = a / 2 exactly, so the paper
+objective's solution is bit for bit the one of the unweighted search.
 
 Why weights: a minimum-deviation QP picks the safe twist closest to the nominal, and in front of
 an obstacle that is usually braking, which creates stable equilibria on the safe set's boundary
@@ -43,7 +45,7 @@ def solve_filter_qp(
     slack_weight: float = 1e3,
     weights: tuple[float, float] | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The QP's exact solution (eq. 16), vectorised over any leading batch shape.
+    """The QP's exact solution (eq. 16) over any leading batch shape, each row by ``solve_one_robot``.
 
     Args:
         omega_nom: (..., 2) nominal twist (v m/s, w rad/s).
@@ -58,44 +60,32 @@ def solve_filter_qp(
     Returns:
         omega (..., 2) the filtered twist and slack (...) >= 0.
     """
-    if not slack_weight > 0:
-        raise ValueError(f"slack_weight must be positive, got {slack_weight}")
-    k = check_weights(weights)
-    single = _single_robot(omega_nom, grad, theta, dbar)
-    if single is not None:
-        # one robot: plain floats avoid numpy's per-call overhead (a control loop's case)
-        lo, hi = _floats(omega_min), _floats(omega_max)
-        if len(lo) != 2 or len(hi) != 2 or lo[0] > hi[0] or lo[1] > hi[1]:
-            raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
-        (v, w), slack = solve_one_robot(*single, lo, hi, float(slack_weight), k)
-        return np.array([v, w]), np.array(slack)
     omega_nom, grad = np.asarray(omega_nom, dtype=np.float64), np.asarray(grad, dtype=np.float64)
     theta, dbar = np.asarray(theta, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
-    lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
     if omega_nom.shape[-1:] != (2,) or grad.shape[-1:] != (3,) or dbar.shape[-1:] != (2,):
         raise ValueError(
             f"expected omega_nom (..., 2), grad (..., 3), dbar (..., 2); got {omega_nom.shape}, "
             f"{grad.shape}, {dbar.shape}"
         )
-    if lo.shape != (2,) or hi.shape != (2,) or np.any(lo > hi):
-        raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
-    a, c = constraint(grad, theta, dbar)
-    return solve_halfspace_qp(omega_nom, a, c, lo, hi, slack_weight, k)
+    lo, hi, costs = _checked(omega_min, omega_max, slack_weight, weights)
+    shape = np.broadcast_shapes(omega_nom.shape[:-1], grad.shape[:-1], theta.shape, dbar.shape[:-1])
+    omega_nom, grad = np.broadcast_to(omega_nom, shape + (2,)), np.broadcast_to(grad, shape + (3,))
+    theta, dbar = np.broadcast_to(theta, shape), np.broadcast_to(dbar, shape + (2,))
+    omega, slack = np.empty(shape + (2,)), np.empty(shape)
+    for i in np.ndindex(shape):
+        twist, slack[i] = solve_one_robot(
+            omega_nom[i].tolist(), grad[i].tolist(), float(theta[i]), dbar[i].tolist(), lo, hi, *costs
+        )
+        omega[i] = twist
+    return omega, slack
 
 
-def constraint(grad: np.ndarray, theta: np.ndarray, dbar: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """a (..., 2) and c (...) of eq. 16's constraint a . omega - c >= -s.
+def constraint_one(grad: list[float], theta: float, dbar: list[float]) -> tuple[float, float, float]:
+    """a (a_v, a_w) and c of eq. 16's constraint a . omega - c >= -s, in plain Python floats.
 
     a . omega is dV/dt along the disturbance-free dynamics (eq. 10) and c the most a disturbance
     within dbar can take from it.
     """
-    a = np.stack([grad[..., 0] * np.cos(theta) + grad[..., 1] * np.sin(theta), grad[..., 2]], axis=-1)
-    c = dbar[..., 0] * np.hypot(grad[..., 0], grad[..., 1]) + dbar[..., 1] * np.abs(grad[..., 2])
-    return a, c
-
-
-def constraint_one(grad: list[float], theta: float, dbar: list[float]) -> tuple[float, float, float]:
-    """``constraint`` for one robot in plain Python floats: (a_v, a_w, c)."""
     g1, g2, g3 = grad
     return g1 * math.cos(theta) + g2 * math.sin(theta), g3, dbar[0] * math.hypot(g1, g2) + dbar[1] * abs(g3)
 
@@ -112,39 +102,19 @@ def solve_halfspace_qp(
     """min k_v (v - v_nom)^2 + k_w (w - w_nom)^2 + lambda s^2 over box, s >= 0: a . omega - c >= -s.
 
     The general form behind ``solve_filter_qp`` (any one linear constraint, such as a
-    control-barrier-function condition). omega_nom and a (..., 2), c (...), weights as there;
-    returns (omega, slack).
+    control-barrier-function condition), each row by ``solve_halfspace_one``. omega_nom and a
+    (..., 2), c (...), weights as there; returns (omega, slack).
     """
     omega_nom, a = np.asarray(omega_nom, dtype=np.float64), np.asarray(a, dtype=np.float64)
     c = np.asarray(c, dtype=np.float64)
-    lo, hi = np.asarray(omega_min, dtype=np.float64), np.asarray(omega_max, dtype=np.float64)
     a, c, omega_nom = np.broadcast_arrays(a, c[..., None], omega_nom)
-    c = c[..., 0]
-    b = a / (2 * np.array(check_weights(weights)))  # d omega / d mu where omega is free
-
-    def residual(mu: np.ndarray) -> np.ndarray:
-        omega = np.clip(omega_nom[..., None, :] + mu[..., None] * b[..., None, :], lo, hi)
-        return np.sum(a[..., None, :] * omega, axis=-1) + mu / (2 * slack_weight) - c[..., None]
-
-    # kinks: mu where omega_nom_i + mu b_i reaches lo_i or hi_i, kept when positive
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kinks = np.concatenate([(lo - omega_nom) / b, (hi - omega_nom) / b], axis=-1)
-    kinks = np.where(np.isfinite(kinks) & (kinks > 0), kinks, np.inf)
-    starts = np.sort(np.concatenate([np.zeros(kinks.shape[:-1] + (1,)), kinks], axis=-1), axis=-1)
-    ends = np.concatenate([starts[..., 1:], np.full(starts.shape[:-1] + (1,), np.inf)], axis=-1)
-    finite_starts = np.where(np.isfinite(starts), starts, 0.0)
-    # slope of phi on each segment: a_i b_i for each component free inside it, plus 1 / (2 lambda)
-    inside = np.where(np.isfinite(ends), (finite_starts + ends) / 2, finite_starts + 1.0)
-    moving = omega_nom[..., None, :] + inside[..., None] * b[..., None, :]
-    free = (moving > lo) & (moving < hi)
-    slope = np.sum(np.where(free, (a * b)[..., None, :], 0.0), axis=-1) + 1 / (2 * slack_weight)
-    phi_start = residual(finite_starts)
-    root = finite_starts - phi_start / slope
-    bracket = np.isfinite(starts) & (phi_start <= 0) & (root <= ends)
-    mu = np.max(np.where(bracket, root, 0.0), axis=-1)
-    mu = np.where(residual(np.zeros(c.shape + (1,)))[..., 0] >= 0, 0.0, np.maximum(mu, 0.0))
-    omega = np.clip(omega_nom + mu[..., None] * b, lo, hi)
-    return omega, mu / (2 * slack_weight)
+    lo, hi, costs = _checked(omega_min, omega_max, slack_weight, weights)
+    omega, slack = np.empty(omega_nom.shape), np.empty(omega_nom.shape[:-1])
+    for i in np.ndindex(slack.shape):
+        a0, a1 = a[i].tolist()
+        twist, slack[i] = solve_halfspace_one(omega_nom[i].tolist(), a0, a1, float(c[i][0]), lo, hi, *costs)
+        omega[i] = twist
+    return omega, slack
 
 
 def tie_break_nominal(
@@ -156,14 +126,8 @@ def tie_break_nominal(
     turn_rate: float,
     opposed_angle: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The nominal twist given a turn where it drives nearly head-on into the constraint.
-
-    Where the nominal violates eq. 16's constraint (a . omega_nom < c) and its planar motion
-    sign(v_nom) (cos theta_r, sin theta_r) lies within ``opposed_angle`` of -(g1, g2), the turn
-    rate asked for becomes ``side * max(|w_nom|, turn_rate)``; elsewhere the nominal is unchanged.
-    Solving the same QP for this nominal picks another safe twist, one that turns, instead of
-    the brake to a standstill that is a stable equilibrium of the minimum-deviation QP (Reis,
-    Aguiar and Tabuada 2021): the constraint, and so safety, is untouched.
+    """``tie_break_one`` over any leading batch shape: the nominal twists given a turn where they
+    drive nearly head-on into the constraint.
 
     Args:
         omega_nom: (..., 2) nominal twist (v m/s, w rad/s).
@@ -182,30 +146,52 @@ def tie_break_nominal(
         raise ValueError(f"turn_rate must be positive (rad/s), got {turn_rate}")
     if not 0 <= opposed_angle <= math.pi / 2:
         raise ValueError(f"opposed_angle must lie in [0, pi/2] rad, got {opposed_angle}")
-    single = _single_robot(omega_nom, grad, theta, dbar)
-    if single is not None and np.ndim(side) == 0:
-        if abs(side) != 1:
-            raise ValueError(f"side must be +1 (left) or -1 (right), got {side}")
-        (v, w), grad, theta, (dbar_xy, dbar_theta) = single
-        g1, g2, g3 = grad
-        a0, planar = g1 * math.cos(theta) + g2 * math.sin(theta), math.hypot(g1, g2)
-        opposed = v != 0 and planar > 0 and math.copysign(1.0, v) * a0 <= -math.cos(opposed_angle) * planar
-        fires = opposed and a0 * v + g3 * w < dbar_xy * planar + dbar_theta * abs(g3)
-        turned = side * max(abs(w), turn_rate) if fires else w
-        return np.array([v, turned]), np.array(fires)
     omega_nom = np.asarray(omega_nom, dtype=np.float64)
-    grad, dbar = np.asarray(grad, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
-    side = np.asarray(side, dtype=np.float64)
+    shape = omega_nom.shape[:-1]
+    grad = np.broadcast_to(np.asarray(grad, dtype=np.float64), shape + (3,))
+    dbar = np.broadcast_to(np.asarray(dbar, dtype=np.float64), shape + (2,))
+    theta = np.broadcast_to(np.asarray(theta, dtype=np.float64), shape)
+    side = np.broadcast_to(np.asarray(side, dtype=np.float64), shape)
     if np.any(np.abs(side) != 1):
         raise ValueError(f"side must be +1 (left) or -1 (right), got {np.unique(side).tolist()}")
-    a, c = constraint(grad, np.asarray(theta, dtype=np.float64), dbar)
-    planar = np.hypot(grad[..., 0], grad[..., 1])
-    v = omega_nom[..., 0]
-    # cos of the angle between the nominal's planar motion and (g1, g2): a_0 = (g1, g2) . heading
-    opposed = (v != 0) & (np.sign(v) * a[..., 0] <= -math.cos(opposed_angle) * planar) & (planar > 0)
-    fires = opposed & (np.sum(a * omega_nom, axis=-1) < c)
-    turned = np.where(fires, side * np.maximum(np.abs(omega_nom[..., 1]), turn_rate), omega_nom[..., 1])
-    return np.stack([v, turned], axis=-1), fires
+    turned, fires = np.empty(omega_nom.shape), np.empty(shape, dtype=bool)
+    for i in np.ndindex(shape):
+        twist, fires[i] = tie_break_one(
+            omega_nom[i].tolist(), grad[i].tolist(), float(theta[i]), dbar[i].tolist(), int(side[i]),
+            turn_rate, opposed_angle,
+        )  # fmt: skip
+        turned[i] = twist
+    return turned, fires
+
+
+def tie_break_one(
+    omega_nom: list[float],
+    grad: list[float],
+    theta: float,
+    dbar: list[float],
+    side: int,
+    turn_rate: float,
+    opposed_angle: float,
+) -> tuple[tuple[float, float], bool]:
+    """The nominal twist given a turn where it drives nearly head-on into the constraint, for one
+    robot in plain floats (arguments as ``tie_break_nominal``'s, checked there).
+
+    Where the nominal violates eq. 16's constraint (a . omega_nom < c) and its planar motion
+    sign(v_nom) (cos theta_r, sin theta_r) lies within ``opposed_angle`` of -(g1, g2), the turn
+    rate asked for becomes ``side * max(|w_nom|, turn_rate)``; elsewhere the nominal is unchanged.
+    Solving the same QP for this nominal picks another safe twist, one that turns, instead of
+    the brake to a standstill that is a stable equilibrium of the minimum-deviation QP (Reis,
+    Aguiar and Tabuada 2021): the constraint, and so safety, is untouched.
+
+    Returns:
+        ((v, w) to solve for, whether it was changed).
+    """
+    v, w = omega_nom
+    a0, a1, c = constraint_one(grad, theta, dbar)
+    planar = math.hypot(grad[0], grad[1])
+    opposed = v != 0 and planar > 0 and math.copysign(1.0, v) * a0 <= -math.cos(opposed_angle) * planar
+    fires = opposed and a0 * v + a1 * w < c
+    return (v, side * max(abs(w), turn_rate) if fires else w), bool(fires)
 
 
 def check_weights(weights: tuple[float, float] | np.ndarray | None) -> tuple[float, float]:
@@ -219,21 +205,6 @@ def check_weights(weights: tuple[float, float] | np.ndarray | None) -> tuple[flo
     return k
 
 
-def _floats(values) -> list[float]:
-    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
-
-
-def _single_robot(omega_nom, grad, theta, dbar) -> tuple | None:
-    """The arguments as plain floats when they describe one robot, else None (the batch path)."""
-    # a batch never takes the conversion to lists, which would cost it a copy
-    if np.ndim(theta) != 0 or np.ndim(omega_nom) != 1:
-        return None
-    omega_nom, grad, dbar = _floats(omega_nom), _floats(grad), _floats(dbar)
-    if len(omega_nom) != 2 or len(grad) != 3 or len(dbar) != 2:
-        return None
-    return omega_nom, grad, float(theta), dbar
-
-
 def solve_one_robot(
     omega_nom: list[float],
     grad: list[float],
@@ -244,9 +215,23 @@ def solve_one_robot(
     slack_weight: float,
     weights: tuple[float, float],
 ) -> tuple[tuple[float, float], float]:
-    """``solve_filter_qp`` for one robot in plain Python floats, its arguments already checked
-    (lo <= hi, slack_weight > 0, ``check_weights``'s weights): ((v, w), slack), the same bits."""
-    a0, a1, c = constraint_one(grad, theta, dbar)
+    """eq. 16's QP for one robot in plain Python floats, its arguments already checked (lo <= hi,
+    slack_weight > 0, ``check_weights``'s weights): ((v, w), slack)."""
+    return solve_halfspace_one(omega_nom, *constraint_one(grad, theta, dbar), lo, hi, slack_weight, weights)
+
+
+def solve_halfspace_one(
+    omega_nom: list[float],
+    a0: float,
+    a1: float,
+    c: float,
+    lo: list[float],
+    hi: list[float],
+    slack_weight: float,
+    weights: tuple[float, float],
+) -> tuple[tuple[float, float], float]:
+    """The one kernel of every QP here: the constraint a . omega - c >= -s for one robot, in plain
+    floats (the module docstring's search over mu): ((v, w), slack)."""
     u0, u1 = omega_nom
     (lo0, lo1), (hi0, hi1) = lo, hi
     v, w = min(max(u0, lo0), hi0), min(max(u1, lo1), hi1)
@@ -274,3 +259,14 @@ def solve_one_robot(
             return (min(max(u0 + mu * b0, lo0), hi0), min(max(u1 + mu * b1, lo1), hi1)), mu * inverse
         start = end
     raise AssertionError("phi is unbounded above: the last segment always holds the root")
+
+
+def _checked(omega_min, omega_max, slack_weight, weights) -> tuple[list[float], list[float], tuple]:
+    """The box as float lists and (slack_weight, weights) as floats, or a ValueError naming the bad one."""
+    lo = np.asarray(omega_min, dtype=np.float64).tolist()
+    hi = np.asarray(omega_max, dtype=np.float64).tolist()
+    if np.shape(lo) != (2,) or np.shape(hi) != (2,) or lo[0] > hi[0] or lo[1] > hi[1]:
+        raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
+    if not slack_weight > 0:
+        raise ValueError(f"slack_weight must be positive, got {slack_weight}")
+    return lo, hi, (float(slack_weight), check_weights(weights))
