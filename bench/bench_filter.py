@@ -4,7 +4,9 @@
   and the weighted one;
 - the whole filter step at batch 1 (ONNX Runtime value and gradient, estimator, QP), with the
   QP active every step (the worst case), on the deployed model and on the paper-size one
-  (4 x 512), for each objective (``paper``, ``weighted``, ``turn``);
+  (4 x 512), for each objective (``paper``, ``weighted``, ``turn``); on the robot's default (a
+  lone query is one row) and, beside it, padded to a whole SIMD packet as the simulator's
+  ``batch_invariant`` model runs it;
 - beside each, the common alternative: torch autograd for the gradient and a cvxpy QP built anew
   each step, and the ratio.
 
@@ -66,9 +68,11 @@ def random_model(depth: int, width: int, folder: Path) -> tuple[Path, OCRValueNe
     return path, net
 
 
-def filter_step_timing(path: Path, repeats: int, objective: str = "paper") -> tuple[np.ndarray, dict]:
+def filter_step_timing(
+    path: Path, repeats: int, objective: str = "paper", batch_invariant: bool = False
+) -> tuple[np.ndarray, dict]:
     """Seconds per whole filter step (repeats,), and the inputs the alternative should see."""
-    vf = ValueFunction.load(path, threads=1)
+    vf = ValueFunction.load(path, threads=1, batch_invariant=batch_invariant)
     estimator = DisturbanceEstimator(0.02, vf.spec.disturbance_lo, vf.spec.disturbance_hi)
     safety = SafetyFilter(vf, estimator=estimator, objective=objective)
     scan = np.full(vf.spec.lidar.num_rays, vf.spec.lidar.max_range)
@@ -138,6 +142,8 @@ def main() -> None:
         for name, path, net in models:
             ours, inputs = filter_step_timing(path, args.repeats)
             print(f"  {name}: filter step at batch 1 (network + estimator + QP): {latency(ours)}")
+            padded, _ = filter_step_timing(path, args.repeats, batch_invariant=True)
+            print(f"  {name}: same, padded to a packet (the simulator's):  {latency(padded)}")
             for objective in ("weighted", "turn"):
                 seconds, _ = filter_step_timing(path, args.repeats, objective=objective)
                 print(f"  {name}: same, objective={objective!r}: {latency(seconds)}")

@@ -169,7 +169,7 @@ def main() -> None:
         parser.error(f"--repeats must be at least 1, got {args.repeats}")
     print(f"machine: {platform.machine()}, Python {platform.python_version()}, one thread")
 
-    model = ValueFunction.load(args.model, threads=1) if args.model.is_file() else None
+    model = ValueFunction.load(args.model, threads=1, batch_invariant=True) if args.model.is_file() else None
     if model is None:
         print(f"  (no {args.model}: the OCR filter is skipped; `make train` exports it)")
     for name in ["none", "cbf"] + (["ocr"] if model is not None else []):

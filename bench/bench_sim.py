@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=20.0)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, Python {platform.python_version()}, one thread")
-    value_function = ValueFunction.load(args.model, threads=1)
+    value_function = ValueFunction.load(args.model, threads=1, batch_invariant=True)
     obstacles = sample_obstacles(np.random.default_rng(0))
     grids = OracleGrids()
     for planner in ("NVE", "PS"):

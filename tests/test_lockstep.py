@@ -2,9 +2,10 @@
 
 One lockstep batch mixes scenes, planners, policies and every filter, with episodes that collide
 early and drop out while others run on; each result must equal its serial run in outcome,
-duration, every step array and every filter record. Equality is exact (tolerance 0, stricter
-than any 1e-9 tolerance): the batched paths run each row through the same floating-point
-operations, and the network's queries are batch-invariant (``ValueFunction.packet``).
+duration, every step array and every filter record. Equality is exact on any CPU by construction,
+not by one machine's round-off: a lone episode goes through the lockstep engine's own functions
+with a batch of one (``sim.episode.decide`` and ``follow``), and the simulator's network is
+batch-invariant (``ValueFunction(batch_invariant=True)`` probes its CPU's packet at load).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ STEP_ARRAYS = ("poses", "nominal", "applied", "active", "clearance", "speed", "s
 
 @pytest.fixture(scope="module")
 def value_function(exported_smoke: Path) -> ValueFunction:
-    return ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx")
+    return ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx", batch_invariant=True)
 
 
 def cells() -> list[EpisodeSpec]:
@@ -94,15 +95,22 @@ def test_episodes_in_lockstep_equal_their_serial_runs(value_function: ValueFunct
     assert len({r.duration for r in serial}) > 2
 
 
+def random_queries(value_function: ValueFunction, count: int, seed: int) -> tuple[np.ndarray, ...]:
+    """``count`` valid rows of (state (count, 3), bound (count, 2), scan (count, num_rays))."""
+    rng, spec = np.random.default_rng(seed), value_function.spec
+    return (
+        rng.uniform(-1.0, 1.0, (count, 3)),
+        rng.uniform(spec.disturbance_lo, spec.disturbance_hi, (count, 2)),
+        rng.uniform(spec.lidar.min_range, spec.lidar.max_range, (count, spec.lidar.num_rays)),
+    )
+
+
 def test_the_network_rows_of_a_batch_equal_single_queries(value_function: ValueFunction) -> None:
-    """A row's V and gradient are the same bits alone and in batches of any size, at any position
-    (a batch of 23 rows ends short of a packet, where unpadded rows took the scalar loop and
-    differed from single queries by one float32 ulp on a quarter of them)."""
-    rng = np.random.default_rng(5)
-    spec, count = value_function.spec, 23
-    state = rng.uniform(-1.0, 1.0, (count, 3))
-    bound = rng.uniform(spec.disturbance_lo, spec.disturbance_hi, (count, 2))
-    scan = rng.uniform(spec.lidar.min_range, spec.lidar.max_range, (count, spec.lidar.num_rays))
+    """With ``batch_invariant`` (the simulator's), a row's V and gradient are the same bits alone
+    and in batches of any size, at any position, on any CPU: the packet is probed on the machine
+    (a batch of 23 rows ends short of a packet, where unpadded rows take the scalar loop)."""
+    count = 23
+    state, bound, scan = random_queries(value_function, count, seed=5)
     value, grad = value_function(state, bound, scan)
     assert value_function.packet in (1, 2, 4, 8, 16) and value.shape == (count,) and grad.shape == (count, 3)
     shifted_value, shifted_grad = value_function(state[1:6], bound[1:6], scan[1:6])  # other lanes, a tail
@@ -110,6 +118,24 @@ def test_the_network_rows_of_a_batch_equal_single_queries(value_function: ValueF
     for i in range(count):
         one_value, one_grad = value_function(state[i], bound[i], scan[i])
         assert value[i] == one_value and np.array_equal(grad[i], one_grad), i
+
+
+def test_the_robot_runs_a_lone_query_as_one_row_and_agrees_with_a_batch(exported_smoke: Path) -> None:
+    """The robot's default (no batch invariance) runs a lone query as one row; its V and gradient
+    are a batch's row to float32 round-off (a few ulp), far under the rows' spread, so a shifted or
+    mixed-up row would fail."""
+    robot = ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx")
+    assert not robot.batch_invariant and robot.packet == 1
+    count = 23
+    state, bound, scan = random_queries(robot, count, seed=6)
+    value, grad = robot(state, bound, scan)
+    assert np.ptp(value) > 1e-2  # the rows differ by far more than the tolerance below
+    for i in range(count):
+        one_value, one_grad = robot(state[i], bound[i], scan[i])
+        assert abs(float(one_value) - float(value[i])) <= 4 * np.spacing(
+            np.float32(max(1.0, abs(value[i])))
+        ), i
+        np.testing.assert_allclose(one_grad, grad[i], rtol=1e-5, atol=1e-5, err_msg=str(i))
 
 
 def test_a_go1_episode_in_lockstep_equals_its_serial_run(value_function: ValueFunction) -> None:

@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> None:
     filter_name, value_function = args.filter, None
     if filter_kind(filter_name).needs_model:
         if args.model.is_file():
-            value_function = ValueFunction.load(args.model)
+            value_function = ValueFunction.load(args.model, batch_invariant=True)
         else:
             print(f"no model at {args.model}: filter {filter_name!r} replaced by 'none'")
             filter_name = "none"

@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--onnx", type=Path, default=Path("artifacts/export/ocr_vn.onnx"))
     parser.add_argument("--timeout", type=float, default=60.0, help="s per run, the benchmark's default")
     args = parser.parse_args(argv)
-    value_function = ValueFunction.load(args.onnx, threads=1)
+    value_function = ValueFunction.load(args.onnx, threads=1, batch_invariant=True)
     fig = Figure(figsize=(14, 4.2 * len(args.cases)), layout="constrained")
     grid = fig.subplots(len(args.cases), 3, squeeze=False)
     for row, case in zip(grid, args.cases, strict=True):

@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--onnx", type=Path, default=ROOT / "artifacts" / "export" / "ocr_vn.onnx")
     parser.add_argument("--walls", type=float, nargs="+", default=[0.9, 1.2], help="m, to the left")
     args = parser.parse_args(argv)
-    value_function = ValueFunction.load(args.onnx)
+    value_function = ValueFunction.load(args.onnx, batch_invariant=True)
     for limit in (None, SpeedLimit()):
         label = (
             "whole box"

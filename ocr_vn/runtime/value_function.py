@@ -138,21 +138,28 @@ class ValueFunction:
     control box, trained disturbance ranges, robot radius, query region, calibration), ``delta``
     (m, None when uncalibrated), ``metadata`` (every entry, checksums included).
 
-    Queries are batch-invariant: a row's V and gradient are the same bits alone, in any batch and
-    at any position in it (``packet``), so a batched evaluation reproduces the control loop's.
-    A single query (the control loop's case) runs through ONNX Runtime's I/O binding on
+    A single query (the control loop's case) runs one row through ONNX Runtime's I/O binding on
     preallocated float32 buffers, so it allocates nothing but its outputs' copies; one object is
     therefore not to be called from two threads at once (give each thread its own).
+
+    ``batch_invariant`` (off on the robot) makes a row's V and gradient the same bits alone, in
+    any batch and at any position in it, by padding every call to whole SIMD packets (``packet``):
+    the simulator's setting, so that an episode replayed alone reproduces the one the lockstep
+    benchmark ran in a batch. It costs a lone query the packet's rows (4 on an AVX2 CPU).
     """
 
-    def __init__(self, session: ort.InferenceSession, metadata: dict[str, Any]):
+    def __init__(
+        self, session: ort.InferenceSession, metadata: dict[str, Any], batch_invariant: bool = False
+    ):
         self._session = session
         self.metadata = metadata
         self.spec = DeploymentSpec.from_dict(metadata["spec"], "the model's OCR metadata")
         self.delta: float | None = self.spec.delta
         self._bound_lo = np.asarray(self.spec.disturbance_lo)
         self._bound_hi = np.asarray(self.spec.disturbance_hi)
-        self.packet = self._probe_packet()
+        self.batch_invariant = batch_invariant
+        # rows per call: a whole packet (None: no call size is invariant, a call per row); 1 without
+        self.packet = self._probe_packet() if batch_invariant else 1
         rows = self.packet or 1
         widths = (3, 2, self.spec.lidar.num_rays)
         self._inputs = tuple(np.zeros((rows, width), dtype=np.float32) for width in widths)
@@ -171,8 +178,15 @@ class ValueFunction:
         )
 
     @classmethod
-    def load(cls, path: Path | str, allow_uncalibrated: bool = False, threads: int = 1) -> ValueFunction:
-        """Opens an exported model on the CPU with ``threads`` intra-op threads.
+    def load(
+        cls,
+        path: Path | str,
+        allow_uncalibrated: bool = False,
+        threads: int = 1,
+        batch_invariant: bool = False,
+    ) -> ValueFunction:
+        """Opens an exported model on the CPU with ``threads`` intra-op threads (``batch_invariant``:
+        see the class).
 
         The session is built from the very bytes whose seal was checked.
 
@@ -200,7 +214,7 @@ class ValueFunction:
                 f"{path}: the graph or its weights do not match the checksum sealed in the metadata "
                 f"({METADATA_PREFIX}{SEAL}): the model was altered after export; export it again"
             )
-        return cls(session, metadata)
+        return cls(session, metadata, batch_invariant)
 
     def __call__(
         self, state: np.ndarray, disturbance_bound: np.ndarray, lidar: np.ndarray
@@ -250,7 +264,8 @@ class ValueFunction:
         return (value[0], grad[0]) if single else (value, grad)
 
     def _run(self, *arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One ONNX Runtime run on float32 rows (B, width) each, padded with zero rows to whole packets."""
+        """One ONNX Runtime run on float32 rows (B, width) each, padded with zero rows to whole packets
+        (a packet of 1 row without ``batch_invariant``)."""
         count = len(arrays[0])
         short = -count % (self.packet or 1)
         if short:

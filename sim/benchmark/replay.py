@@ -55,7 +55,9 @@ def replay(cfg: DictConfig) -> list[Path]:
             f"{out} holds no trials of {chosen.planner}/{chosen.policy} + {chosen.filter}"
             f"{'' if chosen.delta is None else f' at delta {chosen.delta}'}; run `make sim` first"
         )
-    value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
+    value_function = (
+        ValueFunction.load(settings.onnx, threads=1, batch_invariant=True) if settings.needs_model else None
+    )
     lidar = DeploymentSpec().lidar if value_function is None else value_function.spec.lidar
     written = []
     for row in worst_trials(cell, count):
