@@ -60,9 +60,8 @@ def timed(category: str, function):
 
 def instrument() -> None:
     """Wraps the functions of each category (both engines go through the same ones)."""
-    Tracker.step = timed("physics", Tracker.step)
-    Tracker.step_many = staticmethod(timed("physics", Tracker.step_many))
-    Go1Controller.step = timed("physics", Go1Controller.step)
+    Tracker.step_many = classmethod(timed("physics", Tracker.step_many.__func__))
+    Go1Controller.step = timed("physics", Go1Controller.step)  # its step_many calls it
     MujocoLidar.scan = timed("LiDAR", MujocoLidar.scan)
     ValueFunction.__call__ = timed("network", ValueFunction.__call__)
     DisturbanceEstimator.update = timed("estimator", DisturbanceEstimator.update)
@@ -94,7 +93,9 @@ def main() -> None:
         planners=tuple(args.planners), policies=tuple(args.policies), filters=tuple(args.filters),
         timeout=args.timeout,
     )  # fmt: skip
-    value_function = ValueFunction.load(args.model, threads=1) if settings.needs_model else None
+    value_function = (
+        ValueFunction.load(args.model, threads=1, batch_invariant=True) if settings.needs_model else None
+    )
     scenes = [
         list(settings.episodes(trial_condition(settings.seed, args.difficulty, i), i))
         for i in range(args.trials)

@@ -75,6 +75,11 @@ class Pedestrian:
                 self._drawn = np.minimum(observation.scan, drawn)
         return self.inner(nominal, replace(observation, scan=self._drawn))
 
+    @classmethod
+    def decide_many(cls, filters: list[Pedestrian], nominals: list, observations: list) -> list[tuple]:
+        """Each episode's own call (a pedestrian is drawn into one robot's scans)."""
+        return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]
+
 
 def trial(
     vf: ValueFunction, policy: str, condition: str, distance: float, timeout: float, folder: Path

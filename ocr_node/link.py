@@ -140,6 +140,11 @@ class NodeFilter:
         self.statuses.append(status)
         return np.array([twist.v, twist.w]), status.active, record_of(status)
 
+    @classmethod
+    def decide_many(cls, filters: list[NodeFilter], nominals: list, observations: list) -> list[tuple]:
+        """Each filter's call in turn: every node answers one robot."""
+        return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]
+
     def close(self) -> None:
         """Ends the event log, if one is written."""
         if self.recorder is not None:

@@ -165,7 +165,7 @@ class SafetyNode:
             estimator = DisturbanceEstimator(control_period, spec.disturbance_lo, spec.disturbance_hi)
         safety = SafetyFilter(
             value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box,
-            lead=motion_lead(lead, control_period), speed_limit=speed_limit,
+            lead=motion_lead(lead, control_period), speed_limit=speed_limit, control_period=control_period,
         )  # fmt: skip
         return cls(safety, box, control_period, limits)
 

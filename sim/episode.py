@@ -18,6 +18,7 @@ defaults without a model.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -76,9 +77,8 @@ class Episode:
         self.lidar = MujocoLidar(self.scene, self.deployment.lidar)
         self.planner = planner.build(spec, self.deployment)
         grids = OracleGrids() if grids is None else grids
-        context = FilterContext(
-            spec, self.deployment, value_function, grids, lambda: self._true_pose, low_level.lead
-        )
+        lead = low_level.lead if spec.filter_settings.lead is None else spec.filter_settings.lead
+        context = FilterContext(spec, self.deployment, value_function, grids, lambda: self._true_pose, lead)
         self.filter = safety.build(context)
         self.goal = np.asarray(spec.goal, dtype=float)
         self._goal = self.goal.tolist()
@@ -113,10 +113,10 @@ class Episode:
             The step, with ``outcome`` "collision", "fall" or "success" when it ends the episode
             (None otherwise; the caller decides what a timeout is).
         """
-        nominal, observation = self.observe(nominal)
-        decision = Decision(*self.filter(nominal, observation))  # any (twist, active, record) triple
-        self.controller.step(decision.twist)
-        return self.conclude(nominal, observation, decision)
+        observed = self.observe(nominal)
+        (decision,) = decide([self], [observed])
+        follow([self], [decision])
+        return self.conclude(*observed, decision)
 
     def observe(self, nominal: np.ndarray | None = None) -> tuple[np.ndarray, Observation]:
         """The first part of a step: the pose estimate, the scan when one is due and the nominal
@@ -163,6 +163,48 @@ class Episode:
             outcome=outcome,
             qpos=self._true_qpos,
         )
+
+
+def batches(items: Sequence, method: str) -> dict[type, list[int]]:
+    """Indices of ``items`` by class, each class checked to implement its batch ``method`` where it
+    implements the lone call (``__call__`` for ``decide_many``, ``step`` for ``step_many``): a
+    subclass that overrides only the lone call would otherwise run through its parent's batch."""
+    groups: dict[type, list[int]] = {}
+    for i, item in enumerate(items):
+        groups.setdefault(type(item), []).append(i)
+    lone = {"decide_many": "__call__", "step_many": "step"}[method]
+    for cls in groups:
+        owners = [next(c for c in cls.__mro__ if name in vars(c)) for name in (lone, method)]
+        if owners[0] is not owners[1] and issubclass(owners[0], owners[1]):
+            raise TypeError(
+                f"{cls.__name__} overrides {lone} in {owners[0].__name__} but inherits {method} from "
+                f"{owners[1].__name__}: define {method} beside it (sim.types)"
+            )
+    return groups
+
+
+def decide(episodes: Sequence[Episode], observed: Sequence[tuple[np.ndarray, Observation]]) -> list[Decision]:
+    """Every episode's filter decision for its (nominal, observation), one ``decide_many`` per
+    filter class: the one path of a lone episode (``Episode.step``) and of the lockstep engine."""
+    filters = [e.filter for e in episodes]
+    decisions: list[Decision | None] = [None] * len(episodes)
+    for cls, members in batches(filters, "decide_many").items():
+        answers = cls.decide_many(
+            [filters[i] for i in members],
+            [observed[i][0] for i in members],
+            [observed[i][1] for i in members],
+        )
+        for i, answer in zip(members, answers, strict=True):
+            decisions[i] = Decision(*answer)  # any (twist, active, record) triple
+    return decisions
+
+
+def follow(episodes: Sequence[Episode], decisions: Sequence[Decision]) -> None:
+    """Every episode's low-level controller follows its decision's twist, one ``step_many`` per
+    controller class (as ``decide``)."""
+    controllers = [e.controller for e in episodes]
+    for cls, members in batches(controllers, "step_many").items():
+        cls.step_many([controllers[i] for i in members], np.array([decisions[i].twist for i in members]))
 
 
 def run_episode(

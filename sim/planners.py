@@ -252,7 +252,7 @@ class PredictiveSampling:
         count and the distance stay apart (1e9 + 50 m is not representable in float32). The
         headings' cosines and sines are numpy's; the rest runs in one compiled pass
         (``_unicycle_cost``) with the same floating-point operations in the same order as the
-        array code it replaced, so the plans are unchanged bit for bit."""
+        array code it replaced (``tests/test_sim.py`` compares the two to float32 round-off)."""
         real = v.dtype.type
         dt, x0, y0, theta0 = (real(value) for value in (self.step_time, *pose))
         heading = _headings(w, dt, theta0)

@@ -1,13 +1,15 @@
 """What the harness's parts exchange: an episode's spec, a step, a result, and the interfaces of a
 scene, a low-level policy, a planner and a filter (docs/benchmark.md).
 
-Everything in ``sim`` imports this module and it imports nothing of ``sim`` but the arena, so the
+Everything in ``sim`` imports this module and it imports nothing of ``sim`` but the arena and the
+filter settings, so the
 imports run one way: types -> robots, planners, filters -> episode -> viz, benchmark, apps.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -17,6 +19,7 @@ import numpy as np
 from ocr_vn.runtime import FilterRecord
 from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from sim.arena import SceneSpec
+from sim.filter_settings import FilterSettings
 
 OUTCOMES = ("success", "collision", "fall", "timeout")
 
@@ -42,6 +45,8 @@ class EpisodeSpec:
         delta: overrides the OCR filter's calibrated level (m) where the filter takes one.
         speed_limit: caps the forward speed of OCR's and the oracles' interventions by the
             nominal's (``ocr_vn.runtime.SpeedLimit``); None: the whole box.
+        filter_settings: the filters' tuned constants (QP weights, tie-break, stall detector,
+            lead, the oracle's margin and lattice, the CBF's gain, margin and lead).
     """
 
     obstacles: np.ndarray
@@ -65,6 +70,7 @@ class EpisodeSpec:
     objective: str = "paper"
     delta: float | None = None
     speed_limit: SpeedLimit | None = None
+    filter_settings: FilterSettings = FilterSettings()
 
     def __post_init__(self) -> None:
         if self.scan_period < self.control_period:
@@ -210,10 +216,20 @@ class Scene(Protocol):
 
 
 class LowLevelPolicy(Protocol):
-    """Follows a twist command through the robot's actuators."""
+    """Follows a twist command through the robot's actuators.
+
+    ``step`` and ``step_many`` are one implementation: a class's kernel is either its batch
+    (``step`` is ``step_many`` of one) or its lone robot (``step_many`` a loop of ``step``), so an
+    episode run alone and in lockstep moves through the same arithmetic.
+    """
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (2,) (v m/s, w rad/s) for one control period of physics."""
+
+    @classmethod
+    def step_many(cls, policies: Sequence[LowLevelPolicy], twists: np.ndarray) -> None:
+        """Each of ``policies`` (all of this class) follows its row of ``twists`` (R, 2) for one
+        control period."""
 
     @property
     def pose_estimate(self) -> np.ndarray | None:
@@ -232,6 +248,10 @@ class Planner(Protocol):
 class Filter(Protocol):
     """A safety filter (``sim.filters``).
 
+    ``__call__`` and ``decide_many`` are one implementation, as ``LowLevelPolicy``'s ``step`` and
+    ``step_many`` are: a class whose kernel is a batch (one network query for many episodes)
+    answers a call as a batch of one, and one whose kernel is a lone episode loops.
+
     Attributes:
         delta: m, the level it compares the value with (None for filters without one).
     """
@@ -240,3 +260,9 @@ class Filter(Protocol):
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
         """The decision for the nominal twist (2,) given what the robot observes."""
+
+    @classmethod
+    def decide_many(
+        cls, filters: Sequence[Filter], nominals: Sequence[np.ndarray], observations: Sequence[Observation]
+    ) -> list[Decision]:
+        """The decisions of ``filters`` (all of this class, one per episode) at one step."""

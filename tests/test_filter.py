@@ -172,8 +172,10 @@ def test_single_queries_take_the_bound_buffers_and_agree_with_the_batch_path(fit
             scan = case.scan.astype(np.float64)
             value, grad = value_function(state, bound, scan)
             batch_value, batch_grad = value_function(state[None], bound[None], scan[None])
-            assert value == batch_value[0] and grad.shape == (3,)
-            np.testing.assert_array_equal(grad, batch_grad[0])
+            # one row both ways (the I/O-bound buffers, a batch of one): float32 round-off at most
+            assert grad.shape == (3,)
+            np.testing.assert_allclose(value, batch_value[0], rtol=1e-6, atol=1e-6)
+            np.testing.assert_allclose(grad, batch_grad[0], rtol=1e-5, atol=1e-5)
             if previous is not None:  # an earlier result is not overwritten by the buffers
                 np.testing.assert_array_equal(previous[1], previous[2])
             previous = (grad, grad, grad.copy())
@@ -360,7 +362,7 @@ def test_where_the_constraint_cannot_be_met_it_keeps_turning_one_way_in_place() 
 
 def test_the_stall_detector_says_blocked_after_its_steps() -> None:
     stub = StubValueFunction(-0.1, HEAD_ON)
-    safety = SafetyFilter(stub, mode="ocr_no_de", stall=StallDetector(steps=3))
+    safety = SafetyFilter(stub, mode="ocr_no_de", stall=StallDetector(seconds=0.06))
     drive = np.array([1.5, 0.0])
     blocked = [safety(drive, np.zeros(3), OPEN_SCAN)[1].blocked for _ in range(4)]
     assert blocked == [False, False, True, True]  # the paper objective brakes to v = 0 and waits
@@ -386,8 +388,8 @@ def test_bad_objective_options_raise() -> None:
         TieBreak(side="random")
     with pytest.raises(ValueError, match="turn_rate"):
         TieBreak(turn_rate=0.0)
-    with pytest.raises(ValueError, match="stall steps must be an integer >= 1, got 0"):
-        StallDetector(steps=0)
+    with pytest.raises(ValueError, match="stall seconds must be a positive time in s, got 0.0"):
+        StallDetector(seconds=0.0)
     with pytest.raises(ValueError, match="stall speeds"):
         StallDetector(speed=1.0, nominal_speed=0.5)
     with pytest.raises(ValueError, match="slack_weight must be positive, got 0.0"):

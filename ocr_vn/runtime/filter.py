@@ -57,7 +57,7 @@ import numpy as np
 
 from ocr_vn.runtime.estimator import DisturbanceEstimator
 from ocr_vn.runtime.lead import MotionLead
-from ocr_vn.runtime.qp import check_weights, constraint_one, solve_one_robot, tie_break_nominal
+from ocr_vn.runtime.qp import check_weights, constraint_one, solve_one_robot, tie_break_one
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import ControlBox
 from ocr_vn.utils import wrap_angle
@@ -126,15 +126,18 @@ class Objective:
         return "turn" if self.tie_break is not None else ("paper" if self.weights is None else "weighted")
 
     @classmethod
-    def named(cls, name: str) -> Objective:
-        """The objective of ``OBJECTIVES`` called ``name``, with the default weights and tie-break."""
+    def named(
+        cls, name: str, weights: tuple[float, float] = DEFAULT_WEIGHTS, tie_break: TieBreak | None = None
+    ) -> Objective:
+        """The objective of ``OBJECTIVES`` called ``name``: ``weighted`` and ``turn`` with ``weights``,
+        ``turn`` with ``tie_break`` (None: ``TieBreak()``); ``paper`` takes neither."""
         if name not in OBJECTIVES:
             raise ValueError(f"filter objective {name!r} not found; available objectives: {OBJECTIVES}")
         return {
-            "paper": cls(),
-            "weighted": cls(DEFAULT_WEIGHTS),
-            "turn": cls(DEFAULT_WEIGHTS, TieBreak()),
-        }[name]
+            "paper": lambda: cls(),
+            "weighted": lambda: cls(weights),
+            "turn": lambda: cls(weights, tie_break or TieBreak()),
+        }[name]()
 
 
 @dataclass(frozen=True)
@@ -172,23 +175,28 @@ class StallDetector:
     """When a record says ``blocked``: the filter holds the robot still while the nominal asks to drive.
 
     Attributes:
-        steps: consecutive control steps the condition must hold (50 = 1 s at 50 Hz).
+        seconds: s the condition must hold without a break, whatever the control rate (counted in
+            the filter's control periods, at least one).
         speed: m/s; the filtered v is under it...
         nominal_speed: m/s; ...while the nominal v is above it, and the QP is active.
     """
 
-    steps: int = 50
+    seconds: float = 1.0
     speed: float = 0.05
     nominal_speed: float = 0.5
 
     def __post_init__(self) -> None:
-        if isinstance(self.steps, bool) or int(self.steps) != self.steps or self.steps < 1:
-            raise ValueError(f"stall steps must be an integer >= 1, got {self.steps}")
+        if not (isinstance(self.seconds, (int, float)) and math.isfinite(self.seconds) and self.seconds > 0):
+            raise ValueError(f"stall seconds must be a positive time in s, got {self.seconds!r}")
         if not 0 <= self.speed <= self.nominal_speed:
             raise ValueError(
                 f"stall speeds must satisfy 0 <= speed <= nominal_speed (m/s), got {self.speed} "
                 f"and {self.nominal_speed}"
             )
+
+    def steps(self, control_period: float) -> int:
+        """Control periods of ``control_period`` s that make ``seconds`` (rounded, at least one)."""
+        return max(1, round(self.seconds / control_period))
 
 
 @dataclass(frozen=True)
@@ -271,6 +279,7 @@ class SafetyFilter:
         objective: an ``Objective``, or the name of one of ``OBJECTIVES`` with its defaults
             (``Objective.named``); ``paper`` is eq. 16 as published.
         stall: when records say ``blocked``; None is ``StallDetector()``.
+        control_period: s between two calls (the stall detector counts its seconds in them).
         hold_turn: where the box cannot meet the constraint, keep turning the way the filter
             turned first (module docstring); False: the QP's corner at every step.
         lead: for a robot that follows its commands late, queries the value and solves the QP
@@ -294,6 +303,7 @@ class SafetyFilter:
         hold_turn: bool = True,
         lead: MotionLead | None = None,
         speed_limit: SpeedLimit | None = None,
+        control_period: float = 0.02,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
@@ -301,6 +311,8 @@ class SafetyFilter:
             raise ValueError(f"mode {mode!r} needs a calibrated model (delta); use mode 'ocr_no_cal'")
         if not slack_weight > 0:
             raise ValueError(f"slack_weight must be positive, got {slack_weight}")
+        if not control_period > 0:
+            raise ValueError(f"control_period must be a positive time in s, got {control_period}")
         self.value_function = value_function
         self.mode = mode
         self.estimator = estimator
@@ -310,6 +322,7 @@ class SafetyFilter:
         self.objective = Objective.named(objective) if isinstance(objective, str) else objective
         self.weights, self.tie_break = self.objective.weights, self.objective.tie_break
         self.stall = stall or StallDetector()
+        self._stall_steps = self.stall.steps(control_period)
         self.lidar = value_function.spec.lidar
         box = value_function.spec.control if box is None else box
         if not value_function.spec.control.contains(box):
@@ -512,8 +525,8 @@ class SafetyFilter:
             )  # fmt: skip
         target, turn = nominal, 0
         if self.tie_break is not None:
-            turned, fires = tie_break_nominal(
-                nominal, grad, relative_state[2], bound, 1,
+            turned, fires = tie_break_one(
+                nominal.tolist(), grad.tolist(), float(relative_state[2]), np.asarray(bound).tolist(), 1,
                 self.tie_break.turn_rate, self.tie_break.opposed_angle,
             )  # fmt: skip
             if fires:  # the side is looked up only here: it reads the scan
@@ -535,7 +548,7 @@ class SafetyFilter:
         self.faults.interventions += 1
         stalled = twist[0] < self.stall.speed and nominal[0] > self.stall.nominal_speed
         self._stalled = self._stalled + 1 if stalled else 0
-        blocked = self._stalled >= self.stall.steps
+        blocked = self._stalled >= self._stall_steps
         return twist, FilterRecord(
             value=value, delta=self.delta, bound=bound, active=True, slack=float(slack), faulty_rays=faulty,
             bound_clipped=clipped, turn=turn, blocked=blocked, grad=grad,

@@ -17,6 +17,7 @@ from ocr_vn.spec import DeploymentSpec
 from sim.arena import sample_obstacles
 from sim.benchmark.spec import speed_limit_of
 from sim.episode import run_episode
+from sim.filter_settings import FilterSettings
 from sim.filters import filter_kind
 from sim.types import EpisodeResult, EpisodeSpec
 from sim.viz.figure import plot_episode
@@ -38,13 +39,15 @@ def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
         obstacles=obstacles, payload=cfg.payload, friction=cfg.friction, planner=cfg.planner,
         policy=cfg.policy, filter=cfg.filter.name, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
         walls=cfg.walls, seed=cfg.seed, objective=cfg.filter.objective, delta=cfg.filter.delta,
-        speed_limit=speed_limit_of(cfg.filter),
+        speed_limit=speed_limit_of(cfg.filter), filter_settings=FilterSettings.from_config(cfg.filter),
     )  # fmt: skip
 
 
 def load_model(cfg: DictConfig, spec: EpisodeSpec) -> ValueFunction | None:
     """The exported model at ``cfg.onnx`` when the filter reads it, else None."""
-    return ValueFunction.load(cfg.onnx) if filter_kind(spec.filter).needs_model else None
+    return (
+        ValueFunction.load(cfg.onnx, batch_invariant=True) if filter_kind(spec.filter).needs_model else None
+    )
 
 
 def episode(cfg: DictConfig) -> EpisodeResult:

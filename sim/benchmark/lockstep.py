@@ -2,62 +2,23 @@
 
 ``lockstep_results`` builds one ``sim.episode.Episode`` per spec and steps them all with the parts
 of ``Episode.step``: each episode's ``observe`` (pose estimate, LiDAR, planner), then the
-filters' decisions for all of them, then the low-level controllers, then each ``conclude``;
-an episode that ends drops out. Where a filter or controller class offers a ``decide_many`` or
-``step_many`` (the OCR filters: one batched network query per model; the CBF: one QP call; the
-disc trackers: the force law for every robot at once), the whole group goes through it in one
-call; everything else is called per robot. Every batched path does, row by row, the
-floating-point operations of its per-robot path (the network's queries are batch-invariant,
-``ValueFunction.packet``), so each episode's outcome, duration and trajectory equal
-``run_episode``'s for the same spec, bit for bit (``tests/test_lockstep.py``).
+filters' decisions for all of them (``sim.episode.decide``: one ``decide_many`` per filter class,
+so the OCR filters make one network query per model), then the low-level controllers
+(``sim.episode.follow``: one ``step_many`` per controller class, the disc trackers' force law for
+every robot in one compiled loop), then each ``conclude``; an episode that ends drops out. A lone
+episode takes the same functions with a batch of one, and the simulator's network queries are
+batch-invariant (``ValueFunction(batch_invariant=True)``), so each episode's outcome, duration and
+trajectory equal ``run_episode``'s for the same spec (``tests/test_lockstep.py``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 
-import numpy as np
-
 from ocr_vn.runtime import ValueFunction
-from sim.episode import Episode, episode_result
+from sim.episode import Episode, decide, episode_result, follow
 from sim.filters.grids import OracleGrids
-from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation, Step
-
-
-def _grouped(items: Sequence, method: str) -> dict[tuple, list[int]]:
-    """Indices of ``items`` by class, with the class's batched ``method`` (or None: one by one)."""
-    groups: dict[tuple, list[int]] = {}
-    for i, item in enumerate(items):
-        groups.setdefault((type(item), getattr(type(item), method, None)), []).append(i)
-    return groups
-
-
-def decide(episodes: Sequence[Episode], observed: Sequence[tuple[np.ndarray, Observation]]) -> list[Decision]:
-    """Every episode's filter decision for its (nominal, observation), batched by filter class."""
-    filters = [e.filter for e in episodes]
-    decisions: list[Decision | None] = [None] * len(episodes)
-    for (_, many), members in _grouped(filters, "decide_many").items():
-        nominals = [observed[i][0] for i in members]
-        observations = [observed[i][1] for i in members]
-        if many is None:
-            pairs = zip(members, nominals, observations, strict=True)
-            answers = [Decision(*filters[i](n, o)) for i, n, o in pairs]
-        else:
-            answers = many([filters[i] for i in members], nominals, observations)
-        for i, answer in zip(members, answers, strict=True):
-            decisions[i] = answer
-    return decisions
-
-
-def follow(episodes: Sequence[Episode], decisions: Sequence[Decision]) -> None:
-    """Every episode's low-level controller follows its decision's twist, batched by controller class."""
-    controllers = [e.controller for e in episodes]
-    for (_, many), members in _grouped(controllers, "step_many").items():
-        if many is None:
-            for i in members:
-                controllers[i].step(decisions[i].twist)
-        else:
-            many([controllers[i] for i in members], np.array([decisions[i].twist for i in members]))
+from sim.types import EpisodeResult, EpisodeSpec, Step
 
 
 def lockstep_results(

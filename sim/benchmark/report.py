@@ -47,6 +47,19 @@ def _speed_limit(limit: dict[str, float] | None) -> str:
     return f"at most {limit['share']:g} x the nominal's forward speed, never under {limit['floor']:g} m/s"
 
 
+def _leads(settings: dict[str, Any]) -> str:
+    """Which filters read ahead, and by how much per policy (from a folder's stored settings)."""
+    profiles = settings.get("profiles") or {}
+    each = ", ".join(f"{name} {entry['lead']:g} s" for name, entry in profiles.items())
+    tuned = settings.get("filter_settings") or {}
+    readers = (
+        "OCR, its ablations, the oracles and the CBF"
+        if tuned.get("cbf_lead")
+        else ("OCR, its ablations and the oracles (not the CBF)")
+    )
+    return f"{readers} read ahead by the policy's lead ({each})" if each else ""
+
+
 def tables(summary: list[dict[str, Any]], difficulties: list[str]) -> list[str]:
     """Markdown per difficulty: the goal-seeking controllers' table (rates with 95 % Wilson
     intervals, stalls, v_bar, r_bar, q_bar, the clipped-bound fraction, the faster-than-asked
@@ -267,7 +280,7 @@ def write_report(out: Path) -> None:
         "whose estimated disturbance bound was clipped to the trained range; faster than asked: the "
         "fraction of the active steps whose forward speed exceeds the nominal's; excess: the most it "
         "exceeded it in a trial, averaged over the trials. Speed limit: "
-        f"{_speed_limit(settings.get('speed_limit'))}.",
+        f"{_speed_limit(settings.get('speed_limit'))}. Lead: {_leads(settings) or 'not recorded'}.",
         "",
         *tables(summary, present),
         "## Success and collision rates",

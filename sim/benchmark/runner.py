@@ -46,7 +46,7 @@ from sim.benchmark.results import (
     write_csv,
     write_trajectories,
 )
-from sim.benchmark.spec import BenchmarkSpec
+from sim.benchmark.spec import CODE_KEY, BenchmarkSpec
 from sim.episode import run_episode
 from sim.filters.grids import OracleGrids
 from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
@@ -74,7 +74,9 @@ def _row(difficulty: str, trial: int, spec: EpisodeSpec, result: EpisodeResult) 
 def run_scene(settings: BenchmarkSpec, difficulty: str, trial: int) -> Path:
     """Every episode of one scene, one after another; writes the scene's files (``write_scene``)."""
     condition = trial_condition(settings.seed, difficulty, trial)
-    value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
+    value_function = (
+        ValueFunction.load(settings.onnx, threads=1, batch_invariant=True) if settings.needs_model else None
+    )
     grids = OracleGrids(settings.oracle_folder)
     specs = list(settings.episodes(condition, trial))
     results = [run_episode(spec, value_function, grids) for spec in specs]
@@ -84,7 +86,9 @@ def run_scene(settings: BenchmarkSpec, difficulty: str, trial: int) -> Path:
 def run_scenes_in_lockstep(settings: BenchmarkSpec, scenes: list[tuple[str, int]]) -> list[Path]:
     """Every episode of ``scenes`` (difficulty, trial) in lockstep (``sim.benchmark.lockstep``);
     each scene's files are written as soon as its last episode ends, so a killed run keeps them."""
-    value_function = ValueFunction.load(settings.onnx, threads=1) if settings.needs_model else None
+    value_function = (
+        ValueFunction.load(settings.onnx, threads=1, batch_invariant=True) if settings.needs_model else None
+    )
     conditions = {scene: trial_condition(settings.seed, *scene) for scene in scenes}
     specs, owners = [], []
     for scene in scenes:
@@ -259,11 +263,18 @@ def check_settings(out: Path, settings: BenchmarkSpec) -> None:
     stored = settings.stored()
     if path.exists():
         previous = json.loads(path.read_text())
-        differences = sorted(k for k in stored.keys() | previous.keys() if previous.get(k) != stored.get(k))
+        differences = sorted(
+            k for k in (stored.keys() | previous.keys()) - {CODE_KEY} if previous.get(k) != stored.get(k)
+        )
         if differences:
             named = "; ".join(f"{k}: {previous.get(k)!r} there, {stored.get(k)!r} now" for k in differences)
             raise ValueError(
                 f"{out} holds trials run with other settings ({named}); use another benchmark.output_dir"
             )
+        if previous.get(CODE_KEY) != stored[CODE_KEY]:
+            log.warning(
+                "%s was started by code %s; resuming with %s (no setting differs)",
+                out, previous.get(CODE_KEY), stored[CODE_KEY],
+            )  # fmt: skip
     else:
         atomic_write_text(path, json.dumps(stored, indent=2))

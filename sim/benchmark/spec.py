@@ -18,14 +18,17 @@ from omegaconf import OmegaConf
 from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from ocr_vn.utils import check_integer, file_sha256
 from sim.benchmark.conditions import DIFFICULTIES, Condition
+from sim.filter_settings import FilterSettings
 from sim.filters import FILTERS, filter_kind
 from sim.planners import PLANNERS
 from sim.robots import POLICIES
 from sim.types import EpisodeSpec
 
 # bumped when a trial's row changes meaning (2: the paper's q_bar and NVE, oracle with the estimator;
-# 3: overspeed, the speed limit among the stored settings; 4: excess_speed)
-ROW_FORMAT = 4
+# 3: overspeed, the speed limit among the stored settings; 4: excess_speed; 5: the filter settings,
+# the robot profiles and the CBF's lead)
+ROW_FORMAT = 5
+CODE_KEY = "code"  # the stored settings' entry that records the code version, not compared on resume
 ENGINES = ("lockstep", "serial")
 
 
@@ -54,6 +57,9 @@ class BenchmarkSpec:
             ``ocr_vn.runtime.filter.OBJECTIVES``).
         speed_limit: caps the forward speed of the interventions by the nominal's
             (``filter.speed_limit``, ``ocr_vn.runtime.SpeedLimit``); None: the whole box.
+        filter_settings: the rest of ``filter``: the QP's weights, tie-break and slack weight,
+            the stall detector, the lead, the oracle's margin and lattice, the CBF's
+            (``sim.filter_settings.FilterSettings``).
         saved_scenes: per difficulty, the first scenes whose trajectories are saved (for figures).
         engine: ``lockstep`` (the episodes of ``lockstep_scenes`` scenes advance together,
             ``sim.benchmark.lockstep``) or ``serial`` (one episode after another); both give the
@@ -81,6 +87,7 @@ class BenchmarkSpec:
     deltas: tuple[float, ...] | None = None
     objective: str = "paper"
     speed_limit: SpeedLimit | None = None
+    filter_settings: FilterSettings = FilterSettings()
     saved_scenes: int = 1
     engine: str = "lockstep"
     lockstep_scenes: int = 8
@@ -130,9 +137,11 @@ class BenchmarkSpec:
         """The spec of a ``sim.yaml`` config (its ``benchmark`` node and ``filter``)."""
         node = cfg["benchmark"]
         values = dict(OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
+        node = cfg["filter"]
         return cls(
-            **values, objective=str(cfg["filter"]["objective"]), speed_limit=speed_limit_of(cfg["filter"])
-        )
+            **values, objective=str(node["objective"]), speed_limit=speed_limit_of(node),
+            filter_settings=FilterSettings.from_config(node),
+        )  # fmt: skip
 
     @property
     def oracle_folder(self) -> Path:
@@ -146,16 +155,29 @@ class BenchmarkSpec:
 
     def stored(self) -> dict[str, Any]:
         """What the trials of one output folder must agree on (JSON-ready): the settings that change
-        a trajectory and the model's sha256 (None where no filter reads it, or no file is there), so
-        a model retrained into the same path is not mixed with the old one's trials."""
+        a trajectory, each policy's robot profile as this code has it (box and lead) and the model's
+        sha256 (None where no filter reads it, or no file is there), so a model retrained into the
+        same path is not mixed with the old one's trials. The code version (``CODE_KEY``) is
+        recorded beside them and not compared: a resume after a commit that changes no setting
+        keeps its trials."""
         values = asdict(self)
         model = Path(self.onnx)
         keys = ("seed", "timeout", "planners", "policies", "filters", "onnx", "deltas", "objective")
+        lead = self.filter_settings.lead
         return {
             "row_format": ROW_FORMAT,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
             "speed_limit": values["speed_limit"],
+            "filter_settings": self.filter_settings.stored(),
+            "profiles": {
+                name: {
+                    "box": None if kind.box is None else {"v": list(kind.box.v), "w": list(kind.box.w)},
+                    "lead": kind.lead if lead is None else lead,
+                }
+                for name, kind in ((p, POLICIES[p]) for p in self.policies)
+            },
             "model_sha256": file_sha256(model) if self.needs_model and model.is_file() else None,
+            CODE_KEY: code_version(),
         }
 
     def scenes(self) -> list[tuple[str, int]]:
@@ -178,6 +200,7 @@ class BenchmarkSpec:
                             condition.obstacles, payload=condition.payload, friction=condition.friction,
                             planner=planner, policy=policy, filter=name, timeout=self.timeout, seed=trial,
                             objective=self.objective, delta=delta, speed_limit=self.speed_limit,
+                            filter_settings=self.filter_settings,
                         )  # fmt: skip
 
 
@@ -195,3 +218,31 @@ def speed_limit_of(node: Mapping[str, Any]) -> SpeedLimit | None:
     if not isinstance(enabled, bool):
         raise ValueError(f"filter.speed_limit.enabled must be true or false, got {enabled!r}")
     return SpeedLimit(**values) if enabled else None
+
+
+def code_version() -> dict[str, Any]:
+    """The package's version and, in a git checkout, its commit and whether tracked files had
+    changes (None where git or the checkout is absent)."""
+    import importlib.metadata
+    import shutil
+    import subprocess
+
+    try:
+        version = importlib.metadata.version("ocr-filter")
+    except importlib.metadata.PackageNotFoundError:
+        version = None
+    root, executable = Path(__file__).resolve().parents[2], shutil.which("git")
+
+    def git(*args: str) -> str | None:
+        if executable is None:
+            return None
+        # an absolute executable, no cwd and inherited descriptors: spawned, never forked from a
+        # process whose JAX threads a fork would copy
+        done = subprocess.run(
+            [executable, "-C", str(root), *args], capture_output=True, text=True, close_fds=False, timeout=10
+        )
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    changes = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"version": version, "commit": commit, "modified": None if changes is None else bool(changes)}

@@ -10,22 +10,25 @@ level it compares the value with (``delta``, None where it has none).
   ``ocr_no_de`` sets the bound to zero, ``ocr_no_cal`` the level to zero (with the estimator).
 - ``oracle``: the same ``SafetyFilter`` (estimator, objective, QP) on the exact value of the
   scene's true obstacles queried at the true pose instead of the network (``sim.filters.oracle``),
-  with V > 0.1 m passing the nominal and the estimator's bound rounded up to a 3 x 3 lattice over
-  the trained range (each lattice point's grid solved once per scene): oracle versus ocr is the
-  learning error alone. Its value is solved for the model's box (the problem the network
-  learned), its QP kept to the box the robot tracks, as OCR's; on the Go1 (v <= 1 m/s of the
-  model's 2) a value solved for the robot's box is more cautious than the network, and the
-  oracle timed out where OCR did not (docs/decisions/oracle.md). It is the only filter given the
+  with V above a margin (``filter.oracle.margin``, 0.1 m) passing the nominal and the estimator's
+  bound rounded up to a lattice over the trained range (``filter.oracle.lattice``, 3 x 3; each
+  lattice point's grid solved once per scene): oracle versus ocr is the learning error alone.
+  Its value is solved for the model's box (the problem the network learned), its QP kept to the
+  box the robot tracks, as OCR's; on the Go1 (v <= 1 m/s of the model's 2) a value solved for the
+  robot's box is more cautious than the network, and the oracle timed out where OCR did not
+  (docs/decisions/oracle.md). It is the only filter given the
   true pose, at construction.
 - ``oracle_fixed``: the oracle at one fixed bound (``EpisodeSpec.oracle_bound``): oracle_fixed
   versus oracle is the estimator's value.
-- ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``).
+- ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``; ``filter.cbf``).
 
-OCR, its ablations and both oracles read the value ahead of the observed pose by the low-level
-policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``): 0.5 s for the Go1's trots,
-which answer a new command about that late, 0.2 s for the disc's lagging ``smooth`` tracker (a
-0.25 s first-order lag), 0 for ``agile``. The oracles move the true pose by the motion the lead
-predicts.
+Every filter but ``none`` reads its value or barrier ahead of the observed pose by the low-level
+policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``; the robot profile's, or
+``filter.lead``): 0.5 s for the Go1's trots, which answer a new command about that late, 0.2 s
+for the disc's lagging ``smooth`` tracker (a 0.25 s first-order lag), 0 for ``agile``. The oracles
+move the true pose by the motion the lead predicts; ``filter.cbf.lead=false`` reads the CBF at the
+scan's origin. The QP's weights, tie-break, slack weight and stall detector are
+``EpisodeSpec.filter_settings``'s (``sim.filter_settings``).
 
 Adding a filter is one ``FILTERS`` entry: a factory of a ``FilterContext``.
 """
@@ -38,7 +41,7 @@ from functools import partial
 
 import numpy as np
 
-from ocr_vn.runtime import DisturbanceEstimator, Objective, SafetyFilter, ValueFunction, motion_lead
+from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction, motion_lead
 from ocr_vn.spec import DeploymentSpec
 from sim.filters.cbf import BarrierFilter
 from sim.filters.grids import OracleGrids
@@ -59,8 +62,9 @@ class FilterContext:
         grids: the oracle's exact grids, shared by the episodes of one scene.
         true_pose: () -> (3,) the simulator's true pose at this step's observation (read-only);
             only the oracle's factory reads it.
-        lead: s, how far ahead OCR, its ablations and the oracles query the value for this
-            robot's low-level policy (``sim.robots.PolicyKind.lead``; 0: at the observed pose).
+        lead: s, how far ahead OCR, its ablations, the oracles and the CBF read their value or
+            barrier for this robot's low-level policy (``filter.lead``, else the robot profile's,
+            ``sim.robots.PolicyKind.lead``; 0: at the observed pose).
     """
 
     spec: EpisodeSpec
@@ -97,12 +101,18 @@ def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
         raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
     # OCR\C (paper Table III, docs/export.md) removes the calibration alone: it keeps the estimator
     estimator = None if mode == "ocr_no_de" else _estimator(context)
-    safety = SafetyFilter(
-        context.value_function, mode=mode, estimator=estimator, delta=context.spec.delta,
-        objective=Objective.named(context.spec.objective), box=context.deployment.control,
-        lead=motion_lead(context.lead, context.spec.control_period), speed_limit=context.spec.speed_limit,
-    )  # fmt: skip
+    safety = SafetyFilter(context.value_function, mode=mode, estimator=estimator, **_qp(context))
     return RuntimeFilter(safety)
+
+
+def _qp(context: FilterContext) -> dict:
+    """The ``SafetyFilter`` arguments that OCR and the oracles share: the QP, its box, the lead."""
+    spec, settings = context.spec, context.spec.filter_settings
+    return dict(
+        delta=spec.delta, objective=settings.objective(spec.objective), slack_weight=settings.slack_weight,
+        stall=settings.stall, control_period=spec.control_period, box=context.deployment.control,
+        lead=motion_lead(context.lead, spec.control_period), speed_limit=spec.speed_limit,
+    )  # fmt: skip
 
 
 def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBound) -> OracleFilter:
@@ -110,18 +120,21 @@ def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBo
     # the box the robot tracks, as OCR's is: oracle versus ocr is then the learning error alone
     model = DeploymentSpec() if context.value_function is None else context.value_function.spec
     model_box = model.control
-    exact = ExactValue(context.spec.obstacles, replace(context.deployment, control=model_box), context.grids)
-    safety = SafetyFilter(
-        exact, mode="ocr", estimator=estimator, delta=exact.delta,
-        objective=Objective.named(context.spec.objective), box=context.deployment.control,
-        lead=motion_lead(context.lead, context.spec.control_period), speed_limit=context.spec.speed_limit,
-    )  # fmt: skip
+    margin = context.spec.filter_settings.oracle_margin
+    exact = ExactValue(
+        context.spec.obstacles, replace(context.deployment, control=model_box), context.grids, margin
+    )
+    safety = SafetyFilter(exact, mode="ocr", estimator=estimator, **{**_qp(context), "delta": exact.delta})
     return OracleFilter(safety, exact, context.true_pose)
 
 
 def _cbf(context: FilterContext) -> BarrierFilter:
-    box = context.deployment.control
-    return BarrierFilter(context.deployment.lidar.bearings(), context.spec.robot_radius, box.lo, box.hi)
+    box, settings = context.deployment.control, context.spec.filter_settings
+    lead = motion_lead(context.lead, context.spec.control_period) if settings.cbf_lead else None
+    return BarrierFilter(
+        context.deployment.lidar.bearings(), context.spec.robot_radius, box.lo, box.hi,
+        alpha=settings.cbf_alpha, margin=settings.cbf_margin, lead=lead,
+    )  # fmt: skip
 
 
 FILTERS: dict[str, FilterKind] = {
@@ -129,7 +142,11 @@ FILTERS: dict[str, FilterKind] = {
     "ocr": FilterKind(partial(_ocr, mode="ocr"), needs_model=True, takes_delta=True),
     "ocr_no_de": FilterKind(partial(_ocr, mode="ocr_no_de"), needs_model=True, takes_delta=True),
     "ocr_no_cal": FilterKind(partial(_ocr, mode="ocr_no_cal"), needs_model=True),
-    "oracle": FilterKind(lambda context: _oracle_filter(context, LatticeEstimator(_estimator(context)))),
+    "oracle": FilterKind(
+        lambda context: _oracle_filter(
+            context, LatticeEstimator(_estimator(context), context.spec.filter_settings.oracle_lattice)
+        )
+    ),
     "oracle_fixed": FilterKind(
         lambda context: _oracle_filter(context, FixedBound(np.asarray(context.spec.oracle_bound)))
     ),

@@ -1,7 +1,10 @@
 """A LiDAR-distance control barrier function on the nearest reading: the common alternative users would pick.
 
-With d the nearest reading and b its bearing, h = d - robot_radius - margin and dh/dt = -v cos(b),
-the QP keeps dh/dt >= -alpha h.
+With d the distance to the nearest reading, n the unit vector towards it and (cos theta, sin theta)
+the heading, h = d - robot_radius - margin and dh/dt = -v (cos theta, sin theta) . n; the QP keeps
+dh/dt >= -alpha h. Without a lead the robot is taken to sit where the scan was taken (d the nearest
+range, n along its bearing); with one (``MotionLead``, the low-level policy's lag, as OCR reads
+its value) d, n and theta are those of the pose the lead predicts in the scan's frame.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ocr_vn.runtime import MotionLead
 from ocr_vn.runtime.qp import solve_halfspace_qp
 from sim.types import Decision, Observation
 
@@ -23,6 +27,8 @@ class BarrierFilter:
         lo, hi: (2,) the control box (v m/s, w rad/s).
         alpha: 1/s, the barrier's class-K gain.
         margin: m added to the robot radius.
+        lead: reads the barrier at the pose the lead predicts (fed each step's pose); None: at the
+            scan's origin.
     """
 
     delta = None
@@ -35,23 +41,16 @@ class BarrierFilter:
         hi: np.ndarray,
         alpha: float = 1.0,
         margin: float = 0.1,
+        lead: MotionLead | None = None,
     ):
-        self.bearings, self.robot_radius = lidar_bearings, robot_radius
-        self.lo, self.hi, self.alpha, self.margin = lo, hi, alpha, margin
+        if not (alpha > 0 and margin >= 0):
+            raise ValueError(f"the CBF needs alpha > 0 (1/s) and margin >= 0 (m), got {alpha} and {margin}")
+        self.bearings, self.robot_radius = np.asarray(lidar_bearings, dtype=float), robot_radius
+        self.lo, self.hi, self.alpha, self.margin, self.lead = lo, hi, alpha, margin, lead
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
-        a, b = self.condition(observation)
-        if a @ nominal >= b:
-            return Decision(nominal, False)
-        twists, _ = solve_halfspace_qp(np.array([nominal]), np.array([a]), np.array([b]), self.lo, self.hi)
-        return Decision(twists[0], True)
-
-    def condition(self, observation: Observation) -> tuple[np.ndarray, float]:
-        """The barrier condition a . u >= b of this step: a (2,) and b (m/s)."""
-        scan = np.where(np.isfinite(observation.scan), observation.scan, 0.0)
-        nearest = int(np.argmin(scan))
-        h = scan[nearest] - self.robot_radius - self.margin
-        return np.array([-np.cos(self.bearings[nearest]), 0.0]), -self.alpha * h
+        """``decide_many`` of one."""
+        return self.decide_many([self], [nominal], [observation])[0]
 
     @classmethod
     def decide_many(
@@ -60,23 +59,23 @@ class BarrierFilter:
         nominals: Sequence[np.ndarray],
         observations: Sequence[Observation],
     ) -> list[Decision]:
-        """The decisions of many episodes' CBFs at one step: their conditions in array operations
-        (``_conditions``), then one QP call for all that intervene (per control box). The QP's rows
-        do not mix, so each decision is the one ``__call__`` makes (``tests/test_lockstep.py``)."""
+        """The decisions of many episodes' CBFs at one step: their conditions a . u >= b in array
+        operations over the filters (one scan layout), then one QP call for all that intervene
+        (per control box)."""
+        if len({len(f.bearings) for f in filters} | {len(o.scan) for o in observations}) != 1:
+            raise ValueError("the CBFs of one batch read one scan layout: their ray counts differ")
+        a, b = _conditions(filters, observations)
         decisions: list[Decision | None] = [None] * len(filters)
-        boxes: dict[tuple, list[tuple[int, np.ndarray, float]]] = {}
-        conditions = _conditions(filters, observations)
-        for i, (f, nominal, (a, b)) in enumerate(zip(filters, nominals, conditions, strict=True)):
-            if a @ nominal >= b:
+        boxes: dict[tuple, list[int]] = {}
+        for i, (f, nominal) in enumerate(zip(filters, nominals, strict=True)):
+            if a[i] @ nominal >= b[i]:
                 decisions[i] = Decision(nominal, False)
             else:
-                boxes.setdefault((*f.lo, *f.hi), []).append((i, a, b))
-        for box, members in boxes.items():
-            rows = [i for i, _, _ in members]
+                boxes.setdefault((*f.lo, *f.hi), []).append(i)
+        for box, rows in boxes.items():
             twists, _ = solve_halfspace_qp(
-                np.array([nominals[i] for i in rows]), np.array([a for _, a, _ in members]),
-                np.array([b for _, _, b in members]), np.array(box[:2]), np.array(box[2:]),
-            )  # fmt: skip
+                np.array([nominals[i] for i in rows]), a[rows], b[rows], np.array(box[:2]), np.array(box[2:])
+            )
             for i, twist in zip(rows, twists, strict=True):
                 decisions[i] = Decision(twist, True)
         return decisions
@@ -84,16 +83,28 @@ class BarrierFilter:
 
 def _conditions(
     filters: Sequence[BarrierFilter], observations: Sequence[Observation]
-) -> list[tuple[np.ndarray, float]]:
-    """Every filter's ``condition``, in array operations over the filters when their scans have one
-    size (each row takes ``condition``'s floating-point operations), else one by one."""
-    if len({len(o.scan) for o in observations} | {len(f.bearings) for f in filters}) != 1:
-        return [f.condition(o) for f, o in zip(filters, observations, strict=True)]
-    scans = np.array([o.scan for o in observations])
-    scans = np.where(np.isfinite(scans), scans, 0.0)
-    nearest = np.argmin(scans, axis=1)
-    h = scans[np.arange(len(scans)), nearest] - np.array([f.robot_radius for f in filters])
-    h = h - np.array([f.margin for f in filters])
-    lateral = -np.cos([f.bearings[i] for f, i in zip(filters, nearest.tolist(), strict=True)])
-    b = -np.array([f.alpha for f in filters]) * h
-    return [(np.array([a, 0.0]), c) for a, c in zip(lateral.tolist(), b.tolist(), strict=True)]
+) -> tuple[np.ndarray, np.ndarray]:
+    """a (N, 2) and b (N,) of every filter's barrier condition a . u >= b at this step."""
+    scans = np.array([o.scan for o in observations], dtype=float)
+    scans = np.where(np.isfinite(scans), scans, 0.0)  # a faulty reading counts as touching
+    bearings = np.array([f.bearings for f in filters])
+    # where each robot is, in its scan's frame: the scan's origin, or the pose its lead predicts
+    ahead = np.zeros((len(filters), 3))
+    for k, (f, o) in enumerate(zip(filters, observations, strict=True)):
+        if f.lead is not None:
+            f.lead.update(o.pose)
+            ahead[k] = f.lead.advance(o.relative_state)
+    led = np.array([f.lead is not None for f in filters])
+    points = scans[..., None] * np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
+    offsets = points - ahead[:, None, :2]
+    distances = np.where(led[:, None], np.hypot(offsets[..., 0], offsets[..., 1]), scans)
+    nearest = np.argmin(distances, axis=1)
+    rows = np.arange(len(filters))
+    d = distances[rows, nearest]
+    h = d - np.array([f.robot_radius for f in filters]) - np.array([f.margin for f in filters])
+    with np.errstate(divide="ignore", invalid="ignore"):  # d = 0 (a faulty reading) gives no direction
+        towards = np.nan_to_num(offsets[rows, nearest] / d[:, None])
+    led_lateral = -(np.cos(ahead[:, 2]) * towards[:, 0] + np.sin(ahead[:, 2]) * towards[:, 1])
+    lateral = np.where(led, led_lateral, -np.cos(bearings[rows, nearest]))
+    a = np.stack([lateral, np.zeros(len(rows))], axis=-1)
+    return a, -np.array([f.alpha for f in filters]) * h

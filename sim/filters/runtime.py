@@ -19,6 +19,12 @@ class NoFilter:
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
         return Decision(nominal, False)
 
+    @classmethod
+    def decide_many(
+        cls, filters: Sequence[NoFilter], nominals: Sequence[np.ndarray], observations: Sequence[Observation]
+    ) -> list[Decision]:
+        return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]
+
 
 class RuntimeFilter:
     """``ocr_vn.runtime.SafetyFilter`` called with an ``Observation`` (OCR and its ablations).
@@ -32,11 +38,8 @@ class RuntimeFilter:
         self.delta = safety.delta
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
-        twist, record = self.safety(
-            nominal, observation.relative_state, observation.scan, observation.scan_age,
-            observation.pose, observation.applied_twist,
-        )  # fmt: skip
-        return Decision(twist, record.active, record)
+        """``decide_many`` of one."""
+        return self.decide_many([self], [nominal], [observation])[0]
 
     @classmethod
     def decide_many(
@@ -47,9 +50,9 @@ class RuntimeFilter:
     ) -> list[Decision]:
         """The decisions of many episodes' filters at one step, one batched network query per model.
 
-        Each filter's query and decision are its own call's (``SafetyFilter.query`` and
-        ``decide``); the network's queries are batch-invariant (``ValueFunction.packet``), so every
-        decision equals the one ``__call__`` would make, bit for bit.
+        Each filter's query and decision are ``SafetyFilter.query`` and ``decide``, the runtime
+        filter's own; a simulator's network is batch-invariant (``ValueFunction``), so a decision
+        does not depend on the batch it was made in.
         """
         queries = [
             f.safety.query(
@@ -76,7 +79,7 @@ class RuntimeFilter:
         return decisions
 
 
-class OracleFilter(RuntimeFilter):
+class OracleFilter:
     """The runtime filter on the exact value: the one filter that reads the simulator's truth.
 
     With a lead (``SafetyFilter.lead``) the exact value is read at the true pose moved by the
@@ -90,11 +93,9 @@ class OracleFilter(RuntimeFilter):
             construction (an ``Observation`` never carries it).
     """
 
-    decide_many = None  # the exact value is no network: each episode calls its own
-
     def __init__(self, safety: SafetyFilter, exact: ExactValue, true_pose: Callable[[], np.ndarray]):
-        super().__init__(safety)
-        self.exact, self.true_pose = exact, true_pose
+        self.safety, self.exact, self.true_pose = safety, exact, true_pose
+        self.delta = safety.delta
 
     def __call__(self, nominal: np.ndarray, observation: Observation) -> Decision:
         o, safety = observation, self.safety
@@ -103,3 +104,13 @@ class OracleFilter(RuntimeFilter):
         self.exact.locate(true_pose, query.relative_state)
         twist, record = safety.decide(query, *self.exact(query.relative_state, query.bound, query.scan))
         return Decision(twist, record.active, record)
+
+    @classmethod
+    def decide_many(
+        cls,
+        filters: Sequence[OracleFilter],
+        nominals: Sequence[np.ndarray],
+        observations: Sequence[Observation],
+    ) -> list[Decision]:
+        """Each episode's own call: the exact value is its scene's grid, no network to batch."""
+        return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]

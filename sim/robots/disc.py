@@ -209,38 +209,16 @@ class Tracker:
     pose_estimate = None  # the disc has no state estimator: the episode reads its true pose
 
     def step(self, twist: np.ndarray) -> None:
-        """Follows ``twist`` (v m/s, w rad/s) for one control period of physics substeps."""
-        if self.spec.lag > 0:
-            alpha = self.control_period / (self.spec.lag + self.control_period)
-            self._command = self._command + alpha * (np.asarray(twist, dtype=float) - self._command)
-        else:
-            self._command = np.asarray(twist, dtype=float)
-        model, data, qpos, qvel = self.scene.model, self.scene.data, self._qpos, self._qvel
-        v, w = self._command
-        for _ in range(self.substeps):
-            yaw = qpos[2]
-            desired = v * np.array([np.cos(yaw), np.sin(yaw)])
-            force = self._mass * self.spec.gain * (desired - qvel[:2])
-            norm = float(np.hypot(*force))
-            if norm > self._force_limit:
-                force *= self._force_limit / norm
-            torque = np.clip(
-                self._inertia * self.spec.yaw_gain * (w - qvel[2]),
-                -self._torque_limit,
-                self._torque_limit,
-            )
-            self._ctrl[:] = (force[0], force[1], torque)
-            mujoco.mj_step(model, data)
-        # contacts after mj_step describe the state before integration; refresh them
-        mujoco.mj_forward(model, data)
+        """Follows ``twist`` (v m/s, w rad/s) for one control period: ``step_many`` of one."""
+        self.step_many([self], np.asarray(twist, dtype=float)[None])
 
-    @staticmethod
-    def step_many(trackers: Sequence[Tracker], twists: np.ndarray) -> None:
+    @classmethod
+    def step_many(cls, trackers: Sequence[Tracker], twists: np.ndarray) -> None:
         """Follows ``twists`` (R, 2) (v m/s, w rad/s) on the R trackers' scenes for one control period.
 
         The command filter runs here; the substeps of every robot then run in one compiled loop
-        (``_follow``) with ``step``'s floating-point operations in its order and MuJoCo's own C
-        ``mj_step``, so each robot moves exactly as ``step`` moves it (``tests/test_lockstep.py``).
+        (``_follow``: the force law and MuJoCo's own C ``mj_step``), so a robot moves the same
+        alone or in a batch.
         """
         twists = np.asarray(twists, dtype=float).reshape(len(trackers), 2)
         for tracker, twist in zip(trackers, twists, strict=True):

@@ -52,6 +52,7 @@ of the speed is 0.60-0.82 s for ``go1`` and 0.98-1.10 s for ``go1_slow``, of the
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -271,6 +272,12 @@ class Go1Controller:
     def standing(self) -> bool:
         """Whether the robot stands on all four feet (the gait is paused)."""
         return bool(self._memory[STANDING])
+
+    @classmethod
+    def step_many(cls, controllers: Sequence[Go1Controller], twists: np.ndarray) -> None:
+        """Each controller's ``step`` with its row of ``twists`` (R, 2): a trot's kernel is one robot's."""
+        for controller, twist in zip(controllers, np.asarray(twists, dtype=float), strict=True):
+            controller.step(twist)
 
     def step(self, twist: np.ndarray) -> None:
         """Follows ``twist`` (v m/s, w rad/s) for one control period of physics steps.

@@ -1,0 +1,117 @@
+"""The simulated filters' tuned constants as one typed value, read from ``conf/filter/default.yaml``.
+
+Each default is the value the benchmark's tables were made with; the config file says where each
+came from. ``FilterSettings.from_config`` checks every key, so a typo fails before an episode runs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from ocr_vn.runtime import Objective, StallDetector, TieBreak
+from ocr_vn.runtime.filter import DEFAULT_WEIGHTS
+from ocr_vn.runtime.qp import check_weights
+
+# the ``filter`` node's keys that are read elsewhere (the objective's name, the speed limit, and
+# an episode's filter name and level)
+OTHER_KEYS = ("objective", "speed_limit", "name", "delta")
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """How the simulated filters are tuned (``filter.*`` in the configs).
+
+    Attributes:
+        weights: (k_v (m/s)^-2, k_w (rad/s)^-2) of the ``weighted`` and ``turn`` objectives.
+        slack_weight: lambda of eq. 16 (the paper's 1e3).
+        tie_break: the ``turn`` objective's (``ocr_vn.runtime.TieBreak``).
+        stall: when a record says ``blocked`` (``ocr_vn.runtime.StallDetector``, in seconds).
+        lead: s, how far ahead every filter reads its value or barrier, for every policy; None:
+            each robot profile's lead (``ocr_vn.runtime.profiles``).
+        oracle_margin: m, the level the oracles compare the exact value with.
+        oracle_lattice: points per axis of the lattice the oracle rounds its bound up to.
+        cbf_alpha: 1/s, the CBF's class-K gain; cbf_margin: m added to the robot radius.
+        cbf_lead: whether the CBF reads its barrier at the pose the lead predicts, as OCR and the
+            oracles read their value (False: at the scan's origin).
+    """
+
+    weights: tuple[float, float] = DEFAULT_WEIGHTS
+    slack_weight: float = 1e3
+    tie_break: TieBreak = field(default_factory=TieBreak)
+    stall: StallDetector = field(default_factory=StallDetector)
+    lead: float | None = None
+    oracle_margin: float = 0.1
+    oracle_lattice: int = 3
+    cbf_alpha: float = 1.0
+    cbf_margin: float = 0.1
+    cbf_lead: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "weights", check_weights(tuple(self.weights)))
+        if not self.slack_weight > 0:
+            raise ValueError(f"filter.slack_weight must be positive, got {self.slack_weight}")
+        if self.lead is not None and not (math.isfinite(self.lead) and self.lead >= 0):
+            raise ValueError(f"filter.lead must be a time >= 0 in s or null, got {self.lead}")
+        if not self.oracle_margin >= 0:
+            raise ValueError(f"filter.oracle.margin must be >= 0 (m), got {self.oracle_margin}")
+        if (
+            isinstance(self.oracle_lattice, bool)
+            or not isinstance(self.oracle_lattice, int)
+            or self.oracle_lattice < 2
+        ):
+            raise ValueError(f"filter.oracle.lattice must be an integer >= 2, got {self.oracle_lattice!r}")
+        if not (self.cbf_alpha > 0 and self.cbf_margin >= 0):
+            raise ValueError(
+                f"filter.cbf needs alpha > 0 (1/s) and margin >= 0 (m), got {self.cbf_alpha} "
+                f"and {self.cbf_margin}"
+            )
+        if not isinstance(self.cbf_lead, bool):
+            raise ValueError(f"filter.cbf.lead must be true or false, got {self.cbf_lead!r}")
+
+    def objective(self, name: str) -> Objective:
+        """The QP objective called ``name`` (``ocr_vn.runtime.OBJECTIVES``), these weights and tie-break."""
+        return Objective.named(name, self.weights, self.tie_break)
+
+    def stored(self) -> dict[str, Any]:
+        """JSON-ready, for a benchmark folder's settings."""
+        values = asdict(self)
+        values["weights"] = list(self.weights)
+        return values
+
+    @classmethod
+    def from_config(cls, node: Mapping[str, Any]) -> FilterSettings:
+        """The settings of a config's ``filter`` node; a ValueError names an unknown key."""
+        values = dict(OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
+        groups = {"tie_break": TieBreak, "stall": StallDetector, "oracle": None, "cbf": None}
+        known = {"weights", "slack_weight", "lead", *groups, *OTHER_KEYS}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"filter: unknown keys {unknown}; expected some of {sorted(known)}")
+        parts = {key: dict(values.get(key) or {}) for key in groups}
+        for key, allowed in (("oracle", {"margin", "lattice"}), ("cbf", {"alpha", "margin", "lead"})):
+            extra = sorted(set(parts[key]) - allowed)
+            if extra:
+                raise ValueError(f"filter.{key}: unknown keys {extra}; expected {sorted(allowed)}")
+        try:
+            tie_break, stall = TieBreak(**parts["tie_break"]), StallDetector(**parts["stall"])
+        except TypeError as err:
+            raise ValueError(f"filter.tie_break or filter.stall: {err}") from err
+        defaults = cls()
+        oracle, cbf = parts["oracle"], parts["cbf"]
+        return cls(
+            weights=tuple(values.get("weights", defaults.weights)),
+            slack_weight=float(values.get("slack_weight", defaults.slack_weight)),
+            tie_break=tie_break,
+            stall=stall,
+            lead=None if values.get("lead") is None else float(values["lead"]),
+            oracle_margin=float(oracle.get("margin", defaults.oracle_margin)),
+            oracle_lattice=oracle.get("lattice", defaults.oracle_lattice),
+            cbf_alpha=float(cbf.get("alpha", defaults.cbf_alpha)),
+            cbf_margin=float(cbf.get("margin", defaults.cbf_margin)),
+            cbf_lead=cbf.get("lead", defaults.cbf_lead),
+        )
