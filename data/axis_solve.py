@@ -10,9 +10,10 @@ The arithmetic is hj_reachability's own, operation for operation: its boundary c
 Lax-Friedrichs numerical Hamiltonian with global dissipation, CFL step and second-order TVD
 Runge-Kutta integrator, with our dynamics' ``hamiltonian`` and ``partial_max_magnitudes``.
 XLA's CPU backend fuses a multiply and an add into one FMA only within one kernel, so the values
-also depend on how the graph is fused; ``tests/test_solve.py`` checks them bit for bit against
-``hj.solve`` on the data and oracle grids. Only ``accuracy="medium"`` (ENO2 with TVD-RK2) takes
-this path; the other accuracies run ``hj.solve``.
+also depend on how the graph is fused: on the CPU this was written on they are ``hj.solve``'s bit
+for bit, and ``tests/test_solve.py`` checks them against ``hj.solve`` on the data and oracle grids
+to round-off (which ENO2's stencil choices amplify to millimetres in a few cells). Only
+``accuracy="medium"`` (ENO2 with TVD-RK2) takes this path; the other accuracies run ``hj.solve``.
 
 ``solve(..., fused=True)``, the oracle's solve, goes one step further: no per-node map at all, each
 axis's gradients kept as grid-shaped arrays and H in closed form. It is the same scheme, about 5x

@@ -3,7 +3,8 @@
 One ``BRTSolver`` compiles the solve once for a grid, control box and solver setting; the
 disturbance bounds are traced arguments, so every environment reuses that compile. The default
 accuracy ("medium") runs ``data.axis_solve``, hj_reachability's scheme in the grid's own layout
-(the same values, bit for bit, in about half the time); the others run ``hj.solve``.
+(the same values to round-off, bit for bit where XLA fuses alike, in about half the time); the
+others run ``hj.solve``.
 """
 
 from __future__ import annotations

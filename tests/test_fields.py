@@ -64,8 +64,11 @@ def test_out_of_bounds_states_are_refused() -> None:
         interpolate(field, GRID, states)
 
 
-def _array_interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) -> np.ndarray:
-    """Trilinear interpolation as float32 array code: the definition the compiled loop keeps."""
+def _array_interpolate(
+    field: np.ndarray, grid: GridSpec, states: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Trilinear interpolation as float32 array code: the definition the compiled loop computes;
+    and the sum of the corners' |weight * value| (N, C), the scale of its float32 round-off."""
     index, weights = [], []
     for axis in range(3):
         position = (states[:, axis] - grid.lo[axis]) / grid.spacings()[axis]
@@ -77,17 +80,21 @@ def _array_interpolate(field: np.ndarray, grid: GridSpec, states: np.ndarray) ->
         index.append((i0, (i0 + 1) % grid.shape[axis]))
         weights.append((1 - weight, weight))
     out = np.zeros((len(states), field.shape[-1]), dtype=np.float32)
+    magnitude = np.zeros_like(out)
     for a in (0, 1):
         for b in (0, 1):
             for c in (0, 1):
                 w = weights[0][a] * weights[1][b] * weights[2][c]
-                out += w[:, None] * field[index[0][a], index[1][b], index[2][c]]
-    return out
+                term = w[:, None] * field[index[0][a], index[1][b], index[2][c]]
+                out += term
+                magnitude += np.abs(term)
+    return out, magnitude
 
 
 def test_the_point_sampler_equals_interpolate_bit_for_bit() -> None:
     """One state at a time (the oracle's query): the same bounds as ``in_bounds`` and, inside them,
-    the same V and gradient as ``interpolate``, on states past every edge and wrapping in theta."""
+    the same V and gradient as ``interpolate``, on states past every edge and wrapping in theta
+    (exact: both run the one compiled ``_trilinear``, state by state)."""
     rng = np.random.default_rng(5)
     field = rng.normal(size=(*GRID.shape, 4)).astype(np.float32)
     sampler, flat = PointSampler(GRID), field.reshape(-1, 4)
@@ -103,9 +110,11 @@ def test_the_point_sampler_equals_interpolate_bit_for_bit() -> None:
             assert np.array_equal(sampler(flat, state[None]), interpolate(field, GRID, state[None])[0])
 
 
-def test_interpolation_equals_the_float32_formula_bit_for_bit() -> None:
-    """Every corner's float32 weight and sum, in order (the oracle's values do not change with the
-    compiled loop), on states that reach every edge and wrap in theta."""
+def test_interpolation_equals_the_float32_formula() -> None:
+    """The compiled loop is the float32 trilinear formula, every corner's weight and sum, to
+    float32 round-off (8 ulp of the corners' summed |weight * value|, a few 1e-7 here; a wrong
+    corner, weight or wrap moves the values by O(1)), on states that reach every edge and wrap in
+    theta."""
     rng = np.random.default_rng(4)
     field = rng.normal(size=(*GRID.shape, 4)).astype(np.float32)
     states = np.stack(
@@ -115,4 +124,6 @@ def test_interpolation_equals_the_float32_formula_bit_for_bit() -> None:
     states[:50, 0], states[50:100, 1], states[100:150, 2] = GRID.hi[0], GRID.lo[1], np.pi
     out = interpolate(field, GRID, states.reshape(50, 100, 3))
     assert out.shape == (50, 100, 4) and out.dtype == np.float32
-    assert np.array_equal(out.reshape(-1, 4), _array_interpolate(field, GRID, states))
+    expected, magnitude = _array_interpolate(field, GRID, states)
+    error = np.abs(out.reshape(-1, 4).astype(np.float64) - expected)
+    assert np.all(error <= 8 * np.finfo(np.float32).eps * magnitude), error.max()

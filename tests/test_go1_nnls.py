@@ -170,13 +170,17 @@ def _solve_all(lhs: np.ndarray, rhs: np.ndarray, out: np.ndarray) -> int:
 
 
 def test_callable_from_jitted_code() -> None:
+    """Called from another compilation, the same active-set path (iterations) and the same
+    solutions to its round-off (1e-12 of the largest force, N; its own error is below 1e-13)."""
     batch = [p for p in problems(40, seed=5) if p[0].shape == (22, 16)]
     lhs, rhs = np.stack([p[0] for p in batch]), np.stack([p[1] for p in batch])
     out = np.empty((len(batch), 16))
     total = _solve_all(lhs, rhs, out)
     singles = [solve(a, b) for a, b in batch]
     assert total == sum(iterations for _, iterations in singles)
-    assert np.array_equal(out, np.stack([x for x, _ in singles]))
+    expected = np.stack([x for x, _ in singles])
+    scale = np.maximum(1.0, np.abs(expected).max(axis=1, keepdims=True))
+    assert np.all(np.abs(out - expected) <= 1e-12 * scale)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("mujoco_playground") is None, reason="no Go1 model")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import mujoco
 import numpy as np
 import pytest
@@ -242,10 +244,13 @@ def test_occupancy_grid_marks_the_cells_of_the_array_formula() -> None:
     assert np.array_equal(grid.blocked, expected) and expected.sum() > 500
 
 
-def _array_rollout_cost(
+def _array_rollout(
     planner: PredictiveSampling, pose: np.ndarray, v: np.ndarray, w: np.ndarray
-) -> np.ndarray:
-    """The rollout cost as float32 array code: the definition the compiled pass must reproduce."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rollout cost as float32 array code, the definition the compiled pass computes: the
+    summed distance to the goal (N,) float64, the steps in a blocked cell (N,), and the steps whose
+    point lies within 1e-4 m of a cell of the other occupancy (N,), where float32 round-off (a few
+    1e-6 m here) could move it into that cell."""
     real = np.float32
     dt, x0, y0, theta0 = (real(value) for value in (planner.step_time, *pose))
     heading = np.concatenate([np.zeros((1, v.shape[1]), real), np.cumsum(w, axis=0)[:-1] * dt]) + theta0
@@ -253,13 +258,18 @@ def _array_rollout_cost(
     y = np.cumsum(v * dt * np.sin(heading), axis=0) + y0
     dx, dy = x - real(planner.goal[0]), y - real(planner.goal[1])
     distance = np.sqrt(dx * dx + dy * dy).sum(axis=0).astype(np.float64)
-    return distance + planner.collision_cost * planner.map.occupied_xy(x, y).sum(axis=0)
+    blocked = planner.map.occupied_xy(x, y)
+    near_edge = np.zeros_like(blocked)
+    for sx, sy in itertools.product((-1e-4, 0.0, 1e-4), repeat=2):
+        near_edge |= planner.map.occupied_xy(x + real(sx), y + real(sy)) != blocked
+    return distance, blocked.sum(axis=0), near_edge.sum(axis=0)
 
 
-def test_predictive_sampling_costs_equal_the_array_code_bit_for_bit() -> None:
-    """The compiled rollout keeps every float32 operation and its order (so plans, and the
-    benchmark's trials, do not change with it), on rollouts that cross blocked cells and leave the
-    map on every side."""
+def test_predictive_sampling_costs_equal_the_array_code() -> None:
+    """The compiled rollout is the float32 array code: the same collision count (but where a
+    point lies within round-off of a cell of the other occupancy) and the distance to float32
+    round-off (1e-5 relative; a wrong step, heading or goal moves it by far more), on rollouts that
+    cross blocked cells and leave the map on every side."""
     rng, lidar = np.random.default_rng(3), LidarSpec()
     planner = PredictiveSampling(np.array([5.0, 0.0]), BOX, lidar, 0.3, samples=400)
     for _ in range(5):
@@ -273,24 +283,38 @@ def test_predictive_sampling_costs_equal_the_array_code_bit_for_bit() -> None:
         cost = planner.rollout_cost(pose, v, w)
         assert cost.dtype == np.float64
         assert (cost >= planner.collision_cost).any() and (cost < planner.collision_cost).any()
-        assert np.array_equal(cost, _array_rollout_cost(planner, pose, v, w))
+        distance, hits, near_edge = _array_rollout(planner, pose, v, w)
+        assert np.mean(near_edge == 0) > 0.95  # the counts are compared exactly almost everywhere
+        # the distance (< 1e3 m) and the collision_cost (1e9) per hit stay apart in float64
+        got_hits = np.floor(cost / planner.collision_cost)
+        assert np.all(np.abs(got_hits - hits) <= near_edge) and hits.max() > 0
+        got_distance = cost - planner.collision_cost * got_hits
+        np.testing.assert_array_less(np.abs(got_distance - distance), 1e-5 * (1.0 + distance))
 
 
-def test_predictive_sampling_candidates_equal_the_array_code_bit_for_bit() -> None:
-    """The compiled candidates round as clip(draws * spread + warm, lo, hi) in float32 does, and
-    sample 0 is the warm start itself."""
+def test_predictive_sampling_candidates_equal_the_array_code() -> None:
+    """The compiled candidates are clip(draws * spread + warm, lo, hi) in float32 to one rounding
+    of its terms (a fused multiply-add may round once where the array code rounds twice), clipped
+    entries exactly at the bounds, and sample 0 is the warm start itself."""
     rng = np.random.default_rng(5)
     draws = standard_normal_planes(rng, (20, 300))
     spread, lo, hi = (np.array(pair, dtype=np.float32) for pair in ((0.5, 1.0), (0.0, -2.0), (2.0, 2.0)))
     warm = rng.uniform(-1.0, 2.5, (2, 20)).astype(np.float32)
-    expected = draws * spread[:, None, None]
-    expected += warm[..., None]
-    np.clip(expected, lo[:, None, None], hi[:, None, None], out=expected)
+    scaled = draws * spread[:, None, None]
+    unclipped = scaled + warm[..., None]
+    expected = np.clip(unclipped, lo[:, None, None], hi[:, None, None])
     expected[..., 0] = warm
+    tolerance = np.finfo(np.float32).eps * (np.abs(scaled) + np.abs(warm[..., None]))
     candidates = candidate_controls(draws, spread, warm, lo, hi)
-    assert candidates.dtype == np.float32 and np.array_equal(candidates, expected)
-    sampled = candidates[:, :, 1:]
-    assert (sampled == lo[:, None, None]).any() and (sampled == hi[:, None, None]).any()  # both clipped
+    assert candidates.dtype == np.float32 and candidates.shape == expected.shape
+    assert np.all(np.abs(candidates.astype(np.float64) - expected) <= tolerance)
+    assert np.array_equal(candidates[..., 0], warm)
+    below = unclipped < lo[:, None, None] - tolerance  # clipped whichever way the sum rounds
+    above = unclipped > hi[:, None, None] + tolerance
+    below[..., 0] = above[..., 0] = False
+    assert below.any() and above.any()  # both bounds are reached
+    assert np.all(candidates[below] == np.broadcast_to(lo[:, None, None], below.shape)[below])
+    assert np.all(candidates[above] == np.broadcast_to(hi[:, None, None], above.shape)[above])
 
 
 def test_predictive_sampling_maps_a_scan_again_only_from_another_pose() -> None:

@@ -136,9 +136,11 @@ def test_a_deficit_horizon_scales_the_deficit_by_the_disturbance_and_keeps_the_e
         OCRValueNetwork(width=8, depth=1, deficit_horizon=-1.0)
 
 
-def test_without_a_deficit_horizon_value_and_gradient_are_the_fixed_scales_bit_for_bit() -> None:
+def test_without_a_deficit_horizon_value_and_gradient_are_the_fixed_scales() -> None:
     """deficit_horizon 0 (every model trained before it existed) computes V = l - value_scale
-    softplus(out) and its gradient exactly as before, so their exported files do not change."""
+    softplus(out) and its gradient as before, to float32 round-off (1e-6 relative; a scale that
+    followed the disturbance bound or a missing factor moves them by far more), so those models
+    keep their values."""
     torch.manual_seed(7)
     net = OCRValueNetwork(width=32, depth=2, value_scale=0.7)
     state, dbar, lidar = inputs(64, seed=8)
@@ -150,9 +152,11 @@ def test_without_a_deficit_horizon_value_and_gradient_are_the_fixed_scales_bit_f
     g = g * (net.value_scale / net.input_scale[:3])
     clearance, clearance_grad = net.clearance(state, lidar)
     value, grad = net.value_and_grad(state, dbar, lidar)
-    assert torch.equal(value, clearance - net.value_scale * torch.nn.functional.softplus(out))
-    assert torch.equal(grad, clearance_grad - torch.sigmoid(out).unsqueeze(-1) * g)
-    assert torch.equal(net(state, dbar, lidar), value)
+    expected_value = clearance - net.value_scale * torch.nn.functional.softplus(out)
+    expected_grad = clearance_grad - torch.sigmoid(out).unsqueeze(-1) * g
+    torch.testing.assert_close(value, expected_value, rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(grad, expected_grad, rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(net(state, dbar, lidar), value, rtol=1e-6, atol=1e-7)
 
 
 def test_clearance_of_a_wall_scan_is_the_distance_to_the_wall() -> None:

@@ -116,13 +116,19 @@ def test_residual_is_recorded(solver: BRTSolver) -> None:
     assert 0 <= solution.residual_sign_change_fraction <= 1
 
 
-def test_axis_grid_gradients_equal_hj_reachabilitys_bit_for_bit() -> None:
+def test_axis_grid_gradients_equal_hj_reachabilitys() -> None:
+    """hj_reachability's ENO2 left and right gradients, to float32 round-off: the stencil picks
+    compare the same first differences, and a two-term stencil may round a few ulp of the largest
+    difference otherwise (an FMA); a wrong stencil, pick or boundary moves them by O(1)."""
     grid = make_hj_grid(GRID)  # x and y extrapolated, theta periodic
     values = jnp.asarray(np.random.default_rng(0).normal(size=GRID.shape).astype(np.float32))
     expected = jax.jit(lambda v, g: g.upwind_grad_values(upwind_first.ENO2, v))(values, grid)
     got = jax.jit(lambda v, g: g.upwind_grad_values(upwind_first.ENO2, v))(values, AxisGrid.of(grid))
+    largest_difference = 2 * float(jnp.abs(values).max()) / min(GRID.spacings())  # about 18 per m
+    tolerance = 8 * np.finfo(np.float32).eps * largest_difference  # about 2e-5 per m
     for side_expected, side_got in zip(expected, got, strict=True):
-        np.testing.assert_array_equal(np.asarray(side_got), np.asarray(side_expected))
+        assert side_got.shape == side_expected.shape == (*GRID.shape, 3)
+        np.testing.assert_allclose(np.asarray(side_got), np.asarray(side_expected), rtol=0, atol=tolerance)
     with pytest.raises(ValueError, match="ENO2 gradients only"):
         AxisGrid.of(grid).upwind_grad_values(upwind_first.WENO5, values)
 
@@ -134,10 +140,13 @@ def data_grid() -> GridSpec:
 
 
 @pytest.mark.parametrize("grid", [data_grid(), ORACLE_GRID], ids=["data", "oracle"])
-def test_the_default_solve_equals_hj_solve_bit_for_bit(grid: GridSpec) -> None:
-    # XLA fuses a multiply and an add into an FMA within a kernel only, so equal arithmetic in
-    # another layout could still round differently: the grids the store and the oracle hold are
-    # what this pins, on the two grid sizes they use
+def test_the_default_solve_equals_hj_solve_to_round_off(grid: GridSpec) -> None:
+    # the same scheme operation for operation, in another layout, so another XLA program: XLA fuses
+    # a multiply and an add into an FMA within a kernel only, and the rounding can differ with the
+    # CPU's instructions. ENO2's stencil picks amplify round-off: inputs moved by 1 to 8 float32
+    # ulp move hj.solve's own V by up to 3e-3 m in a few cells, 1e-5 m on average. A wrong scheme
+    # does much more: a disturbance bound 0.01 off moves V by 1e-3 m to 1e-2 m on average and by
+    # 3e-2 m to 7e-2 m at most. Checked on the grids the store and the oracle hold.
     solver = SolverSpec()
     assert solver.accuracy == "medium"
     fast = BRTSolver(grid, ControlBox(), solver, ROBOT_RADIUS)
@@ -157,7 +166,11 @@ def test_the_default_solve_equals_hj_solve_bit_for_bit(grid: GridSpec) -> None:
         environment = Environment(obstacles, np.array(dbar))
         failure = jnp.asarray(fast.failure_values(environment))
         expected = reference(failure, jnp.asarray(dbar, jnp.float32), make_hj_grid(grid), times)
-        np.testing.assert_array_equal(fast.solve(environment).value, np.asarray(expected))
+        got, expected = fast.solve(environment).value, np.asarray(expected)
+        assert got.shape == expected.shape == grid.shape and got.dtype == np.float32
+        error = np.abs(got - expected)
+        assert np.mean(error) < 5e-5 and np.max(error) < 1e-2, (dbar, np.mean(error), np.max(error))
+        assert np.mean((got > 0) != (expected > 0)) < 1e-4, dbar
 
 
 @pytest.mark.parametrize("grid", [data_grid(), ORACLE_GRID], ids=["data", "oracle"])
