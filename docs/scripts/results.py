@@ -296,10 +296,12 @@ def collect_train(
     return out
 
 
-def collect_bench(log_file: Path, command: str, commit: str | None, onnx: Path | None) -> Path:
+def collect_bench(
+    log_file: Path, command: str, commit: str | None, onnx: Path | None, name: str = "bench"
+) -> Path:
     """A ``make bench`` log (``== bench/<script>`` headers, then each script's figures) as
-    ``docs/results/bench/<script>.txt`` with one provenance file."""
-    out = RESULTS / "bench"
+    ``docs/results/<name>/<script>.txt`` with one provenance file (``bench``: the performance page's)."""
+    out = RESULTS / name
     out.mkdir(parents=True, exist_ok=True)
     sections: dict[str, list[str]] = {}
     current = None
@@ -550,6 +552,80 @@ def speed_limit_filters() -> list[str]:
     return lines
 
 
+def _counts(t: dict[str, Any], goal: bool) -> str:
+    """``success / collision / timeout`` of pooled cells (collisions alone for an operator)."""
+    return f"{t['success']} / {t['collision']} / {t['timeout']}" if goal else f"{t['collision']}"
+
+
+def lead_sweep() -> list[str]:
+    """OCR on ``smooth`` at each lead of the sweep (``docs/results/lead-sweep/lead_<s>``), per planner."""
+    folders = sorted((RESULTS / "lead-sweep").glob("lead_*"), key=lambda f: float(f.name[len("lead_") :]))
+    lines = [
+        "| lead (s) | PS: success / collision / timeout | NVE | HMN: collisions | HMN collision rate |",
+        "| --- " * 5 + "|",
+    ]
+    for folder in folders:
+        cells = read_cells(folder / "cells.csv")
+        lead = _read_json(folder / "settings.json")["filter_settings"]["lead"]
+        by = {
+            p: pooled([c for c in cells if c["planner"] == p]) for p in (*GOAL_PLANNERS, *OPERATOR_PLANNERS)
+        }
+        hmn = by["HMN"]
+        lines.append(
+            f"| {lead:g} | {_counts(by['PS'], True)} | {_counts(by['NVE'], True)} | {_counts(hmn, False)} | "
+            f"{rate(hmn['collision'], hmn['trials'])} |"
+        )
+    lines += [
+        "",
+        "OCR on the disc's `smooth` tracker, scenes 0-39 of each difficulty (the scenes the lead was "
+        f"chosen on), {by['PS']['trials']} episodes per planner and lead, pooled over the difficulties; "
+        "the HMN rate with its 95 % Wilson interval.",
+    ]
+    for folder in folders:
+        lines += ["", provenance_line(f"lead-sweep/{folder.name}")]
+    return lines
+
+
+def cbf_lead(robot: str) -> list[str]:
+    """The CBF without the lead (``docs/results/cbf-lead/<robot>-before``) and with it (the
+    current table, ``docs/results/<robot>``), per controller."""
+    before = read_cells(RESULTS / "cbf-lead" / f"{robot}-before" / "cells.csv")
+    after = [c for c in read_cells(RESULTS / robot / "cells.csv") if c["filter"] == "cbf"]
+    profiles = _read_json(RESULTS / robot / "settings.json").get("profiles", {})
+    lines = [
+        "| controller | lead (s) | n | success: without | with | collision: without | with |",
+        "| --- " * 7 + "|",
+    ]
+    for planner in (*GOAL_PLANNERS, *OPERATOR_PLANNERS):
+        for policy in sorted({c["policy"] for c in after}):
+            a, b = (
+                pooled([c for c in cells if (c["planner"], c["policy"]) == (planner, policy)])
+                for cells in (before, after)
+            )
+            if not a["trials"] or not b["trials"]:
+                continue
+            goal = planner in GOAL_PLANNERS
+            success = (
+                f"{rate(a['success'], a['trials'])} | {rate(b['success'], b['trials'])}" if goal else "- | -"
+            )
+            lines.append(
+                f"| {planner}/{policy} | {profiles.get(policy, {}).get('lead', 0):g} | {b['trials']} | "
+                f"{success} | {rate(a['collision'], a['trials'])} | {rate(b['collision'], b['trials'])} |"
+            )
+    lines += [
+        "",
+        "The CBF on the same scenes, reading its barrier at the scan's origin (without) and at the pose "
+        "the policy's lead predicts (with); n counts episodes, pooled over the difficulties; rates with "
+        "95 % Wilson intervals; HMN has no goal: collisions only. A policy with no lead runs the same "
+        "barrier both ways.",
+        "",
+        provenance_line(f"cbf-lead/{robot}-before"),
+        "",
+        provenance_line(robot),
+    ]
+    return lines
+
+
 def rendered(table: Callable[[list[dict[str, Any]]], list[str]], name: str) -> Callable[[], str]:
     """A block's renderer: ``table`` of ``docs/results/<name>/cells.csv`` and its provenance line."""
 
@@ -704,9 +780,9 @@ def render_train_timings() -> str:
     return "\n".join(lines)
 
 
-def render_performance() -> str:
-    """Every ``bench/`` script's printed figures, with the machine they ran on."""
-    folder = RESULTS / "bench"
+def render_performance(name: str = "bench") -> str:
+    """Every ``bench/`` script's printed figures in ``docs/results/<name>``, with the machine they ran on."""
+    folder = RESULTS / name
     record = _read_json(folder / "provenance.json")
     out = [
         f"Measured by `{record['command']}` at commit `{_short(record['commit'])}` on "
@@ -732,7 +808,12 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "speed-limit-disc": lambda: "\n".join(speed_limit_table("disc", ("off", "on", "floor"))),
     "speed-limit-go1": lambda: "\n".join(speed_limit_table("go1")),
     "speed-limit-filters": lambda: "\n".join(speed_limit_filters()),
+    "lead-sweep": lambda: "\n".join(lead_sweep()),
+    "cbf-lead-disc": lambda: "\n".join(cbf_lead("disc")),
+    "cbf-lead-go1": lambda: "\n".join(cbf_lead("go1")),
     "performance": render_performance,
+    "filter-step-before": lambda: render_performance("filter-step/before"),
+    "filter-step-after": lambda: render_performance("filter-step/after"),
 }
 
 
@@ -875,6 +956,9 @@ def main(argv: list[str] | None = None) -> int:
     show.add_argument("--legged", action="store_true", help="the Go1's layout: one row per trot and filter")
     bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
     bench_log.add_argument("log", type=Path)
+    bench_log.add_argument(
+        "--name", default="bench", help="the folder under docs/results (bench: the performance page's)"
+    )
     args = parser.parse_args(argv)
     try:
         if args.collect == "collect-benchmark":
@@ -886,7 +970,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.collect == "print":
             print_folder(args.folder, args.legged)
         elif args.collect == "collect-bench":
-            print(f"wrote {collect_bench(args.log, args.command, args.commit, args.onnx)}")
+            print(f"wrote {collect_bench(args.log, args.command, args.commit, args.onnx, args.name)}")
         else:
             return render_all(args.check)
     except ResultsError as error:
