@@ -174,7 +174,9 @@ def batches(items: Sequence, method: str) -> dict[type, list[int]]:
         groups.setdefault(type(item), []).append(i)
     lone = {"decide_many": "__call__", "step_many": "step"}[method]
     for cls in groups:
-        owners = [next(c for c in cls.__mro__ if name in vars(c)) for name in (lone, method)]
+        owners = [next((c for c in cls.__mro__ if name in vars(c)), None) for name in (lone, method)]
+        if owners[1] is None:
+            raise TypeError(f"{cls.__name__} has no {method}: sim.types declares it beside {lone}")
         if owners[0] is not owners[1] and issubclass(owners[0], owners[1]):
             raise TypeError(
                 f"{cls.__name__} overrides {lone} in {owners[0].__name__} but inherits {method} from "

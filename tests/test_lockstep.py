@@ -20,9 +20,10 @@ import pytest
 from ocr_vn.runtime import ValueFunction
 from sim.benchmark.conditions import trial_condition
 from sim.benchmark.lockstep import lockstep_results, run_lockstep
-from sim.episode import run_episode
+from sim.episode import batches, run_episode
 from sim.filters import FILTERS
 from sim.filters.grids import OracleGrids
+from sim.filters.runtime import NoFilter
 from sim.planners import PLANNERS
 from sim.robots.disc import TRACKERS
 from sim.types import EpisodeResult, EpisodeSpec
@@ -93,6 +94,29 @@ def test_episodes_in_lockstep_equal_their_serial_runs(value_function: ValueFunct
     assert "timeout" in outcomes and outcomes & {"collision", "success"}, outcomes
     assert any(r.records and any(rec.active for rec in r.records) for r in serial)  # the filters intervened
     assert len({r.duration for r in serial}) > 2
+
+
+def test_a_filter_that_overrides_only_its_lone_call_is_refused() -> None:
+    """A subclass's own ``__call__`` would never run in a batch that goes through its parent's
+    ``decide_many``; a class without ``decide_many`` has no batch at all: both are refused."""
+
+    class Louder(NoFilter):
+        def __call__(self, nominal, observation):
+            return super().__call__(2 * nominal, observation)
+
+    class Alone:
+        delta = None
+
+        def __call__(self, nominal, observation):
+            return nominal, False, None
+
+    with pytest.raises(
+        TypeError, match="overrides __call__ in Louder but inherits decide_many from NoFilter"
+    ):
+        batches([NoFilter(), Louder()], "decide_many")
+    with pytest.raises(TypeError, match="Alone has no decide_many"):
+        batches([Alone()], "decide_many")
+    assert batches([NoFilter(), NoFilter()], "decide_many") == {NoFilter: [0, 1]}
 
 
 def random_queries(value_function: ValueFunction, count: int, seed: int) -> tuple[np.ndarray, ...]:
