@@ -13,11 +13,13 @@ from ocr_vn.runtime.filter import (
 )
 from ocr_vn.runtime.lead import MotionLead, motion_lead
 from ocr_vn.runtime.qp import solve_filter_qp, tie_break_nominal
+from ocr_vn.runtime.scan_adapter import OUTSIDE, ScanAdapter, ScanLayout
 from ocr_vn.runtime.value_function import MetadataError, ValueFunction
 
 __all__ = [
     "MODES",
     "OBJECTIVES",
+    "OUTSIDE",
     "BoundEstimate",
     "DisturbanceEstimator",
     "FilterRecord",
@@ -25,6 +27,8 @@ __all__ = [
     "MotionLead",
     "Objective",
     "SafetyFilter",
+    "ScanAdapter",
+    "ScanLayout",
     "SpeedLimit",
     "StallDetector",
     "TieBreak",
