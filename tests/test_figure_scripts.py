@@ -25,8 +25,8 @@ SCRIPTS = ROOT / "docs" / "scripts"
 # the scripts that render the pages' result tables and the config reference draw no figure
 NOT_FIGURES = {"results.py", "gen_config.py", "table_iii.py"}
 TESTED = {
-    "boundary_error.py", "delta_sweep.py", "go1_deadlock.py", "go1_state_estimate.py", "lead.py",
-    "speed_limit_wall.py", "thin_obstacles.py",
+    "bag_example.py", "boundary_error.py", "delta_sweep.py", "go1_deadlock.py", "go1_state_estimate.py",
+    "lead.py", "speed_limit_wall.py", "thin_obstacles.py",
 }  # fmt: skip
 FLOAT = r"[-+]?\d+\.\d+"
 HAS_GO1 = importlib.util.find_spec("mujoco_playground") is not None  # located, never imported here
@@ -181,3 +181,16 @@ def test_speed_limit_wall_prints_each_wall_and_setting(smoke_model: Path, capsys
         r"^wall at 1 m, speed limit 1 x nominal, floor 0.2 m/s: .* largest v (\S+) m/s$", out, re.M
     )
     assert limited and float(limited.group(1)) <= 0.2, out  # the cap holds in the closed loop
+
+
+def test_bag_example_draws_the_report_of_a_drive_through_the_filter(
+    smoke_model: Path, tmp_path: Path
+) -> None:
+    figure, results = tmp_path / "bag.png", tmp_path / "bag"
+    script("bag_example").main(
+        [str(figure), "--results", str(results), "--onnx", str(smoke_model), "--timeout", "2"]
+    )
+    check_png(figure)
+    report = (results / "report.md").read_text()
+    assert "360 rays from -2.356 rad" in report and "| steps intervening |" in report
+    assert '"rays": 360' in (results / "drive.json").read_text()
