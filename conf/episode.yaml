@@ -13,6 +13,7 @@ video:
   enabled: false      # an MP4 with LiDAR, trail and a value panel (sim.viz.video; needs OpenGL, e.g. MUJOCO_GL=egl)
   camera: follow      # follow (the robot) | arena (the whole arena)
 log: false            # an MCAP log for Foxglove (sim.viz.log; pip install -e '.[log]')
+bag: false            # a ROS 2 bag in standard types, for ros2 bag play (sim.viz.bag; pip install -e '.[bag]')
 seed: 0               # draws the obstacles and seeds the planner
 obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (docs/benchmark.md)
 payload: 0.0          # kg

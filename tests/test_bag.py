@@ -24,6 +24,7 @@ from ocr_node.node import SafetyNode
 from ocr_node.ocr_lcm import status_t
 from ocr_node.replay import replay_log
 from ocr_vn.runtime import ValueFunction
+from ocr_vn.spec import LidarSpec
 from sim.episode import run_episode
 from sim.types import EpisodeSpec
 from sim.viz.bag import write_bag
@@ -65,14 +66,20 @@ def _scan(ns: int, ranges: np.ndarray, angle_min: float, increment: float):
     )  # fmt: skip
 
 
-def drive_bag(folder: Path, seconds: float, scan_gap: tuple[float, float] | None = None, topics=None) -> Path:
+def drive_bag(
+    folder: Path,
+    seconds: float,
+    scan_gap: tuple[float, float] | None = None,
+    topics=None,
+    storage: StoragePlugin = StoragePlugin.MCAP,
+) -> Path:
     """A robot driving along +x at 0.5 m/s towards a wall 3 m ahead: poses and nominal twists at
     50 Hz, a 360-ray, 270-degree scan at 10 Hz (none inside ``scan_gap`` s); ``topics`` limits the
     topics written."""
     angle_min, increment = -3 * math.pi / 4, (3 * math.pi / 2) / 359
     angles = angle_min + increment * np.arange(360)
     written = topics or ("/scan", "/odom", "/cmd_vel")
-    with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    with Writer(folder, version=9, storage_plugin=storage) as writer:
         kinds = {
             "/scan": "sensor_msgs/msg/LaserScan",
             "/odom": "geometry_msgs/msg/PoseStamped",
@@ -203,3 +210,15 @@ def test_a_gap_in_the_scans_stops_the_robot_as_on_lcm(value_function: ValueFunct
     assert stale[(times > last_scan + limit + PERIOD) & (times < 2.0)].all()
     assert not stale[times >= 2.0 + PERIOD].any()
     assert all(t.v == 0.0 for t, s in zip(outputs.twists, stale, strict=True) if s)
+
+
+def test_a_sqlite_bag_converts_as_the_same_mcap_bag(tmp_path: Path) -> None:
+    """rosbag2's two storages hold the same drive: the node's inputs from each are byte for byte one log."""
+    lidar = LidarSpec()
+    logs = []
+    for storage in (StoragePlugin.MCAP, StoragePlugin.SQLITE3):
+        bag = drive_bag(tmp_path / storage.name, seconds=1.0, storage=storage)
+        logs.append(tmp_path / f"{storage.name}.lcmlog")
+        conversion = convert(bag, Topics(pose="/odom"), lidar, logs[-1])
+        assert (conversion.scans, conversion.poses, conversion.nominals) == (10, 50, 50)
+    assert logs[0].read_bytes() == logs[1].read_bytes()

@@ -415,10 +415,10 @@ def test_the_episode_entry_point_runs_under_the_smoke_experiment(
     done = run_entry_point(
         "sim.apps.episode", "experiment=smoke", f"paths.artifacts={exported_smoke}", f"output_dir={tmp_path}",
         f"hydra.run.dir={tmp_path / 'run'}", "planner=NVE", "filter.name=ocr", "timeout=1.0",
-        "video.enabled=true", "video.camera=arena", "log=true",
+        "video.enabled=true", "video.camera=arena", "log=true", "bag=true",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    for name in ("episode.png", "episode.mp4", "episode.mcap"):
+    for name in ("episode.png", "episode.mp4", "episode.mcap", "episode_bag/metadata.yaml"):
         assert (tmp_path / name).stat().st_size > 0
 
 

@@ -1,6 +1,6 @@
 """``python -m sim.apps.episode``: one configured episode, its figure and, on request, its video and log.
 
-python -m sim.apps.episode planner=NVE filter.name=ocr video.enabled=true log=true
+python -m sim.apps.episode planner=NVE filter.name=ocr video.enabled=true log=true bag=true
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from sim.episode import run_episode
 from sim.filter_settings import FilterSettings
 from sim.filters import filter_kind
 from sim.types import EpisodeResult, EpisodeSpec
+from sim.viz.bag import write_bag
 from sim.viz.figure import plot_episode
 from sim.viz.log import write_log
 from sim.viz.video import CAMERAS, write_video
@@ -51,8 +52,8 @@ def load_model(cfg: DictConfig, spec: EpisodeSpec) -> ValueFunction | None:
 
 
 def episode(cfg: DictConfig) -> EpisodeResult:
-    """Runs the configured episode and writes its figure (and, on request, its video and its MCAP
-    log) under ``cfg.output_dir``."""
+    """Runs the configured episode and writes its figure (and, on request, its video, its MCAP
+    log and its ROS 2 bag) under ``cfg.output_dir``."""
     spec = episode_from_config(cfg)
     if cfg.video.enabled and cfg.video.camera not in CAMERAS:
         raise ValueError(f"video.camera must be one of {CAMERAS}, got {cfg.video.camera!r}")
@@ -72,6 +73,9 @@ def episode(cfg: DictConfig) -> EpisodeResult:
         log.info("video %s", path)
     if cfg.log:
         log.info("log %s (open it in Foxglove)", write_log(spec, result, out / "episode.mcap", lidar=lidar))
+    if cfg.bag:
+        path = write_bag(spec, result, out / "episode_bag", lidar=lidar, overwrite=True)
+        log.info("bag %s (ros2 bag play, or python -m ocr_node.bag)", path)
     return result
 
 
