@@ -21,6 +21,7 @@ from sim.benchmark.report import plot_rates
 from sim.benchmark.results import read_trajectories
 from sim.benchmark.runner import aggregate, benchmark, check_settings
 from sim.benchmark.spec import BenchmarkSpec
+from sim.filter_settings import FilterSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -477,3 +478,38 @@ def test_a_folder_refuses_a_retrained_model_and_names_what_differs(
         check_settings(
             out, BenchmarkSpec(onnx=str(model), output_dir=str(out), filters=("ocr",), timeout=5.0)
         )
+
+
+def test_a_folder_names_each_filter_setting_and_profile_that_differs_and_records_the_code(
+    tmp_path: Path, caplog
+) -> None:
+    """A changed lead is refused by its own fields (the setting and each profile it changes); the
+    code version is recorded and a resume under other code keeps its trials, with a warning."""
+    out = tmp_path / "folder"
+    out.mkdir()
+    spec = BenchmarkSpec(
+        onnx="none.onnx", output_dir=str(out), filters=("cbf",), policies=("agile", "smooth")
+    )
+    check_settings(out, spec)
+    stored = json.loads((out / "settings.json").read_text())
+    assert stored["row_format"] == 5 and stored["profiles"]["smooth"] == {"box": None, "lead": 0.2}
+    assert stored["filter_settings"]["cbf_lead"] is True and set(stored["code"]) == {
+        "version",
+        "commit",
+        "modified",
+    }
+    changed = BenchmarkSpec(
+        onnx="none.onnx", output_dir=str(out), filters=("cbf",), policies=("agile", "smooth"),
+        filter_settings=FilterSettings(lead=0.3),
+    )  # fmt: skip
+    with pytest.raises(ValueError) as refused:
+        check_settings(out, changed)
+    assert "filter_settings.lead: None there, 0.3 now" in str(refused.value)
+    assert "profiles.agile.lead: 0.0 there, 0.3 now; profiles.smooth.lead: 0.2 there, 0.3 now" in str(
+        refused.value
+    )
+    stored["code"] = {"version": "0.0.1", "commit": "0" * 40, "modified": False}
+    (out / "settings.json").write_text(json.dumps(stored))
+    with caplog.at_level("WARNING"):
+        check_settings(out, spec)  # other code, the same settings: resumed
+    assert "was started by code" in caplog.text and "no setting differs" in caplog.text

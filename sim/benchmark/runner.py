@@ -263,18 +263,32 @@ def check_settings(out: Path, settings: BenchmarkSpec) -> None:
     stored = settings.stored()
     if path.exists():
         previous = json.loads(path.read_text())
-        differences = sorted(
-            k for k in (stored.keys() | previous.keys()) - {CODE_KEY} if previous.get(k) != stored.get(k)
-        )
+        code = previous.pop(CODE_KEY, None)
+        there, now = _flat(previous), _flat({k: v for k, v in stored.items() if k != CODE_KEY})
+        differences = sorted(k for k in there.keys() | now.keys() if there.get(k) != now.get(k))
         if differences:
-            named = "; ".join(f"{k}: {previous.get(k)!r} there, {stored.get(k)!r} now" for k in differences)
+            named = "; ".join(f"{k}: {there.get(k)!r} there, {now.get(k)!r} now" for k in differences)
             raise ValueError(
                 f"{out} holds trials run with other settings ({named}); use another benchmark.output_dir"
             )
-        if previous.get(CODE_KEY) != stored[CODE_KEY]:
+        if code != stored[CODE_KEY]:
             log.warning(
                 "%s was started by code %s; resuming with %s (no setting differs)",
-                out, previous.get(CODE_KEY), stored[CODE_KEY],
-            )  # fmt: skip
+                out,
+                code,
+                stored[CODE_KEY],
+            )
     else:
         atomic_write_text(path, json.dumps(stored, indent=2))
+
+
+def _flat(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested settings as one level of dotted keys (``filter_settings.lead``), so that a refusal names
+    the very field that differs."""
+    flat: dict[str, Any] = {}
+    for key, value in values.items():
+        if isinstance(value, dict) and value:
+            flat.update(_flat(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
