@@ -60,6 +60,13 @@ def solve_filter_qp(
     Returns:
         omega (..., 2) the filtered twist and slack (...) >= 0.
     """
+    if np.ndim(theta) == 0 and np.ndim(omega_nom) == np.ndim(grad) == np.ndim(dbar) == 1:
+        # one robot, a control loop's call: the kernel without the batch's arrays around it
+        single = [np.asarray(x, dtype=np.float64).tolist() for x in (omega_nom, grad, dbar)]
+        if [len(x) for x in single] == [2, 3, 2]:
+            lo, hi, costs = _checked(omega_min, omega_max, slack_weight, weights)
+            twist, slack = solve_one_robot(single[0], single[1], float(theta), single[2], lo, hi, *costs)
+            return np.array(twist), np.array(slack)
     omega_nom, grad = np.asarray(omega_nom, dtype=np.float64), np.asarray(grad, dtype=np.float64)
     theta, dbar = np.asarray(theta, dtype=np.float64), np.asarray(dbar, dtype=np.float64)
     if omega_nom.shape[-1:] != (2,) or grad.shape[-1:] != (3,) or dbar.shape[-1:] != (2,):
@@ -263,10 +270,12 @@ def solve_halfspace_one(
 
 def _checked(omega_min, omega_max, slack_weight, weights) -> tuple[list[float], list[float], tuple]:
     """The box as float lists and (slack_weight, weights) as floats, or a ValueError naming the bad one."""
-    lo = np.asarray(omega_min, dtype=np.float64).tolist()
-    hi = np.asarray(omega_max, dtype=np.float64).tolist()
-    if np.shape(lo) != (2,) or np.shape(hi) != (2,) or lo[0] > hi[0] or lo[1] > hi[1]:
-        raise ValueError(f"the control box must be two (2,) arrays with min <= max, got {lo} and {hi}")
+    if np.shape(omega_min) != (2,) or np.shape(omega_max) != (2,):
+        raise ValueError(f"the control box must be two (2,) arrays, got {omega_min} and {omega_max}")
+    lo = omega_min.tolist() if isinstance(omega_min, np.ndarray) else [float(v) for v in omega_min]
+    hi = omega_max.tolist() if isinstance(omega_max, np.ndarray) else [float(v) for v in omega_max]
+    if lo[0] > hi[0] or lo[1] > hi[1]:
+        raise ValueError(f"the control box must have min <= max, got {lo} and {hi}")
     if not slack_weight > 0:
         raise ValueError(f"slack_weight must be positive, got {slack_weight}")
     return lo, hi, (float(slack_weight), check_weights(weights))
