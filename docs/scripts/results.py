@@ -626,6 +626,29 @@ def cbf_lead(robot: str) -> list[str]:
     return lines
 
 
+def render_bag_report() -> str:
+    """The figures of ``python -m ocr_node.bag`` on the example drive (``docs/results/bag``), with how
+    the drive and its bag were made."""
+    folder = RESULTS / "bag"
+    drive = _read_json(folder / "drive.json")
+    report = (folder / "report.md").read_text().splitlines()
+    body = [line for line in report if line.startswith("|") or (line and not line.startswith(("#", "!")))]
+    facts = drive["drive"]
+    lidar = drive["lidar"]
+    return "\n".join(
+        [
+            *body,
+            "",
+            f"The drive: {facts['planner']} with no filter on the {facts['scene']} benchmark scene "
+            f"({facts['outcome']} after {facts['duration_s']:.1f} s), its scans ray-cast from a "
+            f"{lidar['rays']}-ray LiDAR over {math.degrees(lidar['field_rad']):.0f} degrees mounted "
+            f"{lidar['offset'][0]:g} m ahead of the centre. Made by `{drive['command']}` at commit "
+            f"`{_short(drive['code']['commit'] or '-')}`, model sha256 `{drive['model']['sha256'][:12]}`, "
+            f"delta {drive['model']['delta']:.3f} m. Files: `docs/results/bag/`.",
+        ]
+    )
+
+
 def rendered(table: Callable[[list[dict[str, Any]]], list[str]], name: str) -> Callable[[], str]:
     """A block's renderer: ``table`` of ``docs/results/<name>/cells.csv`` and its provenance line."""
 
@@ -812,6 +835,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "cbf-lead-disc": lambda: "\n".join(cbf_lead("disc")),
     "cbf-lead-go1": lambda: "\n".join(cbf_lead("go1")),
     "performance": render_performance,
+    "bag-report": render_bag_report,
     "filter-step-before": lambda: render_performance("filter-step/before"),
     "filter-step-after": lambda: render_performance("filter-step/after"),
 }
