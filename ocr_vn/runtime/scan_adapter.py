@@ -36,7 +36,7 @@ What it cannot give: the real sensor sees from where it is mounted, so a model r
 through a gap that is closed to the sensor (parallax, which grows with the offset over the
 obstacle's distance), and an obstacle narrower than the real rays' spacing can fall between them;
 such a model ray reads what the sensor saw around it. tests/test_scan_adapter.py measures the rest
-against exact ray casts: within range_max |angle_increment| of the truth.
+against exact ray casts: within ``range_max * abs(angle_increment)`` of the truth.
 
 Robot-side: numpy and the standard library only.
 """
