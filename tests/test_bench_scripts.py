@@ -13,6 +13,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p.name for p in (ROOT / "bench").glob("bench_*.py"))
+# the three slowest smoke runs (20-40 s each), under `make test-full`: training, the walking Go1 and
+# the oracle's grids have their own tests in `make test`
+SLOW = {"bench_train.py", "bench_go1.py", "bench_oracle.py"}
 
 
 def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
@@ -55,7 +58,9 @@ def test_every_bench_script_has_a_smoke_run(tmp_path: Path) -> None:
     )
 
 
-@pytest.mark.parametrize("script", SCRIPTS)
+@pytest.mark.parametrize(
+    "script", [pytest.param(s, marks=pytest.mark.slow) if s in SLOW else s for s in SCRIPTS]
+)
 def test_the_bench_script_runs_at_a_smoke_size(script: str, exported_smoke: Path, tmp_path: Path) -> None:
     arguments = smoke_arguments(exported_smoke, tmp_path)[script]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
