@@ -17,6 +17,7 @@ defaults without a model.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import replace
@@ -172,17 +173,23 @@ def batches(items: Sequence, method: str) -> dict[type, list[int]]:
     groups: dict[type, list[int]] = {}
     for i, item in enumerate(items):
         groups.setdefault(type(item), []).append(i)
-    lone = {"decide_many": "__call__", "step_many": "step"}[method]
     for cls in groups:
-        owners = [next((c for c in cls.__mro__ if name in vars(c)), None) for name in (lone, method)]
-        if owners[1] is None:
-            raise TypeError(f"{cls.__name__} has no {method}: sim.types declares it beside {lone}")
-        if owners[0] is not owners[1] and issubclass(owners[0], owners[1]):
-            raise TypeError(
-                f"{cls.__name__} overrides {lone} in {owners[0].__name__} but inherits {method} from "
-                f"{owners[1].__name__}: define {method} beside it (sim.types)"
-            )
+        _check_batch(cls, method)
     return groups
+
+
+@functools.cache
+def _check_batch(cls: type, method: str) -> None:
+    """``batches``' check of one class, made once per class (every control step asks again)."""
+    lone = {"decide_many": "__call__", "step_many": "step"}[method]
+    owners = [next((c for c in cls.__mro__ if name in vars(c)), None) for name in (lone, method)]
+    if owners[1] is None:
+        raise TypeError(f"{cls.__name__} has no {method}: sim.types declares it beside {lone}")
+    if owners[0] is not owners[1] and issubclass(owners[0], owners[1]):
+        raise TypeError(
+            f"{cls.__name__} overrides {lone} in {owners[0].__name__} but inherits {method} from "
+            f"{owners[1].__name__}: define {method} beside it (sim.types)"
+        )
 
 
 def decide(episodes: Sequence[Episode], observed: Sequence[tuple[np.ndarray, Observation]]) -> list[Decision]:

@@ -560,6 +560,10 @@ def _counts(t: dict[str, Any], goal: bool) -> str:
 def lead_sweep() -> list[str]:
     """OCR on ``smooth`` at each lead of the sweep (``docs/results/lead-sweep/lead_<s>``), per planner."""
     folders = sorted((RESULTS / "lead-sweep").glob("lead_*"), key=lambda f: float(f.name[len("lead_") :]))
+    if not folders:
+        raise ResultsError(
+            f"no lead_* folder under {RESULTS / 'lead-sweep'}: collect the sweep's folders first"
+        )
     lines = [
         "| lead (s) | PS: success / collision / timeout | NVE | HMN: collisions | HMN collision rate |",
         "| --- " * 5 + "|",

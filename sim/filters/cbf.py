@@ -95,16 +95,21 @@ def _conditions(
             f.lead.update(o.pose)
             ahead[k] = f.lead.advance(o.relative_state)
     led = np.array([f.lead is not None for f in filters])
-    points = scans[..., None] * np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
-    offsets = points - ahead[:, None, :2]
-    distances = np.where(led[:, None], np.hypot(offsets[..., 0], offsets[..., 1]), scans)
-    nearest = np.argmin(distances, axis=1)
     rows = np.arange(len(filters))
+    if led.any():  # the ranges from each predicted position; the scans' own without a lead
+        points = scans[..., None] * np.stack([np.cos(bearings), np.sin(bearings)], axis=-1)
+        offsets = points - ahead[:, None, :2]
+        distances = np.where(led[:, None], np.hypot(offsets[..., 0], offsets[..., 1]), scans)
+    else:
+        distances = scans
+    nearest = np.argmin(distances, axis=1)
     d = distances[rows, nearest]
     h = d - np.array([f.robot_radius for f in filters]) - np.array([f.margin for f in filters])
-    with np.errstate(divide="ignore", invalid="ignore"):  # d = 0 (a faulty reading) gives no direction
-        towards = np.nan_to_num(offsets[rows, nearest] / d[:, None])
-    led_lateral = -(np.cos(ahead[:, 2]) * towards[:, 0] + np.sin(ahead[:, 2]) * towards[:, 1])
-    lateral = np.where(led, led_lateral, -np.cos(bearings[rows, nearest]))
+    lateral = -np.cos(bearings[rows, nearest])
+    if led.any():
+        with np.errstate(divide="ignore", invalid="ignore"):  # d = 0 (a faulty reading): no direction
+            towards = np.nan_to_num(offsets[rows, nearest] / d[:, None])
+        led_lateral = -(np.cos(ahead[:, 2]) * towards[:, 0] + np.sin(ahead[:, 2]) * towards[:, 1])
+        lateral = np.where(led, led_lateral, lateral)
     a = np.stack([lateral, np.zeros(len(rows))], axis=-1)
     return a, -np.array([f.alpha for f in filters]) * h

@@ -23,7 +23,7 @@ class NoFilter:
     def decide_many(
         cls, filters: Sequence[NoFilter], nominals: Sequence[np.ndarray], observations: Sequence[Observation]
     ) -> list[Decision]:
-        return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]
+        return one_by_one(filters, nominals, observations)
 
 
 class RuntimeFilter:
@@ -113,4 +113,13 @@ class OracleFilter:
         observations: Sequence[Observation],
     ) -> list[Decision]:
         """Each episode's own call: the exact value is its scene's grid, no network to batch."""
-        return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]
+        return one_by_one(filters, nominals, observations)
+
+
+def one_by_one(
+    filters: Sequence[NoFilter | OracleFilter],
+    nominals: Sequence[np.ndarray],
+    observations: Sequence[Observation],
+) -> list[Decision]:
+    """The batch of a filter whose kernel is one episode's call: each filter's own call in turn."""
+    return [f(n, o) for f, n, o in zip(filters, nominals, observations, strict=True)]
