@@ -2,13 +2,15 @@
 
 ``train(cfg)`` composes the datamodule, the network, the LightningModule, the callbacks, the
 logger and the trainer from the config, fits, and copies the best checkpoint to
-``${paths.model}/best.ckpt``; ``main`` is the Hydra entry point around it.
+``${paths.model}/best.ckpt``; ``main`` is the Hydra entry point around it. Each job of a multirun
+also calibrates and exports, all into its own ``<artifacts>/runs/<overrides>`` (``ocr_vn.sweep``).
 """
 
 from __future__ import annotations
 
 import logging
 import shutil
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -16,12 +18,15 @@ from typing import Any
 import hydra
 import lightning as L
 import torch
+from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from ocr_vn.siren import network_kwargs
+from ocr_vn.sweep import job_folder, overridden, run_summary, write_run_summary
 from ocr_vn.utils import atomic_write, atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -116,6 +121,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
         atomic_write_text(Path(cfg.paths.output_dir) / "train_config.yaml", resolved)
         atomic_write_text(best.with_name("train_config.yaml"), resolved)
         objects["best_checkpoint"] = best
+        objects["best_loss"] = float(checkpoint.best_model_score)
         if "untrained" in objects:
             for name, trained in metrics.items():
                 log.info(
@@ -126,12 +132,39 @@ def train(cfg: DictConfig) -> tuple[dict[str, float], dict[str, Any]]:
     return metrics, objects
 
 
+def sweep_job(cfg: DictConfig) -> dict[str, float]:
+    """One job of a multirun: train, calibrate and export into the job's own folder, and leave its
+    ``run.json`` for the sweep's table (``ocr_vn.sweep.SweepTable``)."""
+    from calibration.__main__ import calibrate
+    from export.__main__ import export
+
+    hydra_cfg = HydraConfig.get()
+    if not overridden(list(hydra_cfg.overrides.task), "paths.trained"):
+        cfg.paths.trained = str(job_folder(cfg.paths.artifacts, hydra_cfg.job.override_dirname))
+    log.info("job %s: model, calibration and export under %s", hydra_cfg.job.num, cfg.paths.trained)
+    start = time.perf_counter()
+    metrics, objects = train(cfg)
+    calibration = calibrate(cfg)
+    export(cfg)
+    excluded = set(hydra_cfg.job.config.override_dirname.exclude_keys)
+    overrides = [o for o in hydra_cfg.overrides.task if o.split("=", 1)[0].lstrip("+~") not in excluded]
+    summary = run_summary(
+        int(hydra_cfg.job.num), overrides, Path(cfg.paths.trained), metrics,
+        objects.get("best_loss"), calibration, (time.perf_counter() - start) / 60,
+    )  # fmt: skip
+    write_run_summary(summary, Path(cfg.paths.trained), Path(cfg.paths.output_dir))
+    return metrics
+
+
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     # float32 matmuls on CPU gain nothing from lower precision; on GPUs TF32 is worth it
     torch.set_float32_matmul_precision("high")
     quiet_dependencies()
-    metrics, _ = train(cfg)
+    if HydraConfig.get().mode == RunMode.MULTIRUN:
+        metrics = sweep_job(cfg)
+    else:
+        metrics, _ = train(cfg)
     return metrics.get("loss")  # for Hydra sweepers that optimise the validation loss
 
 

@@ -7,7 +7,7 @@ defaults:
   - experiment: null
 
 task_name: crosscheck
-onnx: ${paths.artifacts}/export/ocr_vn.onnx   # the exported, calibrated model
+onnx: ${paths.export}/ocr_vn.onnx   # the exported, calibrated model
 grids: ${paths.grids}                         # the grid store: <grids>/<split>/env_NNNNNN.npz
 output_dir: ${paths.artifacts}/crosscheck
 splits: [calib, test]

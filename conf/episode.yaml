@@ -7,7 +7,7 @@ defaults:
   - experiment: null
 
 task_name: episode
-onnx: ${paths.artifacts}/export/ocr_vn.onnx   # the exported filter (read by the ocr modes)
+onnx: ${paths.export}/ocr_vn.onnx   # the exported filter (read by the ocr modes)
 output_dir: ${paths.artifacts}/sim/episode
 video:
   enabled: false      # an MP4 with LiDAR, trail and a value panel (sim.viz.video; needs OpenGL, e.g. MUJOCO_GL=egl)

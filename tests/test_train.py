@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import subprocess
@@ -21,6 +22,7 @@ from data.pairs import PairSampler, PreparedEnvironment, SamplingSpec
 from data.store import GridStore
 from ocr_vn.checkpoint import load_network
 from ocr_vn.module import OCRVNModule, native_bf16
+from ocr_vn.runtime import ValueFunction
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
 from train import _LITLOGGER_TIP, _without_anonymous, quiet_dependencies, train
 
@@ -283,19 +285,29 @@ def test_ddp_with_two_cpu_processes(pair_grids: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_multirun_sweep_runs_each_in_its_own_directory(pair_grids: Path, tmp_path: Path) -> None:
+def test_a_training_sweep_keeps_each_jobs_model_calibration_and_export(pair_grids: Path, tmp_path: Path) -> None:
     _run(
         [
-            sys.executable, str(REPO / "train.py"), "-m", "experiment=smoke", "model.net.width=16,24",
-            "logger=csv", f"paths.grids={pair_grids}", f"paths.model={tmp_path}/model",
-            f"hydra.sweep.dir={tmp_path}/sweep",
+            sys.executable, str(REPO / "train.py"), "-m", "experiment=smoke", "seed=0,1", "logger=csv",
+            f"paths.artifacts={tmp_path}", f"paths.grids={pair_grids}", f"hydra.sweep.dir={tmp_path}/sweep",
         ],
         cwd=tmp_path,
     )  # fmt: skip
-    runs = sorted(p.name for p in (tmp_path / "sweep").iterdir() if p.is_dir() and p.name.isdigit())
-    assert runs == ["0", "1"]
-    for run in runs:
-        assert list((tmp_path / "sweep" / run / "checkpoints").glob("*.ckpt"))
+    runs = tmp_path / "runs"
+    assert sorted(p.name for p in runs.iterdir()) == ["experiment-smoke+seed-0", "experiment-smoke+seed-1"]
+    models = set()
+    for job, folder in enumerate(sorted(runs.iterdir())):
+        models.add((folder / "model" / "best.ckpt").read_bytes())
+        summary = json.loads((folder / "run.json").read_text())
+        calibration = json.loads((folder / "calibration" / "calibration.json").read_text())
+        assert summary["job"] == job and summary["overrides"] == ["experiment=smoke", f"seed={job}"]
+        assert summary["delta"] == calibration["deployed"]["delta"]
+        assert ValueFunction.load(folder / "export" / "ocr_vn.onnx").delta == pytest.approx(summary["delta"])
+        assert (tmp_path / "sweep" / str(job) / "run.json").read_text() == (folder / "run.json").read_text()
+    assert len(models) == 2  # two seeds, two models, neither overwritten
+    assert not (tmp_path / "model").exists()
+    table = (tmp_path / "sweep" / "sweep.md").read_text()
+    assert "experiment=smoke seed=1" in table and str(runs / "experiment-smoke+seed-1") in table
 
 
 def test_boundary_weighted_cosine_training_with_the_clearance_prior(

@@ -1,7 +1,7 @@
 # Theorem 1 of the paper; sized for a laptop CPU (experiment=paper: N = 10^7).
 checkpoint: ${paths.model}/best.ckpt
 grids: ${paths.grids}
-output_dir: ${paths.artifacts}/calibration
+output_dir: ${paths.calibration}
 # N independent points of the calib split: each picks its environment uniformly, its own origin
 # (calibration.distribution), the scan at that origin and one state within calib_radius of it
 num_points: 400000            # N

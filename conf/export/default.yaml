@@ -1,7 +1,7 @@
 checkpoint: ${paths.model}/best.ckpt
-calibration: ${paths.artifacts}/calibration/calibration.json
+calibration: ${paths.calibration}/calibration.json
 grids: ${paths.grids}
-output: ${paths.artifacts}/export/ocr_vn.onnx
+output: ${paths.export}/ocr_vn.onnx
 # without a calibration file, export only when asked, and mark the file uncalibrated
 allow_uncalibrated: false
 opset: 17

@@ -1,7 +1,7 @@
 # @package benchmark
 # The benchmark's settings (sim.benchmark.spec.BenchmarkSpec); experiment files override benchmark.*.
-onnx: ${paths.artifacts}/export/ocr_vn.onnx
-output_dir: ${paths.artifacts}/sim
+onnx: ${paths.export}/ocr_vn.onnx
+output_dir: ${paths.trained}/sim  # beside its model: paths.trained=<artifacts>/runs/seed-1 benchmarks that run's
 oracle_dir: ${paths.artifacts}/oracle  # the oracle's exact grids, named by problem: every benchmark shares them
 difficulties: [easy, medium, hard]
 planners: [PS, NVE, HMN]

@@ -6,7 +6,7 @@ defaults:
   - default
   - _self_
 
-output_dir: ${paths.artifacts}/sim_legged
+output_dir: ${paths.trained}/sim_legged
 policies: [go1, go1_slow]   # two trots of one controller (sim.robots.go1.trot: TROT, SLOW_TROT), on their state estimate
 filters: [none, ocr, ocr_no_de, ocr_no_cal, oracle, cbf]
 trials: 4          # scenes per difficulty
