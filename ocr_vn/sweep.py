@@ -42,8 +42,9 @@ def run_summary(
     job: int, overrides: list[str], folder: Path, metrics: dict[str, float], best_loss: float | None,
     calibration: dict[str, Any], minutes: float,
 ) -> dict[str, Any]:  # fmt: skip
-    """One job's row: its overrides (those that name its folder), the best val/loss (the model kept), the deployed delta (m),
-    the near-boundary MAE (m) and the wall time of train, calibrate and export (min)."""
+    """One job's row: its overrides (those that name its folder), the best val/loss (the model
+    kept), the deployed delta (m), the near-boundary MAE (m) and the wall time of train, calibrate
+    and export (min)."""
     return {
         "job": job,
         "overrides": overrides,

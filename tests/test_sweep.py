@@ -59,4 +59,5 @@ def test_the_callback_writes_the_table_of_the_jobs_that_finished(tmp_path: Path,
     lines = (sweep / "sweep.csv").read_text().splitlines()
     assert lines[0] == "job,overrides,val_loss,delta,near_boundary_mae,minutes,folder" and len(lines) == 3
     assert "['1']" in caplog.text  # the failed job is named
-    assert json.loads((tmp_path / "runs" / "seed-2" / "run.json").read_text())["val_loss"] == pytest.approx(0.3)
+    stored = json.loads((tmp_path / "runs" / "seed-2" / "run.json").read_text())
+    assert stored["val_loss"] == pytest.approx(0.3)

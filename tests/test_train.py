@@ -285,7 +285,9 @@ def test_ddp_with_two_cpu_processes(pair_grids: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_a_training_sweep_keeps_each_jobs_model_calibration_and_export(pair_grids: Path, tmp_path: Path) -> None:
+def test_a_training_sweep_keeps_each_jobs_model_calibration_and_export(
+    pair_grids: Path, tmp_path: Path
+) -> None:
     _run(
         [
             sys.executable, str(REPO / "train.py"), "-m", "experiment=smoke", "seed=0,1", "logger=csv",
