@@ -49,8 +49,15 @@ calibrate: $(STAMP) ## calibrate the trained model: delta for each eps, report a
 export: $(STAMP) ## export the calibrated model to $(ARTIFACTS)/export/ocr_vn.onnx (self-checked)
 	$(PY) -m export paths.artifacts=$(ARTIFACTS)
 
-sim: $(STAMP) ## the MuJoCo benchmark of the exported filter (paper Table III), resumable
-	$(PY) -m sim.benchmark paths.artifacts=$(ARTIFACTS)
+# make sim's model: the one `make train` exported, else the committed reference model behind the README
+REFERENCE := docs/results/reference/ocr_vn.onnx
+TRAINED := $(wildcard $(ARTIFACTS)/export/ocr_vn.onnx)
+SIM_MODEL := $(if $(TRAINED),$(TRAINED),$(REFERENCE))
+SIM_OUT := $(if $(TRAINED),$(ARTIFACTS)/sim,$(ARTIFACTS)/sim_reference)
+
+sim: $(STAMP) ## the MuJoCo benchmark (paper Table III) of your exported filter, else of the reference model; resumable
+	@$(if $(TRAINED),:,echo "no trained model at $(ARTIFACTS)/export/ocr_vn.onnx: benchmarking the reference model $(REFERENCE) (docs/results/reference/README.md) into $(SIM_OUT); make train exports your own")
+	$(PY) -m sim.benchmark paths.artifacts=$(ARTIFACTS) benchmark.onnx=$(SIM_MODEL) benchmark.output_dir=$(SIM_OUT)
 
 test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -m "not slow" -q --durations=20

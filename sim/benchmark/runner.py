@@ -52,6 +52,8 @@ from sim.filters.grids import OracleGrids
 from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
 
 log = logging.getLogger(__name__)
+# the committed model behind the README's tables (docs/results/reference), relative to the repository
+REFERENCE_MODEL = "docs/results/reference/ocr_vn.onnx"
 # XLA's multi-threaded CPU kernels spin on the second core while a worker solves an oracle grid
 # there: on 2 cores a fused solve alone costs twice the CPU (0.58 against 0.26 s) and two solves at
 # once run about 10 % slower (bench/bench_oracle.py), time the other worker's episodes would use
@@ -188,7 +190,10 @@ def benchmark(cfg: DictConfig) -> list[dict[str, Any]] | None:
     report of everything under ``output_dir`` (``merge``); returns its summary (None: a shard)."""
     settings = BenchmarkSpec.from_config(cfg)
     if settings.needs_model and not Path(settings.onnx).is_file():
-        raise FileNotFoundError(f"no exported model at {settings.onnx}; run `make train`")
+        raise FileNotFoundError(
+            f"no exported model at {settings.onnx}; run `make train`, or pass "
+            f"benchmark.onnx={REFERENCE_MODEL} (the reference model, which `make sim` uses without one)"
+        )
     out = Path(settings.output_dir)
     (out / "trials").mkdir(parents=True, exist_ok=True)
     check_settings(out, settings)
