@@ -8,7 +8,7 @@ LOCK ?= requirements.lock
 ARTIFACTS ?= artifacts
 
 .DEFAULT_GOAL := help
-.PHONY: help install lock data train calibrate export sim test test-full bench lint docs results results-check clean
+.PHONY: help install lock data train calibrate export sim seeds test test-full bench lint docs results results-check clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -58,6 +58,20 @@ SIM_OUT := $(if $(TRAINED),$(ARTIFACTS)/sim,$(ARTIFACTS)/sim_reference)
 sim: $(STAMP) ## the MuJoCo benchmark (paper Table III) of your exported filter, else of the reference model; resumable
 	@$(if $(TRAINED),:,echo "no trained model at $(ARTIFACTS)/export/ocr_vn.onnx: benchmarking the reference model $(REFERENCE) (docs/results/reference/README.md) into $(SIM_OUT); make train exports your own")
 	$(PY) -m sim.benchmark paths.artifacts=$(ARTIFACTS) benchmark.onnx=$(SIM_MODEL) benchmark.output_dir=$(SIM_OUT)
+
+# make seeds: one model per training seed, each benchmarked on the same scenes (docs/decisions/training-seeds.md)
+SEEDS ?= 0,1,2
+comma := ,
+space := $(subst ,, )
+SEED_RUNS := $(foreach s,$(subst $(comma),$(space),$(SEEDS)),$(ARTIFACTS)/runs/seed-$(s))
+SEED_FILTERS ?= [ocr,ocr_no_de,ocr_no_cal]
+
+seeds: data ## train, calibrate and export one model per seed (SEEDS=0,1,2), benchmark each (disc, Go1), report them together
+	$(PY) train.py -m seed=$(SEEDS) paths.artifacts=$(ARTIFACTS)
+	$(PY) -m sim.benchmark -m paths.artifacts=$(ARTIFACTS) paths.trained=$(subst $(space),$(comma),$(SEED_RUNS)) 'benchmark.filters=$(SEED_FILTERS)'
+	$(PY) -m sim.benchmark -m sim=legged benchmark.trials=16 paths.artifacts=$(ARTIFACTS) paths.trained=$(subst $(space),$(comma),$(SEED_RUNS)) 'benchmark.filters=[ocr]'
+	$(PY) -m sim.benchmark.models --out $(ARTIFACTS)/seeds/disc $(addsuffix /sim,$(SEED_RUNS))
+	$(PY) -m sim.benchmark.models --out $(ARTIFACTS)/seeds/go1 --group policy,planner,filter $(addsuffix /sim_legged,$(SEED_RUNS))
 
 test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -m "not slow" -q --durations=20

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,7 @@ from omegaconf import OmegaConf
 
 from ocr_vn.sweep import SweepTable, job_folder, overridden, run_summary, sweep_table, write_run_summary
 
+REPO = Path(__file__).resolve().parents[1]
 CALIBRATION = {"deployed": {"delta": 0.466}, "near_boundary_mae": 0.101}
 
 
@@ -61,3 +63,16 @@ def test_the_callback_writes_the_table_of_the_jobs_that_finished(tmp_path: Path,
     assert "['1']" in caplog.text  # the failed job is named
     stored = json.loads((tmp_path / "runs" / "seed-2" / "run.json").read_text())
     assert stored["val_loss"] == pytest.approx(0.3)
+
+
+def test_make_seeds_benchmarks_each_seeds_own_model(tmp_path: Path) -> None:
+    result = subprocess.run(
+        ["make", "-n", "-o", ".venv/.installed", "-o", "data", "seeds", "SEEDS=1,2", f"ARTIFACTS={tmp_path}"],
+        cwd=REPO, capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    train, disc, go1, disc_report, go1_report = result.stdout.splitlines()
+    assert "train.py -m seed=1,2" in train
+    runs = f"paths.trained={tmp_path}/runs/seed-1,{tmp_path}/runs/seed-2"
+    assert runs in disc and runs in go1 and "sim=legged" in go1
+    assert disc_report.endswith(f"{tmp_path}/runs/seed-1/sim {tmp_path}/runs/seed-2/sim")
+    assert go1_report.endswith(f"{tmp_path}/runs/seed-1/sim_legged {tmp_path}/runs/seed-2/sim_legged")

@@ -7,6 +7,7 @@
     python docs/scripts/results.py collect-calibration artifacts/calibration --command "make train"
     python docs/scripts/results.py collect-train train.log --command "make train"
     python docs/scripts/results.py collect-bench bench.log --command "make bench"
+    python docs/scripts/results.py collect-models seeds/disc artifacts/seeds --command "make seeds"
     python docs/scripts/results.py print artifacts/sim [--legged]   # the tables of any benchmark folder
 
 A block is a pair of lines ``<!-- results:NAME -->`` and ``<!-- /results -->`` in a Markdown file; the
@@ -233,6 +234,24 @@ def collect_benchmark(name: str, folder: Path, command: str, commit: str | None)
     atomic_write_text(out / "settings.json", json.dumps(settings, indent=2) + "\n")
     onnx = Path(settings["onnx"]) if settings.get("onnx") else None
     record = provenance(command, commit, onnx, episodes=len(trials))
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+def collect_models(name: str, folder: Path, command: str, commit: str | None) -> Path:
+    """``folder``'s report over several models (a ``sim.benchmark.models`` output) as
+    ``docs/results/<name>/``: models.csv, models.json and provenance.json."""
+    sources = [folder / "models.csv", folder / "models.json"]
+    for source in sources:
+        if not source.is_file():
+            raise ResultsError(
+                f"{source} does not exist: run `python -m sim.benchmark.models --out {folder}` first"
+            )
+    out = RESULTS / name
+    out.mkdir(parents=True, exist_ok=True)
+    for source in sources:
+        atomic_write_text(out / source.name, source.read_text())
+    record = provenance(command, commit, None)
     atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
     return out
 
@@ -630,6 +649,59 @@ def cbf_lead(robot: str) -> list[str]:
     return lines
 
 
+def models_table(name: str) -> list[str]:
+    """One row per controller x filter (x trot) of ``docs/results/<name>/models.csv``: each model's
+    success and collision rates, then every model's with the crossed bootstrap's interval."""
+    from sim.benchmark.models import EVERY
+
+    facts = _read_json(RESULTS / name / "models.json")
+    group, models = facts["group"], [m["name"] for m in facts["models"]]
+    with open(RESULTS / name / "models.csv", newline="") as f:
+        lines = list(csv.DictReader(f))
+    rows: dict[tuple, dict[str, dict[str, str]]] = {}
+    for line in lines:
+        rows.setdefault(tuple(line[g] for g in group), {})[line["model"]] = line
+    labels = {
+        "planner": "controller",
+        "policy": "trot",
+        "filter": "filter",
+        "delta": "delta",
+        "difficulty": "difficulty",
+    }
+    header = [labels[g] for g in group] + [f"{m}: success / collision" for m in models]
+    header += ["every model: n", "success", "collision"]
+    out = ["| " + " | ".join(header) + " |", "| --- " * len(header) + "|"]
+    for key, by_model in rows.items():
+        cells = [FILTER_NAMES.get(k, k) if g == "filter" else k for g, k in zip(group, key, strict=True)]
+        for model in models:
+            m = by_model[model]
+            n = int(m["episodes"])
+            cells.append(f"{int(m['success']) / n:.3f} / {int(m['collision']) / n:.3f}")
+        every = by_model[EVERY]
+        n = int(every["episodes"])
+        cells.append(str(n))
+        for outcome in ("success", "collision"):
+            lo, hi = float(every[f"{outcome}_lo"]), float(every[f"{outcome}_hi"])
+            cells.append(f"{int(every[outcome]) / n:.3f} [{lo:.3f}, {hi:.3f}]")
+        out.append("| " + " | ".join(cells) + " |")
+    levels = ", ".join(
+        f"{m['name']} (`{m['sha256'][:12]}`) {m['delta']:.3f} m / {_number(m['near_boundary_mae'], 3)} m"
+        for m in facts["models"]
+    )
+    episodes = int(next(iter(rows.values()))[models[0]]["episodes"])
+    out += [
+        "",
+        f"Each model ran the same {episodes} episodes per row (scene x low-level policy; one episode each). "
+        "A model's column gives its rates; the last two give every model's episodes together, with a 95 % "
+        f"interval from {facts['reps']} crossed-bootstrap resamples of the models and, within each "
+        "difficulty, of the scenes: it counts the training run as a random factor. Each model "
+        f"(sha256), its deployed delta / near-boundary MAE: {levels}.",
+        "",
+        provenance_line(name),
+    ]
+    return out
+
+
 def render_bag_report() -> str:
     """The figures of ``python -m ocr_node.bag`` on the example drive (``docs/results/bag``), with how
     the drive and its bag were made."""
@@ -842,6 +914,8 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "bag-report": render_bag_report,
     "filter-step-before": lambda: render_performance("filter-step/before"),
     "filter-step-after": lambda: render_performance("filter-step/after"),
+    "seeds-disc": lambda: "\n".join(models_table("seeds/disc")),
+    "seeds-go1": lambda: "\n".join(models_table("seeds/go1")),
 }
 
 
@@ -982,6 +1056,9 @@ def main(argv: list[str] | None = None) -> int:
     show = commands.add_parser("print", help="the tables of any benchmark folder, without collecting it")
     show.add_argument("folder", type=Path)
     show.add_argument("--legged", action="store_true", help="the Go1's layout: one row per trot and filter")
+    models = commands.add_parser("collect-models", parents=[common], help="a sim.benchmark.models folder")
+    models.add_argument("name", help="the results folder: seeds/disc, seeds/go1, ...")
+    models.add_argument("folder", type=Path)
     bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
     bench_log.add_argument("log", type=Path)
     bench_log.add_argument(
@@ -995,6 +1072,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {collect_calibration(args.folder, args.command, args.commit, args.onnx)}")
         elif args.collect == "collect-train":
             print(f"wrote {collect_train(args.log, args.command, args.commit, args.onnx, args.seconds)}")
+        elif args.collect == "collect-models":
+            print(f"wrote {collect_models(args.name, args.folder, args.command, args.commit)}")
         elif args.collect == "print":
             print_folder(args.folder, args.legged)
         elif args.collect == "collect-bench":
