@@ -106,6 +106,8 @@ def _folder(root: Path, name: str, rows: list[dict], sha: str) -> Path:
     calibration = root / "runs" / name / "calibration" / "calibration.json"
     calibration.parent.mkdir(parents=True)
     calibration.write_text(json.dumps({"near_boundary_mae": 0.1}))
+    if name == "seed-1":  # a training sweep's job
+        (calibration.parent.parent / "run.json").write_text(json.dumps({"val_loss": 0.18}))
     return folder
 
 
@@ -115,6 +117,7 @@ def test_the_command_writes_the_report_of_benchmark_folders(tmp_path: Path, caps
     report = (tmp_path / "out" / "models.md").read_text()
     assert "| NVE | ocr | seed-0 | 20 | 0.950" in report and "| NVE | ocr | **all** | 40 | 0.975" in report
     facts = json.loads((tmp_path / "out" / "models.json").read_text())["models"]
+    assert [f["val_loss"] for f in facts] == [None, 0.18]
     assert [(f["name"], f["delta"], f["near_boundary_mae"]) for f in facts] == [
         ("seed-0", 0.45, 0.1),
         ("seed-1", 0.45, 0.1),

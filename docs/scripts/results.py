@@ -686,6 +686,7 @@ def models_table(name: str) -> list[str]:
         out.append("| " + " | ".join(cells) + " |")
     levels = ", ".join(
         f"{m['name']} (`{m['sha256'][:12]}`) {m['delta']:.3f} m / {_number(m['near_boundary_mae'], 3)} m"
+        + ("" if m.get("val_loss") is None else f", val/loss {m['val_loss']:.4f}")
         for m in facts["models"]
     )
     episodes = int(next(iter(rows.values()))[models[0]]["episodes"])

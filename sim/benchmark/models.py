@@ -58,10 +58,12 @@ class ModelRun:
         return cls(name or model_name(settings["onnx"]), folder, settings, read_csv([folder / "trials.csv"]))
 
     def facts(self) -> dict[str, Any]:
-        """The model's file, sha256, deployed delta, and near-boundary MAE where its calibration
-        lies beside its export (``<trained>/calibration/calibration.json``)."""
+        """The model's file, sha256 and deployed delta; its near-boundary MAE where its calibration
+        lies beside its export (``<trained>/calibration/calibration.json``), and its best val/loss
+        where a training sweep's ``<trained>/run.json`` does."""
         levels = self.folder / "calibration_levels.json"
-        calibration = Path(self.settings["onnx"]).parent.parent / "calibration" / "calibration.json"
+        trained = Path(self.settings["onnx"]).parent.parent
+        calibration, run = trained / "calibration" / "calibration.json", trained / "run.json"
         mae = json.loads(calibration.read_text())["near_boundary_mae"] if calibration.is_file() else None
         return {
             "name": self.name,
@@ -70,6 +72,7 @@ class ModelRun:
             "sha256": self.settings["model_sha256"],
             "delta": json.loads(levels.read_text())["deployed"] if levels.is_file() else None,
             "near_boundary_mae": mae,
+            "val_loss": json.loads(run.read_text())["val_loss"] if run.is_file() else None,
         }
 
 
@@ -183,10 +186,10 @@ def markdown(runs: list[ModelRun], lines: list[dict[str, Any]], group: tuple[str
     text = [
         "# The same scenes on several models",
         "",
-        "| model | sha256 | delta (m) | near-boundary MAE (m) | folder |",
-        "| --- | --- | ---: | ---: | --- |",
+        "| model | sha256 | val/loss | delta (m) | near-boundary MAE (m) | folder |",
+        "| --- | --- | ---: | ---: | ---: | --- |",
         *(
-            f"| {f['name']} | `{f['sha256'][:12]}` | {_number(f['delta'])} | "
+            f"| {f['name']} | `{f['sha256'][:12]}` | {_number(f['val_loss'])} | {_number(f['delta'])} | "
             f"{_number(f['near_boundary_mae'])} | {f['folder']} |"
             for f in facts
         ),
