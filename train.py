@@ -26,7 +26,7 @@ from lightning.pytorch.loggers import WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from ocr_vn.siren import network_kwargs
-from ocr_vn.sweep import job_folder, overridden, run_summary, write_run_summary
+from ocr_vn.sweep import job_folder, overridden, override_key, run_summary, write_run_summary
 from ocr_vn.utils import atomic_write, atomic_write_text
 
 log = logging.getLogger(__name__)
@@ -144,10 +144,12 @@ def sweep_job(cfg: DictConfig) -> dict[str, float]:
     log.info("job %s: model, calibration and export under %s", hydra_cfg.job.num, cfg.paths.trained)
     start = time.perf_counter()
     metrics, objects = train(cfg)
+    if not objects["trainer"].is_global_zero:  # under DDP, one process calibrates and exports
+        return metrics
     calibration = calibrate(cfg)
     export(cfg)
     excluded = set(hydra_cfg.job.config.override_dirname.exclude_keys)
-    overrides = [o for o in hydra_cfg.overrides.task if o.split("=", 1)[0].lstrip("+~") not in excluded]
+    overrides = [o for o in hydra_cfg.overrides.task if override_key(o) not in excluded]
     summary = run_summary(
         int(hydra_cfg.job.num), overrides, Path(cfg.paths.trained), metrics,
         objects.get("best_loss"), calibration, (time.perf_counter() - start) / 60,

@@ -33,9 +33,15 @@ def job_folder(artifacts: str | Path, override_dirname: str) -> Path:
     return Path(artifacts) / RUNS / (override_dirname or "default")
 
 
+def override_key(override: str) -> str:
+    """The key an override sets: ``paths.trained`` of ``paths.trained=x``, ``+paths.trained=x``,
+    ``++paths.trained=x`` and ``~paths.trained``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
 def overridden(task_overrides: list[str], key: str) -> bool:
-    """Whether the command line sets ``key`` (``key=...``, ``+key=...``, ``++key=...``)."""
-    return any(o.split("=", 1)[0].lstrip("+~") == key for o in task_overrides)
+    """Whether the command line sets ``key``."""
+    return any(override_key(o) == key for o in task_overrides)
 
 
 def run_summary(
