@@ -57,6 +57,19 @@ def test_each_model_keeps_its_counts_and_every_model_adds_them() -> None:
     assert every["collision_lo"] <= 6 / 40 <= every["collision_hi"]
 
 
+def test_each_model_at_its_own_calibrated_level_fills_the_same_rows() -> None:
+    own = [{**row, "delta": 0.47} for row in _rows({2})]
+    lines = summarize([_run("a", _rows(set()), "1"), _run("b", own, "2")], ("planner", "filter"), reps=50)
+    assert [(line["model"], line["episodes"], line["collision"]) for line in lines] == [
+        ("a", 20, 0),
+        ("b", 20, 1),
+        (EVERY, 40, 1),
+    ]
+    swept = [_run("a", _rows(set()), "1", deltas=[0.4]), _run("b", own, "2", deltas=[0.4])]
+    with pytest.raises(ValueError, match="share no cell"):  # set levels: 0.4 and 0.47 are other cells
+        summarize(swept, ("planner", "filter"), reps=50)
+
+
 def test_only_the_cells_and_scenes_every_model_ran_are_compared() -> None:
     full = _rows(set(), filters=("ocr", "ocr_no_de"))
     short = [r for r in _rows({3}) if r["trial"] < 8]

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,10 +28,10 @@ import numpy as np
 from ocr_vn.utils import atomic_write_text, wilson_interval
 from sim.benchmark.results import read_csv, write_csv
 
-log = logging.getLogger(__name__)
 RATES = ("success", "collision", "timeout", "fall")
-# what differs between the runs of two models: the file, its checksum and the code's version; the
-# filters, planners and policies a run chose decide only which rows the runs share
+# what may differ between the runs of two models: the file, its checksum and the code's version; the
+# filters, planners and policies a run chose (and so the policies' profiles) decide only which rows
+# the runs share
 PER_MODEL = ("onnx", "model_sha256", "code", "filters", "planners", "policies", "profiles")
 EVERY = "all"
 REPS = 2000
@@ -99,13 +98,16 @@ def check_comparable(runs: list[ModelRun]) -> None:
             raise ValueError(f"{first.folder} and {run.folder} ran other settings ({named})")
 
 
-def _cell(row: dict[str, Any]) -> tuple:
-    return (row["planner"], row["policy"], row["filter"], row["delta"])
-
-
 def shared_rows(runs: list[ModelRun]) -> dict[str, dict[tuple, str]]:
     """Per model, ``{(difficulty, trial, planner, policy, filter, delta): outcome}`` over the
-    episodes whose cell every model ran, on the scenes every model ran."""
+    episodes whose cell every model ran, on the scenes every model ran. The delta is part of a
+    cell only where the runs set their levels (``benchmark.deltas``); at the calibrated level each
+    model runs its own, and the key holds None."""
+    by_delta = runs[0].settings.get("deltas") is not None
+
+    def _cell(row: dict[str, Any]) -> tuple:
+        return (row["planner"], row["policy"], row["filter"], row["delta"] if by_delta else None)
+
     cells = set.intersection(*({_cell(r) for r in run.rows} for run in runs))
     scenes = set.intersection(*({(r["difficulty"], r["trial"]) for r in run.rows} for run in runs))
     if not cells or not scenes:
