@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from sim.benchmark.models import (
     EVERY,
@@ -119,8 +120,11 @@ def _folder(root: Path, name: str, rows: list[dict], sha: str) -> Path:
     calibration = root / "runs" / name / "calibration" / "calibration.json"
     calibration.parent.mkdir(parents=True)
     calibration.write_text(json.dumps({"near_boundary_mae": 0.1}))
-    if name == "seed-1":  # a training sweep's job
-        (calibration.parent.parent / "run.json").write_text(json.dumps({"val_loss": 0.18}))
+    if name == "seed-1":  # its checkpoint beside its export, as training writes it
+        checkpoint = calibration.parent.parent / "model" / "best.ckpt"
+        checkpoint.parent.mkdir()
+        callback = "ModelCheckpoint{'monitor': 'val/loss', 'mode': 'min'}"
+        torch.save({"callbacks": {callback: {"best_model_score": torch.tensor(0.18)}}}, checkpoint)
     return folder
 
 
@@ -130,7 +134,7 @@ def test_the_command_writes_the_report_of_benchmark_folders(tmp_path: Path, caps
     report = (tmp_path / "out" / "models.md").read_text()
     assert "| NVE | ocr | seed-0 | 20 | 0.950" in report and "| NVE | ocr | **all** | 40 | 0.975" in report
     facts = json.loads((tmp_path / "out" / "models.json").read_text())["models"]
-    assert [f["val_loss"] for f in facts] == [None, 0.18]
+    assert [f["val_loss"] for f in facts] == [None, pytest.approx(0.18)]
     assert [(f["name"], f["delta"], f["near_boundary_mae"]) for f in facts] == [
         ("seed-0", 0.45, 0.1),
         ("seed-1", 0.45, 0.1),

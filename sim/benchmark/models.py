@@ -57,12 +57,12 @@ class ModelRun:
         return cls(name or model_name(settings["onnx"]), folder, settings, read_csv([folder / "trials.csv"]))
 
     def facts(self) -> dict[str, Any]:
-        """The model's file, sha256 and deployed delta; its near-boundary MAE where its calibration
-        lies beside its export (``<trained>/calibration/calibration.json``), and its best val/loss
-        where a training sweep's ``<trained>/run.json`` does."""
+        """The model's file, sha256 and deployed delta; its near-boundary MAE and its best val/loss
+        where its calibration and checkpoint lie beside its export (``<trained>/calibration/``,
+        ``<trained>/model/best.ckpt``)."""
         levels = self.folder / "calibration_levels.json"
         trained = Path(self.settings["onnx"]).parent.parent
-        calibration, run = trained / "calibration" / "calibration.json", trained / "run.json"
+        calibration = trained / "calibration" / "calibration.json"
         mae = json.loads(calibration.read_text())["near_boundary_mae"] if calibration.is_file() else None
         return {
             "name": self.name,
@@ -71,8 +71,20 @@ class ModelRun:
             "sha256": self.settings["model_sha256"],
             "delta": json.loads(levels.read_text())["deployed"] if levels.is_file() else None,
             "near_boundary_mae": mae,
-            "val_loss": json.loads(run.read_text())["val_loss"] if run.is_file() else None,
+            "val_loss": best_val_loss(trained / "model" / "best.ckpt"),
         }
+
+
+def best_val_loss(checkpoint: Path) -> float | None:
+    """The best val/loss that Lightning's ModelCheckpoint recorded in ``checkpoint`` (None without
+    the file)."""
+    if not checkpoint.is_file():
+        return None
+    import torch
+
+    callbacks = torch.load(checkpoint, map_location="cpu", weights_only=True).get("callbacks", {})
+    scores = [v["best_model_score"] for k, v in callbacks.items() if k.startswith("ModelCheckpoint")]
+    return float(scores[0]) if scores and scores[0] is not None else None
 
 
 def model_name(onnx: str) -> str:
