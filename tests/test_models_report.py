@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from ocr_vn.utils import wilson_interval
 from sim.benchmark.models import (
     EVERY,
     ModelRun,
@@ -88,6 +89,13 @@ def test_the_interval_counts_the_spread_between_models() -> None:
     single = np.array([[1.0] * 2 + [0.0] * 18])
     lo, hi = crossed_bootstrap(single, strata, reps=500)
     assert 0.0 <= lo < 0.1 < hi < 0.4
+
+
+def test_no_event_in_any_model_still_leaves_an_upper_bound() -> None:
+    runs = [_run("a", _rows(set()), "1"), _run("b", _rows(set()), "2")]
+    every = summarize(runs, ("planner", "filter"), reps=100)[-1]
+    assert every["collision"] == 0 and every["collision_lo"] == 0.0
+    assert every["collision_hi"] == pytest.approx(wilson_interval(0, 40)[1]) and every["collision_hi"] > 0.05
 
 
 def test_the_scene_draw_is_shared_by_the_models() -> None:

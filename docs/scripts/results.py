@@ -695,7 +695,8 @@ def models_table(name: str) -> list[str]:
         f"Each model ran the same {episodes} episodes per row (scene x low-level policy; one episode each). "
         "A model's column gives its rates; the last two give every model's episodes together, with a 95 % "
         f"interval from {facts['reps']} crossed-bootstrap resamples of the models and, within each "
-        "difficulty, of the scenes: it counts the training run as a random factor. Each model "
+        "difficulty, of the scenes: it counts the training run as a random factor (widened, where a rate "
+        "is 0 or 1, to the pooled episodes' Wilson interval). Each model "
         f"(sha256), its deployed delta / near-boundary MAE: {levels}.",
         "",
         provenance_line(name),

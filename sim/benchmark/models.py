@@ -8,8 +8,8 @@ the low-level policies and the difficulties as Table III is), each model's outco
 95 % Wilson intervals (the sampling unit: one episode), and the rate over every model with a 95 %
 interval that treats both the training run and the scene as random: a crossed bootstrap that
 resamples the models and, within each difficulty, the scenes, and keeps each scene's pairing across
-models (every model ran it). With three models that interval is wide; it is what three training
-runs can tell.
+models (every model ran it), widened where needed to the Wilson interval of the pooled episodes.
+With three models that interval is wide; it is what three training runs can tell.
 
 Writes ``models.csv`` (one line per row and model, and one per row for every model together),
 ``models.json`` (each model's file, sha256, deployed delta and near-boundary MAE) and ``models.md``.
@@ -152,10 +152,17 @@ def crossed_bootstrap(
     return float(lo), float(hi)
 
 
+def envelope(a: tuple[float, float], b: tuple[float, float]) -> tuple[float, float]:
+    """The smallest interval holding both: a percentile bootstrap cannot reach past the rates it
+    resamples (no collision in any episode gives [0, 0]), so every model's line takes the wider of
+    its bootstrap interval and the Wilson interval of its pooled episodes, bound by bound."""
+    return min(a[0], b[0]), max(a[1], b[1])
+
+
 def summarize(runs: list[ModelRun], group: tuple[str, ...], reps: int = REPS) -> list[dict[str, Any]]:
     """Per row of ``group`` (``planner``, ``policy``, ``filter``, ``delta``, ``difficulty``): one
     line per model with each outcome's count and Wilson interval, then one line for every model
-    together with the crossed bootstrap's interval of the rate."""
+    together with the crossed bootstrap's interval of the rate (``envelope``)."""
     shared = shared_rows(runs)
     names = [r.name for r in runs]
     position_of = {"difficulty": 0, "planner": 2, "policy": 3, "filter": 4, "delta": 5}
@@ -166,7 +173,7 @@ def summarize(runs: list[ModelRun], group: tuple[str, ...], reps: int = REPS) ->
     for key in shared[names[0]]:
         by_row.setdefault(tuple(key[position_of[g]] for g in group), []).append(key)
     lines: list[dict[str, Any]] = []
-    for label, keys in sorted(by_row.items(), key=lambda item: str(item[0])):
+    for label, keys in by_row.items():  # in the order the first folder ran them
         scenes = sorted({k[:2] for k in keys})
         column = {scene: j for j, scene in enumerate(scenes)}
         strata = np.array([scene[0] for scene in scenes])
@@ -183,7 +190,10 @@ def summarize(runs: list[ModelRun], group: tuple[str, ...], reps: int = REPS) ->
                 line[outcome] = int(count)
                 line[f"{outcome}_lo"], line[f"{outcome}_hi"] = wilson_interval(int(count), len(keys))
             every[outcome] = int(hits.sum())
-            every[f"{outcome}_lo"], every[f"{outcome}_hi"] = crossed_bootstrap(hits / per_scene, strata, reps)
+            every[f"{outcome}_lo"], every[f"{outcome}_hi"] = envelope(
+                crossed_bootstrap(hits / per_scene, strata, reps),
+                wilson_interval(int(hits.sum()), len(keys) * len(names)),
+            )
         lines += [*model_lines, every]
     return lines
 
@@ -221,7 +231,8 @@ def markdown(runs: list[ModelRun], lines: list[dict[str, Any]], group: tuple[str
         "n counts episodes (one scene x controller x filter each). A model's rates carry 95 % Wilson "
         f"intervals over its episodes; the **{EVERY}** line's rates carry a 95 % crossed-bootstrap "
         f"interval ({REPS} resamples of the models and, within each difficulty, of the scenes), "
-        "which counts the training run as a random factor.",
+        "which counts the training run as a random factor, widened where needed to the Wilson interval "
+        "of the pooled episodes (a bootstrap of no events gives [0, 0]).",
     ]
     return "\n".join(text) + "\n"
 
