@@ -673,16 +673,19 @@ def models_table(name: str) -> list[str]:
     out = ["| " + " | ".join(header) + " |", "| --- " * len(header) + "|"]
     for key, by_model in rows.items():
         cells = [FILTER_NAMES.get(k, k) if g == "filter" else k for g, k in zip(group, key, strict=True)]
+        operator = "planner" in group and key[group.index("planner")] in OPERATOR_PLANNERS
         for model in models:
             m = by_model[model]
             n = int(m["episodes"])
-            cells.append(f"{int(m['success']) / n:.3f} / {int(m['collision']) / n:.3f}")
+            success = "-" if operator else f"{int(m['success']) / n:.3f}"
+            cells.append(f"{success} / {int(m['collision']) / n:.3f}")
         every = by_model[EVERY]
         n = int(every["episodes"])
         cells.append(str(n))
         for outcome in ("success", "collision"):
             lo, hi = float(every[f"{outcome}_lo"]), float(every[f"{outcome}_hi"])
-            cells.append(f"{int(every[outcome]) / n:.3f} [{lo:.3f}, {hi:.3f}]")
+            shown = operator and outcome == "success"
+            cells.append("-" if shown else f"{int(every[outcome]) / n:.3f} [{lo:.3f}, {hi:.3f}]")
         out.append("| " + " | ".join(cells) + " |")
     levels = ", ".join(
         f"{m['name']} (`{m['sha256'][:12]}`) {m['delta']:.3f} m / {_number(m['near_boundary_mae'], 3)} m"
@@ -692,11 +695,13 @@ def models_table(name: str) -> list[str]:
     episodes = int(next(iter(rows.values()))[models[0]]["episodes"])
     out += [
         "",
-        f"Each model ran the same {episodes} episodes per row (scene x low-level policy; one episode each). "
+        f"Each model ran the same {episodes} episodes per row (an episode: one scene under one controller, "
+        "low-level policy and filter); "
+        "the operator (HMN) has no goal, so only its collisions count. "
         "A model's column gives its rates; the last two give every model's episodes together, with a 95 % "
         f"interval from {facts['reps']} crossed-bootstrap resamples of the models and, within each "
-        "difficulty, of the scenes: it counts the training run as a random factor (widened, where a rate "
-        "is 0 or 1, to the pooled episodes' Wilson interval). Each model "
+        "difficulty, of the scenes: it counts the training run as a random factor (widened where the pooled "
+        "episodes' Wilson interval is wider; a bootstrap of no events gives [0, 0]). Each model "
         f"(sha256), its deployed delta / near-boundary MAE: {levels}.",
         "",
         provenance_line(name),

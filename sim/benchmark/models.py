@@ -173,7 +173,11 @@ def summarize(runs: list[ModelRun], group: tuple[str, ...], reps: int = REPS) ->
     for key in shared[names[0]]:
         by_row.setdefault(tuple(key[position_of[g]] for g in group), []).append(key)
     lines: list[dict[str, Any]] = []
-    for label, keys in by_row.items():  # in the order the first folder ran them
+    # rows by each field's values in the order the first folder ran them (PS, NVE, HMN)
+    seen = [list(dict.fromkeys(label[i] for label in by_row)) for i in range(len(group))]
+    order = sorted(by_row, key=lambda label: [seen[i].index(v) for i, v in enumerate(label)])
+    for label in order:
+        keys = by_row[label]
         scenes = sorted({k[:2] for k in keys})
         column = {scene: j for j, scene in enumerate(scenes)}
         strata = np.array([scene[0] for scene in scenes])
