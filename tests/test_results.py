@@ -134,3 +134,28 @@ def test_collected_benchmark_agrees_with_the_benchmarks_own_summary(
     assert record["episodes"] == sum(e["trials"] for e in summary)
     with open(out / "cells.csv", newline="") as f:
         assert list(csv.DictReader(f).fieldnames) == list(results.CELL_FIELDS)
+
+
+def test_episode_differences_count_what_moved_over_the_shared_episodes(tmp_path: Path) -> None:
+    from sim.benchmark.results import TRIAL_FIELDS, write_csv
+
+    def folder(name: str, rows: list[dict]) -> Path:
+        path = tmp_path / name
+        path.mkdir()
+        full = [{f: r.get(f) for f in TRIAL_FIELDS} for r in rows]
+        write_csv(path / "trials.csv", full, TRIAL_FIELDS)
+        return path
+
+    def row(index: int, outcome: str = "success", duration: float = 5.0, name: str = "ocr") -> dict:
+        return {
+            "difficulty": "easy", "trial": index, "planner": "NVE", "policy": "agile", "filter": name,
+            "delta": 0.4, "outcome": outcome, "duration": duration, "v_bar": 1.0, "r_bar": 0.2, "q_bar": 0.5,
+        }  # fmt: skip
+
+    base = folder("a", [row(0), row(1), row(2), row(3, name="none")])
+    other = folder(
+        "b", [row(0), row(1, duration=5.5), row(2, "collision"), row(3, "collision", name="none"), row(9)]
+    )
+    d = results.episode_differences(base, other, ["ocr"])
+    assert (d["episodes"], d["outcome_differs"], d["trajectory_differs"]) == (3, 1, 2)
+    assert results.episode_differences(base, other, None)["outcome_differs"] == 2

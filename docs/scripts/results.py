@@ -8,6 +8,7 @@
     python docs/scripts/results.py collect-train train.log --command "make train"
     python docs/scripts/results.py collect-bench bench.log --command "make bench"
     python docs/scripts/results.py collect-models seeds/disc artifacts/seeds --command "make seeds"
+    python docs/scripts/results.py collect-diff rounding/delta-shift A B --what "..." --command "..."
     python docs/scripts/results.py print artifacts/sim [--legged]   # the tables of any benchmark folder
 
 A block is a pair of lines ``<!-- results:NAME -->`` and ``<!-- /results -->`` in a Markdown file; the
@@ -236,6 +237,68 @@ def collect_benchmark(name: str, folder: Path, command: str, commit: str | None)
     record = provenance(command, commit, onnx, episodes=len(trials))
     atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
     return out
+
+
+EPISODE_KEYS = ("difficulty", "trial", "planner", "policy", "filter")
+TRAJECTORY_FIELDS = ("outcome", "duration", "v_bar", "r_bar", "q_bar")
+
+
+def episode_differences(base: Path, other: Path, filters: list[str] | None) -> dict[str, Any]:
+    """Episode by episode over what two benchmark folders both ran (keyed by scene, controller,
+    policy and filter, not by delta): how many episodes end otherwise, and how many differ in any
+    of ``TRAJECTORY_FIELDS``."""
+    from sim.benchmark.results import read_csv
+
+    def episodes(folder: Path) -> dict[tuple, dict[str, Any]]:
+        if not (folder / "trials.csv").is_file():
+            raise ResultsError(
+                f"{folder / 'trials.csv'} does not exist: run the benchmark into {folder} first"
+            )
+        rows = read_csv([folder / "trials.csv"])
+        return {
+            tuple(r[k] for k in EPISODE_KEYS): r for r in rows if filters is None or r["filter"] in filters
+        }
+
+    a, b = episodes(base), episodes(other)
+    shared = sorted(a.keys() & b.keys())
+    if not shared:
+        raise ResultsError(f"{base} and {other} share no episode")
+    return {
+        "base": str(base),
+        "other": str(other),
+        "filters": filters,
+        "episodes": len(shared),
+        "outcome_differs": sum(a[k]["outcome"] != b[k]["outcome"] for k in shared),
+        "trajectory_differs": sum(any(a[k][f] != b[k][f] for f in TRAJECTORY_FIELDS) for k in shared),
+    }
+
+
+def collect_diff(
+    name: str, base: Path, other: Path, filters: list[str] | None, what: str, command: str, commit: str | None
+) -> Path:
+    """Two benchmark folders' episode differences (``episode_differences``) as
+    ``docs/results/<name>/diff.json`` with what was compared, and provenance.json."""
+    out = RESULTS / name
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"compared": what, **episode_differences(base, other, filters)}
+    atomic_write_text(out / "diff.json", json.dumps(record, indent=2) + "\n")
+    atomic_write_text(out / "provenance.json", json.dumps(provenance(command, commit, None), indent=2) + "\n")
+    return out
+
+
+def diff_table(names: tuple[str, ...]) -> list[str]:
+    """One row per ``docs/results/<name>/diff.json``: what was compared and how many episodes moved."""
+    lines = [
+        "| compared | shared episodes | outcome differs | duration, v_bar, r_bar or q_bar differs |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name in names:
+        d = _read_json(RESULTS / name / "diff.json")
+        lines.append(
+            f"| {d['compared']} | {d['episodes']:,} | {d['outcome_differs']} | {d['trajectory_differs']} |"
+        )
+    lines += ["", *(provenance_line(name) for name in names)]
+    return lines
 
 
 def collect_models(name: str, folder: Path, command: str, commit: str | None) -> Path:
@@ -923,6 +986,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "filter-step-after": lambda: render_performance("filter-step/after"),
     "seeds-disc": lambda: "\n".join(models_table("seeds/disc")),
     "seeds-go1": lambda: "\n".join(models_table("seeds/go1")),
+    "rounding": lambda: "\n".join(diff_table(("rounding/reference", "rounding/delta-shift"))),
 }
 
 
@@ -1066,6 +1130,14 @@ def main(argv: list[str] | None = None) -> int:
     models = commands.add_parser("collect-models", parents=[common], help="a sim.benchmark.models folder")
     models.add_argument("name", help="the results folder: seeds/disc, seeds/go1, ...")
     models.add_argument("folder", type=Path)
+    diff = commands.add_parser(
+        "collect-diff", parents=[common], help="two benchmark folders, episode by episode"
+    )
+    diff.add_argument("name", help="the results folder: rounding/delta-shift, ...")
+    diff.add_argument("base", type=Path)
+    diff.add_argument("other", type=Path)
+    diff.add_argument("--what", required=True, help="what the two folders differ in, as the table says it")
+    diff.add_argument("--filters", help="comma-separated filters to compare (default: every one)")
     bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
     bench_log.add_argument("log", type=Path)
     bench_log.add_argument(
@@ -1081,6 +1153,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {collect_train(args.log, args.command, args.commit, args.onnx, args.seconds)}")
         elif args.collect == "collect-models":
             print(f"wrote {collect_models(args.name, args.folder, args.command, args.commit)}")
+        elif args.collect == "collect-diff":
+            filters = args.filters.split(",") if args.filters else None
+            out = collect_diff(
+                args.name, args.base, args.other, filters, args.what, args.command, args.commit
+            )
+            print(f"wrote {out}")
         elif args.collect == "print":
             print_folder(args.folder, args.legged)
         elif args.collect == "collect-bench":
