@@ -986,7 +986,9 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "filter-step-after": lambda: render_performance("filter-step/after"),
     "seeds-disc": lambda: "\n".join(models_table("seeds/disc")),
     "seeds-go1": lambda: "\n".join(models_table("seeds/go1")),
-    "rounding": lambda: "\n".join(diff_table(("rounding/reference", "rounding/delta-shift"))),
+    "rounding": lambda: "\n".join(
+        diff_table(("rounding/reference", "rounding/control", "rounding/delta-shift"))
+    ),
 }
 
 
