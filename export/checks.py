@@ -1,8 +1,8 @@
 """Self-checks of an exported file against the torch network (docs/export.md).
 
 An export that fails any of them is not written: ONNX's checker; ONNX Runtime versus torch on
-random and on real validation inputs; the exported gradient versus one-sided finite differences
-of the exported value.
+random and on real validation inputs; the exported gradient versus finite differences of the
+exported value (``finite_difference_error``).
 """
 
 from __future__ import annotations
@@ -39,6 +39,26 @@ def run_session(
     return value, grad
 
 
+def finite_difference_error(
+    value: np.ndarray, plus: np.ndarray, minus: np.ndarray, grad: np.ndarray, step: float
+) -> np.ndarray:
+    """Per input, how far ``grad`` lies from the value's finite differences along one axis: the
+    smallest of its distances to the forward, the backward and the central difference, relative to
+    1 + |grad|. The value is piecewise smooth. Near a kink (the clearance prior's minimum over the
+    scan's segments) the gradient agrees with the one-sided difference that does not cross it; where
+    the value curves sharply (the distance to the scan's polyline next to a vertex, whose curvature is
+    1 / distance) the one-sided differences straddle the gradient and the central one meets it. A
+    wrong gradient is far from all three.
+
+    Args:
+        value, plus, minus: (B,) the value at x_r, at x_r + step and at x_r - step along the axis.
+        grad: (B,) the exported gradient along the axis.
+    """
+    forward, backward, central = (plus - value) / step, (value - minus) / step, (plus - minus) / (2 * step)
+    distance = np.minimum.reduce([np.abs(d - grad) for d in (forward, backward, central)])
+    return distance / (1 + np.abs(grad))
+
+
 def check_export(
     path: Path, net: OCRValueNetwork, inputs: dict[str, dict[str, np.ndarray]], tolerances: Tolerances
 ) -> dict[str, float]:
@@ -69,9 +89,6 @@ def check_export(
         }
         if errors[f"{name}/value"] > tolerances.value or errors[f"{name}/grad"] > tolerances.grad:
             raise ExportCheckError(f"ONNX Runtime and torch disagree on the {name} inputs: {errors}")
-        # one-sided differences on both sides: the value is piecewise smooth (the clearance prior's
-        # minimum over the scan's segments has kinks), and at a point near a kink the gradient
-        # agrees with the difference that does not cross it
         error = np.empty_like(grad)
         for axis in range(3):
             plus, minus = dict(batch), dict(batch)
@@ -79,10 +96,11 @@ def check_export(
             minus["state"] = batch["state"].copy()
             plus["state"][:, axis] += tolerances.step
             minus["state"][:, axis] -= tolerances.step
-            forward = (run_session(session, plus)[0] - value) / tolerances.step
-            backward = (value - run_session(session, minus)[0]) / tolerances.step
-            error[:, axis] = np.minimum(np.abs(forward - grad[:, axis]), np.abs(backward - grad[:, axis]))
-        errors[f"{name}/finite_difference"] = float(np.max(error / (1 + np.abs(grad))))
+            error[:, axis] = finite_difference_error(
+                value, run_session(session, plus)[0], run_session(session, minus)[0], grad[:, axis],
+                tolerances.step,
+            )  # fmt: skip
+        errors[f"{name}/finite_difference"] = float(np.max(error))
         if errors[f"{name}/finite_difference"] > tolerances.finite_difference:
             raise ExportCheckError(
                 f"the grad output disagrees with finite differences of the value on {name} inputs: {errors}"

@@ -15,7 +15,7 @@ from onnx import numpy_helper
 
 from calibration.__main__ import calibrate
 from export.__main__ import export
-from export.checks import ExportCheckError, Tolerances, check_export
+from export.checks import ExportCheckError, Tolerances, check_export, finite_difference_error
 from export.graph import export_onnx
 from ocr_vn.checkpoint import load_network
 from ocr_vn.runtime import MetadataError, ValueFunction
@@ -305,3 +305,24 @@ def test_the_clearance_prior_exports_and_passes_every_self_check(
     batch = {k: v.astype(np.float32) for k, v in zip(names, (state, dbar, lidar), strict=True)}
     errors = check_export(tmp_path / "prior.onnx", net, {"random": batch}, Tolerances())
     assert errors["random/value"] < 1e-4 and errors["random/finite_difference"] < 2e-2
+
+
+def test_the_finite_difference_check_takes_kinks_and_sharp_curvature_and_refuses_a_wrong_gradient() -> None:
+    step = 2e-4
+
+    def differences(f, x):
+        return f(x), f(x + step), f(x - step)
+
+    x = np.array([1e-4, -5e-5, 0.5])  # within a step of the kink at 0, and far from it
+    kink = differences(np.abs, x)
+    assert np.all(finite_difference_error(*kink, np.sign(x), step) < 1e-6)
+    assert np.all(finite_difference_error(*kink, -np.sign(x), step) > 2e-2)
+    # the distance to a point 1 mm off the axis: its curvature is 1 / (1 mm) where it passes closest
+    x = np.array([0.0, 2e-4, 0.5])
+    curve = differences(lambda t: np.hypot(t, 1e-3), x)
+    exact = x / np.hypot(x, 1e-3)
+    assert np.all(finite_difference_error(*curve, exact, step) < 1e-2)
+    forward, backward = (curve[1] - curve[0]) / step, (curve[0] - curve[2]) / step
+    one_sided = np.minimum(np.abs(forward - exact), np.abs(backward - exact)) / (1 + np.abs(exact))
+    assert one_sided[0] > 2e-2  # what the one-sided differences alone refused
+    assert np.all(finite_difference_error(*curve, exact + 0.5, step) > 2e-2)

@@ -9,6 +9,6 @@ check_points: 512        # random and validation inputs each, for the self-check
 tolerances:
   value: 1.0e-4          # m, ONNX Runtime versus torch
   grad: 1.0e-3           # ONNX Runtime versus torch
-  finite_difference: 2.0e-2  # min over the two one-sided differences of |fd - grad| / (1 + |grad|)
+  finite_difference: 2.0e-2  # min over the forward, backward and central differences of |fd - grad| / (1 + |grad|)
   step: 2.0e-4           # finite-difference step on x_r (m, m, rad): small, as the distance to the
                          # scan polyline curves like 1 / distance next to it (clearance prior)
