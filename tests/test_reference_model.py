@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -14,6 +15,8 @@ from ocr_vn.runtime import ValueFunction
 from sim.benchmark.runner import REFERENCE_MODEL
 
 REPO = Path(__file__).resolve().parents[1]
+# `make test` runs the tests: a make inside it would print as a sub-make and inherit its flags
+OUTSIDE_MAKE = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS")}
 REFERENCE = REPO / "docs" / "results" / "reference"
 
 
@@ -46,8 +49,8 @@ def test_its_metadata_names_its_training_configuration_and_its_calibration() -> 
 def _make_sim(artifacts: Path) -> str:
     """The command `make sim` would run with ``ARTIFACTS=artifacts`` (make -n, the venv taken as built)."""
     result = subprocess.run(
-        ["make", "-n", "-o", ".venv/.installed", "sim", f"ARTIFACTS={artifacts}"],
-        cwd=REPO, capture_output=True, text=True, check=True,
+        ["make", "-n", "--no-print-directory", "-o", ".venv/.installed", "sim", f"ARTIFACTS={artifacts}"],
+        cwd=REPO, capture_output=True, text=True, check=True, env=OUTSIDE_MAKE,
     )  # fmt: skip
     return result.stdout
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -12,6 +13,8 @@ from omegaconf import OmegaConf
 from ocr_vn.sweep import SweepTable, job_folder, overridden, run_summary, sweep_table, write_run_summary
 
 REPO = Path(__file__).resolve().parents[1]
+# `make test` runs the tests: a make inside it would print as a sub-make and inherit its flags
+OUTSIDE_MAKE = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MAKELEVEL", "MFLAGS")}
 CALIBRATION = {"deployed": {"delta": 0.466}, "near_boundary_mae": 0.101}
 
 
@@ -67,8 +70,9 @@ def test_the_callback_writes_the_table_of_the_jobs_that_finished(tmp_path: Path,
 
 def test_make_seeds_benchmarks_each_seeds_own_model(tmp_path: Path) -> None:
     result = subprocess.run(
-        ["make", "-n", "-o", ".venv/.installed", "-o", "data", "seeds", "SEEDS=1,2", f"ARTIFACTS={tmp_path}"],
-        cwd=REPO, capture_output=True, text=True, check=True,
+        ["make", "-n", "--no-print-directory", "-o", ".venv/.installed", "-o", "data", "seeds", "SEEDS=1,2",
+         f"ARTIFACTS={tmp_path}"],
+        cwd=REPO, capture_output=True, text=True, check=True, env=OUTSIDE_MAKE,
     )  # fmt: skip
     train, disc, go1, disc_report, go1_report = result.stdout.splitlines()
     assert "train.py -m seed=1,2" in train
