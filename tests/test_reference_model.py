@@ -3,7 +3,6 @@ no trained one exists."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import subprocess
@@ -12,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from ocr_vn.runtime import ValueFunction
+from ocr_vn.utils import file_sha256
 from sim.benchmark.runner import REFERENCE_MODEL
 
 REPO = Path(__file__).resolve().parents[1]
@@ -20,28 +20,24 @@ OUTSIDE_MAKE = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "M
 REFERENCE = REPO / "docs" / "results" / "reference"
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def test_the_checksums_hold() -> None:
     lines = (REFERENCE / "SHA256SUMS").read_text().splitlines()
     assert len(lines) == 3
     for line in lines:
         digest, name = line.split()
-        assert _sha256(REFERENCE / name) == digest, name
+        assert file_sha256(REFERENCE / name) == digest, name
 
 
 @pytest.mark.parametrize("results", ["disc", "go1", "calibration"])
 def test_the_rendered_results_come_from_the_reference_model(results: str) -> None:
     provenance = json.loads((REPO / "docs" / "results" / results / "provenance.json").read_text())
-    assert provenance["model"]["sha256"] == _sha256(REPO / REFERENCE_MODEL)
+    assert provenance["model"]["sha256"] == file_sha256(REPO / REFERENCE_MODEL)
 
 
 def test_its_metadata_names_its_training_configuration_and_its_calibration() -> None:
     model = ValueFunction.load(REPO / REFERENCE_MODEL)
     calibration = json.loads((REFERENCE / "calibration" / "calibration.json").read_text())
-    assert model.metadata["train_config_sha256"] == _sha256(REFERENCE / "train_config.yaml")
+    assert model.metadata["train_config_sha256"] == file_sha256(REFERENCE / "train_config.yaml")
     assert model.metadata["checkpoint_sha256"] == calibration["model_sha256"]
     assert model.delta == pytest.approx(calibration["deployed"]["delta"], abs=1e-12)
 

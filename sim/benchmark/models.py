@@ -208,9 +208,9 @@ def _rate(line: dict[str, Any], outcome: str) -> str:
     )
 
 
-def markdown(runs: list[ModelRun], lines: list[dict[str, Any]], group: tuple[str, ...]) -> str:
-    """The report: the models, then per row each model's rates and every model's together."""
-    facts = [r.facts() for r in runs]
+def markdown(facts: list[dict[str, Any]], lines: list[dict[str, Any]], group: tuple[str, ...]) -> str:
+    """The report: the models (``ModelRun.facts``), then per row each model's rates and every
+    model's together."""
     text = [
         "# The same scenes on several models",
         "",
@@ -246,15 +246,17 @@ def _number(value: float | None) -> str:
 
 
 def write_outputs(
-    out: Path, runs: list[ModelRun], lines: list[dict[str, Any]], group: tuple[str, ...]
-) -> None:
-    """``models.csv``, ``models.json`` and ``models.md`` under ``out``."""
+    out: Path, facts: list[dict[str, Any]], lines: list[dict[str, Any]], group: tuple[str, ...]
+) -> str:
+    """``models.csv``, ``models.json`` and ``models.md`` under ``out``; returns the report."""
     out.mkdir(parents=True, exist_ok=True)
     fields = [*group, "model", "episodes", *(f for o in RATES for f in (o, f"{o}_lo", f"{o}_hi"))]
     write_csv(out / "models.csv", lines, fields)
-    facts = {"group": list(group), "reps": REPS, "models": [r.facts() for r in runs]}
-    atomic_write_text(out / "models.json", json.dumps(facts, indent=2) + "\n")
-    atomic_write_text(out / "models.md", markdown(runs, lines, group))
+    record = {"group": list(group), "reps": REPS, "models": facts}
+    atomic_write_text(out / "models.json", json.dumps(record, indent=2) + "\n")
+    report = markdown(facts, lines, group)
+    atomic_write_text(out / "models.md", report)
+    return report
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -277,8 +279,8 @@ def main(argv: list[str] | None = None) -> None:
     check_comparable(runs)
     group = tuple(args.group.split(","))
     lines = summarize(runs, group)
-    write_outputs(args.out, runs, lines, group)
-    print(markdown(runs, lines, group), end="")
+    facts = [r.facts() for r in runs]  # reads each model's checkpoint and calibration once
+    print(write_outputs(args.out, facts, lines, group), end="")
     print(f"report: {args.out / 'models.md'}")
 
 
