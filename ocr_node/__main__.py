@@ -19,6 +19,7 @@ import lcm
 from ocr_node.loop import Channels, NodeLoop
 from ocr_node.node import CONTROL_RATE, Limits, SafetyNode
 from ocr_vn.runtime import MODES, OBJECTIVES, MetadataError, SpeedLimit, ValueFunction
+from ocr_vn.runtime.obstacle_motion import ConfiguredSpeed, ObstacleSpeed, ScanMotionEstimator
 from ocr_vn.runtime.profiles import PROFILES, robot_profile
 from ocr_vn.spec import ControlBox
 
@@ -52,6 +53,17 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         help="an intervention's forward speed is at most SHARE x the nominal's, never under FLOOR (m/s), "
         "for example 1 0.2; default: the whole box, as eq. 16 (docs/decisions/speed-limit.md)",
     )  # fmt: skip
+    parser.add_argument(
+        "--obstacle-motion", choices=("off", "bound", "scan"), default="off",
+        help="moving obstacles: off (they stand still), bound (add --obstacle-speed to dbar_xy) or scan "
+        "(add the speed estimated from consecutive scans); docs/decisions/moving-obstacles.md",
+    )  # fmt: skip
+    parser.add_argument(
+        "--obstacle-speed", type=float, default=0.8, help="m/s, the fastest obstacle that bound plans for"
+    )
+    parser.add_argument(
+        "--obstacle-window", type=float, default=0.5, help="s, how long scan holds its largest scan's speed"
+    )
     defaults = Limits()
     for name, help_text in (
         ("scan", "s, an older scan stops the robot"),
@@ -62,6 +74,15 @@ def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument(f"--max-{name}-age", type=float, default=getattr(defaults, name), help=help_text)
     for name, default in vars(Channels()).items():
         parser.add_argument(f"--{name}-channel", default=default)
+
+
+def obstacle_motion(args: argparse.Namespace, value_function: ValueFunction) -> ObstacleSpeed | None:
+    """The moving obstacles' speed of ``--obstacle-motion`` (None: off)."""
+    if args.obstacle_motion == "bound":
+        return ConfiguredSpeed(args.obstacle_speed)
+    if args.obstacle_motion == "scan":
+        return ScanMotionEstimator(value_function.spec.lidar, window_time=args.obstacle_window)
+    return None
 
 
 def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
@@ -79,7 +100,7 @@ def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
         speed_limit = None if args.speed_limit is None else SpeedLimit(*args.speed_limit)
         node = SafetyNode.from_model(
             value_function, 1 / args.rate, args.mode, args.objective, args.delta, box, limits, lead,
-            speed_limit,
+            speed_limit, obstacle_motion(args, value_function),
         )  # fmt: skip
     except (FileNotFoundError, MetadataError, ValueError) as err:
         sys.exit(f"ocr_node: {err}")
@@ -87,9 +108,10 @@ def node_of(args: argparse.Namespace) -> tuple[SafetyNode, Channels]:
     lidar = node.lidar
     log.info(
         "model %s: %d rays from -pi, ranges [%g, %g] m, sensor at %s m; delta %.4f m; box v %s, w %s; "
-        "%.0f Hz; limits %s; %s",
+        "%.0f Hz; limits %s; %s; obstacle motion %s",
         args.model, lidar.num_rays, lidar.min_range, lidar.max_range, lidar.mounting_offset,
         node.filter.delta, node.box.v, node.box.w, args.rate, node.limits, speed_limit or "no speed limit",
+        args.obstacle_motion,
     )  # fmt: skip
     return node, channels
 

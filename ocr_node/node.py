@@ -45,6 +45,7 @@ from ocr_vn.runtime import (
     ValueFunction,
     motion_lead,
 )
+from ocr_vn.runtime.obstacle_motion import ObstacleSpeed
 from ocr_vn.spec import ControlBox, LidarSpec
 from ocr_vn.utils import to_origin_frame, wrap_angle
 
@@ -149,6 +150,7 @@ class SafetyNode:
         limits: Limits | None = None,
         lead: float = 0.0,
         speed_limit: SpeedLimit | None = None,
+        obstacle_speed: ObstacleSpeed | None = None,
     ) -> SafetyNode:
         """The node of an exported model, its filter built as the episodes build theirs.
 
@@ -156,7 +158,9 @@ class SafetyNode:
         overrides the calibrated level, ``mode`` and ``objective`` (an ``Objective`` or its name)
         are ``SafetyFilter``'s, ``lead`` (s) is how far ahead the filter queries the value
         (``ocr_vn.runtime.motion_lead``; the low-level policy's, ``sim.robots.PolicyKind.lead``),
-        ``speed_limit`` caps an intervention's forward speed by the nominal's (None: the whole box).
+        ``speed_limit`` caps an intervention's forward speed by the nominal's (None: the whole box),
+        ``obstacle_speed`` adds moving obstacles' speed to dbar_xy (``ocr_vn.runtime.obstacle_motion``:
+        a configured bound, or an estimate from the node's consecutive scans; None: they stand still).
         """
         spec = value_function.spec
         box = spec.control if box is None else box
@@ -166,6 +170,7 @@ class SafetyNode:
         safety = SafetyFilter(
             value_function, mode=mode, estimator=estimator, delta=delta, objective=objective, box=box,
             lead=motion_lead(lead, control_period), speed_limit=speed_limit, control_period=control_period,
+            obstacle_speed=obstacle_speed,
         )  # fmt: skip
         return cls(safety, box, control_period, limits)
 

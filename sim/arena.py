@@ -1,10 +1,10 @@
 """The arena every robot runs in (docs/benchmark.md): obstacles, walls, heights, and how scenes are drawn.
 
 ``SceneSpec`` is what a scene is built from, whatever the robot: the circles, the optional walls,
-the floor's friction, the payload, the start pose, the physics step and the two heights that
-drawings need (the obstacles' and the LiDAR's). The robots' own builders (``sim.robots.disc``,
-``sim.robots.go1``) turn it into MuJoCo models; the video and the log read its heights, so a
-Go1 episode is drawn with its 1 m obstacles and its LiDAR at trunk height.
+the movers (``sim.movers``), the floor's friction, the payload, the start pose, the physics step
+and the two heights that drawings need (the obstacles' and the LiDAR's). The robots' own builders
+(``sim.robots.disc``, ``sim.robots.go1``) turn it into MuJoCo models; the video and the log read
+its heights, so a Go1 episode is drawn with its 1 m obstacles and its LiDAR at trunk height.
 """
 
 from __future__ import annotations
@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from sim.movers import Mover, mover_names
 
 OBSTACLE_GROUP, ROBOT_GROUP = 1, 2  # MuJoCo geom groups: the LiDAR sees only OBSTACLE_GROUP
 WALL_THICKNESS = 0.1  # m
@@ -32,6 +34,7 @@ class SceneSpec:
         walls: half-size (m) of a square arena closed by walls, or None for an open floor.
         obstacle_height: m, the height of the obstacle cylinders and walls.
         lidar_height: m, the LiDAR's scan plane at rest (a legged robot's bobs with its trunk).
+        movers: the obstacles that move (``sim.movers.Mover``), as tall as the standing ones.
     """
 
     obstacles: np.ndarray
@@ -43,6 +46,7 @@ class SceneSpec:
     walls: float | None = None
     obstacle_height: float = DISC_HEIGHT
     lidar_height: float = DISC_HEIGHT / 2
+    movers: tuple[Mover, ...] = ()
 
     @property
     def circles(self) -> list[list[float]]:
@@ -62,9 +66,19 @@ class SceneSpec:
         return [east, west, (0.0, a + t, a, t), (0.0, -a - t, a, t)]
 
     def obstacle_names(self) -> list[str]:
-        """The MuJoCo geom names of the obstacles and walls, as every scene builder writes them."""
+        """The MuJoCo geom names of the obstacles, walls and movers, as every scene builder writes them."""
         names = [f"obstacle{i}" for i in range(len(self.circles))]
-        return names + [f"wall{i}" for i in range(len(self.wall_boxes()))]
+        return names + [f"wall{i}" for i in range(len(self.wall_boxes()))] + mover_names(self.movers)
+
+    def mover_geoms(self, height: float) -> list[tuple[str, str, tuple[float, float, float]]]:
+        """(name, MuJoCo geom type, size) of each mover's geom, ``height`` m tall, centred on its
+        mocap body's origin raised by half its height."""
+        return [
+            (name, "cylinder", (m.size, height / 2, 0.0))
+            if m.kind == "person"
+            else (name, "box", (m.size, m.size, height / 2))
+            for name, m in zip(mover_names(self.movers), self.movers, strict=True)
+        ]
 
 
 def sample_obstacles(

@@ -7,7 +7,9 @@ one given, as the keyboard's); the filter's twist from x_r (the pose relative to
 was taken), the scan, its age and the estimated disturbance bound; the low-level controller for
 one control period of physics. An episode ends on a MuJoCo contact between the robot and an
 obstacle (collision), a legged robot's fall, within ``goal_radius`` of the goal (success), or at
-the timeout.
+the timeout. A scene's movers (``sim.movers``) take their places at the start of every step, before
+the scan; a collision records how fast the robot itself was going (``contact_speed``), since a
+person who walks into a robot that stands still is no failure of its filter.
 
 The planner, the low-level policy (which brings its own scene) and the filter come from the
 registries ``sim.planners.PLANNERS``, ``sim.robots.POLICIES`` and ``sim.filters.FILTERS``; the
@@ -31,6 +33,7 @@ from ocr_vn.spec import DeploymentSpec
 from sim.filters import FilterContext, filter_kind
 from sim.filters.grids import OracleGrids
 from sim.lidar import MujocoLidar
+from sim.movers import SceneMovers, mover_clearance
 from sim.planners import planner_kind
 from sim.robots import policy_kind
 from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation, Step
@@ -73,6 +76,12 @@ class Episode:
         # the planner, the filters' QP and the oracle's grid use the twists the robot really tracks
         self.deployment = replace(deployment, control=box)
         self.scene = low_level.build_scene(low_level.arena(spec))
+        self.movers = (
+            SceneMovers(self.scene.model, self.scene.data, spec.movers, spec.robot_radius)
+            if spec.movers
+            else None
+        )
+        self._mover_states: np.ndarray | None = None
         self.articulated = low_level.articulated  # record qpos at each step (EpisodeResult.qpos)
         self.controller = low_level.make_controller(self.scene, spec.control_period)
         self.lidar = MujocoLidar(self.scene, self.deployment.lidar)
@@ -92,12 +101,18 @@ class Episode:
         obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
         self._obstacles = obstacles if len(obstacles) else None  # converted once, not every step
 
-    def clearance(self, positions: np.ndarray) -> np.ndarray:
+    def clearance(self, positions: np.ndarray, movers: np.ndarray | None = None) -> np.ndarray:
         """(T,) m, the robot disc's distance to the nearest obstacle at positions (T, 2) (+inf in
-        an empty arena); one call for a whole episode's steps."""
-        if self._obstacles is None:
-            return np.full(len(positions), np.inf)
-        return signed_distance(positions, self._obstacles, self.spec.robot_radius)
+        an empty arena), movers at their states (T, m, 3) included; one call for a whole episode's
+        steps."""
+        nearest = np.full(len(positions), np.inf)
+        if self._obstacles is not None:
+            nearest = signed_distance(positions, self._obstacles, self.spec.robot_radius)
+        if movers is not None:
+            nearest = np.minimum(
+                nearest, mover_clearance(positions, movers, self.spec.movers, self.spec.robot_radius)
+            )
+        return nearest
 
     @property
     def max_steps(self) -> int:
@@ -125,6 +140,8 @@ class Episode:
         spec = self.spec
         self._true_pose = self.scene.pose
         self._true_qpos = self.scene.data.qpos.copy() if self.articulated else None
+        if self.movers is not None:
+            self._mover_states = self.movers.place(self.index * spec.control_period, self._true_pose)
         estimate = self.controller.pose_estimate
         pose = self._true_pose.copy() if estimate is None else estimate
         if self._noisy:  # the noise's draws are the estimate's alone, so a noiseless one skips them
@@ -163,6 +180,7 @@ class Episode:
             record=decision.record,
             outcome=outcome,
             qpos=self._true_qpos,
+            movers=self._mover_states,
         )
 
 
@@ -237,6 +255,7 @@ def planar_speed(velocities: np.ndarray) -> np.ndarray:
 def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
     """The result of ``episode`` from its steps (the last one's outcome, or a timeout)."""
     outcome = steps[-1].outcome if steps and steps[-1].outcome is not None else "timeout"
+    movers = np.array([s.movers for s in steps]).reshape(len(steps), -1, 3) if episode.movers else None
     result = EpisodeResult(
         outcome=outcome,
         duration=len(steps) * episode.spec.control_period,
@@ -251,7 +270,7 @@ def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
                 ("scan_poses", "scan_pose", (3,)),
             )
         },
-        clearance=episode.clearance(np.array([s.position for s in steps]).reshape(len(steps), 2)),
+        clearance=episode.clearance(np.array([s.position for s in steps]).reshape(len(steps), 2), movers),
         speed=planar_speed(np.array([s.velocity for s in steps]).reshape(len(steps), 3)),
         records=[s.record for s in steps if s.record is not None],
         delta=episode.filter.delta,
@@ -260,6 +279,7 @@ def episode_result(episode: Episode, steps: list[Step]) -> EpisodeResult:
             if episode.articulated
             else None
         ),
+        movers=movers,
     )
     result.metrics = episode_metrics(result, episode.spec.control_period)
     return result
@@ -278,7 +298,9 @@ def episode_metrics(result: EpisodeResult, control_period: float) -> dict[str, f
             clipped: the fraction of steps whose disturbance bound was clipped to the trained range
             (NaN: no records). overspeed: the fraction of the active steps whose forward speed
             exceeds the nominal's by more than 1 mm/s; excess_speed: m/s, the most it exceeded
-            the nominal's at an active step, 0 if never (both NaN: none active).
+            the nominal's at an active step, 0 if never (both NaN: none active). contact_speed:
+            m/s, the robot's planar speed at the start of the step that ended in a collision (the
+            previous step's speed; 0 at the first step; NaN: no collision).
     """
     steps = len(result.active)
     path = np.hypot(*np.diff(result.poses[:, :2], axis=0).T).sum() if steps > 1 else 0.0
@@ -298,4 +320,7 @@ def episode_metrics(result: EpisodeResult, control_period: float) -> dict[str, f
         "clipped": float(np.mean([r.bound_clipped for r in result.records])) if result.records else nan,
         "overspeed": float(np.mean(excess[active] > 1e-3)) if active.any() else nan,
         "excess_speed": float(max(excess[active].max(), 0.0)) if active.any() else nan,
+        "contact_speed": (
+            (float(result.speed[-2]) if steps > 1 else 0.0) if result.outcome == "collision" else nan
+        ),
     }

@@ -38,6 +38,10 @@ class FilterSettings:
         cbf_alpha: 1/s, the CBF's class-K gain; cbf_margin: m added to the robot radius.
         cbf_lead: whether the CBF reads its barrier at the pose the lead predicts, as OCR and the
             oracles read their value (False: at the scan's origin).
+        obstacle_speed: m/s, the bound on the obstacles' speed that ``ocr_speed_bound`` adds to
+            dbar_xy (``ocr_vn.runtime.obstacle_motion.ConfiguredSpeed``).
+        obstacle_window: s, how long ``ocr_speed_scan``'s estimate holds its largest scan's
+            speed (``ocr_vn.runtime.obstacle_motion.ScanMotionEstimator``).
     """
 
     weights: tuple[float, float] = DEFAULT_WEIGHTS
@@ -50,6 +54,8 @@ class FilterSettings:
     cbf_alpha: float = 1.0
     cbf_margin: float = 0.1
     cbf_lead: bool = True
+    obstacle_speed: float = 0.8
+    obstacle_window: float = 0.5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "weights", check_weights(tuple(self.weights)))
@@ -72,28 +78,46 @@ class FilterSettings:
             )
         if not isinstance(self.cbf_lead, bool):
             raise ValueError(f"filter.cbf.lead must be true or false, got {self.cbf_lead!r}")
+        if not (math.isfinite(self.obstacle_speed) and self.obstacle_speed >= 0 and self.obstacle_window > 0):
+            raise ValueError(
+                f"filter.obstacle_motion needs speed >= 0 (m/s) and window > 0 (s), got "
+                f"{self.obstacle_speed} and {self.obstacle_window}"
+            )
 
     def objective(self, name: str) -> Objective:
         """The QP objective called ``name`` (``ocr_vn.runtime.OBJECTIVES``), these weights and tie-break."""
         return Objective.named(name, self.weights, self.tie_break)
 
-    def stored(self) -> dict[str, Any]:
-        """JSON-ready, for a benchmark folder's settings."""
+    def stored(self, motion: bool = False) -> dict[str, Any]:
+        """JSON-ready, for a benchmark folder's settings; the obstacle-motion settings only with
+        ``motion`` (a folder whose filters read them: folders of the other filters predate them)."""
         values = asdict(self)
         values["weights"] = list(self.weights)
+        if not motion:
+            del values["obstacle_speed"], values["obstacle_window"]
         return values
 
     @classmethod
     def from_config(cls, node: Mapping[str, Any]) -> FilterSettings:
         """The settings of a config's ``filter`` node; a ValueError names an unknown key."""
         values = dict(OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node)
-        groups = {"tie_break": TieBreak, "stall": StallDetector, "oracle": None, "cbf": None}
+        groups = {
+            "tie_break": TieBreak,
+            "stall": StallDetector,
+            "oracle": None,
+            "cbf": None,
+            "obstacle_motion": None,
+        }
         known = {"weights", "slack_weight", "lead", *groups, *OTHER_KEYS}
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(f"filter: unknown keys {unknown}; expected some of {sorted(known)}")
         parts = {key: dict(values.get(key) or {}) for key in groups}
-        for key, allowed in (("oracle", {"margin", "lattice"}), ("cbf", {"alpha", "margin", "lead"})):
+        for key, allowed in (
+            ("oracle", {"margin", "lattice"}),
+            ("cbf", {"alpha", "margin", "lead"}),
+            ("obstacle_motion", {"speed", "window"}),
+        ):
             extra = sorted(set(parts[key]) - allowed)
             if extra:
                 raise ValueError(f"filter.{key}: unknown keys {extra}; expected {sorted(allowed)}")
@@ -102,7 +126,7 @@ class FilterSettings:
         except TypeError as err:
             raise ValueError(f"filter.tie_break or filter.stall: {err}") from err
         defaults = cls()
-        oracle, cbf = parts["oracle"], parts["cbf"]
+        oracle, cbf, motion = parts["oracle"], parts["cbf"], parts["obstacle_motion"]
         return cls(
             weights=tuple(values.get("weights", defaults.weights)),
             slack_weight=float(values.get("slack_weight", defaults.slack_weight)),
@@ -114,4 +138,6 @@ class FilterSettings:
             cbf_alpha=float(cbf.get("alpha", defaults.cbf_alpha)),
             cbf_margin=float(cbf.get("margin", defaults.cbf_margin)),
             cbf_lead=cbf.get("lead", defaults.cbf_lead),
+            obstacle_speed=float(motion.get("speed", defaults.obstacle_speed)),
+            obstacle_window=float(motion.get("window", defaults.obstacle_window)),
         )

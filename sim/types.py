@@ -20,6 +20,7 @@ from ocr_vn.runtime import FilterRecord
 from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from sim.arena import SceneSpec
 from sim.filter_settings import FilterSettings
+from sim.movers import Mover
 
 OUTCOMES = ("success", "collision", "fall", "timeout")
 
@@ -47,6 +48,8 @@ class EpisodeSpec:
             nominal's (``ocr_vn.runtime.SpeedLimit``); None: the whole box.
         filter_settings: the filters' tuned constants (QP weights, tie-break, stall detector,
             lead, the oracle's margin and lattice, the CBF's gain, margin and lead).
+        movers: the obstacles that move (``sim.movers``), seen by the LiDAR and counted in
+            collisions and the clearance like the others.
     """
 
     obstacles: np.ndarray
@@ -71,6 +74,7 @@ class EpisodeSpec:
     delta: float | None = None
     speed_limit: SpeedLimit | None = None
     filter_settings: FilterSettings = FilterSettings()
+    movers: tuple[Mover, ...] = ()
 
     def __post_init__(self) -> None:
         if self.scan_period < self.control_period:
@@ -124,7 +128,7 @@ class Step:
     the step in place of the clearance
     and the speed there (both taken for all the steps at once when the episode ends), and
     ``scan_age`` (s, how old the scan the filter read was); ``qpos`` (nq,) is None for a robot
-    that is not articulated."""
+    that is not articulated, ``movers`` (m, 3) None in a scene without movers."""
 
     pose: np.ndarray
     nominal: np.ndarray
@@ -138,6 +142,7 @@ class Step:
     record: FilterRecord | None
     outcome: str | None
     qpos: np.ndarray | None = None
+    movers: np.ndarray | None = None
 
 
 @dataclass
@@ -165,6 +170,8 @@ class EpisodeResult:
             step, for an articulated robot (``sim.robots.PolicyKind.articulated``; the Go1: trunk
             position m, trunk quaternion (w, x, y, z), 12 joint angles rad, nq = 19), which the
             video and the log replay; None for the disc, whose pose places all of it.
+        movers: (T, m, 3) each mover's (x m, y m, yaw rad) during each step, NaN while hidden (the
+            box before its drop); None in a scene without movers.
     """
 
     outcome: str
@@ -181,6 +188,7 @@ class EpisodeResult:
     delta: float | None = None
     metrics: dict[str, float] = field(default_factory=dict)
     qpos: np.ndarray | None = None
+    movers: np.ndarray | None = None
 
     @property
     def bounds(self) -> np.ndarray | None:

@@ -27,3 +27,6 @@ cbf:
   alpha: 1.0            # 1/s: the barrier's class-K gain
   margin: 0.1           # m added to the robot radius
   lead: true            # read the barrier at the pose the lead predicts, as OCR and the oracles read their value
+obstacle_motion:        # the filters among moving obstacles (ocr_speed_bound, ocr_speed_scan) add the obstacles' speed to dbar_xy
+  speed: 0.8            # m/s: ocr_speed_bound's assumption, the fastest obstacle it plans for (docs/decisions/moving-obstacles.md)
+  window: 0.5           # s: ocr_speed_scan holds its largest scan's estimate this long (an occluded mover keeps its speed)

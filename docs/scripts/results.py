@@ -9,6 +9,7 @@
     python docs/scripts/results.py collect-bench bench.log --command "make bench"
     python docs/scripts/results.py collect-models seeds/disc artifacts/seeds --command "make seeds"
     python docs/scripts/results.py collect-diff rounding/delta-shift A B --what "..." --command "..."
+    python docs/scripts/results.py collect-moving moving/disc artifacts/sim_moving --command "..."
     python docs/scripts/results.py print artifacts/sim [--legged]   # the tables of any benchmark folder
 
 A block is a pair of lines ``<!-- results:NAME -->`` and ``<!-- /results -->`` in a Markdown file; the
@@ -237,6 +238,55 @@ def collect_benchmark(name: str, folder: Path, command: str, commit: str | None)
     record = provenance(command, commit, onnx, episodes=len(trials))
     atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
     return out
+
+
+MOVING_FIELDS = (
+    "difficulty", "trial", "planner", "policy", "filter", "outcome", "contact_speed", "clipped",
+    "obstacle_speed", "drop_gap",
+)  # fmt: skip
+
+
+def collect_moving(name: str, folder: Path, command: str, commit: str | None) -> Path:
+    """A moving-obstacle benchmark folder (``sim=moving``, ``sim=legged_moving``) as
+    ``docs/results/<name>/``: its episodes' rows (the fields ``sim.benchmark.moving`` reads),
+    ``stopping.json``, settings.json and provenance.json."""
+    from sim.benchmark.results import read_csv, write_csv
+
+    trials_file = folder / "trials.csv"
+    if not trials_file.is_file():
+        raise ResultsError(f"{trials_file} does not exist: run the benchmark into {folder} first")
+    settings = json.loads((folder / "settings.json").read_text())
+    if settings.get("family") != "moving":
+        raise ResultsError(f"{folder} holds family {settings.get('family', 'table_iii')!r}, not moving")
+    trials = read_csv([trials_file])
+    out = RESULTS / name
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [{k: t.get(k) for k in MOVING_FIELDS} for t in trials]
+    write_csv(
+        out / "trials.csv", sorted(rows, key=lambda r: tuple(str(r[k]) for k in EPISODE_KEYS)), MOVING_FIELDS
+    )
+    for file in ("settings.json", "stopping.json"):
+        atomic_write_text(out / file, (folder / file).read_text())
+    onnx = Path(settings["onnx"]) if settings.get("onnx") else None
+    record = provenance(command, commit, onnx, episodes=len(trials))
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+def moving_block(name: str, part: str) -> str:
+    """One table of ``docs/results/<name>`` (a ``collect-moving`` folder) with its provenance:
+    ``people`` (goal seekers up to 0.8 m/s), ``speed`` (collisions by the people's speed) or
+    ``boxdrop`` (contact-free by the box's gap)."""
+    from sim.benchmark import moving
+    from sim.benchmark.results import read_csv
+
+    rows = read_csv([RESULTS / name / "trials.csv"])
+    tables = {
+        "people": lambda: moving.people_table(rows),
+        "speed": lambda: moving.speed_table(rows),
+        "boxdrop": lambda: moving.gap_table(rows, _read_json(RESULTS / name / "stopping.json")),
+    }
+    return "\n".join([*tables[part](), "", provenance_line(name)]).rstrip("\n")
 
 
 EPISODE_KEYS = ("difficulty", "trial", "planner", "policy", "filter")
@@ -989,6 +1039,11 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "rounding": lambda: "\n".join(
         diff_table(("rounding/reference", "rounding/control", "rounding/delta-shift"))
     ),
+    **{
+        f"moving-{part}-{robot}": (lambda robot=robot, part=part: moving_block(f"moving/{robot}", part))
+        for robot in ("disc", "go1")
+        for part in ("people", "speed", "boxdrop")
+    },
 }
 
 
@@ -1060,6 +1115,15 @@ def render_figures() -> list[Path]:
         path = FIGURES / "table_iii_disc.png"
         plot_overview(read_cells(disc), _read_json(RESULTS / "paper.json")["table_iii"], path)
         written.append(path)
+    for robot in ("disc", "go1"):
+        trials = RESULTS / "moving" / robot / "trials.csv"
+        if trials.is_file():
+            from sim.benchmark.moving import plot_speed
+            from sim.benchmark.results import read_csv
+
+            path = FIGURES / f"moving_speed_{robot}.png"
+            plot_speed(read_csv([trials]), path)
+            written.append(path)
     return written
 
 
@@ -1140,6 +1204,9 @@ def main(argv: list[str] | None = None) -> int:
     diff.add_argument("other", type=Path)
     diff.add_argument("--what", required=True, help="what the two folders differ in, as the table says it")
     diff.add_argument("--filters", help="comma-separated filters to compare (default: every one)")
+    moving_log = commands.add_parser("collect-moving", parents=[common], help="a moving-obstacle benchmark")
+    moving_log.add_argument("name", help="the results folder: moving/disc or moving/go1")
+    moving_log.add_argument("folder", type=Path)
     bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
     bench_log.add_argument("log", type=Path)
     bench_log.add_argument(
@@ -1163,6 +1230,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {out}")
         elif args.collect == "print":
             print_folder(args.folder, args.legged)
+        elif args.collect == "collect-moving":
+            print(f"wrote {collect_moving(args.name, args.folder, args.command, args.commit)}")
         elif args.collect == "collect-bench":
             print(f"wrote {collect_bench(args.log, args.command, args.commit, args.onnx, args.name)}")
         else:

@@ -38,6 +38,12 @@ nominal's (a share of it, and never under a floor that leaves room for an escape
 only brakes and steers, as an operator expects of a safety layer, instead of driving along a wall
 faster than it was asked (docs/decisions/speed-limit.md).
 
+Among people or other moving obstacles, an ``obstacle_speed`` (``ocr_vn.runtime.obstacle_motion``:
+a configured bound, or an estimate from consecutive scans) is added to the bound's dbar_xy before
+the network reads it: relative to an obstacle moving at speed s, the robot moves as it would among
+still obstacles under a further translational disturbance of at most s. The sum is clipped to the
+trained range like the estimator's bound, and the record says so (``bound_clipped``).
+
 Whatever the objective, a stall detector (``StallDetector``) marks the record ``blocked`` when
 the filter has held the robot under a crawl for a while although the nominal asks to drive, so a
 planner can react (replan, back off) instead of waiting.
@@ -57,6 +63,7 @@ import numpy as np
 
 from ocr_vn.runtime.estimator import DisturbanceEstimator
 from ocr_vn.runtime.lead import MotionLead
+from ocr_vn.runtime.obstacle_motion import ObstacleSpeed
 from ocr_vn.runtime.qp import check_weights, constraint_one, solve_one_robot, tie_break_one
 from ocr_vn.runtime.value_function import ValueFunction
 from ocr_vn.spec import ControlBox
@@ -210,10 +217,11 @@ class FilterRecord:
         active: whether the QP replaced the nominal twist.
         slack: the QP's slack (0 when inactive).
         faulty_rays: readings treated as faults at this step (all of them for a bad or stale scan).
-        bound_clipped: whether the estimator clipped the bound to the trained range.
+        bound_clipped: whether the bound (with the obstacle speed) was clipped to the trained range.
         turn: the tie-break's side at this step: +1 left, -1 right, 0 when it did not fire.
         blocked: the stall detector's verdict (see ``StallDetector``).
         grad: (3,) dV_psi/dx_r at x_r (1, 1, m/rad), what the QP's constraint was built from.
+        obstacle_speed: m/s, the obstacles' speed added to dbar_xy (0 without ``obstacle_speed``).
     """
 
     value: float
@@ -226,6 +234,7 @@ class FilterRecord:
     turn: int
     blocked: bool
     grad: np.ndarray
+    obstacle_speed: float = 0.0
 
 
 @dataclass
@@ -248,8 +257,9 @@ class Query:
         relative_state: (3,) x_r, moved ahead by the filter's lead where it has one.
         scan: (num_rays,) the cleaned scan (m).
         bound: (2,) the disturbance bound of this step.
-        clipped: whether the estimator clipped the bound to the trained range.
+        clipped: whether the bound (with the obstacle speed) was clipped to the trained range.
         faulty_rays: readings treated as faults.
+        obstacle_speed: m/s, the obstacles' speed added to dbar_xy.
     """
 
     nominal: np.ndarray
@@ -258,6 +268,7 @@ class Query:
     bound: np.ndarray
     clipped: bool
     faulty_rays: int
+    obstacle_speed: float = 0.0
 
 
 class SafetyFilter:
@@ -286,6 +297,8 @@ class SafetyFilter:
             at the pose it predicts (``MotionLead``, fed the ``pose`` of each step); None: at x_r.
         speed_limit: caps an intervention's forward speed by the nominal's (``SpeedLimit``);
             None: the whole box (eq. 16 as published).
+        obstacle_speed: the moving obstacles' speed to add to dbar_xy at each step
+            (``ocr_vn.runtime.obstacle_motion``); None: the obstacles stand still.
     """
 
     def __init__(
@@ -304,6 +317,7 @@ class SafetyFilter:
         lead: MotionLead | None = None,
         speed_limit: SpeedLimit | None = None,
         control_period: float = 0.02,
+        obstacle_speed: ObstacleSpeed | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f"filter mode {mode!r} not found; available modes: {MODES}")
@@ -341,6 +355,9 @@ class SafetyFilter:
         self.hold_turn = hold_turn
         self.lead = lead
         self.speed_limit = speed_limit
+        self.obstacle_speed = obstacle_speed
+        self._control_period = float(control_period)
+        self._clock = 0.0  # s, control periods since the filter was made: the scans' times
         self._held = 0  # the turning direction held while the constraint cannot be met
         self._stalled = 0  # consecutive steps of the stall condition
         self.faults = FaultCounts()
@@ -397,6 +414,8 @@ class SafetyFilter:
         relocalisation): neither then describes the motion."""
         if self.estimator is not None:
             self.estimator.reset()
+        if self.obstacle_speed is not None:
+            self.obstacle_speed.reset()
         if self.lead is not None:
             self.lead.reset()
 
@@ -506,9 +525,17 @@ class SafetyFilter:
             )
         cleaned, faulty = self.clean_scan(scan, scan_age)
         bound, clipped = self.disturbance_bound(pose, applied_twist)
+        self._clock += self._control_period
+        speed = 0.0
+        if self.obstacle_speed is not None and pose is not None:
+            origin = scan_origin(np.asarray(pose, dtype=np.float64), relative_state)
+            speed = float(self.obstacle_speed.update(cleaned, origin, self._clock - scan_age))
+            raised = bound[0] + speed
+            bound = np.array([min(max(raised, self._bound_lo[0]), self._bound_hi[0]), bound[1]])
+            clipped = clipped or raised > self._bound_hi[0]
         if self.lead is not None and pose is not None:
             relative_state = self.lead.advance(relative_state)
-        return Query(nominal, relative_state, cleaned, bound, clipped, faulty)
+        return Query(nominal, relative_state, cleaned, bound, clipped, faulty, speed)
 
     def decide(self, query: Query, value: float, grad: np.ndarray) -> tuple[np.ndarray, FilterRecord]:
         """The last part of a step: the twist (2,) and record for ``query`` given V_psi (m) and
@@ -521,7 +548,7 @@ class SafetyFilter:
             self._turn = self._stalled = self._held = 0
             return nominal, FilterRecord(
                 value=value, delta=self.delta, bound=bound, active=False, slack=0.0, faulty_rays=faulty,
-                bound_clipped=clipped, turn=0, blocked=False, grad=grad,
+                bound_clipped=clipped, turn=0, blocked=False, grad=grad, obstacle_speed=query.obstacle_speed,
             )  # fmt: skip
         target, turn = nominal, 0
         if self.tie_break is not None:
@@ -551,5 +578,14 @@ class SafetyFilter:
         blocked = self._stalled >= self._stall_steps
         return twist, FilterRecord(
             value=value, delta=self.delta, bound=bound, active=True, slack=float(slack), faulty_rays=faulty,
-            bound_clipped=clipped, turn=turn, blocked=blocked, grad=grad,
+            bound_clipped=clipped, turn=turn, blocked=blocked, grad=grad, obstacle_speed=query.obstacle_speed,
         )  # fmt: skip
+
+
+def scan_origin(pose: np.ndarray, relative_state: np.ndarray) -> np.ndarray:
+    """(3,) the pose (world frame) a scan was taken at, from the pose now (3,) and x_r (3,), the
+    pose now in the scan's frame: the inverse of ``ocr_vn.utils.to_origin_frame``."""
+    theta = float(pose[2] - relative_state[2])
+    c, s = math.cos(theta), math.sin(theta)
+    x, y = float(relative_state[0]), float(relative_state[1])
+    return np.array([pose[0] - (c * x - s * y), pose[1] - (s * x + c * y), theta])

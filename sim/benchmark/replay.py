@@ -61,7 +61,7 @@ def replay(cfg: DictConfig) -> list[Path]:
     lidar = DeploymentSpec().lidar if value_function is None else value_function.spec.lidar
     written = []
     for row in worst_trials(cell, count):
-        condition = trial_condition(settings.seed, row["difficulty"], row["trial"])
+        condition = trial_condition(settings.seed, row["difficulty"], row["trial"], settings.family)
         spec = next(
             s for s in settings.episodes(condition, row["trial"])
             if (s.planner, s.policy, s.filter) == (row["planner"], row["policy"], row["filter"])

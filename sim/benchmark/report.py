@@ -18,7 +18,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from ocr_vn.utils import atomic_write_text
-from sim.benchmark.conditions import DIFFICULTIES
+from sim.benchmark.conditions import DIFFICULTIES, scene_family
+from sim.benchmark.moving import report_lines
 from sim.benchmark.results import SceneTrajectories, read_csv, read_trajectories
 from sim.filters import filter_kind
 from sim.planners import planner_kind
@@ -265,7 +266,8 @@ def write_report(out: Path) -> None:
     summary = read_csv([out / "summary.csv"])
     levels_path = out / "calibration_levels.json"
     levels = json.loads(levels_path.read_text()) if levels_path.is_file() else None
-    present = [d for d in DIFFICULTIES if any(e["difficulty"] == d for e in summary)]
+    family = settings.get("family", "table_iii")
+    present = [d for d in scene_family(family).variants if any(e["difficulty"] == d for e in summary)]
     plot_rates(summary, out / "rates.png")
     controller = (settings["planners"][0], settings["policies"][0])
     plot_safety_grid(rows, controller, out / "safety_grid.png")
@@ -283,6 +285,7 @@ def write_report(out: Path) -> None:
         f"{_speed_limit(settings.get('speed_limit'))}. Lead: {_leads(settings) or 'not recorded'}.",
         "",
         *tables(summary, present),
+        *(report_lines(out, rows) if family == "moving" else []),
         "## Success and collision rates",
         "",
         "![rates](rates.png)",

@@ -32,7 +32,7 @@ from ocr_vn.utils import atomic_write, atomic_write_bytes
 TRIAL_FIELDS = (
     "difficulty", "trial", "planner", "policy", "filter", "delta", "objective", "outcome", "duration",
     "v_bar", "r_bar", "q_bar", "stall", "first_intervention", "deviation", "clipped", "overspeed",
-    "excess_speed", "payload", "friction",
+    "excess_speed", "contact_speed", "payload", "friction", "obstacle_speed", "drop_gap",
 )  # fmt: skip
 TEXT_FIELDS = ("difficulty", "planner", "policy", "filter", "objective", "outcome")
 INTEGER_FIELDS = ("trial", "trials")

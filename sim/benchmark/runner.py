@@ -37,6 +37,7 @@ from ocr_vn.runtime import ValueFunction
 from ocr_vn.utils import atomic_write_text, wilson_interval
 from sim.benchmark.conditions import Condition, trial_condition
 from sim.benchmark.lockstep import lockstep_results
+from sim.benchmark.moving import moved_into, write_stopping
 from sim.benchmark.report import write_report
 from sim.benchmark.results import (
     TRIAL_FIELDS,
@@ -63,19 +64,25 @@ SUCCESS_METRICS = ("v_bar", "r_bar", "q_bar")  # paper VI-C: over the successful
 TRIAL_METRICS = ("stall", "first_intervention", "deviation", "clipped", "overspeed", "excess_speed")
 
 
-def _row(difficulty: str, trial: int, spec: EpisodeSpec, result: EpisodeResult) -> dict[str, Any]:
+def _row(
+    difficulty: str, trial: int, condition: Condition, spec: EpisodeSpec, result: EpisodeResult
+) -> dict[str, Any]:
+    scene = {
+        key: None if value is None else round(value, 5)
+        for key, value in (("obstacle_speed", condition.obstacle_speed), ("drop_gap", condition.drop_gap))
+    }
     return {
         "difficulty": difficulty, "trial": trial, "planner": spec.planner, "policy": spec.policy,
         "filter": spec.filter, "delta": None if result.delta is None else round(result.delta, 6),
         "objective": spec.objective, "outcome": result.outcome, "duration": round(result.duration, 3),
         **{k: round(v, 5) for k, v in result.metrics.items()},
-        "payload": round(spec.payload, 5), "friction": round(spec.friction, 5),
+        "payload": round(spec.payload, 5), "friction": round(spec.friction, 5), **scene,
     }  # fmt: skip
 
 
 def run_scene(settings: BenchmarkSpec, difficulty: str, trial: int) -> Path:
     """Every episode of one scene, one after another; writes the scene's files (``write_scene``)."""
-    condition = trial_condition(settings.seed, difficulty, trial)
+    condition = trial_condition(settings.seed, difficulty, trial, settings.family)
     value_function = (
         ValueFunction.load(settings.onnx, threads=1, batch_invariant=True) if settings.needs_model else None
     )
@@ -91,7 +98,7 @@ def run_scenes_in_lockstep(settings: BenchmarkSpec, scenes: list[tuple[str, int]
     value_function = (
         ValueFunction.load(settings.onnx, threads=1, batch_invariant=True) if settings.needs_model else None
     )
-    conditions = {scene: trial_condition(settings.seed, *scene) for scene in scenes}
+    conditions = {scene: trial_condition(settings.seed, *scene, settings.family) for scene in scenes}
     specs, owners = [], []
     for scene in scenes:
         for spec in settings.episodes(conditions[scene], scene[1]):
@@ -126,7 +133,7 @@ def write_scene(
     out = Path(settings.output_dir)
     rows, saved = [], []
     for spec, result in zip(specs, results, strict=True):
-        rows.append(_row(difficulty, trial, spec, result))
+        rows.append(_row(difficulty, trial, condition, spec, result))
         if trial < settings.saved_scenes:
             saved.append(
                 Trajectory(
@@ -157,7 +164,9 @@ def _mean(values: list[float | None]) -> float:
 def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One summary per (difficulty, planner, policy, filter, delta).
 
-    Outcome rates with 95 % Wilson intervals; v_bar, r_bar and q_bar (the mean of each trial's
+    Outcome rates with 95 % Wilson intervals, and likewise ``collision_moving``: the collisions
+    that found the robot moving (``contact_speed`` above the stall detector's speed; a row without
+    one counts as moving); v_bar, r_bar and q_bar (the mean of each trial's
     minimum clearance) over the successful trials (paper VI-C); stall, first_intervention,
     deviation and clipped averaged over the trials where they are defined.
     """
@@ -176,6 +185,9 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             count = sum(m["outcome"] == outcome for m in members)
             lo, hi = wilson_interval(count, n)
             entry.update({outcome: count / n, f"{outcome}_lo": lo, f"{outcome}_hi": hi})
+        count = sum(moved_into(m) for m in members)
+        lo, hi = wilson_interval(count, n)
+        entry.update({"collision_moving": count / n, "collision_moving_lo": lo, "collision_moving_hi": hi})
         successes = [m for m in members if m["outcome"] == "success"]
         for key in SUCCESS_METRICS:
             entry[key] = _mean([m[key] for m in successes])
@@ -248,6 +260,8 @@ def merge(settings: BenchmarkSpec) -> list[dict[str, Any]]:
     write_csv(out / "summary.csv", summary, list(summary[0]))
     if settings.needs_model:
         _write_levels(out / "calibration_levels.json", ValueFunction.load(settings.onnx))
+    if "boxdrop" in settings.difficulties:
+        write_stopping(out, list(settings.policies))
     write_report(out)
     log.info("report: %s", out / "report.md")
     return summary

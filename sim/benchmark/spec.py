@@ -17,7 +17,7 @@ from omegaconf import OmegaConf
 
 from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from ocr_vn.utils import check_integer, file_sha256
-from sim.benchmark.conditions import DIFFICULTIES, Condition
+from sim.benchmark.conditions import DIFFICULTIES, Condition, scene_family
 from sim.filter_settings import FilterSettings
 from sim.filters import FILTERS, filter_kind
 from sim.planners import PLANNERS
@@ -42,7 +42,9 @@ class BenchmarkSpec:
         oracle_dir: where the oracle's exact grids are kept. A grid's file is named by the problem it
             solves (``sim.filters.grids``) and no model enters it, so benchmarks of any folder and any
             model share one: a rerun after retraining solves none. None: ``<output_dir>/oracle``.
-        difficulties: names of ``sim.benchmark.conditions.DIFFICULTIES``.
+        family: the scene family (``sim.benchmark.conditions.FAMILIES``): Table III's scenes, or
+            another family's.
+        difficulties: names of the family's variants (Table III's: its ``DIFFICULTIES``).
         planners, policies, filters: names of their registries.
         trials: scenes per difficulty; each runs every controller and filter.
         first_trial: the first scene's index per difficulty (scenes first_trial, ...,
@@ -75,6 +77,7 @@ class BenchmarkSpec:
     onnx: str
     output_dir: str
     oracle_dir: str | None = None
+    family: str = "table_iii"
     difficulties: tuple[str, ...] = tuple(DIFFICULTIES)
     planners: tuple[str, ...] = ("PS", "NVE", "HMN")
     policies: tuple[str, ...] = ("agile", "smooth")
@@ -96,7 +99,7 @@ class BenchmarkSpec:
 
     def __post_init__(self) -> None:
         for name, registry in (
-            ("difficulties", DIFFICULTIES),
+            ("difficulties", scene_family(self.family).variants),
             ("planners", PLANNERS),
             ("policies", POLICIES),
             ("filters", FILTERS),
@@ -164,11 +167,16 @@ class BenchmarkSpec:
         model = Path(self.onnx)
         keys = ("seed", "timeout", "planners", "policies", "filters", "onnx", "deltas", "objective")
         lead = self.filter_settings.lead
+        # folders of Table III's scenes were written before the families and store none
+        family = {} if self.family == "table_iii" else {"family": self.family}
         return {
             "row_format": ROW_FORMAT,
+            **family,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
             "speed_limit": values["speed_limit"],
-            "filter_settings": self.filter_settings.stored(),
+            "filter_settings": self.filter_settings.stored(
+                motion=any(filter_kind(name).reads_motion for name in self.filters)
+            ),
             "profiles": {
                 name: {
                     "box": None if kind.box is None else {"v": list(kind.box.v), "w": list(kind.box.w)},
@@ -200,7 +208,7 @@ class BenchmarkSpec:
                             condition.obstacles, payload=condition.payload, friction=condition.friction,
                             planner=planner, policy=policy, filter=name, timeout=self.timeout, seed=trial,
                             objective=self.objective, delta=delta, speed_limit=self.speed_limit,
-                            filter_settings=self.filter_settings,
+                            filter_settings=self.filter_settings, movers=condition.movers,
                         )  # fmt: skip
 
 

@@ -21,6 +21,11 @@ level it compares the value with (``delta``, None where it has none).
 - ``oracle_fixed``: the oracle at one fixed bound (``EpisodeSpec.oracle_bound``): oracle_fixed
   versus oracle is the estimator's value.
 - ``cbf``: a LiDAR-distance control barrier function (``sim.filters.cbf``; ``filter.cbf``).
+- ``ocr_speed_bound``, ``ocr_speed_scan``: ``ocr`` among moving obstacles, which adds their speed
+  to the estimated dbar_xy (``ocr_vn.runtime.obstacle_motion``): a configured bound
+  (``filter.obstacle_motion.speed``), or an estimate from consecutive scans
+  (``filter.obstacle_motion.window``). ``ocr`` is the same filter with the obstacles taken to
+  stand still.
 
 Every filter but ``none`` reads its value or barrier ahead of the observed pose by the low-level
 policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``; the robot profile's, or
@@ -42,6 +47,7 @@ from functools import partial
 import numpy as np
 
 from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction, motion_lead
+from ocr_vn.runtime.obstacle_motion import ConfiguredSpeed, ScanMotionEstimator
 from ocr_vn.spec import DeploymentSpec
 from sim.filters.cbf import BarrierFilter
 from sim.filters.grids import OracleGrids
@@ -83,11 +89,13 @@ class FilterKind:
         build: ``FilterContext`` -> the filter.
         needs_model: whether it reads the exported network.
         takes_delta: whether ``EpisodeSpec.delta`` (a delta sweep) changes its level.
+        reads_motion: whether it reads ``filter.obstacle_motion``.
     """
 
     build: Callable[[FilterContext], Filter]
     needs_model: bool = False
     takes_delta: bool = False
+    reads_motion: bool = False
 
 
 def _estimator(context: FilterContext) -> DisturbanceEstimator:
@@ -96,12 +104,24 @@ def _estimator(context: FilterContext) -> DisturbanceEstimator:
     return DisturbanceEstimator(context.spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
 
 
-def _ocr(context: FilterContext, mode: str) -> RuntimeFilter:
+def _ocr(context: FilterContext, mode: str, motion: str | None = None) -> RuntimeFilter:
     if context.value_function is None:
         raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
     # OCR\C (paper Table III, docs/export.md) removes the calibration alone: it keeps the estimator
     estimator = None if mode == "ocr_no_de" else _estimator(context)
-    safety = SafetyFilter(context.value_function, mode=mode, estimator=estimator, **_qp(context))
+    settings = context.spec.filter_settings
+    speed = {
+        None: None,
+        "bound": lambda: ConfiguredSpeed(settings.obstacle_speed),
+        "scan": lambda: ScanMotionEstimator(context.deployment.lidar, window_time=settings.obstacle_window),
+    }[motion]
+    safety = SafetyFilter(
+        context.value_function,
+        mode=mode,
+        estimator=estimator,
+        obstacle_speed=speed and speed(),
+        **_qp(context),
+    )
     return RuntimeFilter(safety)
 
 
@@ -151,6 +171,12 @@ FILTERS: dict[str, FilterKind] = {
         lambda context: _oracle_filter(context, FixedBound(np.asarray(context.spec.oracle_bound)))
     ),
     "cbf": FilterKind(_cbf),
+    "ocr_speed_bound": FilterKind(
+        partial(_ocr, mode="ocr", motion="bound"), needs_model=True, takes_delta=True, reads_motion=True
+    ),
+    "ocr_speed_scan": FilterKind(
+        partial(_ocr, mode="ocr", motion="scan"), needs_model=True, takes_delta=True, reads_motion=True
+    ),
 }
 
 

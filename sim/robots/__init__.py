@@ -62,6 +62,7 @@ class PolicyKind:
             obstacles=np.asarray(spec.obstacles, dtype=float), robot_radius=spec.robot_radius,
             payload=spec.payload, friction=spec.friction, start=spec.start, timestep=spec.sim_dt,
             walls=spec.walls, obstacle_height=self.obstacle_height, lidar_height=self.lidar_height,
+            movers=spec.movers,
         )  # fmt: skip
 
 

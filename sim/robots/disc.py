@@ -30,9 +30,11 @@ import numpy as np
 from ocr_vn.utils import wrap_angle
 from sim import native
 from sim.arena import DISC_HEIGHT, OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
+from sim.movers import HIDDEN_Z
 
 DISC_MASS = 12.0  # kg, the disc robot's nominal mass (about a Go1's)
 LIDAR_HEIGHT = DISC_HEIGHT / 2  # m, the disc's LiDAR sits at its mid-height
+MOVER_RGBA = "0.85 0.45 0.2 1"  # the movers in orange, apart from the grey standing obstacles
 
 
 def disc_mass(spec: SceneSpec) -> float:
@@ -58,6 +60,12 @@ def scene_xml(spec: SceneSpec) -> str:
         f'group="{OBSTACLE_GROUP}" contype="2" conaffinity="1" rgba="0.6 0.5 0.4 1"/>'
         for i, (px, py, sx, sy) in enumerate(spec.wall_boxes())
     )
+    movers = "\n".join(
+        f'    <body name="{name}" mocap="true" pos="0 0 {HIDDEN_Z!r}"><geom name="{name}" type="{kind}" '
+        f'pos="0 0 {o!r}" size="{" ".join(repr(float(v)) for v in size)}" group="{OBSTACLE_GROUP}" '
+        f'contype="2" conaffinity="1" rgba="{MOVER_RGBA}"/></body>'
+        for name, kind, size in spec.mover_geoms(float(spec.obstacle_height))
+    )
     x, y, yaw = (float(v) for v in spec.start)
     return f"""<mujoco model="ocr_scene">
   <option timestep="{spec.timestep!r}" gravity="0 0 0" integrator="implicitfast"/>
@@ -67,6 +75,7 @@ def scene_xml(spec: SceneSpec) -> str:
           contype="0" conaffinity="0" rgba="0.85 0.85 0.8 1"/>
 {obstacles}
 {walls}
+{movers}
     <body name="robot" pos="0 0 {h!r}">
       <joint name="x" type="slide" axis="1 0 0" ref="0"/>
       <joint name="y" type="slide" axis="0 1 0"/>

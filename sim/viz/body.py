@@ -13,6 +13,7 @@ import mujoco
 import numpy as np
 
 from sim.episode import scan_steps
+from sim.movers import SceneMovers
 from sim.robots import policy_kind
 from sim.types import EpisodeResult, EpisodeSpec, Scene
 
@@ -38,12 +39,15 @@ def check_replayable(spec: EpisodeSpec, result: EpisodeResult, scene: Scene) -> 
 
 
 def place(scene: Scene, result: EpisodeResult, step: int) -> None:
-    """Puts the robot of ``scene`` where it was at the start of control step ``step`` and updates
+    """Puts the robot of ``scene`` where it was at the start of control step ``step`` (and its
+    movers where they were during it) and updates
     the bodies' frames (``mj_kinematics``: ``xpos``, ``xquat``, ``geom_xpos``, ...)."""
     if result.qpos is None:
         scene.data.qpos[:3] = result.poses[step]
     else:
         scene.data.qpos[:] = result.qpos[step]
+    if result.movers is not None:
+        SceneMovers.show(scene.model, scene.data, scene.spec.movers, result.movers[step])
     mujoco.mj_kinematics(scene.model, scene.data)
 
 

@@ -49,6 +49,7 @@ import numpy as np
 
 from ocr_vn.utils import wrap_angle
 from sim.arena import OBSTACLE_GROUP, ROBOT_GROUP, SceneSpec
+from sim.movers import HIDDEN_Z
 
 GO1_XML = "_src/locomotion/go1/xmls/go1_mjx_fullcollisions.xml"
 INSTALL = "pip install --no-deps playground==0.2.0"
@@ -73,6 +74,7 @@ FALL_TILT = 0.8  # rad, angle between the trunk's z axis and the vertical past w
 # the disc robot's blue, the legs dark so that they stand out against the floor and the obstacles
 TRUNK_RGBA = (0.2, 0.4, 0.8, 1.0)
 LEG_RGBA = (0.15, 0.15, 0.2, 1.0)
+MOVER_RGBA = (0.85, 0.45, 0.2, 1.0)  # the movers in orange, apart from the grey standing obstacles
 
 # contype/conaffinity bits: robot geoms (1, 2) touch the floor and obstacles (2, 1), not each other;
 # floor and obstacles (2, 1) do not touch each other
@@ -145,7 +147,8 @@ def go1_spec(friction: float = 1.0, timestep: float = 0.002) -> mujoco.MjSpec:
 
 
 def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
-    """Adds the floor, the obstacles and the walls of ``scene`` to ``spec``'s world body."""
+    """Adds the floor, the obstacles, the walls and the movers (mocap bodies) of ``scene`` to
+    ``spec``'s world body."""
     world = spec.worldbody
     floor = world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[30.0, 30.0, 0.1], condim=3,
@@ -163,6 +166,14 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
         geom = world.add_geom(
             name=f"wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[px, py, h], size=[sx, sy, h],
             group=OBSTACLE_GROUP, rgba=[0.6, 0.5, 0.4, 1.0],
+        )  # fmt: skip
+        geom.contype, geom.conaffinity = _WORLD_BITS
+    types = {"cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER, "box": mujoco.mjtGeom.mjGEOM_BOX}
+    for name, kind, size in scene.mover_geoms(float(scene.obstacle_height)):
+        body = world.add_body(name=name, mocap=True, pos=[0.0, 0.0, HIDDEN_Z])
+        geom = body.add_geom(
+            name=name, type=types[kind], pos=[0.0, 0.0, h], size=list(size), group=OBSTACLE_GROUP,
+            rgba=MOVER_RGBA,
         )  # fmt: skip
         geom.contype, geom.conaffinity = _WORLD_BITS
 
@@ -238,7 +249,7 @@ class Go1Scene:
         data = mujoco.MjData(model)
         mujoco.mj_setConst(model, data)
         geom_id = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
-        robot_geoms = np.flatnonzero(model.geom_bodyid > 0)
+        robot_geoms = np.flatnonzero((model.geom_bodyid > 0) & (model.body_mocapid[model.geom_bodyid] < 0))
         scene = cls(
             spec,
             model,
