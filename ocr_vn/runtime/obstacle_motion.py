@@ -31,8 +31,9 @@ MAX_SCAN_GAP = 1.0
 # neighbouring hits closer than ``gap`` + this many ray spacings (at the larger range) lie on one
 # surface: one seen at up to 34 degrees of incidence (1 / cos 34 = 1.2) far away, where ``gap`` adds
 # little. Looser joins bridge depth jumps (an obstacle in front of a wall), whose chords then read
-# the wall revealed behind the obstacle as motion: in cluttered rooms, 1.5 with gap 0.3 m read a
-# median of 0.3 m/s for static scenes, 1.2 with 0.1 m 0.02 m/s (tests/test_obstacle_motion.py)
+# the wall revealed behind the obstacle as motion: driving 1.5 s through simulated rooms of boxes
+# and circles, 1.5 with a gap of 0.3 m returned up to 1.2 m/s (0.46 in one drive in ten), 1.2 with
+# 0.1 m up to 0.9 m/s (0.25)
 SPACING_FACTOR = 1.2
 
 
@@ -40,7 +41,7 @@ class ObstacleSpeed(Protocol):
     """A source of the obstacle speed the filter adds to dbar_xy."""
 
     def update(self, scan: np.ndarray, scan_pose: np.ndarray, scan_time: float) -> float:
-        """m/s, the obstacle speed to add to dbar_xy.
+        """m/s (>= 0), the obstacle speed to add to dbar_xy.
 
         Called once per control step with the latest scan (num_rays,) m, the pose estimate (3,)
         (x m, y m, yaw rad, world frame) it was taken at and its time (s, any clock). Scans arrive
@@ -84,28 +85,33 @@ class ScanMotionEstimator:
     beyond what was seen: surface newly revealed, or a lone point), is unmatched. The new scan's
     surfaces are its clusters; a cluster's speed is the low median (the smaller middle value) of
     its matched distances over dt, given ``min_points`` of them, so that one outlier of a
-    two-point cluster does not make a speed; the scan's estimate is the largest cluster speed (0
-    without one). ``update`` returns the largest estimate of the scans of the last
+    two-point cluster does not make a speed (in the simulated rooms below, the usual median read
+    0.3 m/s in half the static drives, the low one under 0.03); the scan's estimate is the largest
+    cluster speed (0 without one). ``update`` returns the largest estimate of the scans of the last
     ``window_time`` s, so a mover hidden for a moment keeps its speed that long.
 
     What it measures: the component of each surface point's displacement normal to the previous
     surface. An obstacle moving straight at the robot is measured almost fully (a circle of
     radius 0.25 m from 2.5 m: 0.8-1.0 of its speed), one crossing the line of sight only partly
-    (the median of the normal component over its visible arc: 0.2-0.45 of its speed).
+    (the median of the normal component over its visible arc: about 0.2-0.45 of its speed).
 
     What it cannot give:
 
     - Before the second scan nothing is known and it returns 0, so the filter works as for static
       obstacles for one scan period; again after ``reset`` and after a scan that comes more than
       1 s after the last or not after it, each of which starts the history again.
-    - An obstacle needs ``min_points`` matched hits besides its ends: with 100 rays, a circle of
-      radius 0.25 m reads 0 beyond about 3 m.
-    - Static surfaces read a little speed: range noise of sigma m adds about sigma / dt (1 cm at
-      10 Hz: a median of 0.1 m/s per scan), a heading error of e rad e r / dt at range r, and
-      corners and depth jumps between rays some more.
+    - An obstacle needs ``min_points`` matched hits, and its hits nearest the ends of its previous
+      surface do not match: with 100 rays, a circle of radius 0.25 m coming closer reads 0 in 2 %
+      of the scans at 2.5 m, 30 % at 3 m and 70 % at 3.5 m (and about 0.94 of its speed
+      otherwise).
+    - Static surfaces read some speed. Range noise of sigma m adds about sigma / dt (1 cm at 10 Hz:
+      0.1 m/s per scan, up to 0.3 m/s in the window), a heading error of e rad about e r / dt at
+      range r. Corners and depth jumps between rays add more: driving 1.5 s through simulated
+      rooms of boxes and circles without noise, the largest speed returned was under 0.03 m/s in
+      half the drives and over 0.2 m/s in one in ten.
 
-    A new scan costs two (hits x hits) arrays of distances (under a millisecond for 100 rays); a
-    scan that comes again costs a comparison.
+    A new scan costs a few (hits x hits) arrays (under a millisecond for 100 rays); a scan that
+    comes again costs a comparison.
 
     Args:
         lidar: the sensor (rays, max range, mounting offset).
@@ -265,12 +271,14 @@ class _Surface(NamedTuple):
 
 
 def _distances(points: np.ndarray, surface: _Surface) -> tuple[np.ndarray, np.ndarray]:
-    """The distance (m,) m of each of ``points`` (m, 2) to ``surface``, and whether its nearest
+    """The distance (m,) in m of each of ``points`` (m, 2) to ``surface``, and whether its nearest
     point there is an open end of it (the point lies beyond the surface seen); inf and True where
     the surface is empty.
 
-    The surface between two hits is the arc of the chord's curvature, to second order: the chord
-    point at fraction t moved by curvature * length^2 * t (1 - t) / 2 along the chord's normal.
+    Between two hits the surface may lie anywhere from its chord to the arc of the chord's
+    curvature: to second order, the chord point at fraction t moved by curvature * length^2 *
+    t (1 - t) / 2 along the chord's normal. A point within that band is at its distance along the
+    chord from it, 0 between the chord's ends.
     """
     if not len(surface.start):
         return np.full(len(points), np.inf), np.ones(len(points), dtype=bool)
