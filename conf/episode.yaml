@@ -21,9 +21,13 @@ friction: 1.0
 planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)
 policy: agile         # agile | smooth | go1 (sim.robots.POLICIES)
 filter:
-  name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf
+  name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf | ocr_speed_bound | ocr_speed_scan
   delta: null         # m: overrides the calibrated level of ocr and ocr_no_de; null: calibrated
                       # objective and speed_limit: conf/filter/default.yaml
 timeout: 60.0         # s
 pose_noise: [0.0, 0.0, 0.0]
 walls: null          # half-size (m) of a walled square arena; null: open floor
+scene:                # a benchmark scene instead (sim.benchmark.conditions): its obstacles, payload, friction and movers
+  family: null        # table_iii | moving; null: the settings above
+  variant: people     # the family's variant (table_iii: easy | medium | hard; moving: people | boxdrop)
+  trial: 0            # the scene's index

@@ -78,9 +78,11 @@ class FilterSettings:
             )
         if not isinstance(self.cbf_lead, bool):
             raise ValueError(f"filter.cbf.lead must be true or false, got {self.cbf_lead!r}")
-        if not (math.isfinite(self.obstacle_speed) and self.obstacle_speed >= 0 and self.obstacle_window > 0):
+        if not (
+            math.isfinite(self.obstacle_speed) and self.obstacle_speed >= 0 and self.obstacle_window >= 0
+        ):
             raise ValueError(
-                f"filter.obstacle_motion needs speed >= 0 (m/s) and window > 0 (s), got "
+                f"filter.obstacle_motion needs speed >= 0 (m/s) and window >= 0 (s), got "
                 f"{self.obstacle_speed} and {self.obstacle_window}"
             )
 

@@ -26,9 +26,11 @@ from ocr_vn.runtime import (
     ValueFunction,
     solve_filter_qp,
 )
-from ocr_vn.runtime.filter import DEFAULT_WEIGHTS
+from ocr_vn.runtime.filter import DEFAULT_WEIGHTS, scan_origin
+from ocr_vn.runtime.obstacle_motion import ConfiguredSpeed
 from ocr_vn.siren import OCRValueNetwork, network_kwargs
 from ocr_vn.spec import ControlBox, DeploymentSpec
+from ocr_vn.utils import to_origin_frame
 
 
 @dataclass(frozen=True)
@@ -507,3 +509,28 @@ def test_a_speed_limit_only_ever_removes_faster_twists() -> None:
 def test_a_bad_speed_limit_is_refused_by_name(values, message) -> None:
     with pytest.raises(ValueError, match=re.escape(message)):
         SpeedLimit(**values)
+
+
+def test_an_obstacle_speed_raises_dbar_xy_up_to_the_trained_maximum(fitted) -> None:
+    value_function, far, _ = fitted
+    hi = value_function.spec.disturbance_hi
+    still = SafetyFilter(value_function, mode="ocr_no_de")
+    walking = SafetyFilter(value_function, mode="ocr_no_de", obstacle_speed=ConfiguredSpeed(0.4))
+    running = SafetyFilter(value_function, mode="ocr_no_de", obstacle_speed=ConfiguredSpeed(hi[0] + 0.5))
+    nominal, pose = np.array([1.0, 0.0]), np.zeros(3)
+    _, record = still(nominal, far.state, far.scan, pose=pose)
+    assert record.bound.tolist() == [0.0, 0.0] and record.obstacle_speed == 0.0
+    _, record = walking(nominal, far.state, far.scan, pose=pose)
+    assert record.bound == pytest.approx([0.4, 0.0]) and not record.bound_clipped
+    assert record.obstacle_speed == pytest.approx(0.4)
+    _, record = running(nominal, far.state, far.scan, pose=pose)
+    assert record.bound == pytest.approx([hi[0], 0.0]) and record.bound_clipped
+    # without a pose the scans cannot be placed: the obstacles' speed is not read
+    _, record = walking(nominal, far.state, far.scan)
+    assert record.obstacle_speed == 0.0
+
+
+def test_the_scan_origin_inverts_the_relative_state() -> None:
+    scan_pose, pose = np.array([1.0, -2.0, 2.5]), np.array([1.7, -1.1, -2.9])
+    np.testing.assert_allclose(scan_origin(pose, to_origin_frame(pose, scan_pose))[:2], scan_pose[:2])
+    assert np.cos(scan_origin(pose, to_origin_frame(pose, scan_pose))[2] - scan_pose[2]) == pytest.approx(1.0)

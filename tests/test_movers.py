@@ -186,3 +186,28 @@ def test_a_moving_benchmark_reports_people_by_speed_and_the_box_by_its_gap(
     assert "collision while moving" in report and "## The box drop" in report
     assert (tmp_path / "speed.png").stat().st_size > 0
     assert json.loads((tmp_path / "settings.json").read_text())["family"] == "moving"
+
+
+def test_one_episode_of_a_family_scene_is_the_benchmarks_and_its_replay_places_the_movers(
+    compose_config,
+) -> None:
+    from sim.apps.episode import episode_from_config
+    from sim.viz.body import place, replay_scene
+
+    cfg = compose_config(
+        "episode",
+        ["scene.family=moving", "scene.variant=people", "scene.trial=4", "filter.name=none", "timeout=3.0"],
+    )
+    spec = episode_from_config(cfg)
+    condition = trial_condition(0, "people", 4, "moving")
+    settings = BenchmarkSpec(onnx="m.onnx", output_dir="x", family="moving", difficulties=("people",))
+    benchmark_spec = next(
+        s for s in settings.episodes(condition, 4) if s.filter == "none" and s.planner == "PS"
+    )
+    assert spec.movers == benchmark_spec.movers and spec.seed == benchmark_spec.seed == 4
+    result = run_episode(spec)
+    scene = replay_scene(spec)
+    body = scene.model.body("mover1").id
+    for step in (0, len(result.poses) - 1):
+        place(scene, result, step)
+        np.testing.assert_allclose(scene.data.xpos[body, :2], result.movers[step, 1, :2])

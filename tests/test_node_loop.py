@@ -220,6 +220,24 @@ def test_the_speed_limit_is_an_option_checked_before_the_node_runs(smoke_model: 
         speed_limit("--speed-limit", "-1", "0")
 
 
+def test_the_obstacle_motion_option_gives_the_filter_its_source_of_obstacle_speed(smoke_model: Path) -> None:
+    from ocr_vn.runtime.obstacle_motion import ConfiguredSpeed, ScanMotionEstimator
+
+    parser = argparse.ArgumentParser()
+    add_node_arguments(parser)
+
+    def motion(*options: str):
+        return node_of(parser.parse_args(["--model", str(smoke_model), *options]))[0].filter.obstacle_speed
+
+    assert motion() is None
+    bound = motion("--obstacle-motion", "bound", "--obstacle-speed", "1.2")
+    assert isinstance(bound, ConfiguredSpeed) and bound.speed == 1.2
+    scan = motion("--obstacle-motion", "scan", "--obstacle-window", "0.3")
+    assert isinstance(scan, ScanMotionEstimator) and scan.window_time == 0.3
+    with pytest.raises(SystemExit, match="ocr_node: .*-1"):
+        motion("--obstacle-motion", "bound", "--obstacle-speed", "-1")
+
+
 def test_a_profile_gives_the_node_the_box_and_lead_the_benchmark_ran_with(smoke_model: Path) -> None:
     """``--profile NAME`` is the simulator's policy NAME as the filter sees it; flags override it."""
     from sim.robots import POLICIES

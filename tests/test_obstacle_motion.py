@@ -198,7 +198,10 @@ def test_a_scan_that_comes_again_changes_nothing() -> None:
         expected = once.update(scan, pose, t)
         assert repeated.update(scan, pose, t) == expected
         for j in range(1, 5):  # control steps at 50 Hz between scans at 10 Hz, the pose estimate moving on
-            assert repeated.update(scan.copy(), path(t + 0.02 * j), t) == expected
+            # the filter passes now - age, at times a rounding error off the scan's own time (14 of
+            # these 32: 0.12 - 0.02 != 0.1)
+            again = (k * 5 + j) * 0.02 - j * 0.02
+            assert repeated.update(scan.copy(), path(t + 0.02 * j), again) == expected
         assert repeated.last_estimate == once.last_estimate
     assert expected > 0.5
 

@@ -275,8 +275,8 @@ def collect_moving(name: str, folder: Path, command: str, commit: str | None) ->
 
 def moving_block(name: str, part: str) -> str:
     """One table of ``docs/results/<name>`` (a ``collect-moving`` folder) with its provenance:
-    ``people`` (goal seekers up to 0.8 m/s), ``speed`` (collisions by the people's speed) or
-    ``boxdrop`` (contact-free by the box's gap)."""
+    ``people`` (goal seekers up to 0.8 m/s), ``speed`` (collisions by the people's speed),
+    ``boxdrop`` (contact-free by the box's gap) or ``summary`` (one row per filter)."""
     from sim.benchmark import moving
     from sim.benchmark.results import read_csv
 
@@ -285,6 +285,7 @@ def moving_block(name: str, part: str) -> str:
         "people": lambda: moving.people_table(rows),
         "speed": lambda: moving.speed_table(rows),
         "boxdrop": lambda: moving.gap_table(rows, _read_json(RESULTS / name / "stopping.json")),
+        "summary": lambda: moving.summary_table(rows, _read_json(RESULTS / name / "stopping.json")),
     }
     return "\n".join([*tables[part](), "", provenance_line(name)]).rstrip("\n")
 
@@ -1034,6 +1035,8 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "bag-report": render_bag_report,
     "filter-step-before": lambda: render_performance("filter-step/before"),
     "filter-step-after": lambda: render_performance("filter-step/after"),
+    "movers-bench": lambda: render_performance("movers-bench"),
+    "obstacle-motion-bench": lambda: render_performance("obstacle-motion-bench"),
     "seeds-disc": lambda: "\n".join(models_table("seeds/disc")),
     "seeds-go1": lambda: "\n".join(models_table("seeds/go1")),
     "rounding": lambda: "\n".join(
@@ -1042,7 +1045,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
     **{
         f"moving-{part}-{robot}": (lambda robot=robot, part=part: moving_block(f"moving/{robot}", part))
         for robot in ("disc", "go1")
-        for part in ("people", "speed", "boxdrop")
+        for part in ("people", "speed", "boxdrop", "summary")
     },
 }
 

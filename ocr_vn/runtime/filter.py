@@ -357,7 +357,7 @@ class SafetyFilter:
         self.speed_limit = speed_limit
         self.obstacle_speed = obstacle_speed
         self._control_period = float(control_period)
-        self._clock = 0.0  # s, control periods since the filter was made: the scans' times
+        self._steps = 0  # control periods since the filter was made: the clock of the scans' times
         self._held = 0  # the turning direction held while the constraint cannot be met
         self._stalled = 0  # consecutive steps of the stall condition
         self.faults = FaultCounts()
@@ -525,11 +525,12 @@ class SafetyFilter:
             )
         cleaned, faulty = self.clean_scan(scan, scan_age)
         bound, clipped = self.disturbance_bound(pose, applied_twist)
-        self._clock += self._control_period
+        self._steps += 1
         speed = 0.0
         if self.obstacle_speed is not None and pose is not None:
             origin = scan_origin(np.asarray(pose, dtype=np.float64), relative_state)
-            speed = float(self.obstacle_speed.update(cleaned, origin, self._clock - scan_age))
+            now = self._steps * self._control_period
+            speed = float(self.obstacle_speed.update(cleaned, origin, now - scan_age))
             raised = bound[0] + speed
             bound = np.array([min(max(raised, self._bound_lo[0]), self._bound_hi[0]), bound[1]])
             clipped = clipped or raised > self._bound_hi[0]

@@ -28,6 +28,9 @@ from ocr_vn.utils import check_integer
 
 # scans further apart than this (s) are not compared: the history starts again
 MAX_SCAN_GAP = 1.0
+# the same ranges at times this close (s) are one scan seen again: a caller that derives a scan's
+# time from its age (now - age) gets it back a rounding error apart
+SAME_TIME = 1e-6
 # neighbouring hits closer than ``gap`` + this many ray spacings (at the larger range) lie on one
 # surface: one seen at up to 34 degrees of incidence (1 / cos 34 = 1.2) far away, where ``gap`` adds
 # little. Looser joins bridge depth jumps (an obstacle in front of a wall), whose chords then read
@@ -46,7 +49,7 @@ class ObstacleSpeed(Protocol):
         Called once per control step with the latest scan (num_rays,) m, the pose estimate (3,)
         (x m, y m, yaw rad, world frame) it was taken at and its time (s, any clock). Scans arrive
         slower than control steps, so the same scan may come several times: one equal to the last
-        (``np.array_equal`` on the ranges and the same ``scan_time``) adds nothing new.
+        (``np.array_equal`` on the ranges, ``scan_time`` within ``SAME_TIME``) adds nothing new.
         """
         ...
 
@@ -176,7 +179,7 @@ class ScanMotionEstimator:
 
     def update(self, scan: np.ndarray, scan_pose: np.ndarray, scan_time: float) -> float:
         """m/s, the largest scan estimate of the last ``window_time`` s (see ``ObstacleSpeed.update``)."""
-        if scan_time == self._time and np.array_equal(scan, self._scan, equal_nan=True):
+        if abs(scan_time - self._time) <= SAME_TIME and np.array_equal(scan, self._scan, equal_nan=True):
             return self._speed  # a control step between two scans: nothing new
         scan = np.array(scan, dtype=np.float64)  # a copy: the caller may reuse its buffer
         pose = np.asarray(scan_pose, dtype=np.float64)

@@ -15,6 +15,7 @@ from omegaconf import DictConfig
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.spec import DeploymentSpec
 from sim.arena import sample_obstacles
+from sim.benchmark.conditions import Condition, trial_condition
 from sim.benchmark.spec import speed_limit_of
 from sim.episode import run_episode
 from sim.filter_settings import FilterSettings
@@ -29,17 +30,27 @@ log = logging.getLogger(__name__)
 
 
 def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
-    """The ``EpisodeSpec`` of an ``episode.yaml`` config."""
+    """The ``EpisodeSpec`` of an ``episode.yaml`` config: its obstacles, payload and friction, or
+    with ``scene.family`` set, that benchmark scene's (its movers too), drawn from ``seed`` and run
+    with the planner seeded by the scene's index, as the benchmark runs it."""
     obstacles = cfg.obstacles
     obstacles = (
         sample_obstacles(np.random.default_rng(cfg.seed))
         if obstacles is None
         else np.asarray(obstacles, dtype=float)
     )
+    scene = cfg.get("scene") or {}
+    condition = (
+        Condition(obstacles, cfg.payload, cfg.friction)
+        if scene.get("family") is None
+        else trial_condition(cfg.seed, scene.variant, scene.trial, scene.family)
+    )
     return EpisodeSpec(
-        obstacles=obstacles, payload=cfg.payload, friction=cfg.friction, planner=cfg.planner,
+        obstacles=condition.obstacles, payload=condition.payload, friction=condition.friction,
+        movers=condition.movers, planner=cfg.planner,
         policy=cfg.policy, filter=cfg.filter.name, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
-        walls=cfg.walls, seed=cfg.seed, objective=cfg.filter.objective, delta=cfg.filter.delta,
+        walls=cfg.walls, seed=cfg.seed if scene.get("family") is None else scene.trial,
+        objective=cfg.filter.objective, delta=cfg.filter.delta,
         speed_limit=speed_limit_of(cfg.filter), filter_settings=FilterSettings.from_config(cfg.filter),
     )  # fmt: skip
 

@@ -72,6 +72,36 @@ def people_table(rows: list[dict[str, Any]], limit: float = SPEED_LIMIT) -> list
     return lines
 
 
+def summary_table(rows: list[dict[str, Any]], stops: dict[str, Any], limit: float = SPEED_LIMIT) -> list[str]:
+    """Markdown, one row per filter, the goal seekers pooled: among people up to ``limit`` m/s
+    (success, collision while moving) and the box drops that left each policy its stopping gap
+    (contact-free)."""
+    lines = [
+        f"| filter | people up to {limit:g} m/s: n | success | collision while moving | box drops beyond "
+        "the stopping gap: n | contact-free |",
+        "| --- " * 6 + "|",
+    ]
+    for name in dict.fromkeys(r["filter"] for r in rows):
+        people = [
+            r
+            for r in rows
+            if r["filter"] == name and r["difficulty"] == "people" and r["obstacle_speed"] <= limit
+        ]
+        drops = [
+            r
+            for r in rows
+            if r["filter"] == name and r["difficulty"] == "boxdrop" and r["policy"] in stops
+            and r["drop_gap"] >= stops[r["policy"]]["gap"]
+        ]  # fmt: skip
+        successes = sum(r["outcome"] == "success" for r in people)
+        lines.append(
+            f"| {name} | {len(people)} | {_rate(successes, len(people))} | "
+            f"{_rate(sum(moved_into(r) for r in people), len(people))} | {len(drops)} | "
+            f"{_rate(sum(r['outcome'] != 'collision' for r in drops), len(drops))} |"
+        )
+    return lines
+
+
 def _by_bins(
     rows: list[dict[str, Any]], key: str, edges: tuple[float, ...], hit
 ) -> dict[str, list[tuple[int, int]]]:
