@@ -35,11 +35,13 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
         "bench_lockstep.py": [
             *model, "--trials", "1", "--timeout", "0.5", "--repeats", "1", "--filters", "none", "ocr", "cbf",
         ],
+        "bench_movers.py": [*model, "--trials", "1", "--timeout", "0.5", "--repeats", "1"],
         "bench_nnls.py": ["--stand", "0.1", "--trot", "0.2", "--repeats", "2"],
         "bench_node.py": [*model, "--repeats", "20"],
         "bench_node_replay.py": [
             *model, "--policies", "agile", "--conditions", "easy", "--distances", "1.5", "--timeout", "2.5",
         ],
+        "bench_obstacle_motion.py": ["--speeds", "0.6", "--scenes", "1"],
         "bench_oracle.py": ["--scenes", "1", "--difficulties", "easy", "--workers", "1"],
         "bench_pairs.py": [
             *grids, "--batches", "2", "--environments", "2", "--origins", "2", "--states", "10",
