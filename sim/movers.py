@@ -71,11 +71,14 @@ class Mover:
         """(2,) m, where a person is at time ``t`` s."""
         return np.array(Walk(self).at(t))
 
+    def path(self) -> np.ndarray:
+        """(k, 2) m, the points a person walks through in order (a loop's first again at its end)."""
+        points = np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
+        return np.vstack([points, points[:1]]) if self.loop else points
+
     def segments(self) -> np.ndarray:
         """(k - 1, 2, 2) m, the straight pieces of a person's path (with the closing one of a loop)."""
-        points = np.asarray(self.waypoints, dtype=float).reshape(-1, 2)
-        if self.loop:
-            points = np.vstack([points, points[:1]])
+        points = self.path()
         return np.stack([points[:-1], points[1:]], axis=1)
 
 
@@ -84,9 +87,7 @@ class Walk:
     step's two lookups cost microseconds, against tens for the array path's)."""
 
     def __init__(self, mover: Mover):
-        points = np.asarray(mover.waypoints, dtype=float).reshape(-1, 2)
-        if mover.loop:
-            points = np.vstack([points, points[:1]])
+        points = mover.path()
         self.points = points.tolist()
         self.ends = np.cumsum(np.hypot(*np.diff(points, axis=0).T)).tolist()
         self.total = self.ends[-1] if self.ends else 0.0
