@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from ocr_vn.runtime import StallDetector
 from ocr_vn.utils import atomic_write_text, wilson_interval
 from sim.benchmark.stopping import stopping_distance
+from sim.filters import FILTERS
 
 SPEED_LIMIT = 0.8  # m/s, the people's speeds the goal seekers' target covers
 SPEED_EDGES = (0.3, 0.5, 0.65, 0.8, 1.0)  # m/s, the people's speed bins
@@ -31,6 +32,12 @@ def moved_into(row: dict[str, Any]) -> bool:
     """Whether a row's collision found the robot moving (a row without a contact speed counts)."""
     speed = row.get("contact_speed")
     return row["outcome"] == "collision" and not (speed is not None and speed < StallDetector().speed)
+
+
+def _filters(rows: list[dict[str, Any]]) -> list[str]:
+    """The filters of ``rows`` in the registry's order (``sim.filters.FILTERS``)."""
+    present = {r["filter"] for r in rows}
+    return [name for name in FILTERS if name in present]
 
 
 def _rate(hits: int, n: int) -> str:
@@ -51,7 +58,10 @@ def people_table(rows: list[dict[str, Any]], limit: float = SPEED_LIMIT) -> list
     """Markdown: per controller and filter, the people scenes whose speed is at most ``limit``."""
     chosen = [r for r in rows if r["difficulty"] == "people" and r["obstacle_speed"] <= limit]
     cells: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
-    for r in chosen:
+    order = {name: i for i, name in enumerate(FILTERS)}
+    for r in sorted(
+        chosen, key=lambda r: (-len(r["planner"]), r["planner"], r["policy"], order[r["filter"]])
+    ):
         cells.setdefault((r["planner"], r["policy"], r["filter"]), []).append(r)
     lines = [
         "| controller | filter | n | success | collision | collision while moving | timeout "
@@ -81,7 +91,7 @@ def summary_table(rows: list[dict[str, Any]], stops: dict[str, Any], limit: floa
         "the stopping gap: n | contact-free |",
         "| --- " * 6 + "|",
     ]
-    for name in dict.fromkeys(r["filter"] for r in rows):
+    for name in _filters(rows):
         people = [
             r
             for r in rows
@@ -107,7 +117,7 @@ def _by_bins(
 ) -> dict[str, list[tuple[int, int]]]:
     """Per filter, (hits, n) in each bin of ``key`` (the last bin closed)."""
     found: dict[str, list[tuple[int, int]]] = {}
-    for name in dict.fromkeys(r["filter"] for r in rows):
+    for name in _filters(rows):
         counts = []
         for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
             last = i == len(edges) - 2

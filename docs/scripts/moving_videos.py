@@ -1,0 +1,69 @@
+"""Videos of moving-obstacle episodes, and a frame of each for the docs.
+
+    python docs/scripts/moving_videos.py --out artifacts/videos
+
+Each episode is one scene of the benchmark's ``moving`` family run as the benchmark runs it
+(``sim.benchmark.spec.BenchmarkSpec.episodes``): people on the disc, the box drop on the disc and
+on the Go1. It writes ``<out>/<name>.mp4`` and ``docs/figures/moving_<name>.png``, the video's
+frame at the robot's closest approach to anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from matplotlib.image import imsave  # noqa: E402
+
+from ocr_vn.runtime import ValueFunction  # noqa: E402
+from sim.benchmark.conditions import trial_condition  # noqa: E402
+from sim.benchmark.spec import BenchmarkSpec  # noqa: E402
+from sim.episode import run_episode  # noqa: E402
+from sim.viz.video import frame_steps, render_frames, write_video  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, default=ROOT / "artifacts" / "export" / "ocr_vn.onnx")
+    parser.add_argument("--out", type=Path, default=ROOT / "artifacts" / "videos")
+    parser.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures")
+    parser.add_argument("--people", type=int, default=0, help="the people scene's index")
+    parser.add_argument("--drop", type=int, default=0, help="the box drop scene's index")
+    parser.add_argument("--filter", default="ocr_speed_scan")
+    args = parser.parse_args()
+    value_function = ValueFunction.load(args.model, batch_invariant=True)
+    cases = {
+        "disc_people": ("people", args.people, "agile"),
+        "disc_boxdrop": ("boxdrop", args.drop, "agile"),
+        "go1_boxdrop": ("boxdrop", args.drop, "go1"),
+    }
+    for name, (variant, trial, policy) in cases.items():
+        settings = BenchmarkSpec(
+            onnx=str(args.model), output_dir="unused", family="moving", difficulties=(variant,),
+            planners=("NVE",), policies=(policy,), filters=(args.filter,),
+        )  # fmt: skip
+        (spec,) = settings.episodes(trial_condition(0, variant, trial, "moving"), trial)
+        result = run_episode(spec, value_function)
+        video = write_video(spec, result, args.out / f"{name}.mp4", lidar=value_function.spec.lidar)
+        closest = int(np.argmin(result.clearance))
+        index = int(np.searchsorted(frame_steps(len(result.poses), spec.control_period, 25), closest))
+        frames = render_frames(spec, result, lidar=value_function.spec.lidar)
+        for _ in range(index):
+            next(frames)
+        frame = args.figures / f"moving_{name}.png"
+        imsave(frame, next(frames))
+        frames.close()
+        print(
+            f"{name}: {variant} scene {trial}, NVE/{policy} + {args.filter}: {result.outcome} after "
+            f"{result.duration:.1f} s, least clearance {result.clearance.min():.2f} m; {video}, {frame}"
+        )
+
+
+if __name__ == "__main__":
+    main()
