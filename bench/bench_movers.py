@@ -1,11 +1,12 @@
 """Benchmark of moving obstacles in lockstep: what placing the movers costs an episode.
 
-The same Table III scenes run in lockstep twice, alternately, ``--repeats`` times: as they are, and
-with two people walking a loop far outside the arena (``FAR``), whom no ray and no contact ever
-meets. Every episode's trajectory is checked equal between the two before any figure is printed, so
-the difference in wall-clock time per simulated second is the movers' own cost (their placing and
-``mj_kinematics`` at every control step, the clearance against them), the issue's bound being
-1.3x a static scene's cost per episode.
+The same Table III scenes run in lockstep three ways, alternately, ``--repeats`` times: as they
+are; with two people walking a loop far outside the arena (``FAR``), whom no ray and no contact
+ever meets; and with two circles of their size standing there instead. Every episode's trajectory
+is checked equal across the three before any figure is printed. Movers against standing circles is
+the motion's own cost (placing the movers and ``mj_kinematics`` at every control step, the
+clearance against them); against the bare scenes it adds what any two more obstacles cost (the
+LiDAR's rays and the collision test meet two more geoms). The bound on either is 1.3x.
 
 Usage: ``python bench/bench_movers.py [--trials 16] [--filters none ocr] [--policies agile go1]``.
 """
@@ -54,29 +55,37 @@ def main() -> None:
     static = [s for i in range(args.trials) for s in settings.episodes(trial_condition(0, "medium", i), i)]
     people = tuple(Mover("person", 0.25, FAR, speed=1.0, loop=True) for _ in range(2))
     moving = [replace(s, movers=people) for s in static]
+    circles = np.array([[*FAR[0], 0.25], [*FAR[0], 0.25]])
+    standing = [replace(s, obstacles=np.concatenate([s.obstacles, circles])) for s in static]
+    runs = {"static": static, "standing": standing, "movers": moving}
     print(
         f"{len(static)} episodes a run, one thread: {args.trials} medium scenes x {args.planners} x "
         f"{args.policies} x {args.filters}"
     )
-    walls: dict[str, list[float]] = {"static": [], "movers": []}
+    for specs in runs.values():  # warm: compiled code, caches
+        run_lockstep(specs[:4], value_function)
+    walls: dict[str, list[float]] = {name: [] for name in runs}
     for repeat in range(args.repeats):
         results = {}
-        for name, specs in (("static", static), ("movers", moving)):
+        for name, specs in runs.items():
             start = time.perf_counter()
             results[name] = run_lockstep(specs, value_function)
             walls[name].append(time.perf_counter() - start)
-        for a, b in zip(results["static"], results["movers"], strict=True):
-            if a.outcome != b.outcome or not np.array_equal(a.poses, b.poses):
-                raise AssertionError(
-                    "an episode moved differently with the far movers: the comparison is void"
-                )
+        for name in ("standing", "movers"):
+            for a, b in zip(results["static"], results[name], strict=True):
+                if a.outcome != b.outcome or not np.array_equal(a.poses, b.poses):
+                    raise AssertionError(f"an episode moved differently {name}: the comparison is void")
         simulated = sum(r.duration for r in results["static"])
         print(
-            f"  run {repeat + 1}: static {walls['static'][-1]:6.1f} s, with movers "
-            f"{walls['movers'][-1]:6.1f} s ({simulated:.0f} simulated s each)"
+            f"  run {repeat + 1}: "
+            + ", ".join(f"{name} {walls[name][-1]:5.1f} s" for name in runs)
+            + f" ({simulated:.0f} simulated s each)"
         )
-    ratio = min(walls["movers"]) / min(walls["static"])
-    print(f"best of {args.repeats}: movers cost {ratio:.2f}x a static scene per episode (bound 1.3x)")
+    best = {name: min(values) for name, values in walls.items()}
+    print(
+        f"best of {args.repeats}: movers cost {best['movers'] / best['standing']:.2f}x the same scenes with "
+        f"two standing circles instead, {best['movers'] / best['static']:.2f}x the bare scenes (bound 1.3x)"
+    )
 
 
 if __name__ == "__main__":
