@@ -211,3 +211,23 @@ def test_one_episode_of_a_family_scene_is_the_benchmarks_and_its_replay_places_t
     for step in (0, len(result.poses) - 1):
         place(scene, result, step)
         np.testing.assert_allclose(scene.data.xpos[body, :2], result.movers[step, 1, :2])
+
+
+def test_the_log_draws_each_mover_where_it_was_and_no_box_before_its_drop(tmp_path: Path) -> None:
+    pytest.importorskip("mcap")
+    from mcap.reader import make_reader
+
+    from sim.viz.log import write_log
+
+    box = Mover("box", 0.25, drop_time=0.5, drop_gap=1.2)
+    person = Mover("person", 0.25, ((3.0, 2.0), (3.0, -2.0)), speed=1.0)
+    spec = EpisodeSpec(EMPTY, start=(0.0, 0.0, 0.0), goal=(50.0, 0.0), timeout=1.0, movers=(box, person))
+    result = run_episode(spec)
+    with open(write_log(spec, result, tmp_path / "movers.mcap"), "rb") as f:
+        updates = [json.loads(m.data) for _, c, m in make_reader(f).iter_messages() if c.topic == "/movers"]
+    assert len(updates) == len(result.poses)
+    early, late = updates[10], updates[-1]  # 0.2 s: the box still hidden; 1 s: both shown
+    assert [e["id"] for e in early["entities"]] == ["mover1"] and early["deletions"]
+    shown = {e["id"]: e for e in late["entities"]}
+    assert shown["mover0"]["cubes"][0]["pose"]["position"]["x"] == pytest.approx(result.movers[-1, 0, 0])
+    assert shown["mover1"]["cylinders"][0]["pose"]["position"]["y"] == pytest.approx(result.movers[-1, 1, 1])

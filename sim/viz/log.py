@@ -40,6 +40,10 @@ Topics (one message per control step k = 0 .. T-1 unless said otherwise):
   inactive); ``bound_clipped`` (bool); ``faulty_rays`` (count); ``turn`` (+1 left, -1 right, 0);
   ``blocked`` (bool); and ``gradient`` [3] (dV/dx_r in 1, 1, m/rad).
 
+A scene with movers (``sim.movers``) adds ``/movers`` (``foxglove.SceneUpdate``, in ``world``): each
+shown mover at step k, a person as an orange cylinder, the box as an orange cube turned to its yaw,
+and a deletion of every entity before it, so that a hidden box is not drawn.
+
 An articulated robot (``sim.robots.PolicyKind.articulated``: the Go1) adds its body, replayed from
 the recorded joint trajectory ``EpisodeResult.qpos`` (Foxglove draws it walking):
 
@@ -110,6 +114,10 @@ _FRAME_TRANSFORM = _object(
 _SCHEMAS: dict[str, dict[str, Any]] = {
     "foxglove.SceneUpdate": _object(
         "foxglove.SceneUpdate",
+        deletions={
+            "type": "array",
+            "items": _object("foxglove.SceneEntityDeletion", timestamp=_TIME, type=_INTEGER, id=_STRING),
+        },
         entities={
             "type": "array",
             "items": _object(
@@ -203,6 +211,7 @@ TOPICS: dict[str, str] = {
     "/robot/model": "foxglove.SceneUpdate",
     "/robot/tf": "foxglove.FrameTransforms",
     "/robot/joints": "ocr.JointState",
+    "/movers": "foxglove.SceneUpdate",
 }
 ROBOT_TOPICS = ("/robot/model", "/robot/tf", "/robot/joints")  # an articulated robot's only
 
@@ -241,6 +250,30 @@ def _scene_update(spec: EpisodeSpec, arena: SceneSpec) -> dict[str, Any]:
     ]
     entity = {"timestamp": _time(0), "frame_id": "world", "id": "arena", "frame_locked": False}
     return {"entities": [{**entity, "cylinders": cylinders, "cubes": cubes}]}
+
+
+def _movers_update(arena: SceneSpec, states: np.ndarray, stamp: dict[str, int]) -> dict[str, Any]:
+    """The movers shown at one step (``states`` (m, 3): x, y, yaw; NaN hidden), all in ``world``, m."""
+    orange, height = {"r": 0.85, "g": 0.45, "b": 0.2, "a": 1.0}, float(arena.obstacle_height)
+    entities = []
+    for j, (mover, (x, y, yaw)) in enumerate(zip(arena.movers, states.tolist(), strict=True)):
+        if not math.isfinite(x):
+            continue
+        side = 2 * float(mover.size)
+        shape = {
+            "pose": _yaw_pose(x, y, height / 2, yaw),
+            "size": {"x": side, "y": side, "z": height},
+            "color": orange,
+        }
+        kind = (
+            {"cylinders": [{**shape, "bottom_scale": 1.0, "top_scale": 1.0}]}
+            if mover.kind == "person"
+            else {"cubes": [shape]}
+        )
+        entities.append(
+            {"timestamp": stamp, "frame_id": "world", "id": f"mover{j}", "frame_locked": False, **kind}
+        )
+    return {"deletions": [{"timestamp": stamp, "type": 1}], "entities": entities}
 
 
 def _record_message(record: Any, step: int, t: float) -> dict[str, Any]:
@@ -308,10 +341,15 @@ def _pose(position: np.ndarray, quaternion: np.ndarray) -> dict[str, dict[str, f
     }
 
 
+def _robot_bodies(model: mujoco.MjModel) -> list[int]:
+    """The robot's bodies: every body but the world and the movers' mocap bodies (``/movers``)."""
+    return [b for b in range(1, model.nbody) if model.body_mocapid[b] < 0]
+
+
 def _robot_model(scene: Scene) -> dict[str, Any]:
     """The robot's links as ``foxglove.SceneUpdate`` entities, each in its own body's frame."""
     model, entities = scene.model, []
-    for body in range(1, model.nbody):
+    for body in _robot_bodies(model):
         cubes, spheres, cylinders = [], [], []
         for g in np.flatnonzero(model.geom_bodyid == body).tolist():
             kind, size = int(model.geom_type[g]), model.geom_size[g]
@@ -351,7 +389,7 @@ def _link_transforms(scene: Scene, stamp: dict[str, int]) -> dict[str, Any]:
     """A ``foxglove.FrameTransforms`` of every link of the placed ``scene`` from its parent's frame."""
     model, data, transforms = scene.model, scene.data, []
     inverse, relative, offset = np.zeros(4), np.zeros(4), np.zeros(3)
-    for body in range(1, model.nbody):
+    for body in _robot_bodies(model):
         parent = int(model.body_parentid[body])
         mujoco.mju_negQuat(inverse, data.xquat[parent])  # world: the identity
         mujoco.mju_mulQuat(relative, inverse, data.xquat[body])
@@ -451,7 +489,9 @@ def write_log(
             channels = {
                 topic: writer.register_channel(topic, "json", schema_ids[schema])
                 for topic, schema in TOPICS.items()
-                if (topic != "/filter" or result.records) and (topic not in ROBOT_TOPICS or articulated)
+                if (topic != "/filter" or result.records)
+                and (topic not in ROBOT_TOPICS or articulated)
+                and (topic != "/movers" or result.movers is not None)
             }
 
             def add(topic: str, nanoseconds: int, message: dict[str, Any]) -> None:
@@ -470,6 +510,8 @@ def write_log(
                 for topic in ("/control", "/filter"):
                     if topic in messages:
                         add(topic, ns, messages[topic])
+                if result.movers is not None:
+                    add("/movers", ns, _movers_update(arena, result.movers[k], stamp))
                 if articulated:
                     place(scene, result, k)
                     add("/robot/tf", ns, _link_transforms(scene, stamp))
