@@ -1,9 +1,9 @@
 """What the harness's parts exchange: an episode's spec, a step, a result, and the interfaces of a
 scene, a low-level policy, a planner and a filter (docs/benchmark.md).
 
-Everything in ``sim`` imports this module and it imports nothing of ``sim`` but the arena and the
-filter settings, so the
-imports run one way: types -> robots, planners, filters -> episode -> viz, benchmark, apps.
+Everything in ``sim`` imports this module and it imports nothing of ``sim`` but the arena, the
+movers and the filter settings, so the imports run one way: types -> robots, planners, filters ->
+episode -> viz, benchmark, apps.
 """
 
 from __future__ import annotations

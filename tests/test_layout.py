@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("data", "ocr_vn", "calibration", "export", "sim", "ocr_node")
 # sim/'s rooms, lowest first: a module may import its own room and the rooms before it, never after
 SIM_ROOMS = (
-    ("sim.arena", "sim.filter_settings", "sim.types", "sim.native"),
+    ("sim.movers", "sim.arena", "sim.filter_settings", "sim.types", "sim.native"),
     ("sim.lidar", "sim.planners", "sim.robots", "sim.filters"),
     ("sim.episode",),
     ("sim.viz",),
