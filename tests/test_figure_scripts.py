@@ -26,7 +26,7 @@ SCRIPTS = ROOT / "docs" / "scripts"
 NOT_FIGURES = {"results.py", "gen_config.py", "table_iii.py"}
 TESTED = {
     "bag_example.py", "boundary_error.py", "delta_sweep.py", "go1_deadlock.py", "go1_state_estimate.py",
-    "lead.py", "speed_limit_wall.py", "thin_obstacles.py",
+    "lead.py", "moving_videos.py", "speed_limit_wall.py", "thin_obstacles.py",
 }  # fmt: skip
 FLOAT = r"[-+]?\d+\.\d+"
 HAS_GO1 = importlib.util.find_spec("mujoco_playground") is not None  # located, never imported here
@@ -169,6 +169,19 @@ def test_lead_draws_a_row_per_case(smoke_model: Path, tmp_path: Path, capsys) ->
         assert re.search(rf"^{case} lead [\d.]+ s: \w+ at {FLOAT} s$", out, re.M), out
     image = check_png(figure, least=(300 * len(cases), 900))
     assert (image.shape[0] > image.shape[1] / 2) == (len(cases) == 2)  # a row of panels per case
+
+
+def test_moving_videos_writes_a_video_and_its_frame(smoke_model: Path, tmp_path: Path, capsys) -> None:
+    script("moving_videos").main([
+        "--model", str(smoke_model), "--out", str(tmp_path), "--figures", str(tmp_path),
+        "--cases", "disc_boxdrop", "--timeout", "2.5", "--drop", "1",
+    ])  # fmt: skip
+    assert (tmp_path / "disc_boxdrop.mp4").stat().st_size > 10_000
+    check_png(tmp_path / "moving_disc_boxdrop.png", least=(400, 1000))
+    assert re.search(
+        rf"disc_boxdrop: boxdrop scene 1, NVE/agile \+ ocr_speed_scan: \w+ after {FLOAT} s",
+        capsys.readouterr().out,
+    )
 
 
 def test_speed_limit_wall_prints_each_wall_and_setting(smoke_model: Path, capsys) -> None:

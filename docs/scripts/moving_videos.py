@@ -27,8 +27,14 @@ from sim.benchmark.spec import BenchmarkSpec  # noqa: E402
 from sim.episode import run_episode  # noqa: E402
 from sim.viz.video import frame_steps, render_frames, write_video  # noqa: E402
 
+CASES = {
+    "disc_people": ("people", "agile"),
+    "disc_boxdrop": ("boxdrop", "agile"),
+    "go1_boxdrop": ("boxdrop", "go1"),
+}
 
-def main() -> None:
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, default=ROOT / "artifacts" / "export" / "ocr_vn.onnx")
     parser.add_argument("--out", type=Path, default=ROOT / "artifacts" / "videos")
@@ -36,17 +42,16 @@ def main() -> None:
     parser.add_argument("--people", type=int, default=0, help="the people scene's index")
     parser.add_argument("--drop", type=int, default=0, help="the box drop scene's index")
     parser.add_argument("--filter", default="ocr_speed_scan")
-    args = parser.parse_args()
+    parser.add_argument("--cases", nargs="+", choices=sorted(CASES), default=list(CASES))
+    parser.add_argument("--timeout", type=float, default=60.0, help="s per episode, the benchmark's")
+    args = parser.parse_args(argv)
     value_function = ValueFunction.load(args.model, batch_invariant=True)
-    cases = {
-        "disc_people": ("people", args.people, "agile"),
-        "disc_boxdrop": ("boxdrop", args.drop, "agile"),
-        "go1_boxdrop": ("boxdrop", args.drop, "go1"),
-    }
-    for name, (variant, trial, policy) in cases.items():
+    for name in args.cases:
+        variant, policy = CASES[name]
+        trial = args.people if variant == "people" else args.drop
         settings = BenchmarkSpec(
             onnx=str(args.model), output_dir="unused", family="moving", difficulties=(variant,),
-            planners=("NVE",), policies=(policy,), filters=(args.filter,),
+            planners=("NVE",), policies=(policy,), filters=(args.filter,), timeout=args.timeout,
         )  # fmt: skip
         (spec,) = settings.episodes(trial_condition(0, variant, trial, "moving"), trial)
         result = run_episode(spec, value_function)
