@@ -1,7 +1,7 @@
 """The speed of moving obstacles, as a translational disturbance bound for the filter.
 
 The value network was solved for static obstacles. Relative to an obstacle moving with velocity
-u, the robot moves by its own dynamics plus -u, so an obstacle of speed |u| <= s acts as one more
+u, the robot moves by its own dynamics plus -u, so an obstacle of speed ``|u| <= s`` acts as one more
 translational disturbance of norm at most s. The filter therefore adds s (m/s) to the bound
 dbar_xy that ``DisturbanceEstimator`` estimates from the robot's own motion (paper eq. 13-14);
 the network only knows the sum up to the trained ``DeploymentSpec.disturbance_hi[0]``.

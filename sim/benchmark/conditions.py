@@ -51,13 +51,13 @@ class Condition:
 
     @property
     def obstacle_speed(self) -> float | None:
-        """m/s, the fastest person's speed (None: no person)."""
+        """The fastest person's speed in m/s, or None without a person."""
         speeds = [m.speed for m in self.movers if m.kind == "person"]
         return max(speeds) if speeds else None
 
     @property
     def drop_gap(self) -> float | None:
-        """m, the dropped box's gap ahead of the robot (None: no box)."""
+        """The dropped box's gap ahead of the robot's disc in m, or None without a box."""
         gaps = [m.drop_gap for m in self.movers if m.kind == "box"]
         return min(gaps) if gaps else None
 

@@ -35,7 +35,7 @@ class Stopping:
 
     @property
     def gap(self) -> float:
-        """m, the least gap ahead of the disc that a box must leave: reaction plus braking."""
+        """The least gap ahead of the disc that a box must leave, in m: reaction plus braking."""
         return self.reaction + self.braking
 
 
