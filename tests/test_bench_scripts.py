@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p.name for p in (ROOT / "bench").glob("bench_*.py"))
 # the three slowest smoke runs (20-40 s each), under `make test-full`: training, the walking Go1 and
 # the oracle's grids have their own tests in `make test`
-SLOW = {"bench_train.py", "bench_go1.py", "bench_oracle.py"}
+SLOW = {"bench_train.py", "bench_go1.py", "bench_oracle.py", "bench_movers.py", "bench_obstacle_motion.py"}
 
 
 def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
