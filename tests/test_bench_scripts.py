@@ -13,8 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p.name for p in (ROOT / "bench").glob("bench_*.py"))
-# the three slowest smoke runs (20-40 s each), under `make test-full`: training, the walking Go1 and
-# the oracle's grids have their own tests in `make test`
+# the slowest smoke runs (15-40 s each), under `make test-full`: training, the walking Go1, the
+# oracle's grids, the movers and the obstacle-speed estimator have their own tests in `make test`
 SLOW = {"bench_train.py", "bench_go1.py", "bench_oracle.py", "bench_movers.py", "bench_obstacle_motion.py"}
 
 
