@@ -180,22 +180,15 @@ class SceneMovers:
         """Moves every mover to where it is at time ``t`` s (a box due by then drops in front of
         ``robot_pose`` (3,), the true pose) and updates the frames the LiDAR reads; returns a copy
         of ``states``."""
-        data = self.data
-        for j, (mover, slot, walk) in enumerate(zip(self.movers, self._slots, self._walks, strict=True)):
+        for j, (mover, walk) in enumerate(zip(self.movers, self._walks, strict=True)):
             if walk is not None:
                 self.states[j] = (*walk.at(t), 0.0)
             elif j in self._dropped or t >= mover.drop_time:
                 if j not in self._dropped:
                     self._dropped[j] = drop_place(mover, robot_pose, self.robot_radius)
                 self.states[j] = self._dropped[j]
-            else:
-                data.mocap_pos[slot] = (0.0, 0.0, HIDDEN_Z)
-                continue
-            x, y, yaw = self.states[j].tolist()
-            data.mocap_pos[slot, :2] = (x, y)
-            data.mocap_pos[slot, 2] = 0.0
-            data.mocap_quat[slot] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        mujoco.mj_kinematics(self.model, data)
+        _set_mocap(self.data, self._slots, self.states)
+        mujoco.mj_kinematics(self.model, self.data)
         return self.states.copy()
 
     @staticmethod
@@ -204,10 +197,16 @@ class SceneMovers:
     ) -> None:
         """Puts the movers of a replayed scene at recorded ``states`` (m, 3) (NaN: hidden); the
         caller updates the frames."""
-        for name, state in zip(mover_names(movers), states, strict=True):
-            slot = model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)]
-            if not np.isfinite(state[0]):
-                data.mocap_pos[slot] = (0.0, 0.0, HIDDEN_Z)
-                continue
-            data.mocap_pos[slot] = (state[0], state[1], 0.0)
-            data.mocap_quat[slot] = (math.cos(state[2] / 2), 0.0, 0.0, math.sin(state[2] / 2))
+        slots = [model.body(name).mocapid[0] for name in mover_names(movers)]
+        _set_mocap(data, slots, np.asarray(states))
+
+
+def _set_mocap(data: mujoco.MjData, slots: list[int], states: np.ndarray) -> None:
+    """Each mover's mocap body at its state (x, y, yaw) of ``states`` (m, 3), or under the floor
+    where the state is NaN (hidden)."""
+    for slot, (x, y, yaw) in zip(slots, states.tolist(), strict=True):
+        if not math.isfinite(x):
+            data.mocap_pos[slot] = (0.0, 0.0, HIDDEN_Z)
+            continue
+        data.mocap_pos[slot] = (x, y, 0.0)
+        data.mocap_quat[slot] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))

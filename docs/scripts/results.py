@@ -220,23 +220,36 @@ def _mean(values: Iterable[float | None]) -> tuple[float | None, int]:
     return (sum(finite) / len(finite) if finite else None), len(finite)
 
 
-def collect_benchmark(name: str, folder: Path, command: str, commit: str | None) -> Path:
-    """``folder``'s trials (a ``sim.benchmark`` output) as ``docs/results/<name>/``: cells.csv, the
-    benchmark's settings.json and provenance.json."""
-    from sim.benchmark.results import read_csv, write_csv
+def benchmark_folder(folder: Path) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """A ``sim.benchmark`` output folder's trials and stored settings."""
+    from sim.benchmark.results import read_csv
 
     trials_file = folder / "trials.csv"
     if not trials_file.is_file():
         raise ResultsError(f"{trials_file} does not exist: run the benchmark into {folder} first")
-    trials = read_csv([trials_file])
-    settings = json.loads((folder / "settings.json").read_text())
+    return read_csv([trials_file]), json.loads((folder / "settings.json").read_text())
+
+
+def write_settings_and_provenance(
+    out: Path, settings: dict[str, Any], command: str, commit: str | None, episodes: int
+) -> None:
+    """A collected benchmark's settings.json and provenance.json under ``out``."""
+    atomic_write_text(out / "settings.json", json.dumps(settings, indent=2) + "\n")
+    onnx = Path(settings["onnx"]) if settings.get("onnx") else None
+    record = provenance(command, commit, onnx, episodes=episodes)
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+
+
+def collect_benchmark(name: str, folder: Path, command: str, commit: str | None) -> Path:
+    """``folder``'s trials (a ``sim.benchmark`` output) as ``docs/results/<name>/``: cells.csv, the
+    benchmark's settings.json and provenance.json."""
+    from sim.benchmark.results import write_csv
+
+    trials, settings = benchmark_folder(folder)
     out = RESULTS / name
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "cells.csv", sorted(cells_of(trials), key=_cell_order), CELL_FIELDS)
-    atomic_write_text(out / "settings.json", json.dumps(settings, indent=2) + "\n")
-    onnx = Path(settings["onnx"]) if settings.get("onnx") else None
-    record = provenance(command, commit, onnx, episodes=len(trials))
-    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    write_settings_and_provenance(out, settings, command, commit, len(trials))
     return out
 
 
@@ -250,26 +263,19 @@ def collect_moving(name: str, folder: Path, command: str, commit: str | None) ->
     """A moving-obstacle benchmark folder (``sim=moving``, ``sim=legged_moving``) as
     ``docs/results/<name>/``: its episodes' rows (the fields ``sim.benchmark.moving`` reads),
     ``stopping.json``, settings.json and provenance.json."""
-    from sim.benchmark.results import read_csv, write_csv
+    from sim.benchmark.results import write_csv
 
-    trials_file = folder / "trials.csv"
-    if not trials_file.is_file():
-        raise ResultsError(f"{trials_file} does not exist: run the benchmark into {folder} first")
-    settings = json.loads((folder / "settings.json").read_text())
+    trials, settings = benchmark_folder(folder)
     if settings.get("family") != "moving":
         raise ResultsError(f"{folder} holds family {settings.get('family', 'table_iii')!r}, not moving")
-    trials = read_csv([trials_file])
     out = RESULTS / name
     out.mkdir(parents=True, exist_ok=True)
     rows = [{k: t.get(k) for k in MOVING_FIELDS} for t in trials]
     write_csv(
         out / "trials.csv", sorted(rows, key=lambda r: tuple(str(r[k]) for k in EPISODE_KEYS)), MOVING_FIELDS
     )
-    for file in ("settings.json", "stopping.json"):
-        atomic_write_text(out / file, (folder / file).read_text())
-    onnx = Path(settings["onnx"]) if settings.get("onnx") else None
-    record = provenance(command, commit, onnx, episodes=len(trials))
-    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    atomic_write_text(out / "stopping.json", (folder / "stopping.json").read_text())
+    write_settings_and_provenance(out, settings, command, commit, len(trials))
     return out
 
 
@@ -1053,12 +1059,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
 def print_folder(folder: Path, legged: bool) -> None:
     """Prints the tables of a benchmark folder's ``trials.csv`` (Table III and the operator's, or the
     Go1's layout) as Markdown."""
-    from sim.benchmark.results import read_csv
-
-    trials_file = folder / "trials.csv"
-    if not trials_file.is_file():
-        raise ResultsError(f"{trials_file} does not exist: run the benchmark into {folder} first")
-    cells = cells_of(read_csv([trials_file]))
+    cells = cells_of(benchmark_folder(folder)[0])
     tables = [go1_table] if legged else [table_iii, operator_table]
     print("\n\n".join("\n".join(table(cells)) for table in tables))
 

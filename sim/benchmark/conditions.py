@@ -140,18 +140,23 @@ class SceneFamily:
         variants: the names of its ways to draw a scene.
         draw: (rng, variant) -> the scene.
         code: the family's share of every scene's seed, so two families' trial i differ.
+        stopping: the variants whose report needs each policy's stopping gap (a box dropped ahead).
     """
 
     variants: tuple[str, ...]
     draw: Callable[[np.random.Generator, str], Condition]
     code: int
+    stopping: tuple[str, ...] = ()
 
 
 FAMILIES: dict[str, SceneFamily] = {
     "table_iii": SceneFamily(tuple(DIFFICULTIES), _table_iii, 0),
     "moving": SceneFamily(
-        ("people", "boxdrop"), lambda rng, v: (_people if v == "people" else _boxdrop)(rng, v), 1
-    ),
+        ("people", "boxdrop"),
+        lambda rng, v: (_people if v == "people" else _boxdrop)(rng, v),
+        1,
+        stopping=("boxdrop",),
+    ),  # fmt: skip
 }
 
 

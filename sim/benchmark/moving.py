@@ -22,6 +22,8 @@ from ocr_vn.runtime import StallDetector
 from ocr_vn.utils import atomic_write_text, wilson_interval
 from sim.benchmark.stopping import stopping_distance
 from sim.filters import FILTERS
+from sim.planners import PLANNERS
+from sim.robots import POLICIES
 
 SPEED_LIMIT = 0.8  # m/s, the people's speeds the goal seekers' target covers
 SPEED_EDGES = (0.3, 0.5, 0.65, 0.8, 1.0)  # m/s, the people's speed bins
@@ -58,10 +60,8 @@ def people_table(rows: list[dict[str, Any]], limit: float = SPEED_LIMIT) -> list
     """Markdown: per controller and filter, the people scenes whose speed is at most ``limit``."""
     chosen = [r for r in rows if r["difficulty"] == "people" and r["obstacle_speed"] <= limit]
     cells: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
-    order = {name: i for i, name in enumerate(FILTERS)}
-    for r in sorted(
-        chosen, key=lambda r: (-len(r["planner"]), r["planner"], r["policy"], order[r["filter"]])
-    ):
+    order = {name: i for i, name in enumerate([*PLANNERS, *POLICIES, *FILTERS])}
+    for r in sorted(chosen, key=lambda r: (order[r["planner"]], order[r["policy"]], order[r["filter"]])):
         cells.setdefault((r["planner"], r["policy"], r["filter"]), []).append(r)
     lines = [
         "| controller | filter | n | success | collision | collision while moving | timeout "

@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from ocr_vn.runtime import ValueFunction
 from ocr_vn.utils import atomic_write_text, wilson_interval
-from sim.benchmark.conditions import Condition, trial_condition
+from sim.benchmark.conditions import Condition, scene_family, trial_condition
 from sim.benchmark.lockstep import lockstep_results
 from sim.benchmark.moving import moved_into, write_stopping
 from sim.benchmark.report import write_report
@@ -260,7 +260,7 @@ def merge(settings: BenchmarkSpec) -> list[dict[str, Any]]:
     write_csv(out / "summary.csv", summary, list(summary[0]))
     if settings.needs_model:
         _write_levels(out / "calibration_levels.json", ValueFunction.load(settings.onnx))
-    if "boxdrop" in settings.difficulties:
+    if set(settings.difficulties) & set(scene_family(settings.family).stopping):
         write_stopping(out, list(settings.policies))
     write_report(out)
     log.info("report: %s", out / "report.md")
