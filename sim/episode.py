@@ -9,7 +9,9 @@ one control period of physics. An episode ends on a MuJoCo contact between the r
 obstacle (collision), a legged robot's fall, within ``goal_radius`` of the goal (success), or at
 the timeout. A scene's movers (``sim.movers``) take their places at the start of every step, before
 the scan; a collision records how fast the robot itself was going (``contact_speed``), since a
-person who walks into a robot that stands still is no failure of its filter.
+person who walks into a robot that stands still is no failure of its filter. A push
+(``EpisodeSpec.pushes``) is a force on the robot's body (the disc, the Go1's trunk) across its
+heading, its impulse spread over ``PUSH_DURATION``, applied from the step at its time on.
 
 The planner, the low-level policy (which brings its own scene) and the filter come from the
 registries ``sim.planners.PLANNERS``, ``sim.robots.POLICIES`` and ``sim.filters.FILTERS``; the
@@ -30,6 +32,7 @@ from data.failure import signed_distance
 from data.geometry import to_origin_frame
 from ocr_vn.runtime import StallDetector, ValueFunction
 from ocr_vn.spec import DeploymentSpec
+from sim.arena import box_clearance
 from sim.filters import FilterContext, filter_kind
 from sim.filters.grids import OracleGrids
 from sim.lidar import MujocoLidar
@@ -37,6 +40,8 @@ from sim.movers import SceneMovers, mover_clearance
 from sim.planners import planner_kind
 from sim.robots import policy_kind
 from sim.types import Decision, EpisodeResult, EpisodeSpec, Observation, Step
+
+PUSH_DURATION = 0.1  # s, how long a push's force lasts
 
 
 def scan_interval(spec: EpisodeSpec) -> int:
@@ -100,6 +105,13 @@ class Episode:
         self._true_pose = self.scene.pose  # read again by each observe: a viewer may move the robot
         obstacles = np.asarray(spec.obstacles, dtype=np.float64).reshape(-1, 3)
         self._obstacles = obstacles if len(obstacles) else None  # converted once, not every step
+        self._boxes = np.array(self.scene.spec.wall_boxes()).reshape(-1, 4)
+        # each push as the control steps it spans and its force (N, to the left of the heading)
+        steps = max(1, round(PUSH_DURATION / spec.control_period))
+        self._pushes = [
+            (round(t / spec.control_period), steps, impulse / (steps * spec.control_period))
+            for t, impulse in spec.pushes
+        ]
 
     def clearance(self, positions: np.ndarray, movers: np.ndarray | None = None) -> np.ndarray:
         """(T,) m, the robot disc's distance to the nearest obstacle at positions (T, 2) (+inf in
@@ -108,6 +120,8 @@ class Episode:
         nearest = np.full(len(positions), np.inf)
         if self._obstacles is not None:
             nearest = signed_distance(positions, self._obstacles, self.spec.robot_radius)
+        if len(self._boxes):
+            nearest = np.minimum(nearest, box_clearance(positions, self._boxes) - self.spec.robot_radius)
         if movers is not None:
             nearest = np.minimum(
                 nearest, mover_clearance(positions, movers, self.spec.movers, self.spec.robot_radius)
@@ -142,6 +156,8 @@ class Episode:
         self._true_qpos = self.scene.data.qpos.copy() if self.articulated else None
         if self.movers is not None:
             self._mover_states = self.movers.place(self.index * spec.control_period, self._true_pose)
+        if self._pushes:
+            self._push()
         estimate = self.controller.pose_estimate
         pose = self._true_pose.copy() if estimate is None else estimate
         if self._noisy:  # the noise's draws are the estimate's alone, so a noiseless one skips them
@@ -153,6 +169,14 @@ class Episode:
         age = (self.index - self._scan_index) * spec.control_period
         relative = to_origin_frame(pose, self._scan_pose)
         return np.asarray(nominal, dtype=float), Observation(relative, self._scan, age, pose, self._previous)
+
+    def _push(self) -> None:
+        """Sets the robot body's external force for this control step: the pushes under way, each
+        across the true heading."""
+        force = sum(f for start, steps, f in self._pushes if start <= self.index < start + steps)
+        yaw = float(self._true_pose[2])
+        applied = self.scene.data.xfrc_applied[self.scene.robot_body]
+        applied[:2] = force * np.array([-math.sin(yaw), math.cos(yaw)])
 
     def conclude(self, nominal: np.ndarray, observation: Observation, decision: Decision) -> Step:
         """The last part of a step, after the controller followed ``decision``'s twist: the outcome."""

@@ -42,6 +42,8 @@ class FilterSettings:
             dbar_xy (``ocr_vn.runtime.obstacle_motion.ConfiguredSpeed``).
         obstacle_window: s, how long ``ocr_speed_scan``'s estimate holds its largest scan's
             speed (``ocr_vn.runtime.obstacle_motion.ScanMotionEstimator``).
+        front_cone: rad, the full width of the front cone whose LiDAR readings ``ocr_cone`` and
+            ``ocr_cone_no_cal`` keep (the others read as max range; paper VII-B5's pi/2).
     """
 
     weights: tuple[float, float] = DEFAULT_WEIGHTS
@@ -56,6 +58,7 @@ class FilterSettings:
     cbf_lead: bool = True
     obstacle_speed: float = 0.8
     obstacle_window: float = 0.5
+    front_cone: float = math.pi / 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "weights", check_weights(tuple(self.weights)))
@@ -86,17 +89,23 @@ class FilterSettings:
                 f"{self.obstacle_speed} and {self.obstacle_window}"
             )
 
+        if not 0 < self.front_cone <= 2 * math.pi:
+            raise ValueError(f"filter.front_cone must be a width in (0, 2 pi] rad, got {self.front_cone}")
+
     def objective(self, name: str) -> Objective:
         """The QP objective called ``name`` (``ocr_vn.runtime.OBJECTIVES``), these weights and tie-break."""
         return Objective.named(name, self.weights, self.tie_break)
 
-    def stored(self, motion: bool = False) -> dict[str, Any]:
+    def stored(self, motion: bool = False, cone: bool = False) -> dict[str, Any]:
         """JSON-ready, for a benchmark folder's settings; the obstacle-motion settings only with
-        ``motion`` (a folder whose filters read them: folders of the other filters predate them)."""
+        ``motion``, the front cone only with ``cone`` (a folder whose filters read them: folders of
+        the other filters predate them)."""
         values = asdict(self)
         values["weights"] = list(self.weights)
         if not motion:
             del values["obstacle_speed"], values["obstacle_window"]
+        if not cone:
+            del values["front_cone"]
         return values
 
     @classmethod
@@ -110,7 +119,7 @@ class FilterSettings:
             "cbf": None,
             "obstacle_motion": None,
         }
-        known = {"weights", "slack_weight", "lead", *groups, *OTHER_KEYS}
+        known = {"weights", "slack_weight", "lead", "front_cone", *groups, *OTHER_KEYS}
         unknown = sorted(set(values) - known)
         if unknown:
             raise ValueError(f"filter: unknown keys {unknown}; expected some of {sorted(known)}")
@@ -142,4 +151,5 @@ class FilterSettings:
             cbf_lead=cbf.get("lead", defaults.cbf_lead),
             obstacle_speed=float(motion.get("speed", defaults.obstacle_speed)),
             obstacle_window=float(motion.get("window", defaults.obstacle_window)),
+            front_cone=float(values.get("front_cone", defaults.front_cone)),
         )

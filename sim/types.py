@@ -50,6 +50,10 @@ class EpisodeSpec:
             lead, the oracle's margin and lattice, the CBF's gain, margin and lead).
         movers: the obstacles that move (``sim.movers``), seen by the LiDAR and counted in
             collisions and the clearance like the others.
+        boxes, patches, bumps, bumps_seed: the scene's box obstacles, floor patches and rough
+            floor (``sim.arena.SceneSpec``).
+        pushes: lateral impulses on the robot, (time s, impulse N s; positive to the robot's left),
+            each spread over ``sim.episode.PUSH_DURATION``.
     """
 
     obstacles: np.ndarray
@@ -75,8 +79,16 @@ class EpisodeSpec:
     speed_limit: SpeedLimit | None = None
     filter_settings: FilterSettings = FilterSettings()
     movers: tuple[Mover, ...] = ()
+    boxes: tuple[tuple[float, float, float, float], ...] = ()
+    patches: tuple[tuple[float, float, float, float, float], ...] = ()
+    bumps: float = 0.0
+    bumps_seed: int = 0
+    pushes: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
+        for push in self.pushes:
+            if len(push) != 2 or not (math.isfinite(push[0]) and push[0] >= 0 and math.isfinite(push[1])):
+                raise ValueError(f"a push is (time s >= 0, impulse N s), got {tuple(push)}")
         if self.scan_period < self.control_period:
             raise ValueError(
                 f"scan_period {self.scan_period} s must be at least control_period {self.control_period} s"

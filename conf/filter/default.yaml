@@ -30,3 +30,4 @@ cbf:
 obstacle_motion:        # the filters among moving obstacles (ocr_speed_bound, ocr_speed_scan) add the obstacles' speed to dbar_xy
   speed: 0.8            # m/s: ocr_speed_bound's assumption, the fastest obstacle it plans for (docs/decisions/moving-obstacles.md)
   window: 0.5           # s: ocr_speed_scan holds its largest scan's estimate this long (an occluded mover keeps its speed)
+front_cone: 1.5707963267948966  # rad (pi/2): ocr_cone and ocr_cone_no_cal keep only the readings in this front cone (docs/decisions/indoor-settings.md)

@@ -13,17 +13,30 @@ every controller and filter, so differences between cells are the filters' and n
   ``boxdrop``: an empty floor where a box of half-size ``BOX_HALF`` drops ``DROP_GAPS`` m ahead
   of the robot at a time in ``DROP_TIMES``, on the easy condition (no payload, friction 1), so a
   robot's stopping distance is one number (docs/benchmark.md).
+- ``maze`` (paper Table IV, section VII-A): a walled room of 14 x 8 m with a baffle from each long
+  wall that ends 0.8-1.5 m from the straight line to the goal and two circles, one on that line,
+  ``MAZE_PASSAGE`` apart; ``slippery`` adds a patch of low
+  friction (``SLIPPERY``) over the 2 m before that circle. Payload 0 and friction 1 otherwise.
+- ``indoor``: ``turns``, a corridor of two sharp turns (Fig. 7 a); ``deadend``, a pocket of walls
+  that opens towards the start on the straight line to the goal (Fig. 7 b); ``corridor``, a
+  narrow corridor (``CORRIDOR_WIDTHS``) with four turns, two doorways and a crate (section VII-B5).
+- ``push``: Table III's medium scenes (trial i is its trial i) with two impulses across the
+  robot's heading (Fig. 1 f); its variants share every draw but the impulses' size
+  (``IMPULSES``), so ``none`` is those scenes unpushed.
+- ``rough``: Table III's medium scenes (trial i is its trial i) on a floor of round bumps up to
+  ``BUMP_HEIGHT`` (Fig. 1 d, i, j; a legged robot's), beside the same scenes on a flat floor.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sim.arena import sample_obstacles
+from sim.arena import box_clearance, sample_obstacles
+from sim.benchmark import layouts
 from sim.movers import Mover
 
 # paper Table V: payload (kg) and friction ranges, each a union of intervals
@@ -38,16 +51,34 @@ PERSON_CLEARANCE = 0.1  # m between a person's path and a circle's surface
 BOX_HALF = 0.25  # m
 DROP_GAPS = (0.1, 3.0)  # m, from the robot's disc to the box's near face
 DROP_TIMES = (1.5, 3.0)  # s, the robot is under way
+SLIPPERY = (0.15, 0.25)  # the maze's oiled patch: friction mu, one draw per scene
+TURN_WIDTHS = (1.6, 2.2)  # m between the walls' faces
+CORRIDOR_WIDTHS = (1.0, 2.0)  # m
+DOOR_OPENINGS = (0.9, 1.2)  # m, a doorway's opening (no narrower than the corridor)
+IMPULSES = {"none": (0.0, 0.0), "light": (2.0, 6.0), "heavy": (12.0, 24.0)}  # N s, uniform in the range
+PUSH_TIMES = ((1.0, 3.0), (3.5, 6.0))  # s, the first and the second push
+BUMP_HEIGHT = 0.03  # m, the rough floor's highest bumps
+MAZE_PASSAGE = 1.2  # m, the least gap between the maze's circles and walls
+CAP = 0.7  # m, from a corridor's end points (start, goal) to its end walls
 
 
 @dataclass(frozen=True)
 class Condition:
-    """One trial's scene: obstacles (n, 3) (cx, cy, r) m, payload (kg), friction and movers."""
+    """One trial's scene: obstacles (n, 3) (cx, cy, r) m, payload (kg), friction and movers, and
+    where the hand-designed families need them the start pose and goal, box obstacles, floor
+    patches, a rough floor and pushes (as ``sim.types.EpisodeSpec`` takes them)."""
 
     obstacles: np.ndarray
     payload: float
     friction: float
     movers: tuple[Mover, ...] = ()
+    start: tuple[float, float, float] = (-5.0, 0.0, 0.0)
+    goal: tuple[float, float] = (5.0, 0.0)
+    boxes: tuple[tuple[float, float, float, float], ...] = ()
+    patches: tuple[tuple[float, float, float, float, float], ...] = ()
+    bumps: float = 0.0
+    bumps_seed: int = 0
+    pushes: tuple[tuple[float, float], ...] = ()
 
     @property
     def obstacle_speed(self) -> float | None:
@@ -132,6 +163,97 @@ def _boxdrop(rng: np.random.Generator, variant: str) -> Condition:
     return Condition(np.zeros((0, 3)), 0.0, 1.0, (box,))
 
 
+def _clear_of(circles: np.ndarray, boxes: list, gap: float) -> bool:
+    """Whether every circle's surface keeps ``gap`` m from every box and every other circle."""
+    if np.any(box_clearance(circles[:, :2], np.array(boxes)) - circles[:, 2] < gap):
+        return False
+    return all(
+        math.hypot(*(a[:2] - b[:2])) - a[2] - b[2] >= gap
+        for i, a in enumerate(circles)
+        for b in circles[i + 1 :]
+    )
+
+
+def _maze(rng: np.random.Generator, variant: str) -> Condition:
+    for _ in range(1000):
+        xa, tip_a = rng.uniform(-2.8, -2.0), rng.uniform(0.8, 1.5)
+        xb, tip_b = rng.uniform(1.5, 2.3), rng.uniform(-1.5, -0.8)
+        boxes = [
+            *layouts.room((-7.0, 7.0), (-4.0, 4.0)),
+            layouts.wall((xa, tip_a), (xa, 4.0)),
+            layouts.wall((xb, -4.0), (xb, tip_b)),
+        ]
+        circles = np.array(
+            [
+                [rng.uniform(-0.8, 0.6), rng.uniform(-0.5, 0.5), rng.uniform(0.3, 0.6)],
+                [rng.uniform(3.2, 3.8), rng.uniform(0.6, 1.6), rng.uniform(0.2, 0.4)],
+            ]
+        )
+        mu = float(rng.uniform(*SLIPPERY))
+        if _clear_of(circles, boxes, MAZE_PASSAGE):
+            break
+    else:
+        raise ValueError(f"no maze layout keeps its passages {MAZE_PASSAGE} m wide in 1000 draws")
+    cx, cy, r = circles[0]
+    patches = ((float(cx - r - 1.0), 0.0, 1.0, 1.5, mu),) if variant == "slippery" else ()
+    return Condition(circles, 0.0, 1.0, boxes=tuple(boxes), patches=patches)
+
+
+def _turns(rng: np.random.Generator) -> Condition:
+    x1, y1, side = rng.uniform(-2.5, -0.5), rng.uniform(2.5, 3.5), float(rng.choice([-1.0, 1.0]))
+    path = [(-5.0, 0.0), (x1, 0.0), (x1, side * y1), (4.5, side * y1)]
+    boxes = layouts.corridor(path, float(rng.uniform(*TURN_WIDTHS)), CAP)
+    return Condition(np.zeros((0, 3)), 0.0, 1.0, goal=(4.5, side * float(y1)), boxes=tuple(boxes))
+
+
+def _deadend(rng: np.random.Generator) -> Condition:
+    back, half, depth = rng.uniform(0.0, 1.5), rng.uniform(1.0, 1.6), rng.uniform(1.5, 2.5)
+    centre = rng.uniform(-0.4, 0.4)
+    top, bottom = centre + half, centre - half
+    boxes = [
+        layouts.wall((back, bottom), (back, top)),
+        layouts.wall((back - depth, top), (back, top)),
+        layouts.wall((back - depth, bottom), (back, bottom)),
+    ]
+    circle = np.array([[rng.uniform(back + 1.2, 3.8), rng.uniform(-1.5, 1.5), rng.uniform(0.2, 0.5)]])
+    if not _clear_of(circle, boxes, 0.8):
+        circle = np.zeros((0, 3))
+    return Condition(circle, 0.0, 1.0, boxes=tuple(boxes))
+
+
+def _corridor(rng: np.random.Generator) -> Condition:
+    x1, x2 = rng.uniform(-3.0, -2.0), rng.uniform(1.5, 2.5)
+    y1, side = rng.uniform(1.5, 2.5), float(rng.choice([-1.0, 1.0]))
+    width = float(rng.uniform(*CORRIDOR_WIDTHS))
+    path = [(-5.0, 0.0), (x1, 0.0), (x1, side * y1), (x2, side * y1), (x2, 0.0), (5.0, 0.0)]
+    boxes = layouts.corridor(path, width, CAP)
+    opening = lambda: min(width, float(rng.uniform(*DOOR_OPENINGS)))  # noqa: E731
+    first, middle = x1 + 5.0, x2 - x1  # m, the lengths of the legs with a doorway
+    boxes += layouts.doorway(path, width, 0, float(rng.uniform(1.0, first - 0.6)), opening())
+    boxes += layouts.doorway(path, width, 2, float(rng.uniform(1.0, middle - 1.0)), opening())
+    crate = 0.2  # m, half-size, against one wall of the last leg where it leaves 0.9 m to pass
+    if width - 2 * crate >= 0.9:
+        wall_side = float(rng.choice([-1.0, 1.0]))
+        boxes.append((float(rng.uniform(x2 + 0.8, 4.0)), wall_side * (width / 2 - crate), crate, crate))
+    return Condition(np.zeros((0, 3)), 0.0, 1.0, boxes=tuple(boxes))
+
+
+def _indoor(rng: np.random.Generator, variant: str) -> Condition:
+    return {"turns": _turns, "deadend": _deadend, "corridor": _corridor}[variant](rng)
+
+
+def _push(rng: np.random.Generator, variant: str, scene: Condition) -> Condition:
+    lo, hi = IMPULSES[variant]
+    draws = [(rng.uniform(*times), rng.uniform(), rng.choice([-1.0, 1.0])) for times in PUSH_TIMES]
+    pushes = tuple((float(t), float(sign * (lo + u * (hi - lo)))) for t, u, sign in draws) if hi > 0 else ()
+    return replace(scene, pushes=pushes)
+
+
+def _rough(rng: np.random.Generator, variant: str, scene: Condition) -> Condition:
+    seed = int(rng.integers(2**31))
+    return replace(scene, bumps=BUMP_HEIGHT if variant == "bumps" else 0.0, bumps_seed=seed)
+
+
 @dataclass(frozen=True)
 class SceneFamily:
     """A family of scenes: its variants (the benchmark's ``difficulties``) and how each is drawn.
@@ -141,12 +263,18 @@ class SceneFamily:
         draw: (rng, variant) -> the scene.
         code: the family's share of every scene's seed, so two families' trial i differ.
         stopping: the variants whose report needs each policy's stopping gap (a box dropped ahead).
+        paired: whether trial i of every variant draws from one generator (the variants then share
+            every draw that the variant does not change, so their cells compare paired scenes).
+        base: a Table III difficulty whose trial i each scene adds to (``draw`` then takes it as a
+            third argument), so the family's cells compare with Table III's on the same scenes.
     """
 
     variants: tuple[str, ...]
-    draw: Callable[[np.random.Generator, str], Condition]
+    draw: Callable[..., Condition]
     code: int
     stopping: tuple[str, ...] = ()
+    paired: bool = False
+    base: str | None = None
 
 
 FAMILIES: dict[str, SceneFamily] = {
@@ -157,6 +285,10 @@ FAMILIES: dict[str, SceneFamily] = {
         1,
         stopping=("boxdrop",),
     ),  # fmt: skip
+    "maze": SceneFamily(("normal", "slippery"), _maze, 2, paired=True),
+    "indoor": SceneFamily(("turns", "deadend", "corridor"), _indoor, 3),
+    "push": SceneFamily(tuple(IMPULSES), _push, 4, paired=True, base="medium"),
+    "rough": SceneFamily(("flat", "bumps"), _rough, 5, paired=True, base="medium"),
 }
 
 
@@ -176,5 +308,11 @@ def trial_condition(seed: int, difficulty: str, trial: int, family: str = "table
             f"difficulty {difficulty!r} not found in family {family!r}; available: {list(kind.variants)}"
         )
     index = kind.variants.index(difficulty)
-    rng = np.random.default_rng([seed, index, trial] if kind.code == 0 else [seed, kind.code, index, trial])
+    if kind.code == 0:
+        key = [seed, index, trial]
+    else:
+        key = [seed, kind.code, trial] if kind.paired else [seed, kind.code, index, trial]
+    rng = np.random.default_rng(key)
+    if kind.base is not None:
+        return kind.draw(rng, difficulty, trial_condition(seed, kind.base, trial))
     return kind.draw(rng, difficulty)

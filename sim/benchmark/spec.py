@@ -175,7 +175,8 @@ class BenchmarkSpec:
             **{k: list(v) if isinstance(v, tuple) else v for k, v in values.items() if k in keys},
             "speed_limit": values["speed_limit"],
             "filter_settings": self.filter_settings.stored(
-                motion=any(filter_kind(name).reads_motion for name in self.filters)
+                motion=any(filter_kind(name).reads_motion for name in self.filters),
+                cone=any(filter_kind(name).reads_cone for name in self.filters),
             ),
             "profiles": {
                 name: {
@@ -209,6 +210,9 @@ class BenchmarkSpec:
                             planner=planner, policy=policy, filter=name, timeout=self.timeout, seed=trial,
                             objective=self.objective, delta=delta, speed_limit=self.speed_limit,
                             filter_settings=self.filter_settings, movers=condition.movers,
+                            start=condition.start, goal=condition.goal, boxes=condition.boxes,
+                            patches=condition.patches, bumps=condition.bumps,
+                            bumps_seed=condition.bumps_seed, pushes=condition.pushes,
                         )  # fmt: skip
 
 

@@ -26,6 +26,9 @@ level it compares the value with (``delta``, None where it has none).
   (``filter.obstacle_motion.speed``), or an estimate from consecutive scans
   (``filter.obstacle_motion.window``). ``ocr`` is the same filter with the obstacles taken to
   stand still.
+- ``ocr_cone``, ``ocr_cone_no_cal``: ``ocr`` and ``ocr_no_cal`` on the readings of a front cone only
+  (``filter.front_cone``, pi/2: the others read as max range), paper VII-B5's adjustments for
+  cluttered corridors, whose walls lie outside the training's sparse circles.
 
 Every filter but ``none`` reads its value or barrier ahead of the observed pose by the low-level
 policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``; the robot profile's, or
@@ -90,12 +93,14 @@ class FilterKind:
         needs_model: whether it reads the exported network.
         takes_delta: whether ``EpisodeSpec.delta`` (a delta sweep) changes its level.
         reads_motion: whether it reads ``filter.obstacle_motion``.
+        reads_cone: whether it reads ``filter.front_cone``.
     """
 
     build: Callable[[FilterContext], Filter]
     needs_model: bool = False
     takes_delta: bool = False
     reads_motion: bool = False
+    reads_cone: bool = False
 
 
 def _estimator(context: FilterContext) -> DisturbanceEstimator:
@@ -104,7 +109,7 @@ def _estimator(context: FilterContext) -> DisturbanceEstimator:
     return DisturbanceEstimator(context.spec.control_period, ranges.disturbance_lo, ranges.disturbance_hi)
 
 
-def _ocr(context: FilterContext, mode: str, motion: str | None = None) -> RuntimeFilter:
+def _ocr(context: FilterContext, mode: str, motion: str | None = None, cone: bool = False) -> RuntimeFilter:
     if context.value_function is None:
         raise ValueError(f"filter {mode!r} needs the exported model (ValueFunction)")
     # OCR\C (paper Table III, docs/export.md) removes the calibration alone: it keeps the estimator
@@ -120,6 +125,7 @@ def _ocr(context: FilterContext, mode: str, motion: str | None = None) -> Runtim
         mode=mode,
         estimator=estimator,
         obstacle_speed=speed and speed(),
+        front_cone=settings.front_cone if cone else None,
         **_qp(context),
     )
     return RuntimeFilter(safety)
@@ -140,6 +146,11 @@ def _oracle_filter(context: FilterContext, estimator: LatticeEstimator | FixedBo
     # the box the robot tracks, as OCR's is: oracle versus ocr is then the learning error alone
     model = DeploymentSpec() if context.value_function is None else context.value_function.spec
     model_box = model.control
+    if context.spec.boxes:
+        raise ValueError(
+            f"the oracle's exact value is solved for circles; this scene has {len(context.spec.boxes)} "
+            "box obstacles (run it without the oracle filters)"
+        )
     margin = context.spec.filter_settings.oracle_margin
     exact = ExactValue(
         context.spec.obstacles, replace(context.deployment, control=model_box), context.grids, margin
@@ -176,6 +187,12 @@ FILTERS: dict[str, FilterKind] = {
     ),
     "ocr_speed_scan": FilterKind(
         partial(_ocr, mode="ocr", motion="scan"), needs_model=True, takes_delta=True, reads_motion=True
+    ),
+    "ocr_cone": FilterKind(
+        partial(_ocr, mode="ocr", cone=True), needs_model=True, takes_delta=True, reads_cone=True
+    ),
+    "ocr_cone_no_cal": FilterKind(
+        partial(_ocr, mode="ocr_no_cal", cone=True), needs_model=True, reads_cone=True
     ),
 }
 

@@ -62,7 +62,8 @@ class PolicyKind:
             obstacles=np.asarray(spec.obstacles, dtype=float), robot_radius=spec.robot_radius,
             payload=spec.payload, friction=spec.friction, start=spec.start, timestep=spec.sim_dt,
             walls=spec.walls, obstacle_height=self.obstacle_height, lidar_height=self.lidar_height,
-            movers=spec.movers,
+            movers=spec.movers, boxes=spec.boxes, patches=spec.patches, bumps=spec.bumps,
+            bumps_seed=spec.bumps_seed,
         )  # fmt: skip
 
 

@@ -3,7 +3,9 @@
 The robot is a disc of the robot radius on planar joints (x, y, yaw); obstacles are static
 cylinders at exact positions (the MJCF is written with full float precision: six decimals already
 give 1e-4 m LiDAR errors on grazing rays). The robot collides only with obstacles: the floor is
-drawn, and its friction enters the tracker's traction limit rather than a contact model.
+drawn, and its friction enters the tracker's traction limit rather than a contact model; a floor
+patch of its own friction (a slippery tarp) is drawn on the floor and sets that limit while the
+disc's centre is on it. The disc has no rough floor: it has no legs to walk bumps with.
 
 The trackers push the robot's planar velocity towards the commanded one (v along the heading,
 no sideways velocity) with a force tuned for the nominal mass ``DISC_MASS``, limited by traction,
@@ -35,6 +37,7 @@ from sim.movers import HIDDEN_Z
 DISC_MASS = 12.0  # kg, the disc robot's nominal mass (about a Go1's)
 LIDAR_HEIGHT = DISC_HEIGHT / 2  # m, the disc's LiDAR sits at its mid-height
 MOVER_RGBA = "0.85 0.45 0.2 1"  # the movers in orange, apart from the grey standing obstacles
+PATCH_RGBA = "0.45 0.7 0.95 1"  # a floor patch of its own friction in light blue, as the figures draw it
 
 
 def disc_mass(spec: SceneSpec) -> float:
@@ -49,7 +52,14 @@ def scene_xml(spec: SceneSpec) -> str:
         raise ValueError(f"robot mass {DISC_MASS} + payload {spec.payload} kg must be positive")
     if not spec.friction > 0:
         raise ValueError(f"friction must be positive, got {spec.friction}")
+    if spec.bumps > 0:
+        raise ValueError(f"the disc rolls on a flat floor; bumps {spec.bumps} m need a legged robot (go1)")
     r, h, o = float(spec.robot_radius), DISC_HEIGHT / 2, float(spec.obstacle_height) / 2
+    patches = "\n".join(
+        f'    <geom name="patch{i}" type="box" pos="{cx!r} {cy!r} 0.0005" size="{hx!r} {hy!r} 0.0005" '
+        f'contype="0" conaffinity="0" rgba="{PATCH_RGBA}"/>'
+        for i, (cx, cy, hx, hy, _) in enumerate(spec.patches)
+    )
     obstacles = "\n".join(
         f'    <geom name="obstacle{i}" type="cylinder" pos="{cx!r} {cy!r} {o!r}" size="{rad!r} {o!r}" '
         f'group="{OBSTACLE_GROUP}" contype="2" conaffinity="1" rgba="0.55 0.55 0.6 1"/>'
@@ -73,6 +83,7 @@ def scene_xml(spec: SceneSpec) -> str:
     <light pos="0 0 8" dir="0 0 -1"/>
     <geom name="floor" type="plane" size="12 12 0.1" friction="{float(spec.friction)!r} 0.005 0.0001"
           contype="0" conaffinity="0" rgba="0.85 0.85 0.8 1"/>
+{patches}
 {obstacles}
 {walls}
 {movers}
@@ -162,6 +173,12 @@ GRAVITY = 9.81
 LEG_FORCE_LIMIT = 1.2 * DISC_MASS * GRAVITY  # N
 
 
+def traction_limit(friction: float, spec: SceneSpec) -> float:
+    """N, the most force the disc's tracker can push with on a floor of ``friction``: mu m g, and
+    no more than its legs deliver."""
+    return min(friction * disc_mass(spec) * GRAVITY, LEG_FORCE_LIMIT)
+
+
 @dataclass(frozen=True)
 class TrackerSpec:
     """A low-level policy.
@@ -194,8 +211,16 @@ class Tracker:
         self.control_period = control_period
         self.substeps = max(1, round(control_period / scene.model.opt.timestep))
         self._command = np.zeros(2)
-        self._force_limit = min(scene.spec.friction * disc_mass(scene.spec) * GRAVITY, LEG_FORCE_LIMIT)
+        self._force_limit = traction_limit(scene.spec.friction, scene.spec)
         self._torque_limit = self._force_limit * scene.spec.robot_radius
+        # each patch: its bounds (x0, x1, y0, y1) m and the force and torque limits on it
+        self._patches = np.array(
+            [
+                (cx - hx, cx + hx, cy - hy, cy + hy, traction_limit(mu, scene.spec), 0.0)
+                for cx, cy, hx, hy, mu in scene.spec.patches
+            ]
+        ).reshape(-1, 6)
+        self._patches[:, 5] = self._patches[:, 4] * scene.spec.robot_radius
         # the gains are tuned for the nominal robot: a payload is not compensated
         self._mass = DISC_MASS
         self._inertia = DISC_MASS * scene.spec.robot_radius**2 / 2
@@ -236,9 +261,14 @@ class Tracker:
                 tracker._command = tracker._command + alpha * (twist - tracker._command)
             else:
                 tracker._command = twist.copy()
+        most = max(len(t._patches) for t in trackers)
+        patches = np.full((len(trackers), most, 6), np.nan)  # NaN bounds: no patch there
+        for k, tracker in enumerate(trackers):
+            patches[k, : len(tracker._patches)] = tracker._patches
         _follow(
             np.array([t._native for t in trackers], dtype=np.intp),
             np.array([(*t._command, *t._law) for t in trackers]),
+            patches,
             np.array([t.substeps for t in trackers], dtype=np.intp),
             native.STEP,
             native.FORWARD,
@@ -246,10 +276,13 @@ class Tracker:
 
 
 @numba.njit(cache=True)
-def _follow(robots: np.ndarray, laws: np.ndarray, substeps: np.ndarray, step: int, forward: int) -> None:
+def _follow(
+    robots: np.ndarray, laws: np.ndarray, patches: np.ndarray, substeps: np.ndarray, step: int, forward: int
+) -> None:
     """``Tracker.step_many``'s physics: for robot k, ``robots[k]`` holds the addresses of its model,
     data, qpos, qvel and ctrl (``sim.native.addresses``), ``laws[k]`` its command (v, w), force and
-    torque gains and limits, ``substeps[k]`` its physics steps per control period."""
+    torque gains and limits, ``patches[k]`` (P, 6) its floor patches' bounds (x0, x1, y0, y1) and
+    force and torque limits (NaN rows: none), ``substeps[k]`` its physics steps per control period."""
     for k in range(len(robots)):
         model, data = robots[k, 0], robots[k, 1]
         qpos, qvel, ctrl = (
@@ -257,8 +290,13 @@ def _follow(robots: np.ndarray, laws: np.ndarray, substeps: np.ndarray, step: in
             native.doubles(robots[k, 3], 3),
             native.doubles(robots[k, 4], 3),
         )
-        v, w, force_gain, torque_gain, force_limit, torque_limit = laws[k]
+        v, w, force_gain, torque_gain, floor_force, floor_torque = laws[k]
         for _ in range(substeps[k]):
+            force_limit, torque_limit = floor_force, floor_torque
+            for p in range(patches.shape[1]):  # the last patch under the centre sets the traction
+                x0, x1, y0, y1 = patches[k, p, 0], patches[k, p, 1], patches[k, p, 2], patches[k, p, 3]
+                if x0 <= qpos[0] <= x1 and y0 <= qpos[1] <= y1:
+                    force_limit, torque_limit = patches[k, p, 4], patches[k, p, 5]
             yaw = qpos[2]
             fx, fy = force_gain * (v * np.cos(yaw) - qvel[0]), force_gain * (v * np.sin(yaw) - qvel[1])
             norm = np.hypot(fx, fy)

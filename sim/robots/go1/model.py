@@ -16,7 +16,11 @@ warp-lang, 1.6 GB, none of which is needed here. The package is located with
 
 The scene adds what the file lacks: a floor and feet with the condition's friction, cylindrical
 obstacles at exact positions (``SceneSpec.obstacle_height`` tall, 1 m in the Go1's arena, so that
-the trunk-mounted LiDAR sees them; geom group ``OBSTACLE_GROUP``), optional walls, the payload as
+the trunk-mounted LiDAR sees them; geom group ``OBSTACLE_GROUP``), boxes and walls, floor patches of
+their own friction (thin boxes whose ``priority`` makes their friction the contact's, so a foot on
+an oiled tarp slips whatever its own friction), a rough floor (a height field of round bumps up
+to ``SceneSpec.bumps`` m, flat within ``FLAT_START`` m of the start so the robot stands up on
+level ground; the LiDAR never sees the floor), the payload as
 extra trunk mass (mass and inertia scaled, then ``mj_setConst``), and a standing start at the spec's
 planar pose. Torques reach the motors through ``apply_torques``, which adds a DC motor's torque-
 speed line up to the joint speed limits of Unitree's Go1 description. ``sim.lidar.MujocoLidar``
@@ -75,6 +79,13 @@ FALL_TILT = 0.8  # rad, angle between the trunk's z axis and the vertical past w
 TRUNK_RGBA = (0.2, 0.4, 0.8, 1.0)
 LEG_RGBA = (0.15, 0.15, 0.2, 1.0)
 MOVER_RGBA = (0.85, 0.45, 0.2, 1.0)  # the movers in orange, apart from the grey standing obstacles
+
+PATCH_RGBA = (0.45, 0.7, 0.95, 1.0)  # a floor patch of its own friction in light blue
+TERRAIN_HALF = (10.0, 8.0)  # m, the rough floor's half-extent around the origin
+TERRAIN_STEP = 0.05  # m between the height field's samples
+FLAT_START = 0.8  # m, the rough floor is level within this distance of the start
+BUMP_RADII = (0.15, 0.35)  # m, each bump a raised cosine of a radius in this range
+BUMPS_PER_M2 = 1.5
 
 # contype/conaffinity bits: robot geoms (1, 2) touch the floor and obstacles (2, 1), not each other;
 # floor and obstacles (2, 1) do not touch each other
@@ -150,11 +161,34 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
     """Adds the floor, the obstacles, the walls and the movers (mocap bodies) of ``scene`` to
     ``spec``'s world body."""
     world = spec.worldbody
-    floor = world.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[30.0, 30.0, 0.1], condim=3,
-        friction=[float(scene.friction), 0.005, 0.0001], rgba=[0.85, 0.85, 0.8, 1.0],
-    )  # fmt: skip
+    friction = [float(scene.friction), 0.005, 0.0001]
+    if scene.bumps > 0:
+        heights = bump_heights(scene)
+        top = max(float(heights.max()), 1e-6)
+        (ny, nx), (hx, hy) = heights.shape, TERRAIN_HALF
+        spec.add_hfield(
+            name="terrain",
+            size=[hx, hy, top, 0.1],
+            nrow=ny,
+            ncol=nx,
+            userdata=(heights / top).ravel().tolist(),
+        )
+        floor = world.add_geom(
+            name="floor", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain", condim=3,
+            friction=friction, rgba=[0.85, 0.85, 0.8, 1.0],
+        )  # fmt: skip
+    else:
+        floor = world.add_geom(
+            name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[30.0, 30.0, 0.1], condim=3,
+            friction=friction, rgba=[0.85, 0.85, 0.8, 1.0],
+        )  # fmt: skip
     floor.contype, floor.conaffinity = _WORLD_BITS
+    for i, (cx, cy, hx, hy, mu) in enumerate(scene.patches):
+        patch = world.add_geom(
+            name=f"patch{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[cx, cy, -0.004], size=[hx, hy, 0.005],
+            condim=3, friction=[float(mu), 0.005, 0.0001], priority=1, rgba=PATCH_RGBA,
+        )  # fmt: skip
+        patch.contype, patch.conaffinity = _WORLD_BITS
     h = float(scene.obstacle_height) / 2
     for i, (cx, cy, r) in enumerate(scene.circles):
         geom = world.add_geom(
@@ -176,6 +210,29 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
             rgba=MOVER_RGBA,
         )  # fmt: skip
         geom.contype, geom.conaffinity = _WORLD_BITS
+
+
+def bump_heights(scene: SceneSpec) -> np.ndarray:
+    """(ny, nx) m, the rough floor's heights on a ``TERRAIN_STEP`` grid over +-``TERRAIN_HALF``: the
+    highest of raised-cosine bumps (``BUMPS_PER_M2``, radii in ``BUMP_RADII``, heights uniform up
+    to ``scene.bumps``) drawn from ``scene.bumps_seed``, zero within ``FLAT_START`` of the start."""
+    hx, hy = TERRAIN_HALF
+    x = np.linspace(-hx, hx, int(round(2 * hx / TERRAIN_STEP)) + 1)
+    y = np.linspace(-hy, hy, int(round(2 * hy / TERRAIN_STEP)) + 1)
+    gx, gy = np.meshgrid(x, y)
+    rng = np.random.default_rng([scene.bumps_seed, 11])
+    count = int(BUMPS_PER_M2 * 4 * hx * hy)
+    centres = rng.uniform((-hx, -hy), (hx, hy), (count, 2))
+    radii, tops = rng.uniform(*BUMP_RADII, count), rng.uniform(0.0, scene.bumps, count)
+    heights = np.zeros_like(gx)
+    for (cx, cy), r, top in zip(centres, radii, tops, strict=True):
+        near = (np.abs(gx - cx) <= r) & (np.abs(gy - cy) <= r)
+        d = np.hypot(gx[near] - cx, gy[near] - cy)
+        heights[near] = np.maximum(
+            heights[near], np.where(d < r, top * 0.5 * (1 + np.cos(np.pi * d / r)), 0.0)
+        )
+    heights[np.hypot(gx - scene.start[0], gy - scene.start[1]) < FLAT_START] = 0.0
+    return heights
 
 
 def yaw_of(quat: np.ndarray) -> float:
