@@ -26,7 +26,7 @@ SCRIPTS = ROOT / "docs" / "scripts"
 NOT_FIGURES = {"results.py", "gen_config.py", "table_iii.py"}
 TESTED = {
     "bag_example.py", "boundary_error.py", "delta_sweep.py", "go1_deadlock.py", "go1_state_estimate.py",
-    "lead.py", "moving_videos.py", "speed_limit_wall.py", "thin_obstacles.py",
+    "family_videos.py", "lead.py", "moving_videos.py", "speed_limit_wall.py", "thin_obstacles.py",
 }  # fmt: skip
 FLOAT = r"[-+]?\d+\.\d+"
 HAS_GO1 = importlib.util.find_spec("mujoco_playground") is not None  # located, never imported here
@@ -180,6 +180,19 @@ def test_moving_videos_writes_a_video_and_its_frame(smoke_model: Path, tmp_path:
     check_png(tmp_path / "moving_disc_boxdrop.png", least=(400, 1000))
     assert re.search(
         rf"disc_boxdrop: boxdrop scene 1, NVE/agile \+ ocr_speed_scan: \w+ after {FLOAT} s",
+        capsys.readouterr().out,
+    )
+
+
+def test_family_videos_writes_a_video_and_its_frame(smoke_model: Path, tmp_path: Path, capsys) -> None:
+    script("family_videos").main([
+        "--model", str(smoke_model), "--out", str(tmp_path), "--figures", str(tmp_path),
+        "--cases", "disc_maze_slippery", "--timeout", "2.0", "--trial", "1",
+    ])  # fmt: skip
+    assert (tmp_path / "disc_maze_slippery.mp4").stat().st_size > 10_000
+    check_png(tmp_path / "family_disc_maze_slippery.png", least=(400, 1000))
+    assert re.search(
+        rf"disc_maze_slippery: slippery scene 1, NVE/agile \+ ocr: \w+ after {FLOAT} s",
         capsys.readouterr().out,
     )
 

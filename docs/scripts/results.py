@@ -66,7 +66,15 @@ FILTER_NAMES = {
     "oracle": "oracle (exact grid)",
     "oracle_fixed": "oracle, no estimator",
     "cbf": "CBF",
+    "ocr_cone": "OCR, front cone",
+    "ocr_cone_no_cal": "OCR\\C, front cone",
 }
+# the hand-designed families' benchmarks: results folder under docs/results/families -> family
+FAMILY_RUNS = {
+    "maze-disc": "maze", "indoor-disc": "indoor", "push-disc": "push",
+    "maze-go1": "maze", "push-go1": "push", "rough-go1": "rough",
+}  # fmt: skip
+CORRIDOR_SETTINGS = ("ocr", "ocr_no_cal", "ocr_cone", "ocr_cone_no_cal")
 PAPER_FILTERS = {"none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C"}
 VERSIONED = ("numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba")
 
@@ -550,6 +558,72 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
         "episodes (one scene x controller x filter each); rates with 95 % Wilson intervals; v_bar, r_bar "
         "and q_bar over the successful episodes. The paper's rows are for its WTW walking policy "
         "(PS + WTW, NVE + WTW).",
+    ]
+    return lines
+
+
+def family_table(cells: list[dict[str, Any]]) -> list[str]:
+    """A hand-designed family (Table IV's columns and ours): per variant, controller and filter, the
+    outcome rates with their intervals, the stall fraction, v_bar, r_bar, q_bar and the fraction of
+    steps whose bound was clipped to the trained range."""
+    from sim.benchmark.conditions import FAMILIES
+
+    present = list(dict.fromkeys(c["difficulty"] for c in cells))
+    variants = next((list(f.variants) for f in FAMILIES.values() if set(present) <= set(f.variants)), present)
+    lines = [
+        "| variant | controller | filter | n | success | collision | timeout | fall | stall | v_bar (m/s) "
+        "| r_bar | q_bar (m) | bound clipped |",
+        "| --- " * 13 + "|",
+    ]
+    for variant in (v for v in variants if v in present):
+        for planner in GOAL_PLANNERS:
+            for name_ in _filters(cells):
+                group = [
+                    c
+                    for c in cells
+                    if (c["difficulty"], c["planner"], c["filter"]) == (variant, planner, name_)
+                ]
+                if not group:
+                    continue
+                t, n = pooled(group), sum(c["trials"] for c in group)
+                lines.append(
+                    f"| {variant} | {planner}/{group[0]['policy']} | {FILTER_NAMES[name_]} | {n} | "
+                    + " | ".join(rate(t[o], n) for o in OUTCOMES)
+                    + f" | {_number(t['stall'])} | {_number(t['v_bar'])} | {_number(t['r_bar'])} | "
+                    f"{_number(t['q_bar'])} | {_number(t['clipped'])} |"
+                )
+    lines += [
+        "",
+        "n counts episodes (one scene x controller x filter each); rates with 95 % Wilson intervals; "
+        "v_bar, r_bar and q_bar over the successful episodes; stall and bound clipped over every episode.",
+    ]
+    return lines
+
+
+def corridor_settings_table(runs: tuple[str, ...]) -> list[str]:
+    """The front cone and the uncalibrated output, each on and off, in the maze's and the indoor
+    families' variants: success and collision pooled over the goal seekers, with intervals."""
+    lines = [
+        "| robot | variant | n | " + " | ".join(FILTER_NAMES[f] for f in CORRIDOR_SETTINGS) + " |",
+        "| --- " * (3 + len(CORRIDOR_SETTINGS)) + "|",
+    ]
+    for run in runs:
+        cells = read_cells(RESULTS / "families" / run / "cells.csv")
+        for variant in dict.fromkeys(c["difficulty"] for c in cells):
+            entries, n = [], 0
+            for name_ in CORRIDOR_SETTINGS:
+                group = [c for c in cells if (c["difficulty"], c["filter"]) == (variant, name_)]
+                if not group:
+                    entries.append("-")
+                    continue
+                t = pooled(group)
+                n = t["trials"]
+                entries.append(f"{rate(t['success'], n)} / {rate(t['collision'], n)}")
+            lines.append(f"| {run.rpartition('-')[2]} | {variant} | {n} | " + " | ".join(entries) + " |")
+    lines += [
+        "",
+        "Each cell is success / collision over PS and NVE together (n episodes a cell), with 95 % "
+        "Wilson intervals; - where that filter did not run.",
     ]
     return lines
 
@@ -1047,6 +1121,14 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "seeds-go1": lambda: "\n".join(models_table("seeds/go1")),
     "rounding": lambda: "\n".join(
         diff_table(("rounding/reference", "rounding/control", "rounding/delta-shift"))
+    ),
+    **{f"family-{run}": rendered(family_table, f"families/{run}") for run in FAMILY_RUNS},
+    "corridor-settings": lambda: "\n".join(
+        [
+            *corridor_settings_table(("maze-disc", "indoor-disc", "maze-go1")),
+            "",
+            provenance_line("families/indoor-disc"),
+        ]
     ),
     **{
         f"moving-{part}-{robot}": (lambda robot=robot, part=part: moving_block(f"moving/{robot}", part))

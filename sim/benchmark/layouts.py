@@ -39,8 +39,9 @@ def _directions(points: np.ndarray) -> np.ndarray:
 
 def corridor(points: list[tuple[float, float]], width: float, cap: float) -> list[Box]:
     """The walls of a corridor ``width`` m wide (between the walls' faces) whose centre line runs
-    through ``points`` (axis-aligned legs, turns of 90 degrees), closed ``cap`` m behind the first
-    point and beyond the last."""
+    through ``points`` (axis-aligned legs, turns of 90 degrees), closed by end walls whose centre
+    lines lie ``cap`` m behind the first point and beyond the last (their faces half a
+    ``THICKNESS`` nearer)."""
     p = np.asarray(points, dtype=float)
     d = _directions(p)
     p[0], p[-1] = p[0] - cap * d[0], p[-1] + cap * d[-1]

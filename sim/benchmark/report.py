@@ -15,14 +15,16 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
+from matplotlib.patches import Circle, Rectangle
 
 from ocr_vn.utils import atomic_write_text
-from sim.benchmark.conditions import DIFFICULTIES, scene_family
+from sim.benchmark.conditions import DIFFICULTIES, Condition, scene_family, trial_condition
 from sim.benchmark.moving import report_lines
 from sim.benchmark.results import SceneTrajectories, read_csv, read_trajectories
 from sim.filters import filter_kind
 from sim.planners import planner_kind
+
+PATCH_COLOUR = (0.45, 0.7, 0.95)  # a floor patch of its own friction, as the scenes draw it
 
 
 def _percent(entry: dict[str, Any], outcome: str) -> str:
@@ -196,24 +198,44 @@ def plot_safety_grid(rows: list[dict[str, Any]], controller: tuple[str, str], pa
     fig.savefig(path, dpi=110)
 
 
-def plot_trajectories(scene: SceneTrajectories, path: Path) -> None:
-    """One saved scene, each controller with no filter and with OCR (or the first filter) (Fig. 4 style)."""
+def plot_trajectories(scene: SceneTrajectories, path: Path, condition: Condition | None = None) -> None:
+    """One saved scene, each controller with no filter and with OCR (or the first filter) (Fig. 4
+    style); the scene's ``condition`` adds its boxes and floor patches (light blue) and frames the
+    panels on everything drawn."""
+    boxes = np.array([] if condition is None else condition.boxes).reshape(-1, 4)
+    patches = np.array([] if condition is None else condition.patches).reshape(-1, 5)
+    corners = np.concatenate(
+        [
+            [[-6.0, -3.5], [6.0, 3.5]],
+            *[
+                np.concatenate([b[:, :2] - b[:, 2:4], b[:, :2] + b[:, 2:4]])
+                for b in (boxes, patches)
+                if len(b)
+            ],
+        ]
+    )
+    lo, hi = corners.min(axis=0) - 0.3, corners.max(axis=0) + 0.3
     episodes = {}
     for e in scene.episodes:  # the first of each (controller, filter): the calibrated delta of a sweep
         episodes.setdefault((e.planner, e.policy, e.filter), e)
     controllers = list(dict.fromkeys((p, q) for p, q, _ in episodes))
     names = list(dict.fromkeys(f for _, _, f in episodes))
     shown = [f for f in ("none", "ocr") if f in names] or names[:1]
-    fig = Figure(figsize=(4.2 * len(shown), 2.6 * len(controllers)), layout="constrained")
+    aspect = (hi[1] - lo[1]) / (hi[0] - lo[0])
+    fig = Figure(figsize=(4.2 * len(shown), 0.4 + 3.8 * aspect * len(controllers)), layout="constrained")
     axes = fig.subplots(len(controllers), len(shown), squeeze=False)
     for row, (planner, policy) in enumerate(controllers):
         for col, name in enumerate(shown):
             ax = axes[row, col]
+            for cx, cy, hx, hy, _ in patches:
+                ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, color=PATCH_COLOUR, lw=0))
+            for cx, cy, hx, hy in boxes:
+                ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, color="0.3", lw=0))
             for cx, cy, r in scene.obstacles:
                 ax.add_patch(Circle((cx, cy), r, color="0.4"))
             ax.add_patch(Circle(scene.goal, scene.goal_radius, fill=False, color="b"))
-            ax.set_xlim(-6, 6)
-            ax.set_ylim(-3.5, 3.5)
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
             ax.set_aspect("equal")
             episode = episodes.get((planner, policy, name))
             if episode is None:
@@ -298,13 +320,18 @@ def write_report(out: Path) -> None:
     if settings.get("deltas"):
         plot_delta_sweep(rows, levels, out / "delta_sweep.png")
         lines += ["## Outcomes against delta", "", "![delta sweep](delta_sweep.png)", ""]
-    saved = out / "trajectories" / f"{present[-1]}_0000.npz"
-    if saved.is_file():
-        plot_trajectories(read_trajectories(saved), out / "trajectories.png")
+    # Table III's report draws its hardest difficulty; another family's, each of its variants
+    for variant in present[-1:] if family == "table_iii" else present:
+        saved = out / "trajectories" / f"{variant}_0000.npz"
+        if not saved.is_file():
+            continue
+        name = "trajectories.png" if family == "table_iii" else f"trajectories_{variant}.png"
+        condition = trial_condition(settings["seed"], variant, 0, family)
+        plot_trajectories(read_trajectories(saved), out / name, condition)
         lines += [
-            f"## Trajectories on {present[-1]} scene 0 (green: nominal, red: filtered)",
+            f"## Trajectories on {variant} scene 0 (green: nominal, red: filtered)",
             "",
-            "![trajectories](trajectories.png)",
+            f"![trajectories]({name})",
             "",
         ]
     atomic_write_text(out / "report.md", "\n".join(lines))
