@@ -136,8 +136,8 @@ def test_moving_scenes_are_pure_and_keep_the_walks_clear_of_the_circles() -> Non
     assert drop.drop_gap is not None and drop.obstacle_speed is None
     with pytest.raises(ValueError, match="'hard' not found in family 'moving'"):
         trial_condition(0, "hard", 0, "moving")
-    with pytest.raises(ValueError, match="family 'maze' not found"):
-        trial_condition(0, "easy", 0, "maze")
+    with pytest.raises(ValueError, match="family 'attic' not found"):
+        trial_condition(0, "easy", 0, "attic")
 
 
 def test_a_family_names_its_variants_and_only_a_motion_filters_folder_stores_its_settings() -> None:

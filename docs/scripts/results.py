@@ -570,10 +570,12 @@ def family_table(cells: list[dict[str, Any]]) -> list[str]:
 
     present = list(dict.fromkeys(c["difficulty"] for c in cells))
     variants = next((list(f.variants) for f in FAMILIES.values() if set(present) <= set(f.variants)), present)
+    outcomes = OUTCOMES if any(c["fall"] for c in cells) else OUTCOMES[:3]  # a disc never falls
     lines = [
-        "| variant | controller | filter | n | success | collision | timeout | fall | stall | v_bar (m/s) "
-        "| r_bar | q_bar (m) | bound clipped |",
-        "| --- " * 13 + "|",
+        "| variant | controller | filter | n | "
+        + " | ".join(outcomes)
+        + " | stall | v_bar (m/s) | r_bar | q_bar (m) | bound clipped |",
+        "| --- " * (9 + len(outcomes)) + "|",
     ]
     for variant in (v for v in variants if v in present):
         for planner in GOAL_PLANNERS:
@@ -588,14 +590,15 @@ def family_table(cells: list[dict[str, Any]]) -> list[str]:
                 t, n = pooled(group), sum(c["trials"] for c in group)
                 lines.append(
                     f"| {variant} | {planner}/{group[0]['policy']} | {FILTER_NAMES[name_]} | {n} | "
-                    + " | ".join(rate(t[o], n) for o in OUTCOMES)
+                    + " | ".join(rate(t[o], n) for o in outcomes)
                     + f" | {_number(t['stall'])} | {_number(t['v_bar'])} | {_number(t['r_bar'])} | "
                     f"{_number(t['q_bar'])} | {_number(t['clipped'])} |"
                 )
     lines += [
         "",
         "n counts episodes (one scene x controller x filter each); rates with 95 % Wilson intervals; "
-        "v_bar, r_bar and q_bar over the successful episodes; stall and bound clipped over every episode.",
+        "v_bar, r_bar and q_bar over the successful episodes; stall and bound clipped over every episode"
+        + ("." if len(outcomes) == 4 else "; no episode fell."),
     ]
     return lines
 

@@ -31,7 +31,8 @@ log = logging.getLogger(__name__)
 
 def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
     """The ``EpisodeSpec`` of an ``episode.yaml`` config: its obstacles, payload and friction, or
-    with ``scene.family`` set, that benchmark scene's (its movers too), drawn from ``seed`` and run
+    with ``scene.family`` set, that benchmark scene's (its movers, boxes, patches, bumps and pushes,
+    start and goal too), drawn from ``seed`` and run
     with the planner seeded by the scene's index, as the benchmark runs it."""
     obstacles = cfg.obstacles
     obstacles = (
@@ -46,10 +47,9 @@ def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
         else trial_condition(cfg.seed, scene.variant, scene.trial, scene.family)
     )
     return EpisodeSpec(
-        obstacles=condition.obstacles, payload=condition.payload, friction=condition.friction,
-        movers=condition.movers, planner=cfg.planner,
-        policy=cfg.policy, filter=cfg.filter.name, timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise),
-        walls=cfg.walls, seed=cfg.seed if scene.get("family") is None else scene.trial,
+        **condition.episode_fields(), planner=cfg.planner, policy=cfg.policy, filter=cfg.filter.name,
+        timeout=cfg.timeout, pose_noise=tuple(cfg.pose_noise), walls=cfg.walls,
+        seed=cfg.seed if scene.get("family") is None else scene.trial,
         objective=cfg.filter.objective, delta=cfg.filter.delta,
         speed_limit=speed_limit_of(cfg.filter), filter_settings=FilterSettings.from_config(cfg.filter),
     )  # fmt: skip

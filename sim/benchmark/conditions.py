@@ -31,7 +31,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -79,6 +80,10 @@ class Condition:
     bumps: float = 0.0
     bumps_seed: int = 0
     pushes: tuple[tuple[float, float], ...] = ()
+
+    def episode_fields(self) -> dict[str, Any]:
+        """The scene's fields of a ``sim.types.EpisodeSpec`` (its keyword arguments)."""
+        return {field.name: getattr(self, field.name) for field in fields(self)}
 
     @property
     def obstacle_speed(self) -> float | None:

@@ -206,13 +206,9 @@ class BenchmarkSpec:
                     )
                     for delta in deltas:
                         yield EpisodeSpec(
-                            condition.obstacles, payload=condition.payload, friction=condition.friction,
-                            planner=planner, policy=policy, filter=name, timeout=self.timeout, seed=trial,
-                            objective=self.objective, delta=delta, speed_limit=self.speed_limit,
-                            filter_settings=self.filter_settings, movers=condition.movers,
-                            start=condition.start, goal=condition.goal, boxes=condition.boxes,
-                            patches=condition.patches, bumps=condition.bumps,
-                            bumps_seed=condition.bumps_seed, pushes=condition.pushes,
+                            **condition.episode_fields(), planner=planner, policy=policy, filter=name,
+                            timeout=self.timeout, seed=trial, objective=self.objective, delta=delta,
+                            speed_limit=self.speed_limit, filter_settings=self.filter_settings,
                         )  # fmt: skip
 
 
