@@ -385,9 +385,9 @@ def collect_models(name: str, folder: Path, command: str, commit: str | None) ->
 
 
 def _cell_order(cell: dict[str, Any]) -> tuple:
-    from sim.benchmark.conditions import DIFFICULTIES
+    from sim.benchmark.conditions import FAMILIES
 
-    order = list(DIFFICULTIES)
+    order = [v for family in FAMILIES.values() for v in family.variants]  # Table III's difficulties first
     return (
         order.index(cell["difficulty"]),
         cell["planner"],
@@ -568,8 +568,8 @@ def family_table(cells: list[dict[str, Any]]) -> list[str]:
     steps whose bound was clipped to the trained range."""
     from sim.benchmark.conditions import FAMILIES
 
-    present = list(dict.fromkeys(c["difficulty"] for c in cells))
-    variants = next((list(f.variants) for f in FAMILIES.values() if set(present) <= set(f.variants)), present)
+    present = {c["difficulty"] for c in cells}
+    variants = [v for family in FAMILIES.values() for v in family.variants if v in present]
     outcomes = OUTCOMES if any(c["fall"] for c in cells) else OUTCOMES[:3]  # a disc never falls
     lines = [
         "| variant | controller | filter | n | "
@@ -577,7 +577,7 @@ def family_table(cells: list[dict[str, Any]]) -> list[str]:
         + " | stall | v_bar (m/s) | r_bar | q_bar (m) | bound clipped |",
         "| --- " * (9 + len(outcomes)) + "|",
     ]
-    for variant in (v for v in variants if v in present):
+    for variant in variants:
         for planner in GOAL_PLANNERS:
             for name_ in _filters(cells):
                 group = [
@@ -592,7 +592,7 @@ def family_table(cells: list[dict[str, Any]]) -> list[str]:
                     f"| {variant} | {planner}/{group[0]['policy']} | {FILTER_NAMES[name_]} | {n} | "
                     + " | ".join(rate(t[o], n) for o in outcomes)
                     + f" | {_number(t['stall'])} | {_number(t['v_bar'])} | {_number(t['r_bar'])} | "
-                    f"{_number(t['q_bar'])} | {_number(t['clipped'])} |"
+                    f"{_number(t['q_bar'])} | {_number(t['clipped'], 3)} |"
                 )
     lines += [
         "",
