@@ -69,11 +69,8 @@ FILTER_NAMES = {
     "ocr_cone": "OCR, front cone",
     "ocr_cone_no_cal": "OCR\\C, front cone",
 }
-# the hand-designed families' benchmarks: results folder under docs/results/families -> family
-FAMILY_RUNS = {
-    "maze-disc": "maze", "indoor-disc": "indoor", "push-disc": "push",
-    "maze-go1": "maze", "push-go1": "push", "rough-go1": "rough",
-}  # fmt: skip
+# the hand-designed families' benchmarks: their folders under docs/results/families
+FAMILY_RUNS = ("maze-disc", "indoor-disc", "push-disc", "maze-go1", "push-go1", "rough-go1")
 CORRIDOR_SETTINGS = ("ocr", "ocr_no_cal", "ocr_cone", "ocr_cone_no_cal")
 PAPER_FILTERS = {"none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C"}
 VERSIONED = ("numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba")
