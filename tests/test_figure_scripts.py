@@ -171,30 +171,42 @@ def test_lead_draws_a_row_per_case(smoke_model: Path, tmp_path: Path, capsys) ->
     assert (image.shape[0] > image.shape[1] / 2) == (len(cases) == 2)  # a row of panels per case
 
 
-def test_moving_videos_writes_a_video_and_its_frame(smoke_model: Path, tmp_path: Path, capsys) -> None:
-    script("moving_videos").main([
-        "--model", str(smoke_model), "--out", str(tmp_path), "--figures", str(tmp_path),
-        "--cases", "disc_boxdrop", "--timeout", "2.5", "--drop", "1",
-    ])  # fmt: skip
-    assert (tmp_path / "disc_boxdrop.mp4").stat().st_size > 10_000
-    check_png(tmp_path / "moving_disc_boxdrop.png", least=(400, 1000))
-    assert re.search(
-        rf"disc_boxdrop: boxdrop scene 1, NVE/agile \+ ocr_speed_scan: \w+ after {FLOAT} s",
-        capsys.readouterr().out,
+@pytest.mark.parametrize(
+    ("name", "case", "options", "says"),
+    [
+        (
+            "moving",
+            "disc_boxdrop",
+            ["--timeout", "2.5", "--drop", "1"],
+            r"boxdrop scene 1, NVE/agile \+ ocr_speed_scan",
+        ),
+        (
+            "family",
+            "disc_maze_slippery",
+            ["--timeout", "2.0", "--trial", "1"],
+            r"slippery scene 1, NVE/agile \+ ocr",
+        ),
+    ],
+)
+def test_the_video_scripts_write_a_video_and_its_frame(
+    smoke_model: Path, tmp_path: Path, capsys, name: str, case: str, options: list[str], says: str
+) -> None:
+    script(f"{name}_videos").main(
+        [
+            "--model",
+            str(smoke_model),
+            "--out",
+            str(tmp_path),
+            "--figures",
+            str(tmp_path),
+            "--cases",
+            case,
+            *options,
+        ]
     )
-
-
-def test_family_videos_writes_a_video_and_its_frame(smoke_model: Path, tmp_path: Path, capsys) -> None:
-    script("family_videos").main([
-        "--model", str(smoke_model), "--out", str(tmp_path), "--figures", str(tmp_path),
-        "--cases", "disc_maze_slippery", "--timeout", "2.0", "--trial", "1",
-    ])  # fmt: skip
-    assert (tmp_path / "disc_maze_slippery.mp4").stat().st_size > 10_000
-    check_png(tmp_path / "family_disc_maze_slippery.png", least=(400, 1000))
-    assert re.search(
-        rf"disc_maze_slippery: slippery scene 1, NVE/agile \+ ocr: \w+ after {FLOAT} s",
-        capsys.readouterr().out,
-    )
+    assert (tmp_path / f"{case}.mp4").stat().st_size > 10_000
+    check_png(tmp_path / f"{name}_{case}.png", least=(400, 1000))
+    assert re.search(rf"{case}: {says}: \w+ after {FLOAT} s", capsys.readouterr().out)
 
 
 def test_speed_limit_wall_prints_each_wall_and_setting(smoke_model: Path, capsys) -> None:

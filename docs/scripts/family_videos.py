@@ -15,8 +15,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
@@ -26,7 +24,7 @@ from ocr_vn.runtime import ValueFunction  # noqa: E402
 from sim.benchmark.conditions import trial_condition  # noqa: E402
 from sim.benchmark.spec import BenchmarkSpec  # noqa: E402
 from sim.episode import run_episode  # noqa: E402
-from sim.viz.video import frame_steps, render_frames, write_video  # noqa: E402
+from sim.viz.video import closest_frame, write_video  # noqa: E402
 
 # name -> (family, variant, planner, policy, filter, timeout s as the family's preset)
 CASES = {
@@ -60,15 +58,8 @@ def main(argv: list[str] | None = None) -> None:
         (spec,) = settings.episodes(trial_condition(0, variant, args.trial, family), args.trial)
         result = run_episode(spec, value_function)
         video = write_video(spec, result, args.out / f"{name}.mp4", lidar=value_function.spec.lidar)
-        closest = int(np.argmin(result.clearance))
-        shown = frame_steps(len(result.poses), spec.control_period, 25)
-        index = min(int(np.searchsorted(shown, closest)), len(shown) - 1)  # the last frame at the latest
-        frames = render_frames(spec, result, lidar=value_function.spec.lidar)
-        for _ in range(index):
-            next(frames)
         frame = args.figures / f"family_{name}.png"
-        imsave(frame, next(frames))
-        frames.close()
+        imsave(frame, closest_frame(spec, result, lidar=value_function.spec.lidar))
         print(
             f"{name}: {variant} scene {args.trial}, {planner}/{policy} + {name_}: {result.outcome} after "
             f"{result.duration:.1f} s, least clearance {result.clearance.min():.2f} m; {video}, {frame}"

@@ -14,8 +14,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
@@ -25,7 +23,7 @@ from ocr_vn.runtime import ValueFunction  # noqa: E402
 from sim.benchmark.conditions import trial_condition  # noqa: E402
 from sim.benchmark.spec import BenchmarkSpec  # noqa: E402
 from sim.episode import run_episode  # noqa: E402
-from sim.viz.video import frame_steps, render_frames, write_video  # noqa: E402
+from sim.viz.video import closest_frame, write_video  # noqa: E402
 
 CASES = {
     "disc_people": ("people", "agile"),
@@ -56,14 +54,8 @@ def main(argv: list[str] | None = None) -> None:
         (spec,) = settings.episodes(trial_condition(0, variant, trial, "moving"), trial)
         result = run_episode(spec, value_function)
         video = write_video(spec, result, args.out / f"{name}.mp4", lidar=value_function.spec.lidar)
-        closest = int(np.argmin(result.clearance))
-        index = int(np.searchsorted(frame_steps(len(result.poses), spec.control_period, 25), closest))
-        frames = render_frames(spec, result, lidar=value_function.spec.lidar)
-        for _ in range(index):
-            next(frames)
         frame = args.figures / f"moving_{name}.png"
-        imsave(frame, next(frames))
-        frames.close()
+        imsave(frame, closest_frame(spec, result, lidar=value_function.spec.lidar))
         print(
             f"{name}: {variant} scene {trial}, NVE/{policy} + {args.filter}: {result.outcome} after "
             f"{result.duration:.1f} s, least clearance {result.clearance.min():.2f} m; {video}, {frame}"

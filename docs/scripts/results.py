@@ -70,7 +70,7 @@ FILTER_NAMES = {
     "ocr_cone_no_cal": "OCR\\C, front cone",
 }
 # the hand-designed families' benchmarks: their folders under docs/results/families
-FAMILY_RUNS = ("maze-disc", "indoor-disc", "push-disc", "maze-go1", "push-go1", "rough-go1")
+FAMILY_RUNS = ("maze-disc", "indoor-disc", "push-disc", "maze-go1", "indoor-go1", "push-go1", "rough-go1")
 CORRIDOR_SETTINGS = ("ocr", "ocr_no_cal", "ocr_cone", "ocr_cone_no_cal")
 PAPER_FILTERS = {"none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C"}
 VERSIONED = ("numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba")
@@ -1125,7 +1125,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
     **{f"family-{run}": rendered(family_table, f"families/{run}") for run in FAMILY_RUNS},
     "corridor-settings": lambda: "\n".join(
         [
-            *corridor_settings_table(("maze-disc", "indoor-disc", "maze-go1")),
+            *corridor_settings_table(("maze-disc", "indoor-disc", "maze-go1", "indoor-go1")),
             "",
             provenance_line("families/indoor-disc"),
         ]

@@ -391,6 +391,23 @@ def render_frames(
     return frames()
 
 
+def closest_frame(
+    spec: EpisodeSpec, result: EpisodeResult, fps: int = 25, lidar: LidarSpec | None = None
+) -> np.ndarray:
+    """The frame of ``render_frames`` (``fps``, the follow camera) at the robot's closest approach to
+    anything (the least clearance), the last frame where that step lies past it."""
+    closest = int(np.argmin(result.clearance))
+    shown = frame_steps(len(result.poses), spec.control_period, fps)
+    index = min(int(np.searchsorted(shown, closest)), len(shown) - 1)
+    frames = render_frames(spec, result, fps=fps, lidar=lidar)
+    try:
+        for _ in range(index):
+            next(frames)
+        return next(frames)
+    finally:
+        frames.close()
+
+
 def write_video(
     spec: EpisodeSpec,
     result: EpisodeResult,
