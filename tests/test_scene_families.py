@@ -7,7 +7,6 @@ from __future__ import annotations
 import importlib.util
 import math
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -152,6 +151,8 @@ def test_the_disc_refuses_a_rough_floor() -> None:
 
 @GO1
 def test_the_go1_stands_on_bumps_and_its_feet_take_a_patchs_friction() -> None:
+    import mujoco  # after sim, which chooses MUJOCO_GL for the video tests in this process
+
     from sim.robots.go1.model import FLAT_START, LIDAR_HEIGHT, OBSTACLE_HEIGHT, Go1Scene, bump_heights
 
     rough = SceneSpec(EMPTY, obstacle_height=OBSTACLE_HEIGHT, lidar_height=LIDAR_HEIGHT, bumps=0.03)
