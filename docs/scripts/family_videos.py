@@ -18,13 +18,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from matplotlib.image import imsave  # noqa: E402
-
 from ocr_vn.runtime import ValueFunction  # noqa: E402
-from sim.benchmark.conditions import trial_condition  # noqa: E402
-from sim.benchmark.spec import BenchmarkSpec  # noqa: E402
-from sim.episode import run_episode  # noqa: E402
-from sim.viz.video import closest_frame, write_video  # noqa: E402
+from sim.benchmark.replay import film_scene  # noqa: E402
 
 # name -> (family, variant, planner, policy, filter, timeout s as the family's preset)
 CASES = {
@@ -51,15 +46,11 @@ def main(argv: list[str] | None = None) -> None:
     value_function = ValueFunction.load(args.model, batch_invariant=True)
     for name in args.cases:
         family, variant, planner, policy, name_, timeout = CASES[name]
-        settings = BenchmarkSpec(
-            onnx=str(args.model), output_dir="unused", family=family, difficulties=(variant,),
-            planners=(planner,), policies=(policy,), filters=(name_,), timeout=args.timeout or timeout,
+        video, frame = args.out / f"{name}.mp4", args.figures / f"family_{name}.png"
+        result = film_scene(
+            value_function, str(args.model), (family, variant, args.trial), (planner, policy, name_),
+            args.timeout or timeout, video, frame,
         )  # fmt: skip
-        (spec,) = settings.episodes(trial_condition(0, variant, args.trial, family), args.trial)
-        result = run_episode(spec, value_function)
-        video = write_video(spec, result, args.out / f"{name}.mp4", lidar=value_function.spec.lidar)
-        frame = args.figures / f"family_{name}.png"
-        imsave(frame, closest_frame(spec, result, lidar=value_function.spec.lidar))
         print(
             f"{name}: {variant} scene {args.trial}, {planner}/{policy} + {name_}: {result.outcome} after "
             f"{result.duration:.1f} s, least clearance {result.clearance.min():.2f} m; {video}, {frame}"

@@ -17,13 +17,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from matplotlib.image import imsave  # noqa: E402
-
 from ocr_vn.runtime import ValueFunction  # noqa: E402
-from sim.benchmark.conditions import trial_condition  # noqa: E402
-from sim.benchmark.spec import BenchmarkSpec  # noqa: E402
-from sim.episode import run_episode  # noqa: E402
-from sim.viz.video import closest_frame, write_video  # noqa: E402
+from sim.benchmark.replay import film_scene  # noqa: E402
 
 CASES = {
     "disc_people": ("people", "agile"),
@@ -47,15 +42,11 @@ def main(argv: list[str] | None = None) -> None:
     for name in args.cases:
         variant, policy = CASES[name]
         trial = args.people if variant == "people" else args.drop
-        settings = BenchmarkSpec(
-            onnx=str(args.model), output_dir="unused", family="moving", difficulties=(variant,),
-            planners=("NVE",), policies=(policy,), filters=(args.filter,), timeout=args.timeout,
+        video, frame = args.out / f"{name}.mp4", args.figures / f"moving_{name}.png"
+        result = film_scene(
+            value_function, str(args.model), ("moving", variant, trial), ("NVE", policy, args.filter),
+            args.timeout, video, frame,
         )  # fmt: skip
-        (spec,) = settings.episodes(trial_condition(0, variant, trial, "moving"), trial)
-        result = run_episode(spec, value_function)
-        video = write_video(spec, result, args.out / f"{name}.mp4", lidar=value_function.spec.lidar)
-        frame = args.figures / f"moving_{name}.png"
-        imsave(frame, closest_frame(spec, result, lidar=value_function.spec.lidar))
         print(
             f"{name}: {variant} scene {trial}, NVE/{policy} + {args.filter}: {result.outcome} after "
             f"{result.duration:.1f} s, least clearance {result.clearance.min():.2f} m; {video}, {frame}"

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+from matplotlib.image import imsave
 from omegaconf import DictConfig
 
 from ocr_vn.runtime import ValueFunction
@@ -26,11 +27,44 @@ from sim.benchmark.results import read_csv
 from sim.benchmark.runner import check_settings
 from sim.benchmark.spec import BenchmarkSpec
 from sim.episode import run_episode
+from sim.types import EpisodeResult
 from sim.viz.log import write_log
-from sim.viz.video import write_video
+from sim.viz.video import closest_frame, write_video
 
 log = logging.getLogger(__name__)
 SEVERITY = {"collision": 0, "fall": 0, "timeout": 1, "success": 2}
+
+
+def film_scene(
+    value_function: ValueFunction,
+    onnx: str,
+    scene: tuple[str, str, int],
+    controller: tuple[str, str, str],
+    timeout: float,
+    video: Path,
+    frame: Path,
+) -> EpisodeResult:
+    """Runs one benchmark scene's episode as the benchmark runs it and writes its video and the
+    frame at its closest approach (``sim.viz.video.closest_frame``).
+
+    Args:
+        value_function, onnx: the exported model and its path (as ``BenchmarkSpec.onnx``).
+        scene: (family, variant, trial) of seed 0's scenes.
+        controller: (planner, policy, filter).
+        timeout: s.
+        video, frame: where the MP4 and the PNG go.
+    """
+    family, variant, trial = scene
+    planner, policy, name = controller
+    settings = BenchmarkSpec(
+        onnx=onnx, output_dir="unused", family=family, difficulties=(variant,), planners=(planner,),
+        policies=(policy,), filters=(name,), timeout=timeout,
+    )  # fmt: skip
+    (spec,) = settings.episodes(trial_condition(0, variant, trial, family), trial)
+    result = run_episode(spec, value_function)
+    write_video(spec, result, video, lidar=value_function.spec.lidar)
+    imsave(frame, closest_frame(spec, result, lidar=value_function.spec.lidar))
+    return result
 
 
 def worst_trials(rows: list[dict[str, Any]], count: int) -> list[dict[str, Any]]:

@@ -43,6 +43,7 @@ bobs by about 1 cm.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -213,17 +214,25 @@ def _add_world(spec: mujoco.MjSpec, scene: SceneSpec) -> None:
 
 
 def bump_heights(scene: SceneSpec) -> np.ndarray:
-    """(ny, nx) m, the rough floor's heights on a ``TERRAIN_STEP`` grid over +-``TERRAIN_HALF``: the
-    highest of raised-cosine bumps (``BUMPS_PER_M2``, radii in ``BUMP_RADII``, heights uniform up
-    to ``scene.bumps``) drawn from ``scene.bumps_seed``, zero within ``FLAT_START`` of the start."""
+    """(ny, nx) m, read-only, the rough floor's heights on a ``TERRAIN_STEP`` grid over
+    +-``TERRAIN_HALF``: the highest of raised-cosine bumps (``BUMPS_PER_M2``, radii in
+    ``BUMP_RADII``, heights uniform up to ``scene.bumps``) drawn from ``scene.bumps_seed``, zero
+    within ``FLAT_START`` of the start. Kept per floor: a scene's episodes share it."""
+    return _bump_heights(
+        float(scene.bumps), int(scene.bumps_seed), float(scene.start[0]), float(scene.start[1])
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _bump_heights(bumps: float, seed: int, start_x: float, start_y: float) -> np.ndarray:
     hx, hy = TERRAIN_HALF
     x = np.linspace(-hx, hx, int(round(2 * hx / TERRAIN_STEP)) + 1)
     y = np.linspace(-hy, hy, int(round(2 * hy / TERRAIN_STEP)) + 1)
     gx, gy = np.meshgrid(x, y)
-    rng = np.random.default_rng([scene.bumps_seed, 11])
+    rng = np.random.default_rng([seed, 11])
     count = int(BUMPS_PER_M2 * 4 * hx * hy)
     centres = rng.uniform((-hx, -hy), (hx, hy), (count, 2))
-    radii, tops = rng.uniform(*BUMP_RADII, count), rng.uniform(0.0, scene.bumps, count)
+    radii, tops = rng.uniform(*BUMP_RADII, count), rng.uniform(0.0, bumps, count)
     heights = np.zeros_like(gx)
     for (cx, cy), r, top in zip(centres, radii, tops, strict=True):
         near = (np.abs(gx - cx) <= r) & (np.abs(gy - cy) <= r)
@@ -231,7 +240,8 @@ def bump_heights(scene: SceneSpec) -> np.ndarray:
         heights[near] = np.maximum(
             heights[near], np.where(d < r, top * 0.5 * (1 + np.cos(np.pi * d / r)), 0.0)
         )
-    heights[np.hypot(gx - scene.start[0], gy - scene.start[1]) < FLAT_START] = 0.0
+    heights[np.hypot(gx - start_x, gy - start_y) < FLAT_START] = 0.0
+    heights.flags.writeable = False
     return heights
 
 
