@@ -8,6 +8,7 @@ defaults:
 
 task_name: episode
 onnx: ${paths.export}/ocr_vn.onnx   # the exported filter (read by the ocr modes)
+abs_dir: ${paths.artifacts}/abs     # the trained ABS baseline (read by planner ABS and filter abs; python -m sim.abs_baseline)
 output_dir: ${paths.artifacts}/sim/episode
 video:
   enabled: false      # an MP4 with LiDAR, trail and a value panel (sim.viz.video; needs OpenGL, e.g. MUJOCO_GL=egl)
@@ -18,10 +19,10 @@ seed: 0               # draws the obstacles and seeds the planner
 obstacles: null       # [[cx, cy, r], ...] in m; null: 4 drawn from the seed (docs/benchmark.md)
 payload: 0.0          # kg
 friction: 1.0
-planner: PS           # PS | NVE | HMN (sim.planners.PLANNERS)
+planner: PS           # PS | NVE | HMN | ABS (sim.planners.PLANNERS)
 policy: agile         # agile | smooth | go1 (sim.robots.POLICIES)
 filter:
-  name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf | ocr_speed_bound | ocr_speed_scan
+  name: ocr           # none | ocr | ocr_no_de | ocr_no_cal | oracle | oracle_fixed | cbf | ocr_speed_bound | ocr_speed_scan | abs
   delta: null         # m: overrides the calibrated level of ocr and ocr_no_de; null: calibrated
                       # objective and speed_limit: conf/filter/default.yaml
 timeout: 60.0         # s

@@ -44,6 +44,9 @@ class FilterSettings:
             speed (``ocr_vn.runtime.obstacle_motion.ScanMotionEstimator``).
         front_cone: rad, the full width of the front cone whose LiDAR readings ``ocr_cone`` and
             ``ocr_cone_no_cal`` keep (the others read as max range; paper VII-B5's pi/2).
+        abs_threshold: m, the reach-avoid value under which ``abs`` recovers; abs_steps: the most
+            gradient steps of its search; abs_step_size: each step's length in action units
+            (``sim.abs_baseline.runtime.ReachAvoidFilter``).
     """
 
     weights: tuple[float, float] = DEFAULT_WEIGHTS
@@ -59,6 +62,9 @@ class FilterSettings:
     obstacle_speed: float = 0.8
     obstacle_window: float = 0.5
     front_cone: float = math.pi / 2
+    abs_threshold: float = 0.1
+    abs_steps: int = 10
+    abs_step_size: float = 0.2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "weights", check_weights(tuple(self.weights)))
@@ -91,21 +97,34 @@ class FilterSettings:
 
         if not 0 < self.front_cone <= 2 * math.pi:
             raise ValueError(f"filter.front_cone must be a width in (0, 2 pi] rad, got {self.front_cone}")
+        if not (
+            math.isfinite(self.abs_threshold)
+            and isinstance(self.abs_steps, int)
+            and not isinstance(self.abs_steps, bool)
+            and self.abs_steps >= 1
+            and self.abs_step_size > 0
+        ):
+            raise ValueError(
+                f"filter.abs needs a finite threshold (m), steps >= 1 (an integer) and step_size > 0, got "
+                f"{self.abs_threshold}, {self.abs_steps!r} and {self.abs_step_size}"
+            )
 
     def objective(self, name: str) -> Objective:
         """The QP objective called ``name`` (``ocr_vn.runtime.OBJECTIVES``), these weights and tie-break."""
         return Objective.named(name, self.weights, self.tie_break)
 
-    def stored(self, motion: bool = False, cone: bool = False) -> dict[str, Any]:
+    def stored(self, motion: bool = False, cone: bool = False, reach_avoid: bool = False) -> dict[str, Any]:
         """JSON-ready, for a benchmark folder's settings; the obstacle-motion settings only with
-        ``motion``, the front cone only with ``cone`` (a folder whose filters read them: folders of
-        the other filters predate them)."""
+        ``motion``, the front cone only with ``cone``, ABS's only with ``reach_avoid`` (a folder whose
+        filters read them: folders of the other filters predate them)."""
         values = asdict(self)
         values["weights"] = list(self.weights)
         if not motion:
             del values["obstacle_speed"], values["obstacle_window"]
         if not cone:
             del values["front_cone"]
+        if not reach_avoid:
+            del values["abs_threshold"], values["abs_steps"], values["abs_step_size"]
         return values
 
     @classmethod
@@ -118,6 +137,7 @@ class FilterSettings:
             "oracle": None,
             "cbf": None,
             "obstacle_motion": None,
+            "abs": None,
         }
         known = {"weights", "slack_weight", "lead", "front_cone", *groups, *OTHER_KEYS}
         unknown = sorted(set(values) - known)
@@ -128,6 +148,7 @@ class FilterSettings:
             ("oracle", {"margin", "lattice"}),
             ("cbf", {"alpha", "margin", "lead"}),
             ("obstacle_motion", {"speed", "window"}),
+            ("abs", {"threshold", "steps", "step_size"}),
         ):
             extra = sorted(set(parts[key]) - allowed)
             if extra:
@@ -137,7 +158,7 @@ class FilterSettings:
         except TypeError as err:
             raise ValueError(f"filter.tie_break or filter.stall: {err}") from err
         defaults = cls()
-        oracle, cbf, motion = parts["oracle"], parts["cbf"], parts["obstacle_motion"]
+        oracle, cbf, motion, reach = parts["oracle"], parts["cbf"], parts["obstacle_motion"], parts["abs"]
         return cls(
             weights=tuple(values.get("weights", defaults.weights)),
             slack_weight=float(values.get("slack_weight", defaults.slack_weight)),
@@ -152,4 +173,7 @@ class FilterSettings:
             obstacle_speed=float(motion.get("speed", defaults.obstacle_speed)),
             obstacle_window=float(motion.get("window", defaults.obstacle_window)),
             front_cone=float(values.get("front_cone", defaults.front_cone)),
+            abs_threshold=float(reach.get("threshold", defaults.abs_threshold)),
+            abs_steps=reach.get("steps", defaults.abs_steps),
+            abs_step_size=float(reach.get("step_size", defaults.abs_step_size)),
         )

@@ -15,6 +15,8 @@ at) to a twist command (v m/s, w rad/s) in the control box; none of them knows t
   scans, 50 Hz control), and mapped at the pose of the call instead, a robot turning at 2 rad/s
   smears every obstacle by up to 0.16 rad (0.5 m at 3 m range), which closes gaps in the map and
   turns PS in circles until the episode times out (as OCR with PS did on the Go1).
+- ``ABS``: ABS-Agile, the learned goal-reaching policy of the ABS baseline
+  (``sim.abs_baseline.runtime.AgilePolicy``), from the folder ``EpisodeSpec.abs_dir``.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 
 from ocr_vn.spec import ControlBox, DeploymentSpec, LidarSpec
 from ocr_vn.utils import wrap_angle
+from sim.abs_baseline.runtime import AgilePolicy
 from sim.types import EpisodeSpec, Planner
 
 
@@ -396,10 +399,22 @@ def _collision_seeker(spec: EpisodeSpec, deployment: DeploymentSpec) -> Collisio
     return CollisionSeeker(spec.obstacles, deployment.control)
 
 
+def _agile(spec: EpisodeSpec, deployment: DeploymentSpec) -> AgilePolicy:
+    if spec.abs_dir is None:
+        raise ValueError(
+            "planner 'ABS' needs the trained ABS folder (benchmark.abs_dir; python -m sim.abs_baseline)"
+        )
+    hold = max(1, round(spec.scan_period / spec.control_period))
+    return AgilePolicy(
+        spec.abs_dir, np.asarray(spec.goal, dtype=float), deployment.control, spec.control_period, hold
+    )
+
+
 PLANNERS: dict[str, PlannerKind] = {
     "PS": PlannerKind(_predictive_sampling),
     "NVE": PlannerKind(_naive),
     "HMN": PlannerKind(_collision_seeker, has_goal=False),
+    "ABS": PlannerKind(_agile),
 }
 
 

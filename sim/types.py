@@ -54,6 +54,8 @@ class EpisodeSpec:
             floor (``sim.arena.SceneSpec``).
         pushes: lateral impulses on the robot, (time s, impulse N s; positive to the robot's left),
             each spread over ``sim.episode.PUSH_DURATION``.
+        abs_dir: the trained ABS baseline's folder (``sim.abs_baseline``), which the ``ABS``
+            planner and the ``abs`` filter read; None: none (they refuse to build).
     """
 
     obstacles: np.ndarray
@@ -84,6 +86,7 @@ class EpisodeSpec:
     bumps: float = 0.0
     bumps_seed: int = 0
     pushes: tuple[tuple[float, float], ...] = ()
+    abs_dir: str | None = None
 
     def __post_init__(self) -> None:
         for push in self.pushes:

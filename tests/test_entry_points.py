@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-STAGES = ("generate", "train", "calibrate", "export", "episode", "sim", "replay", "crosscheck")
+STAGES = ("generate", "train", "calibrate", "export", "episode", "sim", "replay", "crosscheck", "abs")
 
 
 @pytest.mark.parametrize("experiment", ["smoke", "paper"])

@@ -14,10 +14,12 @@ PACKAGES = ("data", "ocr_vn", "calibration", "export", "sim", "ocr_node")
 # sim/'s rooms, lowest first: a module may import its own room and the rooms before it, never after
 SIM_ROOMS = (
     ("sim.movers", "sim.arena", "sim.filter_settings", "sim.types", "sim.native"),
+    ("sim.abs_baseline.features", "sim.abs_baseline.runtime"),  # read by sim.planners and sim.filters
     ("sim.lidar", "sim.planners", "sim.robots", "sim.filters"),
     ("sim.episode",),
     ("sim.viz",),
     ("sim.benchmark", "sim.apps"),
+    ("sim.abs_baseline",),  # its environment and trainer run the benchmark's episodes and scenes
 )
 
 

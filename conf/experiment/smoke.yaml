@@ -38,3 +38,18 @@ benchmark:
   trials: 2
   timeout: 8.0
   workers: 1
+abs:
+  envs: 2
+  workers: 1
+  timesteps: 256
+  timeout: 4.0
+  ppo:
+    n_steps: 64
+    batch_size: 64
+    n_epochs: 1
+    net: [16, 16]
+  reach_avoid:
+    episodes: 2
+    iterations: 2
+    epochs: 1
+    width: 16

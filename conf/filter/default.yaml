@@ -31,3 +31,7 @@ obstacle_motion:        # the filters among moving obstacles (ocr_speed_bound, o
   speed: 0.8            # m/s: ocr_speed_bound's assumption, the fastest obstacle it plans for (docs/decisions/moving-obstacles.md)
   window: 0.5           # s: ocr_speed_scan holds its largest scan's estimate this long (an occluded mover keeps its speed)
 front_cone: 1.5707963267948966  # rad (pi/2): ocr_cone and ocr_cone_no_cal keep only the readings in this front cone (docs/decisions/indoor-settings.md)
+abs:                    # the ABS baseline's switch (sim.abs_baseline.runtime.ReachAvoidFilter; docs/abs.md)
+  threshold: 0.1        # m: the reach-avoid value under which it searches a recovery twist
+  steps: 10             # the most gradient steps of one search
+  step_size: 0.2        # each step's length in action units (the box mapped to [-1, 1] per axis)

@@ -16,5 +16,6 @@ deltas: null       # [m, ...]: run ocr and ocr_no_de at each level (one exported
 saved_scenes: 1    # per difficulty, the first scenes whose trajectories are saved for the figures
 engine: lockstep   # lockstep: a batch's episodes advance together (the same trials as serial, bit for bit)
 lockstep_scenes: 8 # scenes per lockstep batch, one batch per worker at a time
+abs_dir: ${paths.artifacts}/abs  # the trained ABS baseline (python -m sim.abs_baseline), read by planner ABS and filter abs
 shard: 0           # this job's scenes: every shards-th from scene `shard` (a multirun over shard=0,...,N-1)
 shards: 1

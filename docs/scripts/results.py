@@ -68,11 +68,15 @@ FILTER_NAMES = {
     "cbf": "CBF",
     "ocr_cone": "OCR, front cone",
     "ocr_cone_no_cal": "OCR\\C, front cone",
+    "abs": "ABS",
 }
 # the hand-designed families' benchmarks: their folders under docs/results/families
 FAMILY_RUNS = ("maze-disc", "indoor-disc", "push-disc", "maze-go1", "indoor-go1", "push-go1", "rough-go1")
 CORRIDOR_SETTINGS = ("ocr", "ocr_no_cal", "ocr_cone", "ocr_cone_no_cal")
-PAPER_FILTERS = {"none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C"}
+PAPER_FILTERS = {
+    "none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C", "abs": "ABS",
+}  # fmt: skip
+PAPER_CONTROLLERS = {"ABS": "ABS-Agile"}  # our planner names where the paper's differ
 VERSIONED = ("numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba")
 
 
@@ -541,7 +545,7 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
             if not group:
                 continue
             t = pooled(group)
-            reference = paper.get(planner, {}).get(PAPER_FILTERS.get(name_, ""), None)
+            reference = paper.get(PAPER_CONTROLLERS.get(planner, planner), {}).get(PAPER_FILTERS.get(name_, ""))
             ref = "-" if reference is None else f"{reference['success']:.2f} / {reference['collision']:.2f}"
             lines.append(
                 f"| {planner} | {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['success'], t['trials'])} | "
@@ -557,6 +561,87 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
         "(PS + WTW, NVE + WTW).",
     ]
     return lines
+
+
+def abs_table(cells: list[dict[str, Any]]) -> list[str]:
+    """Table III's first block: ABS-Agile under each filter, pooled over the difficulties, then
+    each difficulty's success and collision beside the paper's appendix rows."""
+    lines = table_iii(cells, ("ABS",))[:-1]
+    difficulties = [d for d in ("easy", "medium", "hard") if any(c["difficulty"] == d for c in cells)]
+    lines += [
+        "Each row pools the difficulties (one scene x filter an episode, n episodes); rates with 95 % "
+        "Wilson intervals; v_bar, r_bar and q_bar over the successful episodes. The paper's column is its "
+        "Table III (the hard difficulty's appendix row).",
+        "",
+        "| filter | " + " | ".join(f"{d}: success / collision" for d in difficulties) + " |",
+        "| --- " * (1 + len(difficulties)) + "|",
+    ]
+    for name_ in _filters(cells):
+        row = []
+        for difficulty in difficulties:
+            t = pooled([c for c in cells if (c["filter"], c["difficulty"]) == (name_, difficulty)])
+            row.append(f"{t['success'] / t['trials']:.2f} / {t['collision'] / t['trials']:.2f} (n {t['trials']})")
+        lines.append(f"| {FILTER_NAMES[name_]} | " + " | ".join(row) + " |")
+    return lines
+
+
+def grid_table(cells: list[dict[str, Any]]) -> list[str]:
+    """Fig. 5's grid in numbers: per filter, the safety rate (no collision) over every cell, at
+    the lowest friction, and in its worst cell."""
+    from sim.benchmark.conditions import GRID_CELLS, GRID_FRICTIONS
+
+    lines = [
+        "| filter | n | safe, every cell | safe at friction 0.5 | worst cell: safe | success, every cell |",
+        "| --- " * 6 + "|",
+    ]
+    for name_ in _filters(cells):
+        mine = [c for c in cells if c["filter"] == name_]
+        t = pooled(mine)
+        slippery = pooled([c for c in mine if GRID_CELLS[c["difficulty"]][1] == GRID_FRICTIONS[0]])
+        worst = min(mine, key=lambda c: (1 - c["collision"] / c["trials"], c["difficulty"]))
+        payload, friction = GRID_CELLS[worst["difficulty"]]
+        lines.append(
+            f"| {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['trials'] - t['collision'], t['trials'])} | "
+            f"{rate(slippery['trials'] - slippery['collision'], slippery['trials'])} | "
+            f"{rate(worst['trials'] - worst['collision'], worst['trials'])} at {payload:+.1f} kg, mu {friction:g} | "
+            f"{rate(t['success'], t['trials'])} |"
+        )
+    lines += [
+        "",
+        "Safe: the episode ended without a collision (a success or a timeout); n counts episodes (one "
+        "scene x filter each, every cell's scenes Table III's medium ones at the cell's payload and "
+        "friction); rates with 95 % Wilson intervals. `docs/figures/abs_safety_grid.png` draws every cell.",
+    ]
+    return lines
+
+
+def plot_safety_grid(cells: list[dict[str, Any]], path: Path) -> None:
+    """Fig. 5: per filter, the safety rate of each (payload, friction) cell as a heat map."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    from sim.benchmark.conditions import GRID_CELLS, GRID_FRICTIONS, GRID_PAYLOADS
+
+    filters = _filters(cells)
+    fig = Figure(figsize=(3.0 * len(filters) + 1.0, 3.3), layout="constrained")
+    axes = fig.subplots(1, len(filters), sharey=True, squeeze=False)[0]
+    for ax, name_ in zip(axes, filters, strict=True):
+        safe = np.full((len(GRID_PAYLOADS), len(GRID_FRICTIONS)), np.nan)
+        for c in cells:
+            if c["filter"] == name_:
+                payload, friction = GRID_CELLS[c["difficulty"]]
+                safe[GRID_PAYLOADS.index(payload), GRID_FRICTIONS.index(friction)] = 1 - c["collision"] / c["trials"]
+        image = ax.imshow(safe, origin="lower", cmap="RdYlGn", vmin=0.5, vmax=1.0, aspect="auto")
+        for (i, j), value in np.ndenumerate(safe):
+            ax.text(j, i, f"{value:.2f}", ha="center", va="center", fontsize=7)
+        ax.set_xticks(range(len(GRID_FRICTIONS)), [f"{f:g}" for f in GRID_FRICTIONS])
+        ax.set_yticks(range(len(GRID_PAYLOADS)), [f"{p:+g}" for p in GRID_PAYLOADS])
+        ax.set_xlabel("friction")
+        ax.set_title(f"ABS-Agile + {FILTER_NAMES[name_]}", fontsize=10)
+    axes[0].set_ylabel("payload (kg)")
+    fig.colorbar(image, ax=axes, shrink=0.8, label="safety rate (no collision)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
 
 
 def family_table(cells: list[dict[str, Any]]) -> list[str]:
@@ -1123,6 +1208,8 @@ RENDERERS: dict[str, Callable[[], str]] = {
         diff_table(("rounding/reference", "rounding/control", "rounding/delta-shift"))
     ),
     **{f"family-{run}": rendered(family_table, f"families/{run}") for run in FAMILY_RUNS},
+    "table-iii-abs": rendered(abs_table, "abs/disc"),
+    "abs-grid": rendered(grid_table, "abs/grid"),
     "corridor-settings": lambda: "\n".join(
         [
             *corridor_settings_table(("maze-disc", "indoor-disc", "maze-go1", "indoor-go1")),
@@ -1200,6 +1287,11 @@ def render_figures() -> list[Path]:
     if disc.is_file():
         path = FIGURES / "table_iii_disc.png"
         plot_overview(read_cells(disc), _read_json(RESULTS / "paper.json")["table_iii"], path)
+        written.append(path)
+    grid = RESULTS / "abs" / "grid" / "cells.csv"
+    if grid.is_file():
+        path = FIGURES / "abs_safety_grid.png"
+        plot_safety_grid(read_cells(grid), path)
         written.append(path)
     for robot in ("disc", "go1"):
         trials = RESULTS / "moving" / robot / "trials.csv"

@@ -52,6 +52,7 @@ def episode_from_config(cfg: DictConfig) -> EpisodeSpec:
         seed=cfg.seed if scene.get("family") is None else scene.trial,
         objective=cfg.filter.objective, delta=cfg.filter.delta,
         speed_limit=speed_limit_of(cfg.filter), filter_settings=FilterSettings.from_config(cfg.filter),
+        abs_dir=cfg.abs_dir,
     )  # fmt: skip
 
 

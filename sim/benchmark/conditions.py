@@ -25,6 +25,9 @@ every controller and filter, so differences between cells are the filters' and n
   (``IMPULSES``), so ``none`` is those scenes unpushed.
 - ``rough``: Table III's medium scenes (trial i is its trial i) on a floor of round bumps up to
   ``BUMP_HEIGHT`` (Fig. 1 d, i, j; a legged robot's), beside the same scenes on a flat floor.
+- ``dynamics`` (paper Fig. 5): Table III's medium scenes (trial i is its trial i) at each cell of
+  a grid of payloads (``GRID_PAYLOADS``) and frictions (``GRID_FRICTIONS``) in place of their
+  drawn ones; a variant is named by its cell (``grid_variant``).
 """
 
 from __future__ import annotations
@@ -61,6 +64,16 @@ PUSH_TIMES = ((1.0, 3.0), (3.5, 6.0))  # s, the first and the second push
 BUMP_HEIGHT = 0.03  # m, the rough floor's highest bumps
 MAZE_PASSAGE = 1.2  # m, the least gap between the maze's circles and walls
 CAP = 0.7  # m, from a corridor's end points (start, goal) to its end walls
+GRID_PAYLOADS = (-1.0, -0.5, 0.0, 0.5, 1.0)  # kg, Table V's range
+GRID_FRICTIONS = (0.5, 0.75, 1.0, 1.25, 1.5)
+
+
+def grid_variant(payload: float, friction: float) -> str:
+    """The ``dynamics`` family's name of one cell, e.g. ``payload-0.5_friction0.75``."""
+    return f"payload{payload:+.1f}_friction{friction:.2f}"
+
+
+GRID_CELLS = {grid_variant(p, f): (p, f) for p in GRID_PAYLOADS for f in GRID_FRICTIONS}
 
 
 @dataclass(frozen=True)
@@ -259,6 +272,11 @@ def _rough(rng: np.random.Generator, variant: str, scene: Condition) -> Conditio
     return replace(scene, bumps=BUMP_HEIGHT if variant == "bumps" else 0.0, bumps_seed=seed)
 
 
+def _dynamics(rng: np.random.Generator, variant: str, scene: Condition) -> Condition:
+    payload, friction = GRID_CELLS[variant]
+    return replace(scene, payload=payload, friction=friction)
+
+
 @dataclass(frozen=True)
 class SceneFamily:
     """A family of scenes: its variants (the benchmark's ``difficulties``) and how each is drawn.
@@ -294,6 +312,7 @@ FAMILIES: dict[str, SceneFamily] = {
     "indoor": SceneFamily(("turns", "deadend", "corridor"), _indoor, 3),
     "push": SceneFamily(tuple(IMPULSES), _push, 4, paired=True, base="medium"),
     "rough": SceneFamily(("flat", "bumps"), _rough, 5, paired=True, base="medium"),
+    "dynamics": SceneFamily(tuple(GRID_CELLS), _dynamics, 6, paired=True, base="medium"),
 }
 
 

@@ -17,6 +17,7 @@ from omegaconf import OmegaConf
 
 from ocr_vn.runtime.filter import OBJECTIVES, SpeedLimit
 from ocr_vn.utils import check_integer, file_sha256
+from sim.abs_baseline.runtime import POLICY_FILE, REACH_AVOID_FILE
 from sim.benchmark.conditions import DIFFICULTIES, Condition, scene_family
 from sim.filter_settings import FilterSettings
 from sim.filters import FILTERS, filter_kind
@@ -67,6 +68,8 @@ class BenchmarkSpec:
             ``sim.benchmark.lockstep``) or ``serial`` (one episode after another); both give the
             same trials, bit for bit, so the engine is not among the settings a folder stores.
         lockstep_scenes: scenes per lockstep batch (each worker runs one batch at a time).
+        abs_dir: the trained ABS baseline's folder (``sim.abs_baseline``), read where the planners
+            include ``ABS`` or the filters ``abs``; None: none.
         shard, shards: this job runs every ``shards``-th scene from scene ``shard`` on (the jobs of
             a Hydra multirun ``benchmark.shards=N benchmark.shard=0,...,N-1``, on any launcher,
             share one folder); a job of several shards writes its scenes only, and the multirun's
@@ -96,6 +99,7 @@ class BenchmarkSpec:
     lockstep_scenes: int = 8
     shard: int = 0
     shards: int = 1
+    abs_dir: str | None = None
 
     def __post_init__(self) -> None:
         for name, registry in (
@@ -177,6 +181,7 @@ class BenchmarkSpec:
             "filter_settings": self.filter_settings.stored(
                 motion=any(filter_kind(name).reads_motion for name in self.filters),
                 cone=any(filter_kind(name).reads_cone for name in self.filters),
+                reach_avoid=any(filter_kind(name).reads_abs for name in self.filters),
             ),
             "profiles": {
                 name: {
@@ -186,7 +191,22 @@ class BenchmarkSpec:
                 for name, kind in ((p, POLICIES[p]) for p in self.policies)
             },
             "model_sha256": file_sha256(model) if self.needs_model and model.is_file() else None,
+            **({"abs_sha256": self.abs_checksums()} if self.uses_abs else {}),
             CODE_KEY: code_version(),
+        }
+
+    @property
+    def uses_abs(self) -> bool:
+        """Whether a planner or a filter reads the ABS folder."""
+        return "ABS" in self.planners or any(filter_kind(name).reads_abs for name in self.filters)
+
+    def abs_checksums(self) -> dict[str, str | None]:
+        """The sha256 of the ABS folder's two networks (None where absent), so a retrained
+        baseline is not mixed with the old one's trials."""
+        folder = Path(self.abs_dir) if self.abs_dir is not None else None
+        return {
+            name: file_sha256(folder / name) if folder is not None and (folder / name).is_file() else None
+            for name in (POLICY_FILE, REACH_AVOID_FILE)
         }
 
     def scenes(self) -> list[tuple[str, int]]:
@@ -209,6 +229,7 @@ class BenchmarkSpec:
                             **condition.episode_fields(), planner=planner, policy=policy, filter=name,
                             timeout=self.timeout, seed=trial, objective=self.objective, delta=delta,
                             speed_limit=self.speed_limit, filter_settings=self.filter_settings,
+                            abs_dir=self.abs_dir,
                         )  # fmt: skip
 
 

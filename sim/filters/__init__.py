@@ -29,6 +29,9 @@ level it compares the value with (``delta``, None where it has none).
 - ``ocr_cone``, ``ocr_cone_no_cal``: ``ocr`` and ``ocr_no_cal`` on the readings of a front cone only
   (``filter.front_cone``, pi/2: the others read as max range), paper VII-B5's adjustments for
   cluttered corridors, whose walls lie outside the training's sparse circles.
+- ``abs``: the ABS baseline's reach-avoid switch and recovery search
+  (``sim.abs_baseline.runtime.ReachAvoidFilter``; ``filter.abs``), from the folder
+  ``EpisodeSpec.abs_dir``: its value is conditioned on the ABS-Agile policy, so it reads no lead.
 
 Every filter but ``none`` reads its value or barrier ahead of the observed pose by the low-level
 policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``; the robot profile's, or
@@ -52,6 +55,7 @@ import numpy as np
 from ocr_vn.runtime import DisturbanceEstimator, SafetyFilter, ValueFunction, motion_lead
 from ocr_vn.runtime.obstacle_motion import ConfiguredSpeed, ScanMotionEstimator
 from ocr_vn.spec import DeploymentSpec
+from sim.abs_baseline.runtime import ReachAvoidFilter
 from sim.filters.cbf import BarrierFilter
 from sim.filters.grids import OracleGrids
 from sim.filters.oracle import ExactValue, FixedBound, LatticeEstimator
@@ -94,6 +98,7 @@ class FilterKind:
         takes_delta: whether ``EpisodeSpec.delta`` (a delta sweep) changes its level.
         reads_motion: whether it reads ``filter.obstacle_motion``.
         reads_cone: whether it reads ``filter.front_cone``.
+        reads_abs: whether it reads ``filter.abs`` and the ABS folder.
     """
 
     build: Callable[[FilterContext], Filter]
@@ -101,6 +106,7 @@ class FilterKind:
     takes_delta: bool = False
     reads_motion: bool = False
     reads_cone: bool = False
+    reads_abs: bool = False
 
 
 def _estimator(context: FilterContext) -> DisturbanceEstimator:
@@ -168,6 +174,18 @@ def _cbf(context: FilterContext) -> BarrierFilter:
     )  # fmt: skip
 
 
+def _reach_avoid(context: FilterContext) -> ReachAvoidFilter:
+    spec, settings = context.spec, context.spec.filter_settings
+    if spec.abs_dir is None:
+        raise ValueError(
+            "filter 'abs' needs the trained ABS folder (benchmark.abs_dir; python -m sim.abs_baseline)"
+        )
+    return ReachAvoidFilter(
+        spec.abs_dir, np.asarray(spec.goal, dtype=float), context.deployment.control, spec.control_period,
+        settings.abs_threshold, settings.abs_steps, settings.abs_step_size,
+    )  # fmt: skip
+
+
 FILTERS: dict[str, FilterKind] = {
     "none": FilterKind(lambda context: NoFilter()),
     "ocr": FilterKind(partial(_ocr, mode="ocr"), needs_model=True, takes_delta=True),
@@ -194,6 +212,7 @@ FILTERS: dict[str, FilterKind] = {
     "ocr_cone_no_cal": FilterKind(
         partial(_ocr, mode="ocr_no_cal", cone=True), needs_model=True, reads_cone=True
     ),
+    "abs": FilterKind(_reach_avoid, reads_abs=True),
 }
 
 
