@@ -29,13 +29,15 @@ abs:
     ent_coef: 0.0
     net: [128, 128]
   reach_avoid:
-    episodes: 800      # rollouts of the trained policy on scenes the PPO run never drew
-    explore: 0.5       # the probability that a decision's twist is drawn uniformly instead
-    gamma: 0.95        # per decision
+    episodes: 4000     # rollouts of the trained policy on scenes the PPO run never drew
+    start: 0.2         # the probability that a decision outside a hold and its cooldown starts one
+    hold: 5            # decisions a held uniform twist lasts (0.5 s)
+    cooldown: 10       # decisions of the policy after a hold before the next may start
+    gamma: 0.9         # per decision (a horizon of about 1 s)
     margin_cap: 1.0    # m: clearances beyond it count as safe as 1 m
-    iterations: 8      # fitted Q iterations
-    epochs: 3          # passes over the data per iteration
-    batch_size: 1024
+    validation: 10     # every 10th rollout is held out of the fit and scores it
+    epochs: 40
+    batch_size: 512
     learning_rate: 1.0e-3
-    width: 128
-    depth: 2
+    width: 256
+    depth: 3

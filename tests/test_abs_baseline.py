@@ -31,7 +31,7 @@ def trained(tmp_path_factory, compose_config) -> Path:
     folder = tmp_path_factory.mktemp("abs")
     cfg = compose_config("abs", ["experiment=smoke", f"abs.output_dir={folder}"])
     summary = run(OmegaConf.to_container(cfg.abs, resolve=True))
-    assert summary["policy"]["timesteps"] >= 256 and summary["reach_avoid"]["decisions"] > 0
+    assert summary["policy"]["timesteps"] >= 256 and summary["reach_avoid"]["samples"] > 0
     return folder
 
 
@@ -77,6 +77,13 @@ def test_the_trainer_writes_both_networks_its_curve_and_refuses_other_settings(
     cfg = compose_config("abs", ["experiment=smoke", f"abs.output_dir={trained}", "abs.seed=5"])
     with pytest.raises(ValueError, match="other settings"):
         run(OmegaConf.to_container(cfg.abs, resolve=True))
+    # the reach-avoid stage's own settings refit it alone: the policy's file is kept
+    policy = (trained / "agile.onnx").stat().st_mtime_ns
+    cfg = compose_config(
+        "abs", ["experiment=smoke", f"abs.output_dir={trained}", "abs.reach_avoid.gamma=0.8"]
+    )
+    run(OmegaConf.to_container(cfg.abs, resolve=True))
+    assert (trained / "agile.onnx").stat().st_mtime_ns == policy and (trained / "reach_avoid.onnx").is_file()
 
 
 def _seen(pose: np.ndarray, scan: np.ndarray) -> Observation:
@@ -151,3 +158,15 @@ def test_the_first_block_and_the_grid_compose(compose_config) -> None:
     # folders without ABS keep the settings they stored before it
     table = BenchmarkSpec.from_config(compose_config("sim", []))
     assert "abs_sha256" not in table.stored() and "abs_threshold" not in table.stored()["filter_settings"]
+
+
+def test_the_reach_avoid_value_never_exceeds_the_clearance_and_a_collision_ends_below_zero() -> None:
+    from sim.abs_baseline.train import reach_avoid_labels
+
+    clearance = np.array([2.0, 0.8, 0.4, 0.6, 0.05])
+    crashed = reach_avoid_labels(clearance, "collision", gamma=0.9, cap=1.0)
+    assert crashed[-1] == 0.0 and np.all(crashed <= np.minimum(clearance, 1.0) + 1e-12)
+    reached = reach_avoid_labels(clearance, "success", gamma=0.9, cap=1.0)
+    assert reached[-1] == pytest.approx(0.05) and np.all(crashed <= reached)
+    # a dip ahead lowers the value of every decision before it, the nearer the more
+    assert reached[2] < reached[1] < 1.0 and reached[0] > reached[1]

@@ -39,4 +39,4 @@ abs:                       # the ABS baseline at a cluster node's size (the pape
   workers: 16
   timesteps: 5000000
   reach_avoid:
-    episodes: 5000
+    episodes: 20000

@@ -49,7 +49,8 @@ abs:
     n_epochs: 1
     net: [16, 16]
   reach_avoid:
-    episodes: 2
-    iterations: 2
+    episodes: 4
+    validation: 2
     epochs: 1
     width: 16
+    depth: 1

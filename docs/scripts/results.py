@@ -31,6 +31,7 @@ import difflib
 import importlib.metadata
 import json
 import math
+import os
 import platform
 import re
 import subprocess
@@ -77,7 +78,9 @@ PAPER_FILTERS = {
     "none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C", "abs": "ABS",
 }  # fmt: skip
 PAPER_CONTROLLERS = {"ABS": "ABS-Agile"}  # our planner names where the paper's differ
-VERSIONED = ("numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba")
+VERSIONED = (
+    "numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba", "stable-baselines3",
+)  # fmt: skip
 
 
 class ResultsError(RuntimeError):
@@ -260,6 +263,81 @@ def collect_benchmark(name: str, folder: Path, command: str, commit: str | None)
     write_csv(out / "cells.csv", sorted(cells_of(trials), key=_cell_order), CELL_FIELDS)
     write_settings_and_provenance(out, settings, command, commit, len(trials))
     return out
+
+
+ABS_TRAIN_FILES = ("curves.csv", "reach_avoid_fit.csv", "summary.json", "settings.json")
+
+
+def collect_abs_train(folder: Path, command: str, commit: str | None, seconds: float | None) -> Path:
+    """A trained ABS folder (``python -m sim.abs_baseline``) as ``docs/results/abs/train/``: its
+    learning curve, the reach-avoid fit's errors, its summary and settings, and provenance.json
+    (with the command's wall time, when given)."""
+    out = RESULTS / "abs" / "train"
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ABS_TRAIN_FILES:
+        if not (folder / name).is_file():
+            raise ResultsError(f"{folder / name} does not exist: train the ABS baseline into {folder} first")
+        atomic_write_text(out / name, (folder / name).read_text())
+    extra = {"cores": os.cpu_count(), **({"seconds": seconds} if seconds is not None else {})}
+    record = provenance(command, commit, None, **extra)
+    atomic_write_text(out / "provenance.json", json.dumps(record, indent=2) + "\n")
+    return out
+
+
+def render_abs_training() -> str:
+    """The ABS baseline's training: its stages' sizes and times, and the policy's last rates."""
+    folder = RESULTS / "abs" / "train"
+    summary, settings = _read_json(folder / "summary.json"), _read_json(folder / "settings.json")
+    policy, reach = summary["policy"], summary["reach_avoid"]
+    record = _read_json(folder / "provenance.json")
+    lines = [
+        "| stage | size | time | result |",
+        "| --- | --- | --- | --- |",
+        f"| ABS-Agile (PPO, {settings['policy']['envs']} environments) | {policy['timesteps']:,} decisions, "
+        f"{policy['episodes']:,} episodes | {_duration(policy['seconds'])} | the last 200 training episodes: "
+        f"success {policy['final_success']:.2f}, collision {policy['final_collision']:.2f} |",
+        f"| reach-avoid network (rollouts and fit) | {settings['reach_avoid']['episodes']:,} rollouts, "
+        f"{reach['samples']:,} samples ({reach['holds']:,} held twists) | {_duration(reach['seconds'])} | "
+        f"held-out rollouts: mean squared error {reach['validation_mse']:.4f} m^2 "
+        f"({reach['validation_mse_holds']:.4f} on the held twists) |",
+        "",
+        f"On {record['cpu']['model']} ({record['cpu']['isa']}), {record['cores']} cores; "
+        f"`{record['command']}` at commit "
+        f"`{_short(record['commit'])}`; stable-baselines3 {record['versions'].get('stable-baselines3', '?')}. "
+        "Files: `docs/results/abs/train/`.",
+    ]
+    return "\n".join(lines)
+
+
+def plot_abs_training(folder: Path, path: Path) -> None:
+    """The ABS baseline's training: the policy's windowed success and collision rates over the
+    decisions (left), the reach-avoid fit's errors over the epochs (right)."""
+    from matplotlib.figure import Figure
+
+    curve, fit = (
+        list(csv.DictReader((folder / name).open())) for name in ("curves.csv", "reach_avoid_fit.csv")
+    )
+    fig = Figure(figsize=(9.0, 3.2), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    steps = [float(r["timesteps"]) for r in curve]
+    for key, color in (("success", "C2"), ("collision", "C3"), ("timeout", "C7")):
+        left.plot(steps, [float(r[key]) for r in curve], color=color, label=key)
+    left.set_xlabel("PPO decisions (0.1 s each)")
+    left.set_ylabel("rate over the last 200 episodes")
+    left.set_ylim(0, 1)
+    left.legend(fontsize=8)
+    left.set_title("ABS-Agile", fontsize=10)
+    epochs = [int(r["epoch"]) for r in fit]
+    for key, label in (("train_mse", "fit"), ("validation_mse", "held-out rollouts"),
+                       ("validation_mse_holds", "held-out, held twists")):  # fmt: skip
+        right.plot(epochs, [float(r[key]) for r in fit], label=label)
+    right.set_yscale("log")
+    right.set_xlabel("epoch")
+    right.set_ylabel("mean squared error (m^2)")
+    right.legend(fontsize=8)
+    right.set_title("reach-avoid network", fontsize=10)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
 
 
 MOVING_FIELDS = (
@@ -545,7 +623,9 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
             if not group:
                 continue
             t = pooled(group)
-            reference = paper.get(PAPER_CONTROLLERS.get(planner, planner), {}).get(PAPER_FILTERS.get(name_, ""))
+            reference = paper.get(PAPER_CONTROLLERS.get(planner, planner), {}).get(
+                PAPER_FILTERS.get(name_, "")
+            )
             ref = "-" if reference is None else f"{reference['success']:.2f} / {reference['collision']:.2f}"
             lines.append(
                 f"| {planner} | {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['success'], t['trials'])} | "
@@ -580,7 +660,9 @@ def abs_table(cells: list[dict[str, Any]]) -> list[str]:
         row = []
         for difficulty in difficulties:
             t = pooled([c for c in cells if (c["filter"], c["difficulty"]) == (name_, difficulty)])
-            row.append(f"{t['success'] / t['trials']:.2f} / {t['collision'] / t['trials']:.2f} (n {t['trials']})")
+            row.append(
+                f"{t['success'] / t['trials']:.2f} / {t['collision'] / t['trials']:.2f} (n {t['trials']})"
+            )
         lines.append(f"| {FILTER_NAMES[name_]} | " + " | ".join(row) + " |")
     return lines
 
@@ -630,7 +712,9 @@ def plot_safety_grid(cells: list[dict[str, Any]], path: Path) -> None:
         for c in cells:
             if c["filter"] == name_:
                 payload, friction = GRID_CELLS[c["difficulty"]]
-                safe[GRID_PAYLOADS.index(payload), GRID_FRICTIONS.index(friction)] = 1 - c["collision"] / c["trials"]
+                safe[GRID_PAYLOADS.index(payload), GRID_FRICTIONS.index(friction)] = (
+                    1 - c["collision"] / c["trials"]
+                )
         image = ax.imshow(safe, origin="lower", cmap="RdYlGn", vmin=0.5, vmax=1.0, aspect="auto")
         for (i, j), value in np.ndenumerate(safe):
             ax.text(j, i, f"{value:.2f}", ha="center", va="center", fontsize=7)
@@ -1209,6 +1293,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
     ),
     **{f"family-{run}": rendered(family_table, f"families/{run}") for run in FAMILY_RUNS},
     "table-iii-abs": rendered(abs_table, "abs/disc"),
+    "abs-training": render_abs_training,
     "abs-grid": rendered(grid_table, "abs/grid"),
     "corridor-settings": lambda: "\n".join(
         [
@@ -1287,6 +1372,10 @@ def render_figures() -> list[Path]:
     if disc.is_file():
         path = FIGURES / "table_iii_disc.png"
         plot_overview(read_cells(disc), _read_json(RESULTS / "paper.json")["table_iii"], path)
+        written.append(path)
+    if (RESULTS / "abs" / "train" / "curves.csv").is_file():
+        path = FIGURES / "abs_training.png"
+        plot_abs_training(RESULTS / "abs" / "train", path)
         written.append(path)
     grid = RESULTS / "abs" / "grid" / "cells.csv"
     if grid.is_file():
@@ -1385,6 +1474,9 @@ def main(argv: list[str] | None = None) -> int:
     moving_log = commands.add_parser("collect-moving", parents=[common], help="a moving-obstacle benchmark")
     moving_log.add_argument("name", help="the results folder: moving/disc or moving/go1")
     moving_log.add_argument("folder", type=Path)
+    abs_train = commands.add_parser("collect-abs-train", parents=[common], help="a trained ABS folder")
+    abs_train.add_argument("folder", type=Path)
+    abs_train.add_argument("--seconds", type=float, help="the command's wall time")
     bench_log = commands.add_parser("collect-bench", parents=[common], help="a make bench log")
     bench_log.add_argument("log", type=Path)
     bench_log.add_argument(
@@ -1410,6 +1502,8 @@ def main(argv: list[str] | None = None) -> int:
             print_folder(args.folder, args.legged)
         elif args.collect == "collect-moving":
             print(f"wrote {collect_moving(args.name, args.folder, args.command, args.commit)}")
+        elif args.collect == "collect-abs-train":
+            print(f"wrote {collect_abs_train(args.folder, args.command, args.commit, args.seconds)}")
         elif args.collect == "collect-bench":
             print(f"wrote {collect_bench(args.log, args.command, args.commit, args.onnx, args.name)}")
         else:

@@ -2,11 +2,12 @@
 
 - ``AgilePolicy``: ABS-Agile as a nominal controller (``sim.planners``' ``ABS``): on each new scan
   it maps the observation (``features``) to a twist, held until the next scan, as in training.
-- ``ReachAvoidFilter``: ABS's switch (``sim.filters``' ``abs``): at every control step it reads
-  the reach-avoid value Q(o, u_nom) of the nominal twist; at or above ``threshold`` (m) it passes
-  the nominal, below it searches a recovery twist by up to ``steps`` normalised gradient-ascent
-  steps on Q from the nominal (the gradient by central differences, one batched query a step),
-  stopping at the first twist whose value reaches the threshold, else taking the best it saw.
+- ``ReachAvoidFilter``: ABS's switch (``sim.filters``' ``abs``): on each new scan (the rate its
+  value was trained at) it reads the reach-avoid value Q(o, u_nom) of the nominal twist; at or
+  above ``threshold`` (m) it passes the nominal until the next scan, below it searches a recovery
+  twist by up to ``steps`` normalised gradient-ascent steps on Q from the nominal (the gradient
+  by central differences, one batched query a step), stopping at the first twist whose value
+  reaches the threshold, else taking the best it saw, and holds it until the next scan.
   Starting from the nominal and stopping there keeps the recovery near it, as ABS's search
   trades the value against the deviation.
 """
@@ -96,6 +97,7 @@ class ReachAvoidFilter:
         self.twist_estimate = TwistEstimate(control_period)
         offsets = GRADIENT_STEP * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.float32)
         self._offsets = offsets
+        self._recovery: np.ndarray | None = None
 
     def value(self, features: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Q (n,) m of one observation (FEATURES,) and actions (n, 2)."""
@@ -105,10 +107,20 @@ class ReachAvoidFilter:
 
     def __call__(self, nominal: np.ndarray, seen: Observation) -> Decision:
         twist = self.twist_estimate.update(seen.pose)
-        features = observation(seen.pose, seen.scan, self.goal, twist, self.box)
+        if seen.scan_age == 0:  # between scans, the last scan's choice holds
+            self._recovery = self.recover(
+                nominal, observation(seen.pose, seen.scan, self.goal, twist, self.box)
+            )
+        if self._recovery is None:
+            return Decision(np.asarray(nominal, dtype=float), False)
+        return Decision(self._recovery.copy(), True)
+
+    def recover(self, nominal: np.ndarray, features: np.ndarray) -> np.ndarray | None:
+        """The recovery twist (2,) for observation ``features`` (FEATURES,), or None where the
+        nominal's value reaches the threshold."""
         action = np.clip(action_of_twist(nominal, self.box), -1.0, 1.0).astype(np.float32)
         if self.value(features, action[None])[0] >= self.threshold:
-            return Decision(np.asarray(nominal, dtype=float), False)
+            return None
         best, best_value = action, -np.inf
         for _ in range(self.steps):
             values = self.value(features, action + self._offsets)
@@ -125,7 +137,7 @@ class ReachAvoidFilter:
             final = self.value(features, action[None])[0]
             if final > best_value:
                 best = action
-        return Decision(twist_of_action(best, self.box), True)
+        return twist_of_action(best, self.box)
 
     @classmethod
     def decide_many(

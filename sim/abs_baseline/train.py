@@ -4,18 +4,18 @@
    learning curve (windowed success, collision and return over the last episodes) goes to
    ``curves.csv``. The deterministic policy (the Gaussian's mean, clipped) is exported to
    ``agile.onnx`` and checked against torch.
-2. ``collect``: rollouts of the exported policy, each decision's twist replaced by a uniform one
-   with probability ``explore``, so the network sees twists the policy would not pick.
-3. ``fit_reach_avoid``: Q(o, u), the discounted reach-avoid value of holding twist u for one
-   decision and following the agile policy after (the policy-conditioned value of ABS), by fitted
-   Q iteration on the rollouts. With g the decision's least clearance (m, clipped to
-   [``-margin_cap``, ``margin_cap``]): Q = (1 - gamma) g + gamma min(g, Q(o', pi(o'))), Q = g at a
-   goal, min(g, 0) at a collision. Reaching the goal ends the episode, so it is safe from there;
-   unlike ABS's value, not reaching it costs nothing (docs/abs.md says why). Exported to
-   ``reach_avoid.onnx``.
+2. ``collect``: rollouts of the exported policy in which, now and then, a uniform twist is held
+   for ``hold`` decisions (0.5 s) before the policy drives again.
+3. ``fit_reach_avoid``: Q(o, u), the discounted reach-avoid value of holding twist u from
+   observation o and following the agile policy after (ABS's policy-conditioned value, with the
+   twist as an input for the recovery search), regressed on the rollouts' values
+   (``reach_avoid_labels``: the least clearance ahead, discounted; reaching the goal ends the
+   episode, so it is safe from there; unlike ABS's value, not reaching it costs nothing:
+   docs/abs.md says why). Exported to ``reach_avoid.onnx``.
 
-Every file is written whole or not at all; a rerun into the same folder skips the stages whose
-files are there, if the folder's ``settings.json`` matches this run's.
+Every file is written whole or not at all. A rerun into the same folder skips the stages whose
+files are there: the policy's if the folder's ``settings.json`` holds this run's settings but
+``reach_avoid``, the reach-avoid network's if it holds these too (else that stage runs again).
 """
 
 from __future__ import annotations
@@ -187,74 +187,119 @@ def write_rows(path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...]) 
     atomic_write(path, write)
 
 
+def reach_avoid_labels(clearance: np.ndarray, outcome: str, gamma: float, cap: float) -> np.ndarray:
+    """The discounted reach-avoid value (T,) of one episode's decisions, backwards from its end.
+
+    With g (T,) each decision's least clearance (m) clipped to [-cap, cap]: V_t = (1 - gamma) g_t +
+    gamma min(g_t, V_{t+1}); at the end V = g (a goal: safe from there; a timeout: cut short), or
+    min(g, 0) after a collision. Each V_t is at most g_t: a value never exceeds the clearance now.
+    """
+    margin = np.clip(np.asarray(clearance, dtype=float), -cap, cap)
+    values = np.empty_like(margin)
+    values[-1] = min(margin[-1], 0.0) if outcome == "collision" else margin[-1]
+    for t in range(len(margin) - 2, -1, -1):
+        values[t] = (1 - gamma) * margin[t] + gamma * min(margin[t], values[t + 1])
+    return values
+
+
 def collect(cfg: Mapping[str, Any], policy: Path) -> dict[str, np.ndarray]:
-    """Rollouts of the exported policy over ``cfg['reach_avoid']['episodes']`` scenes that the
-    PPO run did not draw: per decision the observation, the action held, the least clearance,
-    the next observation, the policy's action there, and whether the episode ended there (a goal
-    or a collision)."""
+    """Rollouts of the exported policy over ``cfg['reach_avoid']['episodes']`` scenes that the PPO
+    run did not draw, with held twists: at a decision outside a hold and its cooldown, with
+    probability ``start``, a uniform twist is held for ``hold`` decisions, then the policy drives
+    again for at least ``cooldown`` decisions. Each episode's values come from
+    ``reach_avoid_labels``; the samples are the holds' first decisions (the observation, the held
+    twist) and the policy's decisions with no hold in the next ``cooldown`` ones (the observation,
+    the policy's twist), so a sample's value is that of holding its twist and then following the
+    policy. Returns the samples' ``observation``, ``action``, ``value``, ``held`` (bool) and
+    ``episode`` (its index, for a split by episode)."""
     settings = cfg["reach_avoid"]
     session = ort.InferenceSession(str(policy), providers=["CPUExecutionProvider"])
-    act = lambda o: session.run(None, {"observation": o.astype(np.float32)})[0]  # noqa: E731
     envs = make_envs(cfg, cfg["envs"], first_trial=10**6)  # past any scene the PPO run drew
-    rng = np.random.default_rng([cfg["seed"], 1])
-    keys = ("observation", "action", "clearance", "next_observation", "terminal", "collision")
-    rows: dict[str, list] = {k: [] for k in keys}
-    observation, episodes = envs.reset(), 0
+    count, rng = envs.num_envs, np.random.default_rng([cfg["seed"], 1])
+    hold, cooldown = settings["hold"], settings["cooldown"]
+    holding, resting, held = np.zeros(count, int), np.zeros(count, int), np.zeros((count, 2), np.float32)
+    episodes = [{"observation": [], "action": [], "clearance": [], "start": []} for _ in range(count)]
+    samples: dict[str, list] = {k: [] for k in ("observation", "action", "value", "held", "episode")}
+    observation, done_episodes = envs.reset(), 0
     with tqdm(total=settings["episodes"], desc="reach-avoid rollouts", unit="episode") as bar:
-        while episodes < settings["episodes"]:
-            action = act(observation)
-            explore = rng.random(len(action)) < settings["explore"]
-            action[explore] = rng.uniform(-1.0, 1.0, (int(explore.sum()), 2))
+        while done_episodes < settings["episodes"]:
+            action = session.run(None, {"observation": observation.astype(np.float32)})[0]
+            start = (holding == 0) & (resting == 0) & (rng.random(count) < settings["start"])
+            held[start] = rng.uniform(-1.0, 1.0, (int(start.sum()), 2))
+            holding[start], resting[start] = hold, hold + cooldown
+            action = np.where((holding > 0)[:, None], held, action)
             following, _, dones, infos = envs.step(action)
             for i, info in enumerate(infos):
-                outcome = info.get("outcome")
-                rows["observation"].append(observation[i])
-                rows["action"].append(action[i])
-                rows["clearance"].append(info["clearance"])
-                # an ended episode's next observation is the new episode's: SB3 keeps the last one
-                rows["next_observation"].append(info["terminal_observation"] if dones[i] else following[i])
-                rows["terminal"].append(outcome in ("success", "collision"))
-                rows["collision"].append(outcome == "collision")
+                record = episodes[i]
+                for key, value in (("observation", observation[i]), ("action", action[i]),
+                                   ("clearance", info["clearance"]), ("start", start[i])):  # fmt: skip
+                    record[key].append(value)
                 if dones[i]:
-                    episodes += 1
+                    _add_samples(samples, record, info["outcome"], done_episodes, settings)
+                    episodes[i] = {k: [] for k in record}
+                    holding[i] = resting[i] = 0
+                    done_episodes += 1
                     bar.update()
+            holding, resting = np.maximum(holding - 1, 0), np.maximum(resting - 1, 0)
             observation = following
     envs.close()
-    data = {
-        k: np.asarray(v, dtype=np.float32 if k not in ("terminal", "collision") else bool)
-        for k, v in rows.items()
-    }
-    data["next_action"] = act(data["next_observation"])
-    return data
+    return {k: np.asarray(v, dtype=bool if k == "held" else np.int64 if k == "episode" else np.float32)
+            for k, v in samples.items()}  # fmt: skip
+
+
+def _add_samples(
+    samples: dict[str, list], record: dict[str, list], outcome: str, index: int, settings
+) -> None:
+    """One finished episode's samples (see ``collect``)."""
+    values = reach_avoid_labels(
+        np.array(record["clearance"]), outcome, settings["gamma"], settings["margin_cap"]
+    )
+    starts = np.flatnonzero(record["start"])
+    busy = np.zeros(len(values), bool)  # decisions in a hold or with a hold in the next cooldown ones
+    for t in starts:
+        busy[max(0, t - settings["cooldown"]) : t + settings["hold"]] = True
+    for t in range(len(values)):
+        if t in starts or not busy[t]:
+            samples["observation"].append(record["observation"][t])
+            samples["action"].append(record["action"][t])
+            samples["value"].append(values[t])
+            samples["held"].append(bool(t in starts))
+            samples["episode"].append(index)
 
 
 def fit_reach_avoid(cfg: Mapping[str, Any], data: dict[str, np.ndarray]) -> tuple[ReachAvoidNet, list[dict]]:
-    """Fitted Q iteration of the reach-avoid value (see the module) on ``collect``'s data."""
+    """Regression of Q(o, u) on ``collect``'s values; every ``validation``-th episode is held out of
+    the fit, and each epoch's validation error is recorded (all samples, and the holds alone)."""
     settings = cfg["reach_avoid"]
     torch.manual_seed(cfg["seed"])
     net = ReachAvoidNet(settings["width"], settings["depth"])
     optimizer = torch.optim.Adam(net.parameters(), lr=settings["learning_rate"])
     tensors = {k: torch.as_tensor(v) for k, v in data.items()}
-    cap, gamma = settings["margin_cap"], settings["gamma"]
-    margin = tensors["clearance"].clamp(-cap, cap)
-    terminal_value = torch.where(tensors["collision"], margin.clamp(max=0.0), margin)
-    count, history = len(margin), []
-    for iteration in tqdm(range(settings["iterations"]), desc="reach-avoid fit", unit="iteration"):
+    validation = tensors["episode"] % settings["validation"] == 0
+    train = torch.nonzero(~validation).squeeze(1)
+    held_out = torch.nonzero(validation).squeeze(1)
+    history = []
+    for epoch in tqdm(range(settings["epochs"]), desc="reach-avoid fit", unit="epoch"):
+        net.train()
+        losses = []
+        for batch in train[torch.randperm(len(train))].split(settings["batch_size"]):
+            loss = nn.functional.mse_loss(
+                net(tensors["observation"][batch], tensors["action"][batch]), tensors["value"][batch]
+            )
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
         with torch.no_grad():
-            following = net(tensors["next_observation"], tensors["next_action"]) if iteration else margin
-            backed = (1 - gamma) * margin + gamma * torch.minimum(margin, following)
-            target = torch.where(tensors["terminal"], terminal_value, backed)
-        for _ in range(settings["epochs"]):
-            order, losses = torch.randperm(count), []
-            for batch in order.split(settings["batch_size"]):
-                loss = nn.functional.mse_loss(
-                    net(tensors["observation"][batch], tensors["action"][batch]), target[batch]
-                )
-                optimizer.zero_grad()
-                loss.backward()
-                optimizer.step()
-                losses.append(loss.item())
-        history.append({"iteration": iteration, "loss": float(np.mean(losses))})
+            error = (
+                net(tensors["observation"][held_out], tensors["action"][held_out])
+                - tensors["value"][held_out]
+            )
+            holds = tensors["held"][held_out]
+        history.append({
+            "epoch": epoch, "train_mse": float(np.mean(losses)), "validation_mse": float(error.square().mean()),
+            "validation_mse_holds": float(error[holds].square().mean()) if holds.any() else None,
+        })  # fmt: skip
     return net, history
 
 
@@ -262,13 +307,17 @@ def run(cfg: Mapping[str, Any]) -> dict[str, Any]:
     """All three stages into ``cfg['output_dir']`` (resumable, see the module); returns the summary."""
     folder = Path(cfg["output_dir"])
     folder.mkdir(parents=True, exist_ok=True)
-    settings = {k: v for k, v in cfg.items() if k != "output_dir"}
-    stored = folder / "settings.json"
-    if stored.is_file() and json.loads(stored.read_text()) != settings:
+    policy = {k: v for k, v in cfg.items() if k not in ("output_dir", "reach_avoid")}
+    settings = {"policy": policy, "reach_avoid": dict(cfg["reach_avoid"])}
+    stored_path = folder / "settings.json"
+    stored = json.loads(stored_path.read_text()) if stored_path.is_file() else None
+    if stored is not None and stored.get("policy") != policy:
         raise ValueError(
-            f"{folder} holds an ABS run of other settings ({stored}); choose another abs.output_dir"
+            f"{folder} holds an ABS policy of other settings ({stored_path}); choose another abs.output_dir"
         )
-    atomic_write_text(stored, json.dumps(settings, indent=2))
+    if stored is not None and stored.get("reach_avoid") != settings["reach_avoid"]:
+        (folder / REACH_AVOID_FILE).unlink(missing_ok=True)  # its settings changed: fitted again
+    atomic_write_text(stored_path, json.dumps(settings, indent=2))
     torch.set_num_threads(max(1, int(cfg["threads"])))
     summary_path = folder / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
@@ -280,10 +329,10 @@ def run(cfg: Mapping[str, Any]) -> dict[str, Any]:
         data = collect(cfg, folder / POLICY_FILE)
         net, history = fit_reach_avoid(cfg, data)
         export(net, folder / REACH_AVOID_FILE, {"observation": (FEATURES,), "action": (2,)}, "value")
-        write_rows(folder / "reach_avoid_fit.csv", history, ("iteration", "loss"))
+        write_rows(folder / "reach_avoid_fit.csv", history, tuple(history[0]))
         summary["reach_avoid"] = {
-            "seconds": round(time.perf_counter() - start, 1), "decisions": int(len(data["action"])),
-            "collisions": int(data["collision"].sum()), "final_loss": history[-1]["loss"],
+            "seconds": round(time.perf_counter() - start, 1), "samples": int(len(data["action"])),
+            "holds": int(data["held"].sum()), **{k: history[-1][k] for k in tuple(history[0])[1:]},
         }  # fmt: skip
         atomic_write_text(summary_path, json.dumps(summary, indent=2))
     return summary
