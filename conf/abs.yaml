@@ -18,7 +18,11 @@ abs:
   threads: 1           # torch's threads for the updates, beside the environments' processes
   timesteps: 600000    # PPO decisions (one per scan, 0.1 s of the robot's time)
   timeout: 20.0        # s per training episode
-  reward: {progress: 1.0, time: 0.01, collision: 10.0, success: 5.0}
+  reward:              # per decision (sim.abs_baseline.env.Reward)
+    progress: 1.0      # per m the goal came nearer
+    time: 0.01         # the cost of each decision
+    collision: 10.0    # at a contact (it ends the episode)
+    success: 5.0       # within the goal radius (it ends the episode)
   ppo:
     n_steps: 256       # decisions per environment per update
     batch_size: 512

@@ -8,11 +8,7 @@ defaults:
 
 output_dir: ${paths.trained}/sim_abs_grid
 family: dynamics
-difficulties: [payload-1.0_friction0.50, payload-1.0_friction0.75, payload-1.0_friction1.00, payload-1.0_friction1.25, payload-1.0_friction1.50,
-  payload-0.5_friction0.50, payload-0.5_friction0.75, payload-0.5_friction1.00, payload-0.5_friction1.25, payload-0.5_friction1.50,
-  payload+0.0_friction0.50, payload+0.0_friction0.75, payload+0.0_friction1.00, payload+0.0_friction1.25, payload+0.0_friction1.50,
-  payload+0.5_friction0.50, payload+0.5_friction0.75, payload+0.5_friction1.00, payload+0.5_friction1.25, payload+0.5_friction1.50,
-  payload+1.0_friction0.50, payload+1.0_friction0.75, payload+1.0_friction1.00, payload+1.0_friction1.25, payload+1.0_friction1.50]
+difficulties: [payload-1.0_friction0.50, payload-1.0_friction0.75, payload-1.0_friction1.00, payload-1.0_friction1.25, payload-1.0_friction1.50, payload-0.5_friction0.50, payload-0.5_friction0.75, payload-0.5_friction1.00, payload-0.5_friction1.25, payload-0.5_friction1.50, payload+0.0_friction0.50, payload+0.0_friction0.75, payload+0.0_friction1.00, payload+0.0_friction1.25, payload+0.0_friction1.50, payload+0.5_friction0.50, payload+0.5_friction0.75, payload+0.5_friction1.00, payload+0.5_friction1.25, payload+0.5_friction1.50, payload+1.0_friction0.50, payload+1.0_friction0.75, payload+1.0_friction1.00, payload+1.0_friction1.25, payload+1.0_friction1.50]  # every cell of GRID_PAYLOADS x GRID_FRICTIONS
 planners: [ABS]
 policies: [agile]
 filters: [none, abs, ocr, ocr_no_de]

@@ -57,10 +57,11 @@ CELL_FIELDS = (
     *CELL_KEYS, "trials", *OUTCOMES, *SUCCESS_METRICS,
     *(f for key in TRIAL_METRICS for f in (key, f"{key}_n")),
 )  # fmt: skip
-GOAL_PLANNERS = ("PS", "NVE")
+GOAL_PLANNERS = ("PS", "NVE", "ABS")
 OPERATOR_PLANNERS = ("HMN",)
 FILTER_NAMES = {
     "none": "no filter",
+    "abs": "ABS",
     "ocr": "OCR",
     "ocr_no_de": "OCR\\DE",
     "ocr_no_cal": "OCR\\C",
@@ -69,17 +70,18 @@ FILTER_NAMES = {
     "cbf": "CBF",
     "ocr_cone": "OCR, front cone",
     "ocr_cone_no_cal": "OCR\\C, front cone",
-    "abs": "ABS",
 }
 # the hand-designed families' benchmarks: their folders under docs/results/families
 FAMILY_RUNS = ("maze-disc", "indoor-disc", "push-disc", "maze-go1", "indoor-go1", "push-go1", "rough-go1")
 CORRIDOR_SETTINGS = ("ocr", "ocr_no_cal", "ocr_cone", "ocr_cone_no_cal")
 PAPER_FILTERS = {
-    "none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C", "abs": "ABS",
+    "none": "No Filter", "ocr": "OCR (ours)", "ocr_no_de": "OCR \\ DE", "ocr_no_cal": "OCR \\ C",
+    "abs": "ABS",
 }  # fmt: skip
-PAPER_CONTROLLERS = {"ABS": "ABS-Agile"}  # our planner names where the paper's differ
+PAPER_CONTROLLERS = {"ABS": "ABS-Agile"}  # the paper's names of our planners where they differ
 VERSIONED = (
-    "numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba", "stable-baselines3",
+    "numpy", "torch", "onnxruntime", "mujoco", "jax", "hj-reachability", "lightning", "numba",
+    "stable-baselines3",
 )  # fmt: skip
 
 
@@ -303,7 +305,7 @@ def render_abs_training() -> str:
         "",
         f"On {record['cpu']['model']} ({record['cpu']['isa']}), {record['cores']} cores; "
         f"`{record['command']}` at commit "
-        f"`{_short(record['commit'])}`; stable-baselines3 {record['versions'].get('stable-baselines3', '?')}. "
+        f"`{_short(record['commit'])}`; stable-baselines3 {record['versions']['stable-baselines3']}. "
         "Files: `docs/results/abs/train/`.",
     ]
     return "\n".join(lines)
@@ -628,7 +630,8 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
             )
             ref = "-" if reference is None else f"{reference['success']:.2f} / {reference['collision']:.2f}"
             lines.append(
-                f"| {planner} | {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['success'], t['trials'])} | "
+                f"| {PAPER_CONTROLLERS.get(planner, planner)} | {FILTER_NAMES[name_]} | {t['trials']} | "
+                f"{rate(t['success'], t['trials'])} | "
                 f"{rate(t['collision'], t['trials'])} | {rate(t['timeout'], t['trials'])} | "
                 f"{_number(t['v_bar'])} | {_number(t['r_bar'])} | {_number(t['q_bar'])} | {ref} |"
             )
@@ -644,15 +647,19 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
 
 
 def abs_table(cells: list[dict[str, Any]]) -> list[str]:
-    """Table III's first block: ABS-Agile under each filter, pooled over the difficulties, then
-    each difficulty's success and collision beside the paper's appendix rows."""
-    lines = table_iii(cells, ("ABS",))[:-1]
-    difficulties = [d for d in ("easy", "medium", "hard") if any(c["difficulty"] == d for c in cells)]
-    lines += [
+    """Table III's first block: ABS-Agile under each filter, pooled over the difficulties."""
+    return [
+        *table_iii(cells, ("ABS",))[:-1],
         "Each row pools the difficulties (one scene x filter an episode, n episodes); rates with 95 % "
         "Wilson intervals; v_bar, r_bar and q_bar over the successful episodes. The paper's column is its "
         "Table III (the hard difficulty's appendix row).",
-        "",
+    ]
+
+
+def abs_difficulties(cells: list[dict[str, Any]]) -> list[str]:
+    """The first block per difficulty: each filter's success and collision."""
+    difficulties = [d for d in ("easy", "medium", "hard") if any(c["difficulty"] == d for c in cells)]
+    lines = [
         "| filter | " + " | ".join(f"{d}: success / collision" for d in difficulties) + " |",
         "| --- " * (1 + len(difficulties)) + "|",
     ]
@@ -660,11 +667,10 @@ def abs_table(cells: list[dict[str, Any]]) -> list[str]:
         row = []
         for difficulty in difficulties:
             t = pooled([c for c in cells if (c["filter"], c["difficulty"]) == (name_, difficulty)])
-            row.append(
-                f"{t['success'] / t['trials']:.2f} / {t['collision'] / t['trials']:.2f} (n {t['trials']})"
-            )
+            row.append(f"{rate(t['success'], t['trials'])} / {rate(t['collision'], t['trials'])}")
         lines.append(f"| {FILTER_NAMES[name_]} | " + " | ".join(row) + " |")
-    return lines
+    n = {c["trials"] for c in cells}
+    return [*lines, "", f"{'/'.join(map(str, sorted(n)))} episodes a cell; rates with 95 % Wilson intervals."]
 
 
 def grid_table(cells: list[dict[str, Any]]) -> list[str]:
@@ -685,7 +691,8 @@ def grid_table(cells: list[dict[str, Any]]) -> list[str]:
         lines.append(
             f"| {FILTER_NAMES[name_]} | {t['trials']} | {rate(t['trials'] - t['collision'], t['trials'])} | "
             f"{rate(slippery['trials'] - slippery['collision'], slippery['trials'])} | "
-            f"{rate(worst['trials'] - worst['collision'], worst['trials'])} at {payload:+.1f} kg, mu {friction:g} | "
+            f"{rate(worst['trials'] - worst['collision'], worst['trials'])} "
+            f"at {payload:+.1f} kg, mu {friction:g} | "
             f"{rate(t['success'], t['trials'])} |"
         )
     lines += [
@@ -693,6 +700,37 @@ def grid_table(cells: list[dict[str, Any]]) -> list[str]:
         "Safe: the episode ended without a collision (a success or a timeout); n counts episodes (one "
         "scene x filter each, every cell's scenes Table III's medium ones at the cell's payload and "
         "friction); rates with 95 % Wilson intervals. `docs/figures/abs_safety_grid.png` draws every cell.",
+    ]
+    return lines
+
+
+def abs_threshold_table() -> list[str]:
+    """The ABS switch's threshold on the selection scenes: per threshold (one collected folder
+    each, ``abs/threshold/threshold-<m>``), ABS-Agile with and without the filter."""
+    folders = sorted((RESULTS / "abs" / "threshold").glob("threshold-*"), key=lambda p: float(p.name[10:]))
+    lines = [
+        "| threshold (m) | n | success | collision | r_bar | v_bar (m/s) |",
+        "| --- " * 6 + "|",
+    ]
+    for folder in folders:
+        cells = read_cells(folder / "cells.csv")
+        for name_, label in (("none", "no filter"), ("abs", folder.name[10:])):
+            if name_ == "none" and folder != folders[0]:
+                continue  # the same episodes in every folder
+            t = pooled([c for c in cells if c["filter"] == name_])
+            lines.append(
+                f"| {label} | {t['trials']} | {rate(t['success'], t['trials'])} | "
+                f"{rate(t['collision'], t['trials'])} | {_number(t['r_bar'])} | {_number(t['v_bar'])} |"
+            )
+    settings = _read_json(folders[0] / "settings.json")
+    lines += [
+        "",
+        f"ABS-Agile on Table III's three difficulties under seed {settings['seed']}, from the scene "
+        "index the command's `benchmark.first_trial` names on: no stage trained on them and the "
+        "benchmark's table never draws them (its seed is 0). n counts episodes; rates with 95 % Wilson "
+        "intervals; r_bar and v_bar over the successful episodes.",
+        "",
+        provenance_line(str(folders[0].relative_to(RESULTS))),
     ]
     return lines
 
@@ -1293,7 +1331,9 @@ RENDERERS: dict[str, Callable[[], str]] = {
     ),
     **{f"family-{run}": rendered(family_table, f"families/{run}") for run in FAMILY_RUNS},
     "table-iii-abs": rendered(abs_table, "abs/disc"),
+    "table-iii-abs-difficulties": rendered(abs_difficulties, "abs/disc"),
     "abs-training": render_abs_training,
+    "abs-threshold": lambda: "\n".join(abs_threshold_table()),
     "abs-grid": rendered(grid_table, "abs/grid"),
     "corridor-settings": lambda: "\n".join(
         [

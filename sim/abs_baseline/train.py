@@ -297,7 +297,8 @@ def fit_reach_avoid(cfg: Mapping[str, Any], data: dict[str, np.ndarray]) -> tupl
             )
             holds = tensors["held"][held_out]
         history.append({
-            "epoch": epoch, "train_mse": float(np.mean(losses)), "validation_mse": float(error.square().mean()),
+            "epoch": epoch, "train_mse": float(np.mean(losses)),
+            "validation_mse": float(error.square().mean()),
             "validation_mse_holds": float(error[holds].square().mean()) if holds.any() else None,
         })  # fmt: skip
     return net, history
