@@ -8,7 +8,7 @@ LOCK ?= requirements.lock
 ARTIFACTS ?= artifacts
 
 .DEFAULT_GOAL := help
-.PHONY: help install lock data train calibrate export sim seeds test test-full bench lint docs results results-check clean
+.PHONY: help install lock data train calibrate export sim seeds abs test test-full bench lint docs results results-check clean
 
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*## "}; {printf "  \033[36m%-14s\033[0m %s\n", $$1, $$2}'
@@ -72,6 +72,10 @@ seeds: data ## train, calibrate and export one model per seed (SEEDS=0,1,2), ben
 	$(PY) -m sim.benchmark -m sim=legged benchmark.trials=16 paths.artifacts=$(ARTIFACTS) paths.trained=$(subst $(space),$(comma),$(SEED_RUNS)) 'benchmark.filters=[ocr]'
 	$(PY) -m sim.benchmark.models --out $(ARTIFACTS)/seeds/disc $(addsuffix /sim,$(SEED_RUNS))
 	$(PY) -m sim.benchmark.models --out $(ARTIFACTS)/seeds/go1 --group policy,planner,filter $(addsuffix /sim_legged,$(SEED_RUNS))
+
+abs: $(STAMP) ## the ABS baseline: train ABS-Agile and its reach-avoid network, then Table III's first block on them
+	$(PY) -m sim.abs_baseline paths.artifacts=$(ARTIFACTS)
+	$(PY) -m sim.benchmark experiment=abs paths.artifacts=$(ARTIFACTS) benchmark.onnx=$(SIM_MODEL)
 
 test: $(STAMP) ## the fast test suite (under 10 minutes on 2 cores)
 	$(PY) -m pytest -m "not slow" -q --durations=20

@@ -24,6 +24,10 @@ def smoke_arguments(artifacts: Path, tmp: Path) -> dict[str, list[str]]:
     checkpoint = ["--checkpoint", str(artifacts / "model" / "best.ckpt")]
     grids = ["--grids", str(artifacts / "grids")]
     return {
+        "bench_abs.py": [
+            "--abs-dir", str(ROOT / "docs" / "results" / "reference" / "abs"), "--decisions", "50",
+            "--repeats", "20",
+        ],
         "bench_export.py": [*model, *checkpoint, "--repeats", "20"],
         "bench_filter.py": [*model, *checkpoint, "--repeats", "20"],
         "bench_generate.py": ["--presets", "smoke", "--envs", "1", "--rounds", "1"],

@@ -61,3 +61,18 @@ def test_make_sim_benchmarks_the_reference_model_only_without_a_trained_one(tmp_
     with_model = _make_sim(tmp_path)
     assert f"benchmark.onnx={trained}" in with_model and "no trained model" not in with_model
     assert f"benchmark.output_dir={tmp_path}/sim\n" in with_model
+
+
+def test_the_reference_abs_baseline_is_the_one_the_abs_results_ran() -> None:
+    folder = REFERENCE / "abs"
+    for line in (folder / "SHA256SUMS").read_text().splitlines():
+        digest, name = line.split()
+        assert file_sha256(folder / name) == digest, name
+    for results in ("abs/disc", "abs/grid"):
+        settings = json.loads((REPO / "docs" / "results" / results / "settings.json").read_text())
+        assert settings["abs_sha256"] == {
+            name: file_sha256(folder / name) for name in ("agile.onnx", "reach_avoid.onnx")
+        }
+    # the trainer's settings beside the networks are the training's results
+    trained = json.loads((REPO / "docs" / "results" / "abs" / "train" / "settings.json").read_text())
+    assert json.loads((folder / "settings.json").read_text()) == trained
