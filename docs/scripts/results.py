@@ -1323,6 +1323,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
     "filter-step-before": lambda: render_performance("filter-step/before"),
     "filter-step-after": lambda: render_performance("filter-step/after"),
     "movers-bench": lambda: render_performance("movers-bench"),
+    "abs-bench": lambda: render_performance("abs/bench"),
     "obstacle-motion-bench": lambda: render_performance("obstacle-motion-bench"),
     "seeds-disc": lambda: "\n".join(models_table("seeds/disc")),
     "seeds-go1": lambda: "\n".join(models_table("seeds/go1")),
