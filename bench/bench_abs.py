@@ -52,7 +52,9 @@ def main() -> None:
             env.reset()
             resets += 1
     seconds = time.perf_counter() - start
-    print(f"AgileDiscEnv: {args.decisions / seconds:8.0f} decisions/s ({resets} resets among {args.decisions})")
+    print(
+        f"AgileDiscEnv: {args.decisions / seconds:8.0f} decisions/s ({resets} resets among {args.decisions})"
+    )
 
     box, goal = DeploymentSpec().control, np.array([5.0, 0.0])
     scan = rng.uniform(0.5, 10.0, 100)
@@ -65,7 +67,9 @@ def main() -> None:
     seen = Observation(np.zeros(3), scan, 0.0, pose, None)
     nominal = np.array([1.5, -0.5])
     passing = ReachAvoidFilter(args.abs_dir, goal, box, 0.02, -np.inf, 10, 0.2)
-    print(f"ReachAvoidFilter, passing:         {latency(timed(lambda: passing(nominal, seen), args.repeats))}")
+    print(
+        f"ReachAvoidFilter, passing:         {latency(timed(lambda: passing(nominal, seen), args.repeats))}"
+    )
     searching = ReachAvoidFilter(args.abs_dir, goal, box, 0.02, np.inf, 10, 0.2)
     search = timed(lambda: searching(nominal, seen), max(args.repeats // 10, 1), warmup=5)
     print(f"ReachAvoidFilter, a 10-step search: {latency(search)}")

@@ -54,6 +54,7 @@ nitpicky = True
 nitpick_ignore_regex = [
     (r"py:.*", r"(numpy|np|numpy\.typing|npt)(\..*)?"),
     (r"py:.*", r"(torch|onnxruntime|ort|onnx|mujoco|lcm|jax|scipy|lightning|omegaconf|hydra)(\..*)?"),
+    (r"py:.*", r"(gymnasium|gym|stable_baselines3)(\..*)?"),
     (r"py:.*", r"(collections\.abc|typing|pathlib|os|dataclasses|enum|io|concurrent\.futures)\..*"),
     (r"py:.*", r"(Path|PathLike|Callable|Iterable|Iterator|Mapping|Sequence|Any|Self|TextIO|BinaryIO)"),
     (r"py:.*", r"(ndarray|NDArray|DTypeLike|ArrayLike|float64|float32|int64|bool_|dtype)"),

@@ -69,7 +69,9 @@ class AgileDiscEnv(gym.Env):
         self.difficulties = tuple(DIFFICULTIES)
         self._rng = np.random.default_rng([scene_seed, first_trial])
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """The next scene's first observation (FEATURES,) and its difficulty (``info``); the
+        scenes come from the environment's own draws, not from ``seed``."""
         super().reset(seed=seed)
         difficulty = self.difficulties[int(self._rng.integers(len(self.difficulties)))]
         condition = trial_condition(self.scene_seed, difficulty, self.trial)
@@ -97,7 +99,10 @@ class AgileDiscEnv(gym.Env):
     def _goal_distance(self) -> float:
         return float(np.hypot(*(self._goal - self.episode.scene.pose[:2])))
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """One decision: ``action`` (2,) held for ``hold`` control steps; returns the observation,
+        the reward, whether a collision or the goal ended the episode, whether the timeout cut it,
+        and ``info`` (the least clearance in m, the twist, the outcome at the end)."""
         twist = twist_of_action(action, self.box)
         episode, outcome, clearance = self.episode, None, np.inf
         for k in range(self._hold):

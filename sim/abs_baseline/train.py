@@ -20,7 +20,6 @@ files are there: the policy's if the folder's ``settings.json`` holds this run's
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 import warnings
@@ -31,8 +30,8 @@ from typing import Any
 
 import numpy as np
 import onnxruntime as ort
+import stable_baselines3 as sb3
 import torch
-from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from torch import nn
@@ -42,6 +41,7 @@ from ocr_vn.utils import atomic_write, atomic_write_text
 from sim.abs_baseline.env import AgileDiscEnv, Reward
 from sim.abs_baseline.features import FEATURES
 from sim.abs_baseline.runtime import POLICY_FILE, REACH_AVOID_FILE
+from sim.benchmark.results import write_csv
 
 CURVE_FIELDS = ("timesteps", "episodes", "seconds", "success", "collision", "timeout", "return")
 
@@ -108,11 +108,12 @@ class Curve(BaseCallback):
 class DeterministicActor(nn.Module):
     """The PPO policy's mean action, clipped to [-1, 1]: (B, FEATURES) -> (B, 2)."""
 
-    def __init__(self, model: PPO):
+    def __init__(self, model: sb3.PPO):
         super().__init__()
         self.latent, self.head = model.policy.mlp_extractor.policy_net, model.policy.action_net
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        """The action (B, 2) of observations (B, FEATURES)."""
         return torch.clamp(self.head(self.latent(observation)), -1.0, 1.0)
 
 
@@ -128,6 +129,7 @@ class ReachAvoidNet(nn.Module):
         self.body = nn.Sequential(*layers, nn.Linear(size, 1))
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q (B,) m of observations (B, FEATURES) and actions (B, 2)."""
         return self.body(torch.cat([observation, action], dim=-1)).squeeze(-1)
 
 
@@ -159,7 +161,7 @@ def train_policy(cfg: Mapping[str, Any], folder: Path) -> dict[str, Any]:
     ppo = dict(cfg["ppo"])
     net = list(ppo.pop("net"))
     envs = make_envs(cfg, cfg["envs"])
-    model = PPO(
+    model = sb3.PPO(
         "MlpPolicy", envs, seed=cfg["seed"], device="cpu", verbose=0,
         policy_kwargs={"net_arch": {"pi": net, "vf": net}, "activation_fn": nn.Tanh}, **ppo,
     )  # fmt: skip
@@ -169,22 +171,10 @@ def train_policy(cfg: Mapping[str, Any], folder: Path) -> dict[str, Any]:
     seconds = time.perf_counter() - start
     envs.close()
     export(DeterministicActor(model), folder / POLICY_FILE, {"observation": (FEATURES,)}, "action")
-    write_rows(folder / "curves.csv", curve.rows, CURVE_FIELDS)
+    write_csv(folder / "curves.csv", curve.rows, CURVE_FIELDS)
     last = curve.rows[-1] if curve.rows else {}
     return {"seconds": round(seconds, 1), "timesteps": model.num_timesteps, "episodes": curve.episodes, **{
         f"final_{k}": last.get(k) for k in ("success", "collision", "timeout")}}  # fmt: skip
-
-
-def write_rows(path: Path, rows: list[dict[str, Any]], fields: tuple[str, ...]) -> None:
-    """``rows`` as CSV at ``path``, atomically."""
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(fields))
-            writer.writeheader()
-            writer.writerows(rows)
-
-    atomic_write(path, write)
 
 
 def reach_avoid_labels(clearance: np.ndarray, outcome: str, gamma: float, cap: float) -> np.ndarray:
@@ -330,7 +320,7 @@ def run(cfg: Mapping[str, Any]) -> dict[str, Any]:
         data = collect(cfg, folder / POLICY_FILE)
         net, history = fit_reach_avoid(cfg, data)
         export(net, folder / REACH_AVOID_FILE, {"observation": (FEATURES,), "action": (2,)}, "value")
-        write_rows(folder / "reach_avoid_fit.csv", history, tuple(history[0]))
+        write_csv(folder / "reach_avoid_fit.csv", history, tuple(history[0]))
         summary["reach_avoid"] = {
             "seconds": round(time.perf_counter() - start, 1), "samples": int(len(data["action"])),
             "holds": int(data["held"].sum()), **{k: history[-1][k] for k in tuple(history[0])[1:]},
