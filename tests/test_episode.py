@@ -24,6 +24,7 @@ from sim.robots import POLICIES
 from sim.types import OUTCOMES, EpisodeResult, EpisodeSpec
 
 # close in front of a pillar, so that every filter has something to decide within the episode
+REFERENCE_ABS = Path(__file__).resolve().parents[1] / "docs" / "results" / "reference" / "abs"
 PILLAR = np.array([[0.0, 0.0, 0.8]])
 START = (-1.6, 0.0, 0.0)
 STEP_ARRAYS = ("poses", "nominal", "applied", "active", "clearance", "speed", "scans", "scan_poses")
@@ -45,14 +46,24 @@ def needs_go1(policy: str) -> None:
         pytest.skip("the Go1 model needs `pip install --no-deps playground==0.2.0`")
 
 
-@pytest.mark.parametrize("filter_name", list(FILTERS))
-@pytest.mark.parametrize("policy", list(POLICIES))
-@pytest.mark.parametrize("planner", list(PLANNERS))
+def combinations() -> list[tuple[str, str, str]]:
+    """Every planner x policy x filter, but for the ABS baseline's planner and filter, which read
+    one network of the disc: ABS under every filter and abs behind every planner on the agile
+    tracker, and ABS with no filter on every other policy."""
+    every = [(p, q, f) for p in PLANNERS for q in POLICIES for f in FILTERS if p != "ABS" and f != "abs"]
+    every += [("ABS", "agile", f) for f in FILTERS] + [(p, "agile", "abs") for p in ("PS", "NVE", "HMN")]
+    return every + [("ABS", q, "none") for q in POLICIES if q != "agile"]
+
+
+@pytest.mark.parametrize(("planner", "policy", "filter_name"), combinations())
 def test_every_combination_runs_a_short_deterministic_episode(
     planner: str, policy: str, filter_name: str, value_function: ValueFunction, grids: OracleGrids
 ) -> None:
     needs_go1(policy)
-    spec = EpisodeSpec(PILLAR, planner=planner, policy=policy, filter=filter_name, start=START, timeout=0.6)
+    spec = EpisodeSpec(
+        PILLAR, planner=planner, policy=policy, filter=filter_name, start=START, timeout=0.6,
+        abs_dir=str(REFERENCE_ABS),
+    )  # fmt: skip
     first, second = run_episode(spec, value_function, grids), run_episode(spec, value_function, grids)
     steps = len(first.poses)
     assert first.outcome in OUTCOMES and 0 < steps <= 30
@@ -67,7 +78,7 @@ def test_every_combination_runs_a_short_deterministic_episode(
     assert first.active.dtype == bool and (first.outcome, first.duration) == (second.outcome, second.duration)
     box = value_function.spec.control
     assert np.all(first.applied >= box.lo - 1e-9) and np.all(first.applied <= box.hi + 1e-9)
-    if filter_name in ("none", "cbf"):
+    if filter_name in ("none", "cbf", "abs"):
         assert first.records == [] and first.delta is None
     else:
         assert len(first.records) == steps and first.delta is not None

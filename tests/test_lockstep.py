@@ -38,13 +38,22 @@ def value_function(exported_smoke: Path) -> ValueFunction:
     return ValueFunction.load(exported_smoke / "export" / "ocr_vn.onnx", batch_invariant=True)
 
 
+ABS_DIR = str(Path(__file__).resolve().parents[1] / "docs" / "results" / "reference" / "abs")
+
+
 def cells() -> list[EpisodeSpec]:
-    """Every planner x disc policy x filter before the pillar, and longer runs on a hard benchmark
+    """Every planner x disc policy x filter before the pillar (the ABS baseline's planner and
+    filter on the agile tracker, beside none and ocr), and longer runs on a hard benchmark
     scene (its payload and friction, pose noise: the estimator fills and its bound moves)."""
+    combinations = [
+        (p, q, f) for p in PLANNERS for q in TRACKERS for f in FILTERS if p != "ABS" and f != "abs"
+    ]
+    combinations += [("ABS", "agile", f) for f in ("none", "ocr", "abs")]
+    combinations += [(p, "agile", "abs") for p in ("PS", "NVE", "HMN")]
     short = [
-        EpisodeSpec(PILLAR, planner=p, policy=q, filter=f, start=START, timeout=2.4, seed=3)
-        for p in PLANNERS for q in TRACKERS for f in FILTERS
-    ]  # fmt: skip
+        EpisodeSpec(PILLAR, planner=p, policy=q, filter=f, start=START, timeout=2.4, seed=3, abs_dir=ABS_DIR)
+        for p, q, f in combinations
+    ]
     hard = trial_condition(0, "hard", 2)
     base = EpisodeSpec(hard.obstacles, payload=hard.payload, friction=hard.friction, timeout=7.0, seed=2)
     long = [
