@@ -13,8 +13,8 @@ abs:
   output_dir: ${paths.artifacts}/abs
   seed: 0
   scene_seed: 1        # the training's scenes: Table III's distribution under another seed than the benchmark's 0
-  envs: 8              # environments in lockstep, each a worker process when workers > 1
-  workers: 2
+  envs: 8              # environments stepped together
+  subprocesses: true   # each environment in a worker process of its own (SB3's SubprocVecEnv); false: all in this one
   threads: 1           # torch's threads for the updates, beside the environments' processes
   timesteps: 600000    # PPO decisions (one per scan, 0.1 s of the robot's time)
   timeout: 20.0        # s per training episode

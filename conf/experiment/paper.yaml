@@ -36,7 +36,6 @@ benchmark:
   trials: 100
 abs:                       # the ABS baseline at a cluster node's size (the paper's ran in Isaac Gym: docs/abs.md)
   envs: 32
-  workers: 16
   timesteps: 5000000
   reach_avoid:
     episodes: 20000

@@ -40,7 +40,7 @@ benchmark:
   workers: 1
 abs:
   envs: 2
-  workers: 1
+  subprocesses: false
   timesteps: 256
   timeout: 4.0
   ppo:

@@ -47,8 +47,8 @@ CURVE_FIELDS = ("timesteps", "episodes", "seconds", "success", "collision", "tim
 
 
 def make_envs(cfg: Mapping[str, Any], count: int, first_trial: int = 0) -> VecEnv:
-    """``count`` environments over interleaved training scenes, in worker processes when
-    ``cfg['workers'] > 1``."""
+    """``count`` environments over interleaved training scenes, each in a worker process of its
+    own where ``cfg['subprocesses']``, else all in this one."""
     reward = Reward(**cfg["reward"])
 
     def make(i: int):
@@ -58,7 +58,7 @@ def make_envs(cfg: Mapping[str, Any], count: int, first_trial: int = 0) -> VecEn
         )  # fmt: skip
 
     makers = [make(i) for i in range(count)]
-    return SubprocVecEnv(makers, start_method="fork") if cfg["workers"] > 1 else DummyVecEnv(makers)
+    return SubprocVecEnv(makers, start_method="fork") if cfg["subprocesses"] else DummyVecEnv(makers)
 
 
 class Curve(BaseCallback):
