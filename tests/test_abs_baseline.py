@@ -86,6 +86,21 @@ def test_the_trainer_writes_both_networks_its_curve_and_refuses_other_settings(
     assert (trained / "agile.onnx").stat().st_mtime_ns == policy and (trained / "reach_avoid.onnx").is_file()
 
 
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [("abs.envs=0", "abs.envs must be an integer >= 1"), ("abs.reach_avoid.gamma=1.0", "a discount in")],
+)
+def test_the_trainer_refuses_a_setting_out_of_range_before_any_work(
+    override: str, message: str, compose_config, tmp_path: Path
+) -> None:
+    from sim.abs_baseline.train import run
+
+    cfg = compose_config("abs", ["experiment=smoke", f"abs.output_dir={tmp_path / 'abs'}", override])
+    with pytest.raises(ValueError, match=message):
+        run(OmegaConf.to_container(cfg.abs, resolve=True))
+    assert not (tmp_path / "abs").exists()
+
+
 def _seen(pose: np.ndarray, scan: np.ndarray) -> Observation:
     return Observation(np.zeros(3), scan, 0.0, pose, None)
 

@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from torch import nn
 from tqdm import tqdm
 
-from ocr_vn.utils import atomic_write, atomic_write_text
+from ocr_vn.utils import atomic_write, atomic_write_text, check_integer
 from sim.abs_baseline.env import AgileDiscEnv, Reward
 from sim.abs_baseline.features import FEATURES
 from sim.abs_baseline.runtime import POLICY_FILE, REACH_AVOID_FILE
@@ -134,26 +134,27 @@ class ReachAvoidNet(nn.Module):
 
 
 def export(module: nn.Module, path: Path, inputs: dict[str, tuple[int, ...]], output: str) -> None:
-    """Writes ``module`` as ONNX (a dynamic batch axis) and checks ONNX Runtime against torch."""
+    """Writes ``module`` as ONNX (a dynamic batch axis), renamed into place only once ONNX Runtime
+    agrees with torch on it."""
     examples = tuple(torch.rand(8, *shape) * 2 - 1 for shape in inputs.values())
     axes = {name: {0: "batch"} for name in (*inputs, output)}
+    with torch.no_grad():
+        want = module.eval()(*examples).numpy()
 
     def write(tmp: Path) -> None:
         with warnings.catch_warnings():
             # the TorchScript-based exporter warns that it is deprecated; it needs no extra packages
             warnings.simplefilter("ignore")
             torch.onnx.export(
-                module.eval(), examples, str(tmp), input_names=list(inputs), output_names=[output],
+                module, examples, str(tmp), input_names=list(inputs), output_names=[output],
                 dynamic_axes=axes, opset_version=17, dynamo=False, external_data=False,
             )  # fmt: skip
+        session = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
+        got = session.run(None, {name: x.numpy() for name, x in zip(inputs, examples, strict=True)})[0]
+        if not np.allclose(got, want, atol=1e-5):
+            raise RuntimeError(f"{path}: ONNX Runtime differs from torch by {np.abs(got - want).max():.2e}")
 
     atomic_write(path, write)
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    got = session.run(None, {name: x.numpy() for name, x in zip(inputs, examples, strict=True)})[0]
-    with torch.no_grad():
-        want = module(*examples).numpy()
-    if not np.allclose(got, want, atol=1e-5):
-        raise RuntimeError(f"{path}: ONNX Runtime differs from torch by {np.abs(got - want).max():.2e}")
 
 
 def train_policy(cfg: Mapping[str, Any], folder: Path) -> dict[str, Any]:
@@ -170,8 +171,9 @@ def train_policy(cfg: Mapping[str, Any], folder: Path) -> dict[str, Any]:
     model.learn(cfg["timesteps"], callback=curve)
     seconds = time.perf_counter() - start
     envs.close()
-    export(DeterministicActor(model), folder / POLICY_FILE, {"observation": (FEATURES,)}, "action")
     write_csv(folder / "curves.csv", curve.rows, CURVE_FIELDS)
+    # the policy's file last: a rerun takes it for the stage's end
+    export(DeterministicActor(model), folder / POLICY_FILE, {"observation": (FEATURES,)}, "action")
     last = curve.rows[-1] if curve.rows else {}
     return {"seconds": round(seconds, 1), "timesteps": model.num_timesteps, "episodes": curve.episodes, **{
         f"final_{k}": last.get(k) for k in ("success", "collision", "timeout")}}  # fmt: skip
@@ -294,8 +296,29 @@ def fit_reach_avoid(cfg: Mapping[str, Any], data: dict[str, np.ndarray]) -> tupl
     return net, history
 
 
+def check_settings(cfg: Mapping[str, Any]) -> None:
+    """A ValueError naming the first setting out of its range, before any work starts."""
+    reach = cfg["reach_avoid"]
+    for name, value, least in (
+        ("abs.envs", cfg["envs"], 1), ("abs.timesteps", cfg["timesteps"], 1),
+        ("abs.reach_avoid.episodes", reach["episodes"], 1), ("abs.reach_avoid.hold", reach["hold"], 1),
+        ("abs.reach_avoid.cooldown", reach["cooldown"], 0),
+        ("abs.reach_avoid.validation", reach["validation"], 2), ("abs.reach_avoid.epochs", reach["epochs"], 1),
+    ):  # fmt: skip
+        check_integer(name, value, least)
+    for name, value, ok, expected in (
+        ("abs.timeout", cfg["timeout"], cfg["timeout"] > 0, "a time > 0 in s"),
+        ("abs.reach_avoid.start", reach["start"], 0 <= reach["start"] <= 1, "a probability in [0, 1]"),
+        ("abs.reach_avoid.gamma", reach["gamma"], 0 < reach["gamma"] < 1, "a discount in (0, 1)"),
+        ("abs.reach_avoid.margin_cap", reach["margin_cap"], reach["margin_cap"] > 0, "a clearance > 0 in m"),
+    ):
+        if not ok:
+            raise ValueError(f"{name} must be {expected}, got {value!r}")
+
+
 def run(cfg: Mapping[str, Any]) -> dict[str, Any]:
     """All three stages into ``cfg['output_dir']`` (resumable, see the module); returns the summary."""
+    check_settings(cfg)
     folder = Path(cfg["output_dir"])
     folder.mkdir(parents=True, exist_ok=True)
     policy = {k: v for k, v in cfg.items() if k not in ("output_dir", "reach_avoid")}
@@ -313,14 +336,15 @@ def run(cfg: Mapping[str, Any]) -> dict[str, Any]:
     summary_path = folder / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     if not (folder / POLICY_FILE).is_file():
+        (folder / REACH_AVOID_FILE).unlink(missing_ok=True)  # a value of another policy
         summary["policy"] = train_policy(cfg, folder)
         atomic_write_text(summary_path, json.dumps(summary, indent=2))
     if not (folder / REACH_AVOID_FILE).is_file():
         start = time.perf_counter()
         data = collect(cfg, folder / POLICY_FILE)
         net, history = fit_reach_avoid(cfg, data)
-        export(net, folder / REACH_AVOID_FILE, {"observation": (FEATURES,), "action": (2,)}, "value")
         write_csv(folder / "reach_avoid_fit.csv", history, tuple(history[0]))
+        export(net, folder / REACH_AVOID_FILE, {"observation": (FEATURES,), "action": (2,)}, "value")
         summary["reach_avoid"] = {
             "seconds": round(time.perf_counter() - start, 1), "samples": int(len(data["action"])),
             "holds": int(data["held"].sum()), **{k: history[-1][k] for k in tuple(history[0])[1:]},
