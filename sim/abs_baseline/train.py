@@ -302,8 +302,8 @@ def check_settings(cfg: Mapping[str, Any]) -> None:
     for name, value, least in (
         ("abs.envs", cfg["envs"], 1), ("abs.timesteps", cfg["timesteps"], 1),
         ("abs.reach_avoid.episodes", reach["episodes"], 1), ("abs.reach_avoid.hold", reach["hold"], 1),
-        ("abs.reach_avoid.cooldown", reach["cooldown"], 0),
-        ("abs.reach_avoid.validation", reach["validation"], 2), ("abs.reach_avoid.epochs", reach["epochs"], 1),
+        ("abs.reach_avoid.cooldown", reach["cooldown"], 0), ("abs.reach_avoid.epochs", reach["epochs"], 1),
+        ("abs.reach_avoid.validation", reach["validation"], 2),
     ):  # fmt: skip
         check_integer(name, value, least)
     for name, value, ok, expected in (
