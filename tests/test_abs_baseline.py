@@ -43,26 +43,24 @@ def test_the_twist_estimate_is_the_pose_difference_in_the_robot_frame() -> None:
 
 
 def test_the_observation_reads_the_nearest_ray_of_each_sector_and_the_goal_in_the_robot_frame() -> None:
-    box = ControlBox()
     scan = np.full(100, 10.0)
     scan[50] = 1.0  # straight ahead: rays start behind the robot
-    features = observation(np.array([0.0, 0.0, math.pi / 2]), scan, np.array([-3.0, 0.0]), np.zeros(2), box)
+    features = observation(np.array([0.0, 0.0, math.pi / 2]), scan, np.array([-3.0, 0.0]), np.zeros(2))
     assert features.shape == (FEATURES,) and features.dtype == np.float32
     assert features[SECTORS // 2] == pytest.approx(0.25) and np.sum(features[:SECTORS] < 1) == 1
     # the goal lies to the robot's left: bearing +pi/2
     np.testing.assert_allclose(features[SECTORS : SECTORS + 3], [0.3, 0.0, 1.0], atol=1e-6)
     with pytest.raises(ValueError, match="99 rays"):
-        observation(np.zeros(3), np.ones(99), np.ones(2), np.zeros(2), box)
+        observation(np.zeros(3), np.ones(99), np.ones(2), np.zeros(2))
 
 
-def test_actions_map_onto_the_box_and_back() -> None:
-    box = ControlBox(v=(0.0, 2.0), w=(-2.0, 2.0))
+def test_actions_map_onto_the_training_box_and_back() -> None:
     np.testing.assert_allclose(
-        twist_of_action(np.array([[-1, -1], [1, 1], [0, 0]]), box), [[0, -2], [2, 2], [1, 0]]
+        twist_of_action(np.array([[-1, -1], [1, 1], [0, 0]])), [[0, -2], [2, 2], [1, 0]]
     )
     twists = np.array([[0.3, -1.2], [1.9, 0.4]])
-    np.testing.assert_allclose(twist_of_action(action_of_twist(twists, box), box), twists)
-    np.testing.assert_allclose(twist_of_action(np.array([5.0, -5.0]), box), [2.0, -2.0])
+    np.testing.assert_allclose(twist_of_action(action_of_twist(twists)), twists)
+    np.testing.assert_allclose(twist_of_action(np.array([5.0, -5.0])), [2.0, -2.0])
 
 
 def test_the_trainer_writes_both_networks_its_curve_and_refuses_other_settings(
@@ -122,8 +120,12 @@ def test_the_filter_passes_above_its_threshold_and_recovers_inside_the_box_below
         and np.all(decision.twist <= box.hi + 1e-9)
     )
     # the search climbs the value from the nominal: it never ends lower than it started
-    features = observation(pose, scan, goal, np.zeros(2), box)
-    start, end = always.value(features, action_of_twist(np.stack([nominal, decision.twist]), box))
+    features = observation(pose, scan, goal, np.zeros(2))
+    start, end = always.value(features, action_of_twist(np.stack([nominal, decision.twist])))
+    # a robot that tracks a smaller box gets its recovery clipped into it
+    slow = ControlBox(v=(0.0, 1.0), w=(-1.0, 1.0))
+    clipped = ReachAvoidFilter(trained, goal, slow, 0.02, np.inf, 10, 0.2)(nominal, _seen(pose, scan)).twist
+    assert np.all(clipped >= slow.lo) and np.all(clipped <= slow.hi)
     assert end >= start
 
 

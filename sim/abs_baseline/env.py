@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from ocr_vn.spec import DeploymentSpec
 from sim.abs_baseline.features import FEATURES, TwistEstimate, observation, twist_of_action
 from sim.benchmark.conditions import DIFFICULTIES, trial_condition
 from sim.episode import Episode, follow, scan_interval
@@ -61,7 +60,6 @@ class AgileDiscEnv(gym.Env):
         reward: Reward = Reward(),
         hold: int | None = None,
     ):
-        self.box = DeploymentSpec().control
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (FEATURES,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.scene_seed, self.trial, self.stride = scene_seed, first_trial, stride
@@ -94,7 +92,7 @@ class AgileDiscEnv(gym.Env):
 
     def _features(self) -> np.ndarray:
         seen = self._pending[1]
-        return observation(seen.pose, seen.scan, self._goal, self._twist.twist, self.box)
+        return observation(seen.pose, seen.scan, self._goal, self._twist.twist)
 
     def _goal_distance(self) -> float:
         return float(np.hypot(*(self._goal - self.episode.scene.pose[:2])))
@@ -103,7 +101,7 @@ class AgileDiscEnv(gym.Env):
         """One decision: ``action`` (2,) held for ``hold`` control steps; returns the observation,
         the reward, whether a collision or the goal ended the episode, whether the timeout cut it,
         and ``info`` (the least clearance in m, the twist, the outcome at the end)."""
-        twist = twist_of_action(action, self.box)
+        twist = twist_of_action(action)
         episode, outcome, clearance = self.episode, None, np.inf
         for k in range(self._hold):
             if k:

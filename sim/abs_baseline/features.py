@@ -7,7 +7,10 @@ One observation is a float32 vector of ``FEATURES`` entries:
   it, so 1 reads "nothing within 4 m";
 - the goal in the robot frame: its distance clipped at ``GOAL_RANGE`` and divided by it, and the
   cosine and sine of its bearing;
-- the robot's twist (v m/s, w rad/s), each divided by the box's largest magnitude.
+- the robot's twist (v m/s, w rad/s), each divided by ``BOX``'s largest magnitude.
+
+An action is a point of [-1, 1]^2, the affine image of ``BOX``: the contract's default twist box,
+which the policy was trained on; a robot that tracks a smaller box clips the twist into it.
 
 The twist is the pose estimate's finite difference over one control period (``TwistEstimate``),
 as a robot without a velocity sensor would have it, the same in training and at deployment.
@@ -19,13 +22,14 @@ import math
 
 import numpy as np
 
-from ocr_vn.spec import ControlBox
+from ocr_vn.spec import DeploymentSpec
 from ocr_vn.utils import wrap_angle
 
 SECTORS = 25
 NEAR_RANGE = 4.0  # m
 GOAL_RANGE = 10.0  # m
 FEATURES = SECTORS + 5
+BOX = DeploymentSpec().control  # v in [0, 2] m/s, w in [-2, 2] rad/s
 
 
 class TwistEstimate:
@@ -50,9 +54,7 @@ class TwistEstimate:
         return self.twist
 
 
-def observation(
-    pose: np.ndarray, scan: np.ndarray, goal: np.ndarray, twist: np.ndarray, box: ControlBox
-) -> np.ndarray:
+def observation(pose: np.ndarray, scan: np.ndarray, goal: np.ndarray, twist: np.ndarray) -> np.ndarray:
     """(FEATURES,) float32 for pose (3,), scan (num_rays,) m, goal (2,) m and twist (2,).
 
     ``num_rays`` must be a multiple of ``SECTORS``.
@@ -63,7 +65,7 @@ def observation(
     sectors = np.minimum(scan.reshape(SECTORS, -1).min(axis=1), NEAR_RANGE) / NEAR_RANGE
     dx, dy = np.asarray(goal, dtype=float) - pose[:2]
     bearing = math.atan2(dy, dx) - pose[2]
-    scale = np.abs(np.concatenate([box.lo, box.hi]).reshape(2, 2)).max(axis=0)
+    scale = np.maximum(np.abs(BOX.lo), np.abs(BOX.hi))
     out = np.empty(FEATURES, dtype=np.float32)
     out[:SECTORS] = sectors
     out[SECTORS:] = (
@@ -75,12 +77,12 @@ def observation(
     return out
 
 
-def twist_of_action(action: np.ndarray, box: ControlBox) -> np.ndarray:
-    """The twist (..., 2) of a policy action (..., 2) in [-1, 1]^2 (clipped), the box's affine image."""
+def twist_of_action(action: np.ndarray) -> np.ndarray:
+    """The twist (..., 2) in ``BOX`` of a policy action (..., 2) in [-1, 1]^2 (clipped)."""
     unit = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-    return box.lo + (unit + 1.0) * 0.5 * (box.hi - box.lo)
+    return BOX.lo + (unit + 1.0) * 0.5 * (BOX.hi - BOX.lo)
 
 
-def action_of_twist(twist: np.ndarray, box: ControlBox) -> np.ndarray:
+def action_of_twist(twist: np.ndarray) -> np.ndarray:
     """The inverse of ``twist_of_action`` (..., 2)."""
-    return 2.0 * (np.asarray(twist, dtype=float) - box.lo) / (box.hi - box.lo) - 1.0
+    return 2.0 * (np.asarray(twist, dtype=float) - BOX.lo) / (BOX.hi - BOX.lo) - 1.0

@@ -45,7 +45,7 @@ class AgilePolicy:
     Args:
         folder: the trained ABS folder (``POLICY_FILE``).
         goal: (2,) m.
-        box: the twists the policy's actions span.
+        box: the twists the robot tracks: the policy's twist is clipped into it.
         control_period: s between calls.
         hold: calls per decision (the scan period over the control period).
     """
@@ -61,9 +61,9 @@ class AgilePolicy:
     def __call__(self, pose: np.ndarray, scan: np.ndarray, scan_pose: np.ndarray | None = None) -> np.ndarray:
         twist = self.twist_estimate.update(pose)
         if self._calls % self.hold == 0:
-            features = observation(pose, scan, self.goal, twist, self.box)[None]
+            features = observation(pose, scan, self.goal, twist)[None]
             (action,) = self.session.run(None, {"observation": features})[0]
-            self._twist = twist_of_action(action, self.box)
+            self._twist = np.clip(twist_of_action(action), self.box.lo, self.box.hi)
         self._calls += 1
         return self._twist.copy()
 
@@ -73,7 +73,8 @@ class ReachAvoidFilter:
 
     Args:
         folder: the trained ABS folder (``REACH_AVOID_FILE``).
-        goal: (2,) m; box: the twists it may choose; control_period: s between calls.
+        goal: (2,) m; box: the twists the robot tracks, which a recovery is clipped into;
+            control_period: s between calls.
         threshold: m, the value below which it recovers.
         steps: the most gradient steps of one search; step_size: each step's length in action
             units (the box mapped to [-1, 1]^2).
@@ -108,9 +109,7 @@ class ReachAvoidFilter:
     def __call__(self, nominal: np.ndarray, seen: Observation) -> Decision:
         twist = self.twist_estimate.update(seen.pose)
         if seen.scan_age == 0:  # between scans, the last scan's choice holds
-            self._recovery = self.recover(
-                nominal, observation(seen.pose, seen.scan, self.goal, twist, self.box)
-            )
+            self._recovery = self.recover(nominal, observation(seen.pose, seen.scan, self.goal, twist))
         if self._recovery is None:
             return Decision(np.asarray(nominal, dtype=float), False)
         return Decision(self._recovery.copy(), True)
@@ -118,7 +117,7 @@ class ReachAvoidFilter:
     def recover(self, nominal: np.ndarray, features: np.ndarray) -> np.ndarray | None:
         """The recovery twist (2,) for observation ``features`` (FEATURES,), or None where the
         nominal's value reaches the threshold."""
-        action = np.clip(action_of_twist(nominal, self.box), -1.0, 1.0).astype(np.float32)
+        action = np.clip(action_of_twist(nominal), -1.0, 1.0).astype(np.float32)
         if self.value(features, action[None])[0] >= self.threshold:
             return None
         best, best_value = action, -np.inf
@@ -137,7 +136,7 @@ class ReachAvoidFilter:
             final = self.value(features, action[None])[0]
             if final > best_value:
                 best = action
-        return twist_of_action(best, self.box)
+        return np.clip(twist_of_action(best), self.box.lo, self.box.hi)
 
     @classmethod
     def decide_many(

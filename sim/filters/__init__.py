@@ -33,7 +33,7 @@ level it compares the value with (``delta``, None where it has none).
   (``sim.abs_baseline.runtime.ReachAvoidFilter``; ``filter.abs``), from the folder
   ``EpisodeSpec.abs_dir``: its value is conditioned on the ABS-Agile policy, so it reads no lead.
 
-Every filter but ``none`` reads its value or barrier ahead of the observed pose by the low-level
+Every filter but ``none`` and ``abs`` reads its value or barrier ahead of the observed pose by the low-level
 policy's lead (``FilterContext.lead``, ``ocr_vn.runtime.MotionLead``; the robot profile's, or
 ``filter.lead``): 0.5 s for the Go1's trots, which answer a new command about that late, 0.2 s
 for the disc's lagging ``smooth`` tracker (a 0.25 s first-order lag), 0 for ``agile``. The oracles
