@@ -609,9 +609,23 @@ def provenance_line(name: str) -> str:
     return "Made by " + "; ".join(parts) + f". Files: `docs/results/{name}/`."
 
 
-def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLANNERS) -> list[str]:
+WTW_NOTE = (
+    "Each row pools the low-level policies ({policies}) and the difficulties; n counts episodes (one "
+    "scene x controller x filter each); rates with 95 % Wilson intervals; v_bar, r_bar and q_bar over "
+    "the successful episodes. The paper's rows are for its WTW walking policy (PS + WTW, NVE + WTW)."
+)
+ABS_NOTE = (
+    "Each row pools the difficulties (one scene x filter an episode, n episodes); rates with 95 % Wilson "
+    "intervals; v_bar, r_bar and q_bar over the successful episodes. The paper's column is its Table III "
+    "(the hard difficulty's appendix row)."
+)
+
+
+def table_iii(
+    cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLANNERS, note: str = WTW_NOTE
+) -> list[str]:
     """Table III: per goal-seeking planner and filter, over every policy and difficulty, beside the
-    paper's row where it has one."""
+    paper's row where it has one; ``note`` under it (``{policies}`` names the pooled policies)."""
     cells = [c for c in cells if c["planner"] in planners]
     paper = _read_json(RESULTS / "paper.json")["table_iii"]
     lines = [
@@ -636,24 +650,7 @@ def table_iii(cells: list[dict[str, Any]], planners: tuple[str, ...] = GOAL_PLAN
                 f"{_number(t['v_bar'])} | {_number(t['r_bar'])} | {_number(t['q_bar'])} | {ref} |"
             )
     policies = sorted({c["policy"] for c in cells})
-    lines += [
-        "",
-        f"Each row pools the low-level policies ({', '.join(policies)}) and the difficulties; n counts "
-        "episodes (one scene x controller x filter each); rates with 95 % Wilson intervals; v_bar, r_bar "
-        "and q_bar over the successful episodes. The paper's rows are for its WTW walking policy "
-        "(PS + WTW, NVE + WTW).",
-    ]
-    return lines
-
-
-def abs_table(cells: list[dict[str, Any]]) -> list[str]:
-    """Table III's first block: ABS-Agile under each filter, pooled over the difficulties."""
-    return [
-        *table_iii(cells, ("ABS",))[:-1],
-        "Each row pools the difficulties (one scene x filter an episode, n episodes); rates with 95 % "
-        "Wilson intervals; v_bar, r_bar and q_bar over the successful episodes. The paper's column is its "
-        "Table III (the hard difficulty's appendix row).",
-    ]
+    return [*lines, "", note.format(policies=", ".join(policies))]
 
 
 def abs_difficulties(cells: list[dict[str, Any]]) -> list[str]:
@@ -707,14 +704,15 @@ def grid_table(cells: list[dict[str, Any]]) -> list[str]:
 def abs_threshold_table() -> list[str]:
     """The ABS switch's threshold on the selection scenes: per threshold (one collected folder
     each, ``abs/threshold/threshold-<m>``), ABS-Agile with and without the filter."""
-    folders = sorted((RESULTS / "abs" / "threshold").glob("threshold-*"), key=lambda p: float(p.name[10:]))
+    threshold = lambda folder: folder.name.removeprefix("threshold-")  # noqa: E731
+    folders = sorted((RESULTS / "abs" / "threshold").glob("threshold-*"), key=lambda p: float(threshold(p)))
     lines = [
         "| threshold (m) | n | success | collision | r_bar | v_bar (m/s) |",
         "| --- " * 6 + "|",
     ]
     for folder in folders:
         cells = read_cells(folder / "cells.csv")
-        for name_, label in (("none", "no filter"), ("abs", folder.name[10:])):
+        for name_, label in (("none", "no filter"), ("abs", threshold(folder))):
             if name_ == "none" and folder != folders[0]:
                 continue  # the same episodes in every folder
             t = pooled([c for c in cells if c["filter"] == name_])
@@ -1331,7 +1329,7 @@ RENDERERS: dict[str, Callable[[], str]] = {
         diff_table(("rounding/reference", "rounding/control", "rounding/delta-shift"))
     ),
     **{f"family-{run}": rendered(family_table, f"families/{run}") for run in FAMILY_RUNS},
-    "table-iii-abs": rendered(abs_table, "abs/disc"),
+    "table-iii-abs": rendered(lambda cells: table_iii(cells, ("ABS",), ABS_NOTE), "abs/disc"),
     "table-iii-abs-difficulties": rendered(abs_difficulties, "abs/disc"),
     "abs-training": render_abs_training,
     "abs-threshold": lambda: "\n".join(abs_threshold_table()),

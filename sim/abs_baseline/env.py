@@ -102,7 +102,7 @@ class AgileDiscEnv(gym.Env):
         the reward, whether a collision or the goal ended the episode, whether the timeout cut it,
         and ``info`` (the least clearance in m, the twist, the outcome at the end)."""
         twist = twist_of_action(action)
-        episode, outcome, clearance = self.episode, None, np.inf
+        episode, outcome, positions = self.episode, None, []
         for k in range(self._hold):
             if k:
                 self._observe(twist)
@@ -110,10 +110,11 @@ class AgileDiscEnv(gym.Env):
             decision = Decision(twist, False)
             follow([episode], [decision])
             step = episode.conclude(twist, seen, decision)
-            clearance = min(clearance, float(episode.clearance(step.position[None])[0]))
+            positions.append(step.position)
             if step.outcome is not None:
                 outcome = step.outcome
                 break
+        clearance = float(episode.clearance(np.array(positions)).min())
         distance = self._goal_distance()
         reward = self.reward.progress * (self._distance - distance) - self.reward.time
         self._distance = distance

@@ -30,6 +30,8 @@ NEAR_RANGE = 4.0  # m
 GOAL_RANGE = 10.0  # m
 FEATURES = SECTORS + 5
 BOX = DeploymentSpec().control  # v in [0, 2] m/s, w in [-2, 2] rad/s
+_LO, _HI = BOX.lo, BOX.hi
+_TWIST_SCALE = np.maximum(np.abs(_LO), np.abs(_HI))
 
 
 class TwistEstimate:
@@ -65,14 +67,13 @@ def observation(pose: np.ndarray, scan: np.ndarray, goal: np.ndarray, twist: np.
     sectors = np.minimum(scan.reshape(SECTORS, -1).min(axis=1), NEAR_RANGE) / NEAR_RANGE
     dx, dy = np.asarray(goal, dtype=float) - pose[:2]
     bearing = math.atan2(dy, dx) - pose[2]
-    scale = np.maximum(np.abs(BOX.lo), np.abs(BOX.hi))
     out = np.empty(FEATURES, dtype=np.float32)
     out[:SECTORS] = sectors
     out[SECTORS:] = (
         min(math.hypot(dx, dy), GOAL_RANGE) / GOAL_RANGE,
         math.cos(bearing),
         math.sin(bearing),
-        *(np.asarray(twist, dtype=float) / scale),
+        *(np.asarray(twist, dtype=float) / _TWIST_SCALE),
     )
     return out
 
@@ -80,9 +81,9 @@ def observation(pose: np.ndarray, scan: np.ndarray, goal: np.ndarray, twist: np.
 def twist_of_action(action: np.ndarray) -> np.ndarray:
     """The twist (..., 2) in ``BOX`` of a policy action (..., 2) in [-1, 1]^2 (clipped)."""
     unit = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-    return BOX.lo + (unit + 1.0) * 0.5 * (BOX.hi - BOX.lo)
+    return _LO + (unit + 1.0) * 0.5 * (_HI - _LO)
 
 
 def action_of_twist(twist: np.ndarray) -> np.ndarray:
     """The inverse of ``twist_of_action`` (..., 2)."""
-    return 2.0 * (np.asarray(twist, dtype=float) - BOX.lo) / (BOX.hi - BOX.lo) - 1.0
+    return 2.0 * (np.asarray(twist, dtype=float) - _LO) / (_HI - _LO) - 1.0

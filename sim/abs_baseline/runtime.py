@@ -96,8 +96,8 @@ class ReachAvoidFilter:
         self.goal, self.box = np.asarray(goal, dtype=float), box
         self.threshold, self.steps, self.step_size = threshold, steps, step_size
         self.twist_estimate = TwistEstimate(control_period)
-        offsets = GRADIENT_STEP * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.float32)
-        self._offsets = offsets
+        # the point and its four central-difference neighbours, one query a step
+        self._offsets = GRADIENT_STEP * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], dtype=np.float32)
         self._recovery: np.ndarray | None = None
 
     def value(self, features: np.ndarray, actions: np.ndarray) -> np.ndarray:

@@ -246,7 +246,7 @@ def _add_samples(
     values = reach_avoid_labels(
         np.array(record["clearance"]), outcome, settings["gamma"], settings["margin_cap"]
     )
-    starts = np.flatnonzero(record["start"])
+    starts = set(np.flatnonzero(record["start"]).tolist())
     busy = np.zeros(len(values), bool)  # decisions in a hold or with a hold in the next cooldown ones
     for t in starts:
         busy[max(0, t - settings["cooldown"]) : t + settings["hold"]] = True
